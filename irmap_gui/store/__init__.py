@@ -1,0 +1,1 @@
+"""What lasts, Qt-free: recording, replay, session files and exporters."""

@@ -1,0 +1,1 @@
+"""Qt only: main window, views, docks, the calibration wizard and the worker."""
