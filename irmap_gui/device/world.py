@@ -1,0 +1,587 @@
+"""Floorplan worlds for the virtual robot: loading, ray casting, ground truth.
+
+A world is a JSON file (``"format": "irmap-world", "version": 1``, described in
+``docs/worlds.md``) holding walls (polylines), boxes (polygons or rotated
+rectangles), named regions, the robot's start pose and path, an optional
+calibration plate and overrides of the sensor and robot defaults. Everything
+is in cm and degrees in the file; in memory angles are radians.
+
+Geometry is a flat list of line segments, each with a ``glossy`` flag, so the
+ray caster is one vectorised intersection test of R rays against N segments.
+Ground truth is the same geometry rasterised on a map grid (the grid frame of
+``docs/architecture.md``: column j at ``x0 + j*cell``, row i at
+``y0 - i*cell``, row 0 on top).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from irmap_gui.core.scan import Pose
+from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.errors import FormatError
+from irmap_gui.resources import world_path
+
+FORMAT = "irmap-world"
+VERSION = 1
+
+#: Defaults of the virtual PB9-01's reflection model (overridable per world
+#: in the ``sensor`` section; see docs/simulator.md).
+SENSOR_DEFAULTS = {
+    "glossy_incidence_deg": 20.0,  # beyond this incidence a glossy surface mirrors the beam
+    "glossy_p_lost": 0.75,  # ... and the beam is lost with this probability
+    "glossy_p_mirror": 0.25,  # ... or returns along the mirrored path (a long, spurious reading)
+    "p_dropout": 0.0,  # a return lost at random on any surface
+    "noise": True,  # Gaussian noise of eq. 1 on the reading
+}
+
+#: Defaults of the KOMA-like differential-drive robot.
+ROBOT_DEFAULTS = {
+    "wheel_base_cm": 32.0,
+    "wheel_radius_cm": 5.0,
+    "ticks_per_rev": 2048,
+    "odometry_noise": 0.0,  # relative std of each wheel's measured travel per step
+    "max_speed_cm_s": 60.0,
+    "max_omega_deg_s": 60.0,
+    "lookahead_cm": 25.0,
+}
+
+_TOP_KEYS = {
+    "format", "version", "name", "description", "walls", "boxes", "regions",
+    "start_pose", "path", "scans", "plate", "sensor", "robot",
+}
+
+
+# --------------------------------------------------------------------------
+# validation helpers: every error names the file and the field
+# --------------------------------------------------------------------------
+class _Ctx:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, where: str, msg: str):
+        raise FormatError(f"{self.source}: {where}: {msg}")
+
+    def number(self, value, where: str, *, lo=None, hi=None, positive=False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(where, f"expected a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            self.fail(where, f"must be finite, got {value!r}")
+        if positive and v <= 0:
+            self.fail(where, f"must be > 0, got {value!r}")
+        if lo is not None and v < lo:
+            self.fail(where, f"must be >= {lo}, got {value!r}")
+        if hi is not None and v > hi:
+            self.fail(where, f"must be <= {hi}, got {value!r}")
+        return v
+
+    def boolean(self, value, where: str) -> bool:
+        if not isinstance(value, bool):
+            self.fail(where, f"expected true or false, got {value!r}")
+        return value
+
+    def point(self, value, where: str) -> tuple[float, float]:
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            self.fail(where, f"expected a point [x_cm, y_cm], got {value!r}")
+        return (self.number(value[0], f"{where}[0]"), self.number(value[1], f"{where}[1]"))
+
+    def points(self, value, where: str, min_len: int) -> np.ndarray:
+        if not isinstance(value, list) or len(value) < min_len:
+            self.fail(where, f"expected a list of at least {min_len} points [x_cm, y_cm]")
+        return np.array([self.point(p, f"{where}[{i}]") for i, p in enumerate(value)], dtype=float)
+
+    def obj(self, value, where: str, allowed: set[str]) -> dict:
+        if not isinstance(value, dict):
+            self.fail(where, f"expected an object, got {type(value).__name__}")
+        unknown = sorted(set(value) - allowed)
+        if unknown:
+            self.fail(where, f"unknown field(s) {', '.join(unknown)} (allowed: {', '.join(sorted(allowed))})")
+        return value
+
+
+# --------------------------------------------------------------------------
+# the world
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Waypoint:
+    x_cm: float
+    y_cm: float
+    speed_cm_s: float
+
+
+@dataclass(frozen=True)
+class Plate:
+    """The calibration plate: a flat target perpendicular to the centre beam.
+
+    Its distance (from the sensor, along the centre beam) is set by the host
+    with ``$CMD,PLATE,<mm>``; ``distance_cm`` is where it stands at power-on.
+    """
+
+    distance_cm: float = 100.0
+    width_cm: float = 60.0
+    glossy: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """A floorplan: segments with glossy flags, regions, start pose and path.
+
+    Attributes
+    ----------
+    name : str
+    segments : (N, 4) ndarray of float
+        ``x1, y1, x2, y2`` in cm, walls and box edges.
+    glossy : (N,) ndarray of bool
+    solids : list of (K, 2) ndarray
+        Closed polygons (boxes) whose inside is solid for the ground truth.
+    regions : dict of str to (K, 2) ndarray
+        Named polygons (``A``, ``B``, ``C``, ``room``, ``interior``, ...).
+    start_pose : Pose
+    path : tuple of Waypoint
+    scans : int or None
+        Number of scans of a standard run in this world (635 in the lecture room).
+    plate : Plate or None
+    sensor : dict
+        The reflection model (:data:`SENSOR_DEFAULTS` with the file's overrides).
+    robot : dict
+        The drive and odometry (:data:`ROBOT_DEFAULTS` with the file's overrides).
+    """
+
+    name: str
+    segments: np.ndarray
+    glossy: np.ndarray
+    solids: list = field(default_factory=list)
+    regions: dict = field(default_factory=dict)
+    start_pose: Pose = Pose(0.0, 0.0, 0.0)
+    path: tuple = ()
+    scans: int | None = None
+    plate: Plate | None = None
+    sensor: dict = field(default_factory=lambda: dict(SENSOR_DEFAULTS))
+    robot: dict = field(default_factory=lambda: dict(ROBOT_DEFAULTS))
+    description: str = ""
+    source: str = "<memory>"
+
+    # -- loading -----------------------------------------------------------
+    @classmethod
+    def load(cls, path_or_name) -> "World":
+        """Load a world by bundled name (``lecture_room``) or file path.
+
+        Raises
+        ------
+        FormatError
+            The file is not a valid world; the message names file and field.
+        FileNotFoundError
+            No such file or bundled world.
+        """
+        path = world_path(str(path_or_name))
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise FormatError(f"{path}: not a UTF-8 text file ({exc.reason})") from exc
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise FormatError(f"{path}: line {exc.lineno} column {exc.colno}: invalid JSON: {exc.msg}") from exc
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data, source: str = "<world>") -> "World":
+        """Build and validate a world from its parsed JSON object."""
+        ctx = _Ctx(source)
+        ctx.obj(data, "top level", _TOP_KEYS)
+        if data.get("format") != FORMAT:
+            ctx.fail("format", f"expected {FORMAT!r}, got {data.get('format')!r}")
+        if data.get("version") != VERSION:
+            ctx.fail("version", f"version {data.get('version')!r} is not supported (this irmap reads {VERSION})")
+        name = data.get("name", Path(source).stem)
+        if not isinstance(name, str) or not name:
+            ctx.fail("name", "expected a non-empty string")
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            ctx.fail("description", "expected a string")
+
+        segs: list[tuple[float, float, float, float]] = []
+        gloss: list[bool] = []
+        walls = data.get("walls", [])
+        if not isinstance(walls, list):
+            ctx.fail("walls", "expected a list of walls")
+        for i, wall in enumerate(walls):
+            where = f"walls[{i}]"
+            ctx.obj(wall, where, {"points", "glossy", "closed", "name"})
+            if "points" not in wall:
+                ctx.fail(where, "missing field 'points'")
+            pts = ctx.points(wall["points"], f"{where}.points", 2)
+            g = ctx.boolean(wall.get("glossy", False), f"{where}.glossy")
+            closed = ctx.boolean(wall.get("closed", False), f"{where}.closed")
+            if closed:
+                pts = np.vstack([pts, pts[:1]])
+            for a, b in zip(pts[:-1], pts[1:]):
+                if np.allclose(a, b):
+                    ctx.fail(f"{where}.points", f"two consecutive points are equal ({a[0]:g}, {a[1]:g})")
+                segs.append((a[0], a[1], b[0], b[1]))
+                gloss.append(g)
+
+        solids: list[np.ndarray] = []
+        boxes = data.get("boxes", [])
+        if not isinstance(boxes, list):
+            ctx.fail("boxes", "expected a list of boxes")
+        for i, box in enumerate(boxes):
+            where = f"boxes[{i}]"
+            ctx.obj(box, where, {"polygon", "center", "size", "angle_deg", "glossy", "name"})
+            if "polygon" in box:
+                if "center" in box or "size" in box:
+                    ctx.fail(where, "give either 'polygon' or 'center' + 'size', not both")
+                poly = ctx.points(box["polygon"], f"{where}.polygon", 3)
+                if abs(_polygon_area(poly)) < 1e-6:
+                    ctx.fail(f"{where}.polygon", "the polygon has no area")
+            else:
+                for key in ("center", "size"):
+                    if key not in box:
+                        ctx.fail(where, f"missing field {key!r} (or give 'polygon')")
+                cx, cy = ctx.point(box["center"], f"{where}.center")
+                if not isinstance(box["size"], list) or len(box["size"]) != 2:
+                    ctx.fail(f"{where}.size", "expected [width_cm, height_cm]")
+                w = ctx.number(box["size"][0], f"{where}.size[0]", positive=True)
+                h = ctx.number(box["size"][1], f"{where}.size[1]", positive=True)
+                ang = math.radians(ctx.number(box.get("angle_deg", 0.0), f"{where}.angle_deg"))
+                c, s = math.cos(ang), math.sin(ang)
+                local = np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]])
+                poly = local @ np.array([[c, s], [-s, c]]) + (cx, cy)
+            g = ctx.boolean(box.get("glossy", False), f"{where}.glossy")
+            solids.append(poly)
+            closed = np.vstack([poly, poly[:1]])
+            for a, b in zip(closed[:-1], closed[1:]):
+                if not np.allclose(a, b):
+                    segs.append((a[0], a[1], b[0], b[1]))
+                    gloss.append(g)
+
+        regions: dict[str, np.ndarray] = {}
+        reg = data.get("regions", {})
+        if not isinstance(reg, dict):
+            ctx.fail("regions", "expected an object of name: polygon")
+        for rname, poly in reg.items():
+            regions[rname] = ctx.points(poly, f"regions.{rname}", 3)
+
+        start = Pose(0.0, 0.0, 0.0)
+        if "start_pose" in data:
+            sp = ctx.obj(data["start_pose"], "start_pose", {"x_cm", "y_cm", "theta_deg"})
+            for key in ("x_cm", "y_cm"):
+                if key not in sp:
+                    ctx.fail("start_pose", f"missing field {key!r}")
+            start = Pose(
+                ctx.number(sp["x_cm"], "start_pose.x_cm"),
+                ctx.number(sp["y_cm"], "start_pose.y_cm"),
+                math.radians(ctx.number(sp.get("theta_deg", 0.0), "start_pose.theta_deg")),
+            )
+
+        path: list[Waypoint] = []
+        if "path" in data:
+            p = ctx.obj(data["path"], "path", {"speed_cm_s", "waypoints"})
+            speed = ctx.number(p.get("speed_cm_s", 18.367), "path.speed_cm_s", positive=True, hi=200.0)
+            wps = p.get("waypoints", [])
+            if not isinstance(wps, list):
+                ctx.fail("path.waypoints", "expected a list of [x_cm, y_cm] or [x_cm, y_cm, speed_cm_s]")
+            for i, wp in enumerate(wps):
+                where = f"path.waypoints[{i}]"
+                if not isinstance(wp, list) or len(wp) not in (2, 3):
+                    ctx.fail(where, f"expected [x_cm, y_cm] or [x_cm, y_cm, speed_cm_s], got {wp!r}")
+                x = ctx.number(wp[0], f"{where}[0]")
+                y = ctx.number(wp[1], f"{where}[1]")
+                v = ctx.number(wp[2], f"{where}[2]", positive=True, hi=200.0) if len(wp) == 3 else speed
+                path.append(Waypoint(x, y, v))
+
+        scans = None
+        if "scans" in data:
+            s = data["scans"]
+            if isinstance(s, bool) or not isinstance(s, int) or s <= 0:
+                ctx.fail("scans", f"expected a positive integer, got {s!r}")
+            scans = s
+
+        plate = None
+        if "plate" in data:
+            pl = ctx.obj(data["plate"], "plate", {"distance_cm", "width_cm", "glossy"})
+            plate = Plate(
+                ctx.number(pl.get("distance_cm", 100.0), "plate.distance_cm", lo=1.0, hi=1000.0),
+                ctx.number(pl.get("width_cm", 60.0), "plate.width_cm", positive=True, hi=1000.0),
+                ctx.boolean(pl.get("glossy", False), "plate.glossy"),
+            )
+
+        sensor = dict(SENSOR_DEFAULTS)
+        if "sensor" in data:
+            so = ctx.obj(data["sensor"], "sensor", set(SENSOR_DEFAULTS))
+            for key, value in so.items():
+                where = f"sensor.{key}"
+                if key == "noise":
+                    sensor[key] = ctx.boolean(value, where)
+                elif key == "glossy_incidence_deg":
+                    sensor[key] = ctx.number(value, where, lo=0.0, hi=90.0)
+                else:
+                    sensor[key] = ctx.number(value, where, lo=0.0, hi=1.0)
+            if sensor["glossy_p_lost"] + sensor["glossy_p_mirror"] > 1.0 + 1e-12:
+                ctx.fail("sensor", "glossy_p_lost + glossy_p_mirror must not exceed 1")
+
+        robot = dict(ROBOT_DEFAULTS)
+        if "robot" in data:
+            ro = ctx.obj(data["robot"], "robot", set(ROBOT_DEFAULTS))
+            for key, value in ro.items():
+                where = f"robot.{key}"
+                if key == "ticks_per_rev":
+                    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+                        ctx.fail(where, f"expected a positive integer, got {value!r}")
+                    robot[key] = value
+                elif key == "odometry_noise":
+                    robot[key] = ctx.number(value, where, lo=0.0, hi=0.5)
+                else:
+                    robot[key] = ctx.number(value, where, positive=True)
+
+        if not segs and plate is None:
+            ctx.fail("walls", "the world has no walls, boxes or plate: the scanner would see nothing")
+        seg_arr = np.array(segs, dtype=float).reshape(-1, 4)
+        return cls(
+            name=name, segments=seg_arr, glossy=np.array(gloss, dtype=bool), solids=solids,
+            regions=regions, start_pose=start, path=tuple(path), scans=scans, plate=plate,
+            sensor=sensor, robot=robot, description=description, source=source,
+        )
+
+    # -- geometry ------------------------------------------------------------
+    def bounds_cm(self) -> tuple[float, float, float, float]:
+        """``(xmin, xmax, ymin, ymax)`` of all segments (cm)."""
+        s = self.segments
+        if len(s) == 0:
+            return (0.0, 0.0, 0.0, 0.0)
+        xs = np.concatenate([s[:, 0], s[:, 2]])
+        ys = np.concatenate([s[:, 1], s[:, 3]])
+        return (float(xs.min()), float(xs.max()), float(ys.min()), float(ys.max()))
+
+    def region_mask(self, name: str, rows: int, cols: int, cell_cm: float,
+                    x0_cm: float, y0_cm: float) -> np.ndarray:
+        """(rows, cols) bool: cells whose centre lies inside region ``name``."""
+        if name not in self.regions:
+            known = ", ".join(sorted(self.regions)) or "none"
+            raise KeyError(f"world {self.name!r} has no region {name!r} (regions: {known})")
+        xs, ys = _cell_centres(rows, cols, cell_cm, x0_cm, y0_cm)
+        return points_in_polygon(xs, ys, self.regions[name])
+
+    def rasterise(self, rows: int, cols: int, cell_cm: float, x0_cm: float, y0_cm: float) -> np.ndarray:
+        """Ground-truth occupancy on a grid.
+
+        A cell is occupied when a wall or box edge passes through its square
+        (sampled every cell/8 along the segment) or its centre lies inside a
+        box.
+
+        Returns
+        -------
+        (rows, cols) ndarray of bool
+        """
+        occ = np.zeros((rows, cols), dtype=bool)
+        for x1, y1, x2, y2 in self.segments:
+            n = max(2, int(math.ceil(math.hypot(x2 - x1, y2 - y1) / (cell_cm / 8.0))) + 1)
+            t = np.linspace(0.0, 1.0, n)
+            _mark(occ, x1 + t * (x2 - x1), y1 + t * (y2 - y1), cell_cm, x0_cm, y0_cm)
+        if self.solids:
+            xs, ys = _cell_centres(rows, cols, cell_cm, x0_cm, y0_cm)
+            for poly in self.solids:
+                occ |= points_in_polygon(xs, ys, poly)
+        return occ
+
+    def segments_with_plate(self, sensor_x: float, sensor_y: float, heading: float,
+                            plate_cm: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """The world's segments plus the plate standing ``plate_cm`` before the sensor."""
+        if self.plate is None or plate_cm is None:
+            return self.segments, self.glossy
+        c, s = math.cos(heading), math.sin(heading)
+        px, py = sensor_x + plate_cm * c, sensor_y + plate_cm * s
+        hw = self.plate.width_cm / 2.0
+        seg = np.array([[px + hw * s, py - hw * c, px - hw * s, py + hw * c]])
+        return (np.vstack([self.segments, seg]), np.append(self.glossy, self.plate.glossy))
+
+
+# --------------------------------------------------------------------------
+# ray casting
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RayHits:
+    """Result of casting R rays.
+
+    Attributes
+    ----------
+    distance_cm : (R,) ndarray
+        Distance to the first surface; ``inf`` where nothing is hit.
+    segment : (R,) ndarray of int
+        Index of the surface hit, -1 for none.
+    cos_incidence : (R,) ndarray
+        ``|cos|`` of the angle between the ray and the surface normal (1 = head-on).
+    glossy : (R,) ndarray of bool
+    normal : (R, 2) ndarray
+        Unit normal of the surface hit, facing the ray's origin.
+    """
+
+    distance_cm: np.ndarray
+    segment: np.ndarray
+    cos_incidence: np.ndarray
+    glossy: np.ndarray
+    normal: np.ndarray
+
+
+def cast_rays(origins, directions, segments, glossy=None, min_t: float = 1e-6) -> RayHits:
+    """Cast rays against segments (first hit of each ray).
+
+    Parameters
+    ----------
+    origins : (R, 2) or (2,) array_like, cm
+    directions : (R, 2) array_like
+        Unit direction vectors.
+    segments : (N, 4) ndarray
+        ``x1, y1, x2, y2`` in cm.
+    glossy : (N,) ndarray of bool, optional
+    min_t : float
+        Hits nearer than this (cm) are ignored, so a ray leaving a surface
+        does not hit it again.
+    """
+    d = np.atleast_2d(np.asarray(directions, dtype=float))
+    o = np.broadcast_to(np.asarray(origins, dtype=float), d.shape)
+    seg = np.asarray(segments, dtype=float).reshape(-1, 4)
+    R = d.shape[0]
+    if len(seg) == 0:
+        return RayHits(np.full(R, np.inf), np.full(R, -1), np.zeros(R), np.zeros(R, bool), np.zeros((R, 2)))
+    a = seg[:, :2]
+    e = seg[:, 2:] - a  # (N, 2) segment direction
+    # solve o + t d = a + u e for (t, u) with Cramer's rule
+    denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # cross(d, e)
+    wx = a[None, :, 0] - o[:, None, 0]
+    wy = a[None, :, 1] - o[:, None, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (wx * e[None, :, 1] - wy * e[None, :, 0]) / denom
+        u = (wx * d[:, None, 1] - wy * d[:, None, 0]) / denom
+    ok = (np.abs(denom) > 1e-12) & (t > min_t) & (u >= 0.0) & (u <= 1.0)
+    t = np.where(ok, t, np.inf)
+    idx = np.argmin(t, axis=1)
+    dist = t[np.arange(R), idx]
+    hit = np.isfinite(dist)
+    idx = np.where(hit, idx, -1)
+    el = np.hypot(e[:, 0], e[:, 1])
+    n = np.stack([-e[:, 1] / el, e[:, 0] / el], axis=1)  # (N, 2) unit normals
+    nn = np.where(hit[:, None], n[np.maximum(idx, 0)], 0.0)
+    dot = np.sum(nn * d, axis=1)
+    nn = np.where((dot > 0)[:, None], -nn, nn)  # face the origin
+    g = np.zeros(R, bool) if glossy is None else np.where(hit, np.asarray(glossy, bool)[np.maximum(idx, 0)], False)
+    return RayHits(dist, idx, np.abs(dot), g, nn)
+
+
+def beam_directions(heading_rad: float, spec: SensorSpec = PB9_01) -> np.ndarray:
+    """(n_beams, 2) unit directions of the beams for a sensor heading (world frame)."""
+    ang = heading_rad + spec.beam_angles_rad
+    return np.stack([np.cos(ang), np.sin(ang)], axis=1)
+
+
+def sensor_pose(pose: Pose, spec: SensorSpec = PB9_01) -> tuple[float, float, float]:
+    """World ``(x_cm, y_cm, heading_rad)`` of the sensor on a robot at ``pose``."""
+    m = spec.mount
+    c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+    return (pose.x_cm + c * m.x_cm - s * m.y_cm, pose.y_cm + s * m.x_cm + c * m.y_cm, pose.theta_rad + m.theta_rad)
+
+
+# --------------------------------------------------------------------------
+# ground truth seen from a run
+# --------------------------------------------------------------------------
+def observed_truth(world: World, poses, rows: int, cols: int, cell_cm: float, x0_cm: float,
+                   y0_cm: float, spec: SensorSpec = PB9_01, plate_cm=None) -> tuple[np.ndarray, np.ndarray]:
+    """What a noise-free scanner would see from the run's poses.
+
+    The same beams as the scanner are cast without noise, specular loss or
+    mirror returns. A hit counts when its true distance lies within the
+    sensor's 10-300 cm range.
+
+    Parameters
+    ----------
+    poses : sequence of Pose
+        Robot poses of the run's scans.
+
+    Returns
+    -------
+    observable : (rows, cols) ndarray of bool
+        Cells containing a hit point (true surfaces the run could detect).
+    visible : (rows, cols) ndarray of bool
+        Cells a beam crosses up to its hit or to the 300 cm range limit
+        (sampled every cell/4), hit cells included: the area the run explores.
+    """
+    observable = np.zeros((rows, cols), dtype=bool)
+    visible = np.zeros((rows, cols), dtype=bool)
+    rmin, rmax = spec.min_range_cm, spec.max_range_cm
+    step = cell_cm / 4.0
+    samples = np.arange(0.0, rmax + step, step)
+    for pose in poses:
+        sx, sy, sh = sensor_pose(pose, spec)
+        segs, gl = world.segments_with_plate(sx, sy, sh, plate_cm)
+        dirs = beam_directions(sh, spec)
+        hits = cast_rays((sx, sy), dirs, segs, gl)
+        dist = hits.distance_cm
+        ok = (dist >= rmin) & (dist <= rmax)
+        hx = sx + dirs[ok, 0] * dist[ok]
+        hy = sy + dirs[ok, 1] * dist[ok]
+        _mark(observable, hx, hy, cell_cm, x0_cm, y0_cm)
+        reach = np.minimum(dist, rmax)
+        # stop the free-space samples just short of the surface
+        inside = samples[None, :] < reach[:, None]
+        px = sx + dirs[:, 0:1] * samples[None, :]
+        py = sy + dirs[:, 1:2] * samples[None, :]
+        _mark(visible, px[inside], py[inside], cell_cm, x0_cm, y0_cm)
+    visible |= observable
+    return observable, visible
+
+
+# --------------------------------------------------------------------------
+# small geometry helpers
+# --------------------------------------------------------------------------
+def _cell_centres(rows, cols, cell_cm, x0_cm, y0_cm):
+    xs = x0_cm + cell_cm * np.arange(cols)[None, :]
+    ys = y0_cm - cell_cm * np.arange(rows)[:, None]
+    return np.broadcast_to(xs, (rows, cols)), np.broadcast_to(ys, (rows, cols))
+
+
+def _mark(grid: np.ndarray, x, y, cell_cm, x0_cm, y0_cm) -> None:
+    """Set the cells containing world points (cm); points off the grid are dropped."""
+    col = np.floor((np.asarray(x) - x0_cm) / cell_cm + 0.5).astype(np.int64)
+    row = np.floor((y0_cm - np.asarray(y)) / cell_cm + 0.5).astype(np.int64)
+    ok = (row >= 0) & (row < grid.shape[0]) & (col >= 0) & (col < grid.shape[1])
+    grid[row[ok], col[ok]] = True
+
+
+def points_in_polygon(x, y, poly) -> np.ndarray:
+    """Even-odd test of points against a polygon.
+
+    Parameters
+    ----------
+    x, y : ndarray, same shape
+    poly : (K, 2) array_like
+        Vertices, not repeated at the end.
+
+    Returns
+    -------
+    ndarray of bool, the shape of ``x``
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    p = np.asarray(poly, dtype=float)
+    inside = np.zeros(x.shape, dtype=bool)
+    j = len(p) - 1
+    for i in range(len(p)):
+        xi, yi = p[i]
+        xj, yj = p[j]
+        crosses = (yi > y) != (yj > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = (xj - xi) * (y - yi) / (yj - yi) + xi
+        inside ^= crosses & (x < xc)
+        j = i
+    return inside
+
+
+def _polygon_area(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
