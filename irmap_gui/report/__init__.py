@@ -1,0 +1,1 @@
+"""Figures and reports, Qt-free (matplotlib's Agg canvas, no pyplot state)."""
