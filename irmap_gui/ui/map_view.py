@@ -1,0 +1,712 @@
+"""The map view: the occupancy grid in world coordinates, with the robot on it.
+
+:class:`MapView` draws :class:`irmap_gui.core.snapshot.MapSnapshot` objects.
+The axes are world coordinates in cm (x right, y up, aspect locked). A grid's
+row 0 is its largest y, so the image is placed with a flipping rectangle: the
+top-left corner of cell (0, 0) is at (x0 - cell/2, y0 + cell/2) and the image
+extends W * cell to the right and H * cell *down* (a negative height).
+
+Only the changed part of a map is recoloured: the view keeps packed RGBA
+display buffers of the whole grid and, for each snapshot, recolours the
+snapshot's ``changed`` region (or, if it missed snapshots, the region that
+differs from the last one it drew) before handing the same buffer back to
+the image item, which wraps it without a copy. A grid that grows or is
+rebuilt is recoloured in full; the view range stays where it was in world
+coordinates, so what was under the view centre stays there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from irmap_gui.core.snapshot import MapSnapshot
+from irmap_gui.ui import colormaps
+from irmap_gui.ui.pg_setup import pg
+
+#: Layers the view can show.
+LAYERS = ("global", "local", "counts")
+
+_LAYER_TITLES = {
+    "global": "Global map",
+    "local": "Last scan's evidence",
+    "counts": "Observations",
+}
+
+#: Outline of the robot in its own frame (x forward, y left), cm: a 40 x 30 cm
+#: body with chamfered front corners, like the small lab robots the PB9-01
+#: rides on.
+ROBOT_OUTLINE_CM = np.array([
+    (-20.0, -15.0), (14.0, -15.0), (20.0, -9.0), (20.0, 9.0), (14.0, 15.0),
+    (-20.0, 15.0),
+])
+
+#: Heading mark: a triangle pointing forward, cm in the robot frame.
+ROBOT_HEADING_CM = np.array([(16.0, 0.0), (2.0, -7.0), (2.0, 7.0)])
+
+#: Below this size on screen (pixels) the robot is also drawn as a marker of
+#: fixed pixel size, so it stays visible on a zoomed-out 100 m map.
+_ROBOT_MIN_PX = 14.0
+
+#: Opacity of the global map under the evidence of the last scan.
+_UNDERLAY_OPACITY = 0.35
+
+_TRAJECTORY_PEN = dict(color=(26, 152, 80), width=2)
+_SCAN_BRUSH = (228, 26, 28, 230)
+_ROBOT_FILL = (255, 140, 0, 170)
+
+
+def _grid_rect(shape, cell_cm, x0_cm, y0_cm, row0=0, col0=0) -> QtCore.QRectF:
+    """World rectangle of a grid block, as the flipping rect for ImageItem.setRect.
+
+    The rectangle's top is the *upper* edge of row ``row0`` and its height is
+    negative, so image row 0 lands at the largest y.
+    """
+    h, w = shape
+    left = x0_cm - cell_cm / 2.0 + col0 * cell_cm
+    top = y0_cm + cell_cm / 2.0 - row0 * cell_cm
+    return QtCore.QRectF(left, top, w * cell_cm, -h * cell_cm)
+
+
+def _nice_length_cm(target_cm: float) -> float:
+    """The largest 1-2-5 x 10**k length (cm) not above ``target_cm``."""
+    if not math.isfinite(target_cm) or target_cm <= 0:
+        return 1.0
+    k = math.floor(math.log10(target_cm))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10.0 ** k <= target_cm:
+            return m * 10.0 ** k
+    return 10.0 ** k
+
+
+def format_length_cm(length_cm: float) -> str:
+    """A length for a scale bar: "50 cm", "2 m", "0.5 cm".
+
+    >>> format_length_cm(50.0), format_length_cm(200.0), format_length_cm(0.5)
+    ('50 cm', '2 m', '0.5 cm')
+    """
+    if length_cm >= 100.0:
+        return f"{length_cm / 100.0:g} m"
+    return f"{length_cm:g} cm"
+
+
+class _ScaleBar(pg.ScaleBar):
+    """A scale bar whose length follows the zoom (a 1-2-5 length, in cm or m)."""
+
+    def __init__(self, fraction: float = 0.2, **kwargs):
+        super().__init__(size=100.0, **kwargs)
+        self._fraction = fraction
+        self.text.fill = pg.mkBrush(255, 255, 255, 200)
+        self.text.setColor((0, 0, 0))
+        self.text.setText(format_length_cm(self.size))
+
+    def updateBar(self):
+        view = self.parentItem()
+        if view is None:
+            return
+        width_cm = view.viewRect().width()
+        self.size = _nice_length_cm(self._fraction * width_cm)
+        self.text.setText(format_length_cm(self.size))
+        super().updateBar()
+
+
+class _MapViewBox(pg.ViewBox):
+    """A ViewBox that tells when the user drags the map (which ends following)."""
+
+    sigPannedByUser = QtCore.Signal()
+
+    def mouseDragEvent(self, ev, axis=None):
+        super().mouseDragEvent(ev, axis)
+        if ev.isAccepted() and ev.button() == QtCore.Qt.MouseButton.LeftButton:
+            self.sigPannedByUser.emit()
+
+
+def _polygon_path(points) -> QtGui.QPainterPath:
+    path = QtGui.QPainterPath()
+    path.moveTo(*points[0])
+    for p in points[1:]:
+        path.lineTo(*p)
+    path.closeSubpath()
+    return path
+
+
+class RobotItem(QtWidgets.QGraphicsPathItem):
+    """The robot outline and heading mark, in world cm (rotated by the pose)."""
+
+    def __init__(self, outline_cm=ROBOT_OUTLINE_CM, heading_cm=ROBOT_HEADING_CM):
+        super().__init__(_polygon_path(np.asarray(outline_cm, float)))
+        self.setPen(pg.mkPen((0, 0, 0), width=1.5))
+        self.setBrush(pg.mkBrush(*_ROBOT_FILL))
+        self.heading = QtWidgets.QGraphicsPathItem(
+            _polygon_path(np.asarray(heading_cm, float)), self)
+        self.heading.setPen(pg.mkPen((0, 0, 0), width=1))
+        self.heading.setBrush(pg.mkBrush(20, 20, 20, 230))
+        outline = np.asarray(outline_cm, float)
+        self.length_cm = float(outline[:, 0].max() - outline[:, 0].min())
+
+    def set_pose(self, x_cm: float, y_cm: float, theta_rad: float) -> None:
+        # the view's y axis points up, so a positive item rotation (clockwise
+        # on a y-down screen) is counter-clockwise in the world, as theta is
+        self.setPos(x_cm, y_cm)
+        self.setRotation(math.degrees(theta_rad))
+
+
+def _arrow_symbol(theta_rad: float) -> QtGui.QPainterPath:
+    """A unit-size arrow for ScatterPlotItem, pointing along theta on screen."""
+    path = _polygon_path([(0.5, 0.0), (-0.4, -0.35), (-0.2, 0.0), (-0.4, 0.35)])
+    tr = QtGui.QTransform()
+    # symbol space has y down: a counter-clockwise world angle is negative here
+    tr.rotate(-math.degrees(theta_rad))
+    return tr.map(path)
+
+
+class MapView(QtWidgets.QWidget):
+    """Occupancy grid, robot, trajectory and scan end points, in world cm.
+
+    Parameters
+    ----------
+    parent : QWidget, optional
+    toolbar : bool
+        Show the view's own row of controls (fit, follow, layer). A window
+        that provides its own controls can hide it and call the methods.
+
+    Signals
+    -------
+    hovered(dict)
+        The cell under the mouse: ``x_cm``, ``y_cm``, ``row``, ``col``,
+        ``inside`` (bool), ``p`` (p(occupied), None outside the grid),
+        ``count`` (observations, None outside), and ``evidence`` (the last
+        scan's log-odds there, None when not in the local map). Re-emitted
+        when a new snapshot changes the values under a still mouse.
+    follow_changed(bool)
+        Following the robot was switched on or off (by the user dragging
+        the map, by :meth:`fit`, or by :meth:`set_follow`).
+    layer_changed(str)
+        The layer shown changed (one of :data:`LAYERS`).
+    """
+
+    hovered = QtCore.Signal(dict)
+    follow_changed = QtCore.Signal(bool)
+    layer_changed = QtCore.Signal(str)
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None, *, toolbar: bool = True):
+        super().__init__(parent)
+        self._snap: MapSnapshot | None = None
+        self._grid_key = None
+        self._layer = "global"
+        self._follow = False
+        self._hover_world: tuple[float, float] | None = None
+        self._global_packed: np.ndarray | None = None  # (H, W) uint32
+        self._counts_packed: np.ndarray | None = None  # (H, W) uint32, or None = stale
+        self._counts_top = 1
+        self._counts_max = 0
+        #: what the last set_snapshot did, for tests and benchmarks:
+        #: ``"rebuild"``, ``"region"``, ``"diff"`` or ``"none"``, and the
+        #: region recoloured (row0, row1, col0, col1) or None.
+        self.last_update: tuple[str, tuple | None] = ("none", None)
+
+        self._build_ui(toolbar)
+        self._apply_palette()
+        self._set_layer_visuals()
+
+    # -- construction --------------------------------------------------------
+
+    def _build_ui(self, toolbar: bool) -> None:
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.setSpacing(2)
+
+        self._toolbar = QtWidgets.QWidget(self)
+        bar = QtWidgets.QHBoxLayout(self._toolbar)
+        bar.setContentsMargins(4, 2, 4, 2)
+        self.fit_button = QtWidgets.QToolButton(self._toolbar)
+        self.fit_button.setText("Fit")
+        self.fit_button.setToolTip("Zoom to the observed part of the map")
+        self.fit_button.clicked.connect(self.fit)
+        self.follow_box = QtWidgets.QCheckBox("Follow robot", self._toolbar)
+        self.follow_box.setToolTip("Keep the robot at the centre of the view")
+        self.follow_box.toggled.connect(self.set_follow)
+        self.layer_combo = QtWidgets.QComboBox(self._toolbar)
+        for name in LAYERS:
+            self.layer_combo.addItem(_LAYER_TITLES[name], name)
+        self.layer_combo.setToolTip("Which map to show")
+        self.layer_combo.currentIndexChanged.connect(
+            lambda i: self.set_layer(self.layer_combo.itemData(i)))
+        bar.addWidget(self.fit_button)
+        bar.addWidget(self.follow_box)
+        bar.addWidget(QtWidgets.QLabel("Layer:", self._toolbar))
+        bar.addWidget(self.layer_combo)
+        bar.addStretch(1)
+        layout.addWidget(self._toolbar)
+        self._toolbar.setVisible(toolbar)
+
+        self.graphics = pg.GraphicsLayoutWidget(self)
+        layout.addWidget(self.graphics, 1)
+
+        self.view_box = _MapViewBox(lockAspect=True, enableMenu=False)
+        self.view_box.setAspectLocked(True, ratio=1.0)
+        self.view_box.disableAutoRange()
+        self.view_box.sigPannedByUser.connect(self._on_user_pan)
+        self.plot = pg.PlotItem(viewBox=self.view_box)
+        self.plot.setLabel("bottom", "x", units="cm")
+        self.plot.setLabel("left", "y", units="cm")
+        for side in ("bottom", "left"):
+            # ticks in plain cm: no "kcm" prefixes
+            self.plot.getAxis(side).enableAutoSIPrefix(False)
+        self.plot.hideButtons()
+        self.graphics.addItem(self.plot, row=0, col=0)
+
+        self.color_bar = pg.ColorBarItem(
+            values=(0.0, 1.0), colorMap=colormaps.probability_colormap(),
+            label="p(occupied)", interactive=False, colorMapMenu=False, width=16)
+        self.graphics.addItem(self.color_bar, row=0, col=1)
+
+        # the map image (global probability or counts), placed in world cm
+        self.image = pg.ImageItem(axisOrder="row-major")
+        self.image.setZValue(-10)
+        self.view_box.addItem(self.image)
+        # the last scan's evidence, over a faded global map
+        self.local_image = pg.ImageItem(axisOrder="row-major")
+        self.local_image.setZValue(-5)
+        self.view_box.addItem(self.local_image)
+        self.local_outline = QtWidgets.QGraphicsRectItem()
+        self.local_outline.setPen(pg.mkPen((90, 90, 90), width=1, style=QtCore.Qt.PenStyle.DashLine))
+        self.local_outline.setZValue(5)
+        self.view_box.addItem(self.local_outline)
+
+        self.trajectory_curve = pg.PlotCurveItem(pen=pg.mkPen(**_TRAJECTORY_PEN), antialias=True)
+        self.trajectory_curve.setZValue(10)
+        self.view_box.addItem(self.trajectory_curve)
+        self.scan_scatter = pg.ScatterPlotItem(
+            size=5, pen=pg.mkPen(255, 255, 255, 160, width=0.8), brush=pg.mkBrush(*_SCAN_BRUSH))
+        self.scan_scatter.setZValue(20)
+        self.view_box.addItem(self.scan_scatter)
+        self.robot = RobotItem()
+        self.robot.setZValue(30)
+        self.robot.setVisible(False)
+        self.view_box.addItem(self.robot)
+        self.robot_marker = pg.ScatterPlotItem(
+            size=16, pen=pg.mkPen((0, 0, 0), width=1.2), brush=pg.mkBrush(*_ROBOT_FILL[:3], 230))
+        self.robot_marker.setZValue(31)
+        self.view_box.addItem(self.robot_marker)
+
+        self.scale_bar = _ScaleBar(width=6, brush=(30, 30, 30), pen=(255, 255, 255), offset=(-20, -24))
+        self.scale_bar.setParentItem(self.view_box)
+
+        self.readout = QtWidgets.QLabel(self.graphics)
+        self.readout.setObjectName("mapReadout")
+        self.readout.setStyleSheet(
+            "QLabel#mapReadout { background: rgba(255, 255, 255, 215); color: black;"
+            " border: 1px solid rgba(0, 0, 0, 90); padding: 2px 5px; font-family: monospace; }")
+        self.readout.setAttribute(QtCore.Qt.WidgetAttribute.WA_TransparentForMouseEvents)
+        self.readout.hide()
+
+        self.graphics.scene().sigMouseMoved.connect(self._on_mouse_moved)
+        self.graphics.viewport().installEventFilter(self)
+        self.view_box.sigRangeChanged.connect(self._on_range_changed)
+        self.view_box.sigResized.connect(self._place_readout)
+
+    def _apply_palette(self) -> None:
+        pal = self.palette()
+        bg = pal.color(QtGui.QPalette.ColorRole.Base)
+        fg = pal.color(QtGui.QPalette.ColorRole.WindowText)
+        self.graphics.setBackground(bg)
+        for axis in (self.plot.getAxis("bottom"), self.plot.getAxis("left"),
+                     self.plot.getAxis("top"), self.plot.getAxis("right"),
+                     self.color_bar.axis, self.color_bar.getAxis("left"),
+                     self.color_bar.getAxis("top"), self.color_bar.getAxis("bottom")):
+            axis.setPen(pg.mkPen(fg))
+            axis.setTextPen(pg.mkPen(fg))
+        grid_pen = QtGui.QColor(128, 128, 128)
+        self.image.setBorder(pg.mkPen(grid_pen, width=1))
+
+    def changeEvent(self, event: QtCore.QEvent) -> None:
+        if event.type() == QtCore.QEvent.Type.PaletteChange:
+            self._apply_palette()
+        super().changeEvent(event)
+
+    # -- public API ----------------------------------------------------------
+
+    @property
+    def snapshot(self) -> MapSnapshot | None:
+        """The snapshot on screen (None before the first)."""
+        return self._snap
+
+    def layer(self) -> str:
+        """The layer shown: one of :data:`LAYERS`."""
+        return self._layer
+
+    def follow(self) -> bool:
+        """Whether the view keeps the robot at its centre."""
+        return self._follow
+
+    def display_rgba(self) -> np.ndarray | None:
+        """(H, W, 4) uint8 RGBA of the base layer as displayed (a read-only view)."""
+        packed = self._base_packed()
+        if packed is None:
+            return None
+        v = colormaps.unpack(packed)
+        v = v.view()
+        v.setflags(write=False)
+        return v
+
+    def set_snapshot(self, snapshot: MapSnapshot) -> None:
+        """Show a snapshot, recolouring only what changed since the last one.
+
+        Parameters
+        ----------
+        snapshot : MapSnapshot
+            Read-only; kept (not copied) until the next call.
+        """
+        prev = self._snap
+        if snapshot is prev:
+            return
+        key = (snapshot.shape, float(snapshot.cell_cm), float(snapshot.x0_cm), float(snapshot.y0_cm))
+        first = prev is None
+        if first or snapshot.grid_changed or key != self._grid_key or self._global_packed is None:
+            old_view = None if first else self.view_box.viewRect()
+            self._rebuild(snapshot, key)
+            self.last_update = ("rebuild", (0, snapshot.shape[0], 0, snapshot.shape[1]))
+            new_extent = _grid_rect(snapshot.shape, snapshot.cell_cm, snapshot.x0_cm,
+                                    snapshot.y0_cm).normalized()
+            if old_view is None or not old_view.intersects(new_extent):
+                # a first map, or one that shares no ground with the view
+                self._snap = snapshot
+                self.fit()
+        else:
+            mode, region = self._region_to_redraw(prev, snapshot)
+            if region is not None:
+                self._redraw_region(snapshot, region)
+            self.last_update = (mode, region)
+        self._snap = snapshot
+        self._update_local(snapshot)
+        self._update_overlays(snapshot)
+        if self._follow:
+            self._centre_on_robot()
+        if self._hover_world is not None:
+            self._emit_readout(*self._hover_world)
+
+    def clear(self) -> None:
+        """Forget the map (the view shows nothing until the next snapshot)."""
+        self._snap = None
+        self._grid_key = None
+        self._global_packed = None
+        self._counts_packed = None
+        self.image.clear()
+        self.local_image.clear()
+        self.local_outline.setVisible(False)
+        self.trajectory_curve.setData([], [])
+        self.scan_scatter.setData([])
+        self.robot.setVisible(False)
+        self.robot_marker.setData([])
+        self.last_update = ("none", None)
+
+    def fit(self) -> None:
+        """Zoom to the observed part of the map and the trajectory; stop following.
+
+        With nothing observed yet, the whole grid is shown.
+        """
+        self.set_follow(False)
+        snap = self._snap
+        if snap is None:
+            return
+        rect = self._observed_rect(snap)
+        self.view_box.setRange(rect=rect, padding=0.04)
+
+    def set_follow(self, on: bool) -> None:
+        """Keep the robot at the centre of the view (the zoom stays as it is)."""
+        on = bool(on)
+        if on == self._follow:
+            return
+        self._follow = on
+        with QtCore.QSignalBlocker(self.follow_box):
+            self.follow_box.setChecked(on)
+        if on:
+            self._centre_on_robot()
+        self.follow_changed.emit(on)
+
+    def set_layer(self, name: str) -> None:
+        """Show one of :data:`LAYERS`: ``"global"`` p(occupied), ``"local"`` the
+        last scan's evidence over a faded global map, ``"counts"`` observations
+        per cell on a log scale.
+
+        Raises
+        ------
+        ValueError
+            For a name not in :data:`LAYERS`.
+        """
+        if name not in LAYERS:
+            raise ValueError(f"unknown map layer {name!r}; choose one of {', '.join(LAYERS)}")
+        if name == self._layer:
+            return
+        self._layer = name
+        with QtCore.QSignalBlocker(self.layer_combo):
+            self.layer_combo.setCurrentIndex(LAYERS.index(name))
+        if name == "counts" and self._snap is not None and self._counts_packed is None:
+            self._rebuild_counts(self._snap)
+        self._set_layer_visuals()
+        self._show_base()
+        if self._snap is not None:
+            self._update_local(self._snap)
+        if self._hover_world is not None:
+            self._emit_readout(*self._hover_world)
+        self.layer_changed.emit(name)
+
+    def readout_at(self, x_cm: float, y_cm: float) -> dict:
+        """The hover read-out for a world point (see the ``hovered`` signal)."""
+        out = {"x_cm": float(x_cm), "y_cm": float(y_cm), "row": None, "col": None,
+               "inside": False, "p": None, "count": None, "evidence": None}
+        snap = self._snap
+        if snap is None:
+            return out
+        row, col = snap.cell_of(x_cm, y_cm)
+        out["row"], out["col"] = row, col
+        h, w = snap.shape
+        if 0 <= row < h and 0 <= col < w:
+            L = float(snap.log_odds[row, col])
+            out["inside"] = True
+            out["p"] = 1.0 / (1.0 + math.exp(-max(-40.0, min(40.0, L))))
+            out["count"] = int(snap.counts[row, col])
+        if snap.local_region is not None and snap.local_log_odds is not None:
+            r0, _r1, c0, _c1 = snap.local_region
+            lr, lc = row - r0, col - c0
+            lh, lw = snap.local_log_odds.shape
+            if 0 <= lr < lh and 0 <= lc < lw:
+                out["evidence"] = float(snap.local_log_odds[lr, lc])
+        return out
+
+    def world_to_scene(self, x_cm: float, y_cm: float) -> QtCore.QPointF:
+        """Scene position of a world point (for tests and overlays)."""
+        return self.view_box.mapViewToScene(QtCore.QPointF(x_cm, y_cm))
+
+    def world_to_widget(self, x_cm: float, y_cm: float) -> QtCore.QPoint:
+        """Position of a world point in this widget's pixel coordinates."""
+        scene = self.world_to_scene(x_cm, y_cm)
+        vp = self.graphics.mapFromScene(scene)
+        return self.graphics.viewport().mapTo(self, vp)
+
+    # -- map colouring -------------------------------------------------------
+
+    def _base_packed(self) -> np.ndarray | None:
+        return self._counts_packed if self._layer == "counts" else self._global_packed
+
+    def _rebuild(self, snap: MapSnapshot, key) -> None:
+        self._grid_key = key
+        self._global_packed = np.ascontiguousarray(
+            colormaps.probability_packed(snap.log_odds, snap.counts))
+        self._counts_packed = None
+        if self._layer == "counts":
+            self._rebuild_counts(snap)
+        self.image.setImage(colormaps.unpack(self._base_packed()), autoLevels=False)
+        self.image.setRect(_grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm))
+
+    def _rebuild_counts(self, snap: MapSnapshot) -> None:
+        self._counts_max = int(snap.counts.max()) if snap.counts.size else 0
+        self._counts_top = colormaps.counts_top_decades(self._counts_max)
+        self._counts_packed = np.ascontiguousarray(
+            colormaps.counts_packed(snap.counts, self._counts_top))
+        self._set_layer_visuals()
+
+    def _show_base(self) -> None:
+        packed = self._base_packed()
+        if packed is None:
+            return
+        self.image.setImage(colormaps.unpack(packed), autoLevels=False)
+
+    def _region_to_redraw(self, prev: MapSnapshot, snap: MapSnapshot):
+        h, w = snap.shape
+        if snap.version == prev.version + 1:
+            r0, r1, c0, c1 = (int(v) for v in snap.changed)
+            r0, r1 = max(r0, 0), min(r1, h)
+            c0, c1 = max(c0, 0), min(c1, w)
+            if r0 >= r1 or c0 >= c1:
+                return "region", None
+            return "region", (r0, r1, c0, c1)
+        # snapshots were skipped (or a run restarted): the changed region only
+        # covers the last step, so find what differs from what is on screen
+        if snap.log_odds is prev.log_odds and snap.counts is prev.counts:
+            return "diff", None
+        diff = (snap.log_odds != prev.log_odds) | (snap.counts != prev.counts)
+        rows = np.flatnonzero(diff.any(axis=1))
+        if rows.size == 0:
+            return "diff", None
+        cols = np.flatnonzero(diff[rows[0]:rows[-1] + 1].any(axis=0))
+        return "diff", (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+
+    def _redraw_region(self, snap: MapSnapshot, region) -> None:
+        r0, r1, c0, c1 = region
+        L = snap.log_odds[r0:r1, c0:c1]
+        n = snap.counts[r0:r1, c0:c1]
+        self._global_packed[r0:r1, c0:c1] = colormaps.probability_packed(L, n)
+        if self._counts_packed is not None:
+            region_max = int(n.max())
+            if region_max > 10 ** self._counts_top:
+                self._rebuild_counts(snap)  # the log scale gains a decade
+            else:
+                self._counts_max = max(self._counts_max, region_max)
+                self._counts_packed[r0:r1, c0:c1] = colormaps.counts_packed(n, self._counts_top)
+        if self._layer == "counts" and self._counts_packed is not None:
+            self.image.setImage(colormaps.unpack(self._counts_packed), autoLevels=False)
+        else:
+            self.image.updateImage()
+
+    def _update_local(self, snap: MapSnapshot) -> None:
+        show = (self._layer == "local" and snap.local_region is not None
+                and snap.local_log_odds is not None and snap.local_log_odds.size > 0)
+        self.local_image.setVisible(show)
+        self.local_outline.setVisible(show)
+        if not show:
+            return
+        r0, _r1, c0, _c1 = snap.local_region
+        rgba = colormaps.unpack(colormaps.evidence_packed(snap.local_log_odds))
+        self.local_image.setImage(rgba, autoLevels=False)
+        rect = _grid_rect(snap.local_log_odds.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm,
+                          row0=r0, col0=c0)
+        self.local_image.setRect(rect)
+        self.local_outline.setRect(rect.normalized())
+
+    def _set_layer_visuals(self) -> None:
+        cb = self.color_bar
+        axis = cb.axis
+        if self._layer == "counts":
+            top = self._counts_top
+            cb.setColorMap(colormaps.counts_colormap())
+            cb.setLevels((0.0, float(top)))
+            axis.setTicks([[(float(k), f"{10 ** k:d}") for k in range(top + 1)], []])
+            cb.getAxis("left").setLabel("observations (log scale)")
+        elif self._layer == "local":
+            lim = colormaps.EVIDENCE_LIMIT
+            cb.setColorMap(colormaps.evidence_colormap())
+            cb.setLevels((-lim, lim))
+            axis.setTicks(None)
+            cb.getAxis("left").setLabel("last scan's evidence (log-odds)")
+        else:
+            cb.setColorMap(colormaps.probability_colormap())
+            cb.setLevels((0.0, 1.0))
+            axis.setTicks(None)
+            cb.getAxis("left").setLabel("p(occupied)")
+        self.image.setOpacity(_UNDERLAY_OPACITY if self._layer == "local" else 1.0)
+
+    # -- overlays ------------------------------------------------------------
+
+    def _update_overlays(self, snap: MapSnapshot) -> None:
+        traj = snap.trajectory
+        if traj is not None and len(traj) > 0:
+            self.trajectory_curve.setData(traj[:, 0], traj[:, 1])
+        else:
+            self.trajectory_curve.setData([], [])
+        pts = snap.scan_points
+        if pts is not None and len(pts) > 0:
+            self.scan_scatter.setData(pos=np.asarray(pts, float))
+        else:
+            self.scan_scatter.setData([])
+        pose = snap.pose
+        if pose is not None and pose.is_finite():
+            self.robot.set_pose(pose.x_cm, pose.y_cm, pose.theta_rad)
+            self.robot.setVisible(True)
+        else:
+            self.robot.setVisible(False)
+        self._update_robot_marker()
+
+    def _update_robot_marker(self) -> None:
+        pose = self._snap.pose if self._snap is not None else None
+        if pose is None or not pose.is_finite() or not self.robot.isVisible():
+            self.robot_marker.setData([])
+            return
+        px_per_cm = self._pixels_per_cm()
+        if px_per_cm is not None and px_per_cm * self.robot.length_cm >= _ROBOT_MIN_PX:
+            self.robot_marker.setData([])
+            return
+        self.robot_marker.setData(pos=[(pose.x_cm, pose.y_cm)], symbol=_arrow_symbol(pose.theta_rad))
+
+    def _pixels_per_cm(self) -> float | None:
+        vr = self.view_box.viewRect()
+        width_px = self.view_box.width()
+        if vr.width() <= 0 or width_px <= 0:
+            return None
+        return width_px / vr.width()
+
+    def _observed_rect(self, snap: MapSnapshot) -> QtCore.QRectF:
+        observed = snap.counts > 0
+        rows = np.flatnonzero(observed.any(axis=1))
+        if rows.size:
+            cols = np.flatnonzero(observed[rows[0]:rows[-1] + 1].any(axis=0))
+            rect = _grid_rect((rows[-1] + 1 - rows[0], cols[-1] + 1 - cols[0]), snap.cell_cm,
+                              snap.x0_cm, snap.y0_cm, row0=rows[0], col0=cols[0]).normalized()
+        else:
+            rect = _grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm).normalized()
+            return rect
+        extra = []
+        if snap.trajectory is not None and len(snap.trajectory):
+            extra.append(np.asarray(snap.trajectory, float))
+        if snap.pose is not None and snap.pose.is_finite():
+            extra.append(np.array([[snap.pose.x_cm, snap.pose.y_cm]]))
+        if extra:
+            pts = np.concatenate(extra)
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            rect = rect.united(QtCore.QRectF(lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]))
+        return rect
+
+    def _centre_on_robot(self) -> None:
+        snap = self._snap
+        if snap is None or snap.pose is None or not snap.pose.is_finite():
+            return
+        centre = self.view_box.viewRect().center()
+        dx = snap.pose.x_cm - centre.x()
+        dy = snap.pose.y_cm - centre.y()
+        if dx or dy:
+            self.view_box.translateBy(x=dx, y=dy)
+
+    def _on_user_pan(self) -> None:
+        if self._follow:
+            self.set_follow(False)
+
+    def _on_range_changed(self, *_args) -> None:
+        self._update_robot_marker()
+
+    # -- hover read-out ------------------------------------------------------
+
+    def _on_mouse_moved(self, scene_pos) -> None:
+        if self._snap is None or not self.view_box.sceneBoundingRect().contains(scene_pos):
+            self._clear_hover()
+            return
+        p = self.view_box.mapSceneToView(scene_pos)
+        self._hover_world = (p.x(), p.y())
+        self._emit_readout(p.x(), p.y())
+
+    def _emit_readout(self, x_cm: float, y_cm: float) -> None:
+        info = self.readout_at(x_cm, y_cm)
+        self.readout.setText(self._readout_text(info))
+        self.readout.adjustSize()
+        self._place_readout()
+        self.readout.show()
+        self.hovered.emit(info)
+
+    @staticmethod
+    def _readout_text(info: dict) -> str:
+        text = f"x {info['x_cm']:8.1f} cm  y {info['y_cm']:8.1f} cm"
+        if not info["inside"]:
+            return text + "   outside the grid"
+        text += f"   cell (row {info['row']}, col {info['col']})"
+        if info["count"] == 0:
+            text += "   p(occ) —  never observed"
+        else:
+            text += f"   p(occ) {info['p']:.3f}   {info['count']} obs"
+        if info["evidence"] is not None:
+            text += f"   evidence {info['evidence']:+.2f}"
+        return text
+
+    def _clear_hover(self) -> None:
+        self._hover_world = None
+        self.readout.hide()
+
+    def _place_readout(self, *_args) -> None:
+        top_left = self.graphics.mapFromScene(self.view_box.sceneBoundingRect().topLeft())
+        self.readout.move(top_left.x() + 6, top_left.y() + 6)
+
+    def eventFilter(self, obj, event) -> bool:
+        if obj is self.graphics.viewport() and event.type() == QtCore.QEvent.Type.Leave:
+            self._clear_hover()
+        return super().eventFilter(obj, event)
