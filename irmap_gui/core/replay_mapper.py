@@ -1,0 +1,232 @@
+"""Map a sequence of scans with checkpoints, so that any scan can be reached fast.
+
+A :class:`CheckpointedMapper` maps the scans of a source (a recorded log or
+the scans received so far from a live device) in order, and keeps the
+mapper's state every ``interval`` scans. Seeking to scan ``k`` restores the
+nearest checkpoint at or before ``k`` and maps the few scans after it, so a
+seek anywhere in a 10,000-scan log costs at most ``interval`` steps instead of
+``k``. The map after a seek is bit for bit the map of a straight run to ``k``:
+a checkpoint is the mapper's complete state, and mapping is deterministic.
+
+Checkpoints are memory-bounded: when they would exceed ``budget_bytes`` every
+other one is dropped and the interval doubles.
+
+Qt-free; the GUI's mapping worker drives it in small slices (see
+:meth:`CheckpointedMapper.seek_steps`) so it stays responsive and stoppable.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Callable, Iterator, Protocol
+
+import numpy as np
+
+from irmap_gui.core.scan import Scan
+
+
+class ScanSource(Protocol):
+    """Random access to scans: ``len(source)`` and ``source.scan(i)``."""
+
+    def __len__(self) -> int: ...
+
+    def scan(self, i: int) -> Scan: ...
+
+
+class ScanList:
+    """A growing in-memory :class:`ScanSource` (the scans of a live session)."""
+
+    def __init__(self, scans=()):
+        self._scans: list[Scan] = list(scans)
+
+    def __len__(self) -> int:
+        return len(self._scans)
+
+    def scan(self, i: int) -> Scan:
+        return self._scans[i]
+
+    def append(self, scan: Scan) -> None:
+        self._scans.append(scan)
+
+    def host_time(self, i: int) -> float:
+        return float(self._scans[i].host_t_s)
+
+
+def _state_of(mapper):
+    """A complete, independent copy of a mapper's state."""
+    get = getattr(mapper, "get_state", None)
+    if callable(get):
+        return ("state", copy.deepcopy(get()))
+    return ("object", copy.deepcopy(mapper))
+
+
+def _state_nbytes(state) -> int:
+    kind, value = state
+    total = 0
+    seen = set()
+
+    def walk(v, depth=0):
+        nonlocal total
+        if id(v) in seen or depth > 6:
+            return
+        seen.add(id(v))
+        if isinstance(v, np.ndarray):
+            total += v.nbytes
+        elif isinstance(v, dict):
+            for x in v.values():
+                walk(x, depth + 1)
+        elif isinstance(v, (list, tuple)):
+            for x in v:
+                walk(x, depth + 1)
+        elif hasattr(v, "__dict__"):
+            for x in vars(v).values():
+                walk(x, depth + 1)
+
+    walk(value)
+    return max(total, 1)
+
+
+class CheckpointedMapper:
+    """Maps ``source`` in order; keeps checkpoints for fast seeks.
+
+    Parameters
+    ----------
+    make_mapper : callable () -> Mapper
+        Builds a fresh mapper (the settings and corrector in use).
+    source : ScanSource
+        The scans; it may grow while mapping (live sessions).
+    interval : int
+        Scans between checkpoints (doubled when the memory budget is reached).
+    budget_bytes : int
+        Upper bound of the memory held by checkpoints.
+
+    Attributes
+    ----------
+    mapper : Mapper
+        The mapper whose grid holds scans ``[0, position)``.
+    position : int
+        Number of scans of ``source`` mapped so far.
+    grid_replaced : bool
+        Set when the mapper was replaced (reset or checkpoint restore) since the
+        caller last cleared it: the whole grid must be redrawn.
+    """
+
+    def __init__(self, make_mapper: Callable[[], object], source: ScanSource, *,
+                 interval: int = 200, budget_bytes: int = 512 * 2**20):
+        if interval < 1:
+            raise ValueError(f"checkpoint interval must be >= 1, got {interval}")
+        self._make_mapper = make_mapper
+        self.source = source
+        self.interval = int(interval)
+        self.budget_bytes = int(budget_bytes)
+        self.mapper = make_mapper()
+        self.position = 0
+        self.grid_replaced = True
+        self.last_scan: Scan | None = None
+        self.last_region = None
+        self._checkpoints: dict[int, tuple] = {}
+        self._checkpoint_bytes = 0
+        self._save_checkpoint()
+
+    # -- state -----------------------------------------------------------
+    @property
+    def checkpoint_positions(self) -> list[int]:
+        return sorted(self._checkpoints)
+
+    @property
+    def checkpoint_bytes(self) -> int:
+        return self._checkpoint_bytes
+
+    def reset(self, make_mapper: Callable[[], object] | None = None) -> None:
+        """Start again from an empty map (new settings: every checkpoint is stale)."""
+        if make_mapper is not None:
+            self._make_mapper = make_mapper
+        self.mapper = self._make_mapper()
+        self.position = 0
+        self.last_scan = None
+        self.last_region = None
+        self.grid_replaced = True
+        self._checkpoints.clear()
+        self._checkpoint_bytes = 0
+        self._save_checkpoint()
+
+    def _save_checkpoint(self) -> None:
+        state = _state_of(self.mapper)
+        n = _state_nbytes(state)
+        self._checkpoints[self.position] = (state, n)
+        self._checkpoint_bytes += n
+        while self._checkpoint_bytes > self.budget_bytes and len(self._checkpoints) > 2:
+            self._thin()
+
+    def _thin(self) -> None:
+        """Drop every checkpoint not on the doubled interval (keeps 0)."""
+        self.interval *= 2
+        for pos in list(self._checkpoints):
+            if pos != 0 and pos % self.interval:
+                _, n = self._checkpoints.pop(pos)
+                self._checkpoint_bytes -= n
+
+    def _restore(self, pos: int) -> None:
+        (kind, value), _ = self._checkpoints[pos]
+        if kind == "state":
+            mapper = self._make_mapper()
+            mapper.set_state(copy.deepcopy(value))
+        else:
+            mapper = copy.deepcopy(value)
+        self.mapper = mapper
+        self.position = pos
+        self.last_scan = None
+        self.last_region = None
+        self.grid_replaced = True
+
+    # -- mapping ---------------------------------------------------------
+    def step(self):
+        """Map the next scan of the source.
+
+        Returns
+        -------
+        Region or None
+            The grid region changed by this scan; None if the scan has no
+            pose (nothing mapped) or the source has no next scan.
+        """
+        if self.position >= len(self.source):
+            return None
+        scan = self.source.scan(self.position)
+        region = None
+        if scan.pose is not None and scan.pose.is_finite():
+            region = self.mapper.step(scan.pose, scan.ranges_cm)
+        self.position += 1
+        self.last_scan = scan
+        self.last_region = region
+        if self.position % self.interval == 0 and self.position not in self._checkpoints:
+            self._save_checkpoint()
+        return region
+
+    def seek_steps(self, target: int) -> Iterator[tuple[int, int]]:
+        """Bring the map to ``target`` scans, one scan per iteration.
+
+        Restores the nearest checkpoint at or before ``target`` when that is
+        closer than mapping on from the current position.
+
+        Yields
+        ------
+        (done, total) : tuple of int
+            Scans mapped so far in this seek and scans it needs.
+        """
+        target = max(0, min(int(target), len(self.source)))
+        if target < self.position or self._best_checkpoint(target) > self.position:
+            self._restore(self._best_checkpoint(target))
+        total = target - self.position
+        done = 0
+        while self.position < target:
+            self.step()
+            done += 1
+            yield done, total
+
+    def seek(self, target: int) -> None:
+        """:meth:`seek_steps` run to the end."""
+        for _ in self.seek_steps(target):
+            pass
+
+    def _best_checkpoint(self, target: int) -> int:
+        return max(p for p in self._checkpoints if p <= target)
