@@ -1,0 +1,274 @@
+"""Session files: round trips, validation, hostile archives, recovery, old versions."""
+
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from irmap_gui.store import session as S
+from session_helpers import assert_sessions_equal, make_session
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def _members(path):
+    with zipfile.ZipFile(path) as zf:
+        return {i.filename: zf.read(i) for i in zf.infolist()}
+
+
+def _write_zip(path, members, compress=zipfile.ZIP_DEFLATED):
+    with zipfile.ZipFile(path, "w", compression=compress) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+
+
+@pytest.mark.parametrize("with_calibration", [True, False])
+def test_round_trip_keeps_everything(tmp_path, with_calibration):
+    s = make_session(seed=3, with_calibration=with_calibration)
+    path = tmp_path / "run.irmap"
+    S.save_session(path, s)
+    back = S.load_session(path)
+    assert_sessions_equal(s, back)
+    # the raw log is stored, byte for byte, uncompressed (damage stays local)
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(S.M_LOG)
+        assert info.compress_type == zipfile.ZIP_STORED
+        assert zf.read(info) == s.log_bytes
+        assert (S.M_CALIBRATION in zf.namelist()) == with_calibration
+        assert zf.namelist()[:2] == [S.M_MANIFEST, S.M_LOG]
+    # the manifest is plain JSON with the documented fields
+    manifest = json.loads(_members(path)[S.M_MANIFEST])
+    assert manifest == {"format": "irmap-session", "version": 1, "app_version": s.manifest.app_version,
+                        "created": "2026-12-13T21:30:00Z", "notes": s.notes, "scan_index": 12}
+
+
+def test_same_session_saves_to_identical_bytes(tmp_path):
+    s = make_session(seed=1)
+    S.save_session(tmp_path / "a.irmap", s)
+    S.save_session(tmp_path / "b.irmap", S.load_session(tmp_path / "a.irmap"))
+    assert (tmp_path / "a.irmap").read_bytes() == (tmp_path / "b.irmap").read_bytes()
+
+
+def test_progress_reports_bytes_up_to_total(tmp_path):
+    calls = []
+    S.save_session(tmp_path / "p.irmap", make_session(), progress=lambda d, t: calls.append((d, t)))
+    assert calls and calls[-1][0] == calls[-1][1]
+    done = [d for d, _ in calls]
+    assert done == sorted(done)
+    total = sum(len(d) for _, d, _ in S.session_members(make_session()))
+    assert calls[-1][1] == total
+
+
+def test_invalid_session_is_refused_before_writing(tmp_path):
+    s = make_session()
+    s.log_odds[0, 0] = np.nan
+    path = tmp_path / "x.irmap"
+    with pytest.raises(S.SessionError, match="log_odds.npy.*NaN"):
+        S.save_session(path, s)
+    assert not path.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_save_failure_keeps_old_file(tmp_path):
+    path = tmp_path / "keep.irmap"
+    S.save_session(path, make_session(seed=1))
+    old = path.read_bytes()
+    with pytest.raises(OSError):
+        S.save_session(tmp_path / "nofolder" / "x.irmap", make_session())
+    bad = make_session(seed=2)
+    bad.counts = bad.counts.astype(np.int64)
+    with pytest.raises(S.SessionError, match="counts"):
+        S.save_session(path, bad)
+    assert path.read_bytes() == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.irmap"]
+
+
+def _rewrite(src, dst, change):
+    m = _members(src)
+    change(m)
+    _write_zip(dst, m)
+
+
+@pytest.mark.parametrize("change, pattern", [
+    (lambda m: m.update({S.M_MANIFEST: b'{"format": "zip", "version": 1}'}), "not an irmap session"),
+    (lambda m: m.update({S.M_MANIFEST: json.dumps({"format": "irmap-session", "version": 9,
+                                                    "app_version": "9.0"}).encode()}),
+     "newer irmap"),
+    (lambda m: m.update({S.M_MANIFEST: b'{"format": "irmap-session", "version": "1"}'}),
+     "version must be an integer"),
+    (lambda m: m.pop(S.M_LOG_ODDS), "missing: map/log_odds.npy"),
+    (lambda m: m.pop(S.M_MANIFEST), "no manifest.json"),
+    (lambda m: m.update({"extra.bin": b"x"}), "unexpected member"),
+    (lambda m: m.update({"../evil.py": b"x"}), "unsafe member path"),
+    (lambda m: m.update({"/etc/passwd": b"x"}), "unsafe member path"),
+    (lambda m: m.update({S.M_SETTINGS: b"[1, 2]"}), "settings.json: must be a JSON object"),
+    (lambda m: m.update({S.M_SETTINGS: b'{"alpha": NaN}'}), "settings.json: not valid JSON"),
+    (lambda m: m.update({S.M_GRID: b'{"cell_cm": -5, "x0_cm": 0, "y0_cm": 0}'}), "cell_cm"),
+    (lambda m: m.update({S.M_GRID: b'{"cell_cm": 5, "x0_cm": "a", "y0_cm": 0}'}), "x0_cm"),
+    (lambda m: m.update({S.M_COUNTS: m[S.M_COUNTS][:-8]}), "counts.npy: shape"),
+    (lambda m: m.update({S.M_LOG_ODDS: b"not an npy file"}), "log_odds.npy: not a valid .npy"),
+    (lambda m: m.update({S.M_TRAJECTORY: _npy(np.zeros((3, 3)))}), "trajectory"),
+    (lambda m: m.update({S.M_COUNTS: _npy(np.zeros((30, 40), np.int64))}), "dtype"),
+    (lambda m: m.update({S.M_COUNTS: _npy(np.zeros((3, 4), np.uint32))}), "counts"),
+    (lambda m: m.update({S.M_LOG_ODDS: _npy(np.array([None, 1], dtype=object))}), "dtype object"),
+])
+def test_bad_members_give_session_errors_naming_them(tmp_path, change, pattern):
+    good = tmp_path / "good.irmap"
+    S.save_session(good, make_session())
+    bad = tmp_path / "bad.irmap"
+    _rewrite(good, bad, change)
+    with pytest.raises(S.SessionError, match=pattern) as info:
+        S.load_session(bad)
+    assert str(bad) in str(info.value)
+
+
+def _npy(a):
+    buf = io.BytesIO()
+    np.save(buf, a, allow_pickle=True)
+    return buf.getvalue()
+
+
+def test_pickled_array_is_never_unpickled(tmp_path):
+    # an object array whose unpickling would run code: must be refused unread
+    class Boom:
+        def __reduce__(self):
+            return (Path(tmp_path / "pwned").touch, ())
+
+    good = tmp_path / "good.irmap"
+    S.save_session(good, make_session())
+    bad = tmp_path / "bad.irmap"
+    _rewrite(good, bad, lambda m: m.update({S.M_TRAJECTORY: _npy(np.array([Boom()], dtype=object))}))
+    with pytest.raises(S.SessionError, match="trajectory.npy"):
+        S.load_session(bad)
+    assert not (tmp_path / "pwned").exists()
+
+
+def test_decompression_bomb_stops_at_the_cap(tmp_path, monkeypatch):
+    monkeypatch.setattr(S, "MAX_JSON_BYTES", 4096)
+    good = tmp_path / "good.irmap"
+    S.save_session(good, make_session())
+    m = _members(good)
+    bad = tmp_path / "bomb.irmap"
+    _write_zip(bad, {**m, S.M_VIEW: b'{"a": "' + b" " * 10_000_000 + b'"}'})
+    with pytest.raises(S.SessionError, match="view.json: .*limit"):
+        S.load_session(bad)
+
+
+def test_lying_central_directory_size_is_caught(tmp_path, monkeypatch):
+    monkeypatch.setattr(S, "MAX_JSON_BYTES", 4096)
+    good = tmp_path / "good.irmap"
+    S.save_session(good, make_session())
+    m = _members(good)
+    bad = tmp_path / "liar.irmap"
+    _write_zip(bad, {**m, S.M_VIEW: b'{"a": "' + b" " * 100_000 + b'"}'})
+    raw = bytearray(bad.read_bytes())
+    # patch the uncompressed size of view.json in its central directory entry to 10
+    name = S.M_VIEW.encode()
+    cd = raw.rfind(b"PK\x01\x02", 0, raw.rfind(name))
+    raw[cd + 24:cd + 28] = (10).to_bytes(4, "little")
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(S.SessionError, match="view.json"):
+        S.load_session(bad)
+
+
+def test_not_a_zip_and_missing_file(tmp_path):
+    p = tmp_path / "log.irmap"
+    p.write_bytes(b"$SCAN,1,2,3*0000\n" * 10)
+    with pytest.raises(S.SessionError, match="not a readable session archive"):
+        S.load_session(p)
+    with pytest.raises(FileNotFoundError):
+        S.load_session(tmp_path / "nope.irmap")
+    empty = tmp_path / "empty.irmap"
+    empty.write_bytes(b"")
+    with pytest.raises(S.SessionError):
+        S.load_session(empty)
+
+
+def test_recover_truncated_file_gives_the_log_up_to_the_cut(tmp_path):
+    s = make_session(n_poses=400)
+    path = tmp_path / "run.irmap"
+    S.save_session(path, s)
+    blob = path.read_bytes()
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(S.M_LOG)
+    log_start = info.header_offset + 30 + len(S.M_LOG)
+    # cut in the middle of the raw log
+    cut = log_start + len(s.log_bytes) // 2 + 7
+    (tmp_path / "cut.irmap").write_bytes(blob[:cut])
+    with pytest.raises(S.SessionError):
+        S.load_session(tmp_path / "cut.irmap")
+    rec, problems = S.recover_session(tmp_path / "cut.irmap")
+    assert not rec.log_complete and rec.session() is None
+    assert rec.log_bytes and s.log_bytes.startswith(rec.log_bytes)
+    assert rec.log_bytes.endswith(b"\n")
+    assert len(rec.log_bytes) > len(s.log_bytes) // 2 - 100
+    assert rec.manifest == s.manifest
+    assert any("log.irlog" in p and "cut short" in p for p in problems)
+    assert any("map/log_odds.npy: lost" in p for p in problems)
+    # cut after the log: the log and the small members come back whole
+    cut2 = log_start + len(s.log_bytes) + 200
+    (tmp_path / "cut2.irmap").write_bytes(blob[:cut2])
+    rec2, problems2 = S.recover_session(tmp_path / "cut2.irmap")
+    assert rec2.log_complete and rec2.log_bytes == s.log_bytes
+    assert rec2.settings == s.settings
+
+
+def test_recover_intact_file_gives_the_whole_session(tmp_path):
+    s = make_session()
+    S.save_session(tmp_path / "ok.irmap", s)
+    rec, problems = S.recover_session(tmp_path / "ok.irmap")
+    assert problems == []
+    assert_sessions_equal(rec.session(), s)
+
+
+def test_recover_damaged_map_keeps_the_rest(tmp_path):
+    s = make_session()
+    path = tmp_path / "ok.irmap"
+    S.save_session(path, s)
+    raw = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(S.M_LOG_ODDS)
+    raw[info.header_offset + 30 + len(S.M_LOG_ODDS) + 50] ^= 0x55  # inside the deflate data
+    path.write_bytes(bytes(raw))
+    with pytest.raises(S.SessionError, match="log_odds.npy"):
+        S.load_session(path)
+    rec, problems = S.recover_session(path)
+    assert rec.log_complete and rec.log_bytes == s.log_bytes
+    assert rec.log_odds is None and rec.counts is not None
+    assert any("log_odds.npy" in p for p in problems)
+
+
+def test_session_from_run_with_duck_typed_grid(tmp_path):
+    class Grid:
+        log_odds = np.zeros((5, 6))
+        counts = np.ones((5, 6), np.uint32)
+        cell_cm, x0_cm, y0_cm = 5.0, 0.0, 0.0
+
+    log = tmp_path / "run.irlog"
+    log.write_bytes(b"hello\n")
+    traj = np.array([[0.0, 330.0, -330.0, 0.0], [0.16, 333.0, -330.0, 0.01]])
+    s = S.session_from_run(log, Grid(), traj, settings={"alpha": 0.2}, notes="n")
+    assert s.log_bytes == b"hello\n" and s.scan_index == 2 and s.notes == "n"
+    assert s.log_odds is not Grid.log_odds  # copied
+    S.save_session(tmp_path / "r.irmap", s)
+    assert_sessions_equal(S.load_session(tmp_path / "r.irmap"), s)
+    with pytest.raises(ValueError, match="trajectory"):
+        S.session_from_run(b"", Grid(), np.zeros((3, 2)))
+
+
+def test_first_version_session_still_loads():
+    path = DATA / "session_v1.irmap"
+    s = S.load_session(path)
+    assert s.manifest.version == 1 and s.manifest.format == "irmap-session"
+    assert s.log_bytes.startswith(b"") and len(s.log_bytes) > 0
+    assert s.log_odds.shape == s.counts.shape and s.log_odds.ndim == 2
+    assert s.trajectory.shape[1] == 4 and s.trajectory.shape[0] > 0
+    expected = json.loads((DATA / "session_v1.expected.json").read_text())
+    assert s.scan_index == expected["scan_index"]
+    assert list(s.log_odds.shape) == expected["shape"]
+    assert s.manifest.created == expected["created"]
+    assert float(s.log_odds.sum()) == pytest.approx(expected["log_odds_sum"], rel=1e-12)
+    assert int(s.counts.sum()) == expected["counts_sum"]
+    assert len(s.log_bytes) == expected["log_bytes"]
