@@ -1,0 +1,386 @@
+"""MapView: orientation, changed-region redraw, hover, follow, growth, layers.
+
+Pictures are checked through real offscreen windows: pixels are read from
+``widget.grab()`` at positions computed by the view's own world -> screen
+mapping, and colours are compared with :func:`irmap_gui.core.render.render_map_rgb`
+(the core's independent renderer).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PySide6 import QtCore
+
+from irmap_gui.core.render import render_map_rgb
+from irmap_gui.core.scan import Pose
+from irmap_gui.core.snapshot import MapSnapshot
+from irmap_gui.ui import colormaps
+from irmap_gui.ui.map_view import LAYERS, MapView, format_length_cm
+
+
+def prob_of(log_odds):
+    return 1.0 / (1.0 + np.exp(-np.asarray(log_odds, float)))
+
+
+def make_snapshot(log_odds, counts=None, *, version=1, cell=5.0, x0=0.0, y0=0.0,
+                  changed=None, grid_changed=True, **kw):
+    log_odds = np.asarray(log_odds, float)
+    if counts is None:
+        counts = np.ones(log_odds.shape, np.uint32)
+    if changed is None:
+        changed = (0, log_odds.shape[0], 0, log_odds.shape[1])
+    return MapSnapshot(version=version, scan_index=version, log_odds=log_odds, counts=counts,
+                       cell_cm=cell, x0_cm=x0, y0_cm=y0, changed=changed,
+                       grid_changed=grid_changed, **kw)
+
+
+def grab_array(widget) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of what the widget shows."""
+    img = widget.grab().toImage().convertToFormat(widget.grab().toImage().Format.Format_RGB888)
+    h, w = img.height(), img.width()
+    buf = np.frombuffer(img.constBits(), np.uint8, count=img.bytesPerLine() * h)
+    return buf.reshape(h, img.bytesPerLine())[:, :w * 3].reshape(h, w, 3).copy()
+
+
+def viewbox_pixels(view):
+    """(top, bottom, left, right) of the map area in the view's widget pixels."""
+    r = view.view_box.sceneBoundingRect()
+    tl = view.graphics.viewport().mapTo(view, view.graphics.mapFromScene(r.topLeft()))
+    br = view.graphics.viewport().mapTo(view, view.graphics.mapFromScene(r.bottomRight()))
+    return tl.y() + 1, br.y() - 1, tl.x() + 1, br.x() - 1
+
+
+@pytest.fixture
+def view(qtbot):
+    v = MapView()
+    qtbot.addWidget(v)
+    v.resize(800, 640)
+    v.show()
+    qtbot.waitExposed(v)
+    return v
+
+
+def settle(qtbot, view):
+    # layout and range updates are queued: let the event loop run them
+    qtbot.waitUntil(lambda: view.view_box.width() > 100, timeout=3000)
+    QtCore.QCoreApplication.processEvents()
+
+
+def test_row_zero_is_drawn_at_the_top(view, qtbot):
+    """One occupied cell at a known (row, col): its pixels sit at the cell's world position."""
+    H, W, cell, x0, y0 = 40, 60, 5.0, 100.0, -50.0
+    row, col = 7, 23
+    L = np.full((H, W), -3.0)
+    L[row, col] = 4.0
+    view.set_snapshot(make_snapshot(L, cell=cell, x0=x0, y0=y0))
+    settle(qtbot, view)
+    x_c, y_c = x0 + col * cell, y0 - row * cell
+    # zoom so that one cell is many pixels wide
+    view.view_box.setRange(xRange=(x_c - 40, x_c + 40), yRange=(y_c - 40, y_c + 40), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    rgb = grab_array(view)
+
+    occupied = render_map_rgb(np.array([[prob_of(4.0)]]))[0, 0]
+    free = render_map_rgb(np.array([[prob_of(-3.0)]]))[0, 0]
+    p = view.world_to_widget(x_c, y_c)
+    assert np.abs(rgb[p.y(), p.x()].astype(int) - occupied).max() <= 2
+    # one cell up (the row above, larger y) and one cell down are free
+    for dy in (+cell, -cell):
+        q = view.world_to_widget(x_c, y_c + dy)
+        assert np.abs(rgb[q.y(), q.x()].astype(int) - free).max() <= 2
+
+    # all dark pixels of the map area together: their centroid maps back to
+    # the cell centre
+    top, bottom, left, right = viewbox_pixels(view)
+    dark = np.zeros(rgb.shape[:2], bool)
+    dark[top:bottom, left:right] = np.all(
+        np.abs(rgb[top:bottom, left:right].astype(int) - occupied) <= 2, axis=2)
+    ys, xs = np.nonzero(dark)
+    assert xs.size > 20
+    centroid = QtCore.QPoint(int(round(xs.mean())), int(round(ys.mean())))
+    scene = view.graphics.mapToScene(view.graphics.viewport().mapFrom(view, centroid))
+    world = view.view_box.mapSceneToView(scene)
+    assert abs(world.x() - x_c) < cell / 2
+    assert abs(world.y() - y_c) < cell / 2
+    # and the cell the view reads there is the one we set
+    info = view.readout_at(world.x(), world.y())
+    assert (info["row"], info["col"]) == (row, col)
+
+
+def test_full_rebuild_matches_core_renderer(view):
+    rng = np.random.default_rng(3)
+    L = rng.normal(0.0, 3.0, (70, 90))
+    counts = rng.integers(0, 4, L.shape).astype(np.uint32)
+    view.set_snapshot(make_snapshot(L, counts))
+    shown = view.display_rgba()
+    assert view.last_update[0] == "rebuild"
+    np.testing.assert_array_equal(shown[..., :3], render_map_rgb(prob_of(L), counts))
+    assert np.all(shown[..., 3] == 255)
+
+
+def test_only_the_changed_region_is_recoloured(view):
+    rng = np.random.default_rng(4)
+    L1 = rng.normal(0.0, 2.0, (80, 100))
+    counts = np.ones(L1.shape, np.uint32)
+    view.set_snapshot(make_snapshot(L1, counts, version=1))
+    before = view.display_rgba().copy()
+
+    L2 = L1.copy()
+    region = (10, 25, 30, 52)
+    r0, r1, c0, c1 = region
+    L2[r0:r1, c0:c1] = rng.normal(0.0, 2.0, (r1 - r0, c1 - c0))
+    # a cell outside the announced region also differs: the fast path must
+    # trust the region and leave this pixel alone (that is the point of it)
+    L2[70, 5] = L1[70, 5] + 5.0
+    view.set_snapshot(make_snapshot(L2, counts, version=2, changed=region, grid_changed=False))
+    after = view.display_rgba()
+    assert view.last_update == ("region", region)
+
+    changed_px = np.any(after != before, axis=2)
+    rows, cols = np.nonzero(changed_px)
+    assert rows.size > 0
+    assert rows.min() >= r0 and rows.max() < r1 and cols.min() >= c0 and cols.max() < c1
+    expect = render_map_rgb(prob_of(L2[r0:r1, c0:c1]), counts[r0:r1, c0:c1])
+    np.testing.assert_array_equal(after[r0:r1, c0:c1, :3], expect)
+    np.testing.assert_array_equal(after[70, 5], before[70, 5])
+
+
+def test_skipped_snapshots_recolour_what_differs(view):
+    """Versions 2 and 3 never reach the view: version 4's region alone is not enough."""
+    rng = np.random.default_rng(5)
+    L1 = rng.normal(0.0, 2.0, (60, 60))
+    counts = np.ones(L1.shape, np.uint32)
+    view.set_snapshot(make_snapshot(L1, counts, version=1))
+    L4 = L1.copy()
+    L4[5:9, 40:50] += 3.0    # changed by version 2 (missed)
+    L4[50:55, 2:6] -= 3.0    # changed by version 3 (missed)
+    L4[30:33, 30:33] = 6.0   # changed by version 4
+    counts4 = counts.copy()
+    counts4[0, 0] = 0        # a count change alone also shows (cell becomes unknown)
+    view.set_snapshot(make_snapshot(L4, counts4, version=4, changed=(30, 33, 30, 33),
+                                    grid_changed=False))
+    mode, region = view.last_update
+    assert mode == "diff"
+    assert region == (0, 55, 0, 50)
+    np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(L4), counts4))
+
+
+def test_never_observed_cells_show_the_unknown_colour(view):
+    L = np.full((10, 10), -4.0)
+    counts = np.ones((10, 10), np.uint32)
+    counts[3, 4] = 0
+    view.set_snapshot(make_snapshot(L, counts))
+    shown = view.display_rgba()
+    assert tuple(shown[3, 4]) == colormaps.UNKNOWN_RGBA
+    assert tuple(shown[3, 5]) != colormaps.UNKNOWN_RGBA
+
+
+def test_hover_reads_out_the_cell_under_the_mouse(view, qtbot):
+    H, W, cell = 30, 40, 5.0
+    L = np.zeros((H, W))
+    counts = np.zeros((H, W), np.uint32)
+    row, col = 12, 17
+    L[row, col] = 1.5
+    counts[row, col] = 7
+    view.set_snapshot(make_snapshot(L, counts, cell=cell, x0=-20.0, y0=30.0))
+    settle(qtbot, view)
+    x_c, y_c = -20.0 + col * cell, 30.0 - row * cell
+    pos = view.graphics.viewport().mapFrom(view, view.world_to_widget(x_c, y_c))
+    with qtbot.waitSignal(view.hovered, timeout=3000) as blocker:
+        qtbot.mouseMove(view.graphics.viewport(), pos)
+    info = blocker.args[0]
+    assert (info["row"], info["col"]) == (row, col)
+    assert info["inside"] is True
+    assert info["count"] == 7
+    assert info["p"] == pytest.approx(1.0 / (1.0 + math.exp(-1.5)), abs=1e-12)
+    assert abs(info["x_cm"] - x_c) <= cell / 2 and abs(info["y_cm"] - y_c) <= cell / 2
+    assert view.readout.isVisible()
+    text = view.readout.text()
+    assert f"row {row}, col {col}" in text and "0.818" in text and "7 obs" in text
+
+    # a new snapshot under a still mouse refreshes the read-out
+    counts2 = counts.copy()
+    counts2[row, col] = 8
+    with qtbot.waitSignal(view.hovered, timeout=3000) as blocker:
+        view.set_snapshot(make_snapshot(L, counts2, version=2, cell=cell, x0=-20.0, y0=30.0,
+                                        changed=(row, row + 1, col, col + 1), grid_changed=False))
+    assert blocker.args[0]["count"] == 8
+    assert "8 obs" in view.readout.text()
+
+
+def test_readout_outside_the_grid(view):
+    view.set_snapshot(make_snapshot(np.zeros((10, 10))))
+    info = view.readout_at(-100.0, 100.0)
+    assert info["inside"] is False and info["p"] is None and info["count"] is None
+
+
+def _robot_snapshot(version, x, y, theta=0.0, shape=(400, 400), grid_changed=False):
+    L = np.zeros(shape)
+    return make_snapshot(L, version=version, pose=Pose(x, y, theta),
+                         trajectory=np.array([[0.0, -1000.0], [x, y]]),
+                         changed=(0, 0, 0, 0), grid_changed=grid_changed)
+
+
+def test_follow_keeps_the_robot_in_view(view, qtbot):
+    view.set_snapshot(_robot_snapshot(1, 300.0, -300.0, grid_changed=True))
+    settle(qtbot, view)
+    view.view_box.setRange(xRange=(0, 400), yRange=(-400, 0), padding=0)
+    with qtbot.waitSignal(view.follow_changed, timeout=1000) as blocker:
+        view.set_follow(True)
+    assert blocker.args == [True]
+    assert view.follow_box.isChecked()
+    width_before = view.view_box.viewRect().width()
+    for k, (x, y) in enumerate([(900.0, -500.0), (1500.0, -1700.0), (100.0, -1900.0)], start=2):
+        view.set_snapshot(_robot_snapshot(k, x, y, theta=0.3 * k))
+        rect = view.view_box.viewRect()
+        assert rect.contains(QtCore.QPointF(x, y))
+        assert rect.center().x() == pytest.approx(x, abs=1e-6)
+        assert rect.center().y() == pytest.approx(y, abs=1e-6)
+        assert rect.width() == pytest.approx(width_before, rel=1e-6)  # the zoom stays
+
+
+def test_dragging_the_map_stops_following(view, qtbot):
+    view.set_snapshot(_robot_snapshot(1, 300.0, -300.0, grid_changed=True))
+    settle(qtbot, view)
+    view.set_follow(True)
+    vp = view.graphics.viewport()
+    centre = vp.rect().center()
+    with qtbot.waitSignal(view.follow_changed, timeout=3000) as blocker:
+        qtbot.mousePress(vp, QtCore.Qt.MouseButton.LeftButton, pos=centre)
+        for step in range(1, 6):
+            qtbot.mouseMove(vp, centre + QtCore.QPoint(15 * step, 10 * step))
+        qtbot.mouseRelease(vp, QtCore.Qt.MouseButton.LeftButton, pos=centre + QtCore.QPoint(75, 50))
+    assert blocker.args == [False]
+    assert not view.follow() and not view.follow_box.isChecked()
+
+
+def test_robot_is_drawn_at_its_pose_and_heading(view, qtbot):
+    view.set_snapshot(_robot_snapshot(1, 250.0, -400.0, theta=math.pi / 2, grid_changed=True))
+    nose = view.robot.mapToParent(QtCore.QPointF(20.0, 0.0))  # 20 cm ahead, robot frame
+    assert nose.x() == pytest.approx(250.0, abs=1e-9)
+    assert nose.y() == pytest.approx(-380.0, abs=1e-9)  # heading +90 deg = +y
+    settle(qtbot, view)
+    # on screen, +y is up: the nose is above the robot's centre
+    assert view.world_to_widget(250.0, -380.0).y() < view.world_to_widget(250.0, -400.0).y()
+
+
+def test_grid_growth_keeps_the_world_under_the_view_centre(view, qtbot):
+    cell = 5.0
+    L = np.full((100, 120), -2.0)
+    L[40:45, 60:70] = 3.0                      # an obstacle at a known world place
+    snap1 = make_snapshot(L, cell=cell, x0=0.0, y0=0.0)
+    view.set_snapshot(snap1)
+    settle(qtbot, view)
+    view.view_box.setRange(xRange=(250.0, 400.0), yRange=(-260.0, -150.0), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    rect1 = view.view_box.viewRect()
+    centre_px = view.world_to_widget(rect1.center().x(), rect1.center().y())
+    pixels1 = grab_array(view)
+
+    # the grid grows by 30 rows on top and 50 columns on the left
+    grown = np.zeros((160, 200))
+    grown[30:130, 50:170] = L
+    snap2 = make_snapshot(grown, version=2, cell=cell, x0=-50 * cell, y0=30 * cell)
+    view.set_snapshot(snap2)
+    QtCore.QCoreApplication.processEvents()
+    rect2 = view.view_box.viewRect()
+    assert rect2.center().x() == pytest.approx(rect1.center().x(), abs=1e-6)
+    assert rect2.center().y() == pytest.approx(rect1.center().y(), abs=1e-6)
+    assert rect2.width() == pytest.approx(rect1.width(), rel=1e-6)
+    assert view.world_to_widget(rect1.center().x(), rect1.center().y()) == centre_px
+    # same world, same picture (the map part of the window)
+    pixels2 = grab_array(view)
+    top, bottom, left, right = viewbox_pixels(view)
+    sl = np.s_[top + 40:bottom, left:right]  # below the read-out label
+    same = np.all(pixels1[sl] == pixels2[sl], axis=2).mean()
+    assert same > 0.99
+
+
+def test_a_rebuilt_grid_elsewhere_is_fitted(view, qtbot):
+    view.set_snapshot(make_snapshot(np.zeros((20, 20)), x0=0.0, y0=0.0))
+    settle(qtbot, view)
+    view.set_snapshot(make_snapshot(np.zeros((20, 20)), version=2, x0=10000.0, y0=-5000.0))
+    assert view.view_box.viewRect().intersects(QtCore.QRectF(9990.0, -5100.0, 110.0, 110.0))
+
+
+def test_layers_switch(view, qtbot):
+    rng = np.random.default_rng(6)
+    L = rng.normal(0.0, 2.0, (50, 50))
+    counts = rng.integers(0, 60, L.shape).astype(np.uint32)
+    local = np.zeros((11, 13))
+    local[5, 6] = 2.0
+    local[2, 3] = -1.0
+    snap = make_snapshot(L, counts, local_region=(20, 31, 10, 23), local_log_odds=local)
+    view.set_snapshot(snap)
+    global_rgba = view.display_rgba().copy()
+    assert not view.local_image.isVisible()
+
+    seen = []
+    view.layer_changed.connect(seen.append)
+    view.set_layer("counts")
+    assert view.layer() == "counts" and view.layer_combo.currentData() == "counts"
+    shown = view.display_rgba()
+    np.testing.assert_array_equal(colormaps.pack(shown), colormaps.counts_packed(counts, 2))
+    assert view.color_bar.levels() == (0.0, 2.0)  # 60 observations -> scale to 10**2
+
+    # a count beyond the top decade widens the scale and recolours everything
+    counts2 = counts.copy()
+    counts2[0, 0] = 150
+    view.set_snapshot(make_snapshot(L, counts2, version=2, changed=(0, 1, 0, 1), grid_changed=False,
+                                    local_region=(20, 31, 10, 23), local_log_odds=local))
+    assert view.color_bar.levels() == (0.0, 3.0)
+    np.testing.assert_array_equal(colormaps.pack(view.display_rgba()),
+                                  colormaps.counts_packed(counts2, 3))
+
+    view.layer_combo.setCurrentIndex(LAYERS.index("local"))  # through the toolbar
+    assert view.layer() == "local"
+    assert view.local_image.isVisible() and view.image.opacity() < 1.0
+    rect = view.local_image.mapRectToParent(view.local_image.boundingRect())
+    # local (0, 0) is grid cell (20, 10): its top-left corner in world cm
+    assert rect.left() == pytest.approx(10 * 5.0 - 2.5)
+    assert rect.top() + rect.height() == pytest.approx(-20 * 5.0 + 2.5) or \
+        rect.bottom() == pytest.approx(-20 * 5.0 + 2.5)
+    local_rgba = view.local_image.image
+    assert local_rgba[0, 0, 3] == 0                       # untouched: see-through
+    assert local_rgba[5, 6, 3] == 255 and local_rgba[5, 6, 0] > local_rgba[5, 6, 2]  # hit: red
+    assert local_rgba[2, 3, 2] > local_rgba[2, 3, 0]      # seen empty: blue
+    assert view.readout_at(6 * 5.0 + 50.0, -(5 + 20) * 5.0)["evidence"] == pytest.approx(2.0)
+
+    view.set_layer("global")
+    np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(L), counts2))
+    assert view.image.opacity() == 1.0 and not view.local_image.isVisible()
+    assert seen == ["counts", "local", "global"]
+    with pytest.raises(ValueError, match="unknown map layer 'walls'"):
+        view.set_layer("walls")
+    assert global_rgba.shape == view.display_rgba().shape
+
+
+def test_fit_shows_the_observed_part_and_stops_following(view, qtbot):
+    L = np.zeros((400, 400))
+    counts = np.zeros((400, 400), np.uint32)
+    counts[100:140, 200:260] = 3          # observed: x 1000..1300, y -500..-700
+    view.set_snapshot(make_snapshot(L, counts, pose=Pose(1100.0, -600.0, 0.0)))
+    settle(qtbot, view)
+    view.set_follow(True)
+    view.fit()
+    assert not view.follow()
+    rect = view.view_box.viewRect()
+    assert rect.contains(QtCore.QRectF(1000.0, -700.0, 300.0, 200.0))
+    assert rect.width() < 800.0           # not the whole 2000 cm grid
+
+
+def test_scale_bar_length_follows_the_zoom(view, qtbot):
+    view.set_snapshot(make_snapshot(np.zeros((400, 400))))
+    settle(qtbot, view)
+    view.view_box.setRange(xRange=(0, 2000), yRange=(-2000, 0), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    big = view.scale_bar.size
+    view.view_box.setRange(xRange=(0, 100), yRange=(-100, 0), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    small = view.scale_bar.size
+    assert big > small
+    assert view.scale_bar.text.toPlainText() == format_length_cm(small)
+    assert format_length_cm(200.0) == "2 m" and format_length_cm(20.0) == "20 cm"
