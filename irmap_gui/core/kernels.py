@@ -1,0 +1,450 @@
+"""Compiled kernels of the mapper (numba, ``cache=True``).
+
+One kernel maps whole scans: :func:`map_scans`. :class:`irmap_gui.core.mapper.Mapper`
+calls it for one scan (``Mapper.step``) and for many (``Mapper.run``, used by
+replay and by the benchmark), so what the benchmark times is what maps.
+:func:`eq12_ratios` is the O(n) form of the sensor model (eqs. 8-12) that both
+the kernel and :func:`irmap_gui.core.sensor_model.ray_likelihood_ratios` use.
+
+Grid coordinates used here: the continuous column coordinate of a world point
+is ``u = (x - x0) / cell + 0.5`` and the row coordinate ``v = (y0 - y) / cell + 0.5``,
+so cell (row i, col j) covers ``[j, j + 1) x [i, i + 1)`` and its centre is at
+``(j + 0.5, i + 0.5)``.
+
+All kernels are exact: no approximation of the model. The one short-cut is to
+skip ``exp`` where its argument is below -745.2, where ``exp`` returns 0.0 in
+double precision anyway.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Below this argument ``math.exp`` returns exactly 0.0 in float64.
+EXP_UNDERFLOW = -745.2
+
+#: A beam's log-ratio is limited to +/- this (only 0 and inf reach it: the log
+#: of any positive finite double lies in [-744.5, 709.8]); it keeps the grid
+#: finite where the model says "impossible" (a cell at the sensor, alpha = 0).
+LOG_RATIO_LIMIT = 745.0
+
+# Beam kinds (int8 codes passed to map_scans).
+BEAM_RETURN = 0
+BEAM_NO_RETURN = 1
+BEAM_SKIP = 2
+
+# Mapping modes.
+MODE_BAYES = 0
+MODE_DIRECT = 1
+MODE_INVERSE = 2
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, out):
+    """Likelihood ratios p(z|o_j)/p(z|not o_j) of one beam, O(n), no division
+    in the recursion.
+
+    Parameters
+    ----------
+    r : (>= n,) float64
+        Centre distances of the beam's cells from the sensor (cm), ascending.
+    p : (>= n,) float64
+        Occupancy probabilities of the same cells before the scan.
+    n : int
+        Number of cells used.
+    z, sigma : float
+        Reading (cm) and its standard deviation (cm), sigma > 0.
+    alpha, r_max : float
+        Eq. 10's weight and the maximum range (cm).
+    g, h, pdet, q, a : (>= n,) float64
+        Scratch.
+    out : (>= n,) float64
+        Receives the ratios. 0/0 (the reading is impossible under both
+        hypotheses in double precision) gives 1.0: no evidence.
+
+    Notes
+    -----
+    With ``Q_j = prod_{i<j} (1 - h_i)``, ``A_j = sum_{k<j} g_k h_k Q_k``,
+    ``U_n = 0``, ``U_j = g_{j+1} h_{j+1} + (1 - h_{j+1}) U_{j+1}``:
+    ``p(z|o_j) = A_j + Q_j (g_j pdet_j + (1 - pdet_j) U_j)`` and ``p(z|not o_j)``
+    the same with ``pfal_j``. The Gaussian's factor ``1 / (sqrt(2 pi) sigma)``
+    is common to every term of both and cancels in the ratio, so it is left out.
+    """
+    inv_sigma = 1.0 / sigma
+    qk = 1.0
+    acc = 0.0
+    for k in range(n):
+        d = (r[k] - z) * inv_sigma
+        e = -0.5 * d * d
+        gk = math.exp(e) if e > EXP_UNDERFLOW else 0.0
+        rr = r[k] / r_max
+        pd = 1.0 - rr * rr
+        pk = p[k]
+        hk = pk * pd + (1.0 - pk) * (alpha * pd)
+        g[k] = gk
+        h[k] = hk
+        pdet[k] = pd
+        q[k] = qk
+        a[k] = acc
+        acc += gk * hk * qk
+        qk *= 1.0 - hk
+    u = 0.0
+    for j in range(n - 1, -1, -1):
+        pd = pdet[j]
+        pf = alpha * pd
+        gj = g[j]
+        num = a[j] + q[j] * (gj * pd + (1.0 - pd) * u)
+        den = a[j] + q[j] * (gj * pf + (1.0 - pf) * u)
+        if den > 0.0:
+            out[j] = num / den
+        elif num > 0.0:
+            out[j] = math.inf
+        else:
+            out[j] = 1.0
+        u = gj * h[j] + (1.0 - h[j]) * u
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def no_return_ratios(r, n, alpha, r_max, out):
+    """Ratios for a beam that passed every one of its ``n`` cells:
+    ``(1 - pdet_j) / (1 - pfal_j)`` (the product over the other cells cancels)."""
+    for j in range(n):
+        rr = r[j] / r_max
+        pd = 1.0 - rr * rr
+        den = 1.0 - alpha * pd
+        out[j] = (1.0 - pd) / den
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _safe_log(x):
+    if x > 0.0:
+        if x < math.inf:
+            return math.log(x)
+        return LOG_RATIO_LIMIT
+    if x == 0.0:
+        return -LOG_RATIO_LIMIT
+    return 0.0  # NaN: no evidence
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def trace_beam(u0, v0, du, dv, t_end, cell, r_max, nrows, ncols, rows, cols, rs):
+    """Cells that the beam's line passes through from the sensor to ``t_end`` cm
+    (Amanatides-Woo), keeping those whose centre lies closer than ``r_max``.
+
+    Parameters
+    ----------
+    u0, v0 : float
+        Sensor position in continuous (column, row) grid coordinates.
+    du, dv : float
+        Unit direction of the beam in the same coordinates (dv = -sin).
+    t_end : float
+        Length of the beam's segment (cm); a cell is crossed when the segment
+        enters it at a distance <= t_end.
+    cell, r_max : float
+        Cell size (cm) and maximum range (cm).
+    nrows, ncols : int
+        Grid shape; cells outside are not reported (the caller makes sure
+        that every cell within ``r_max`` lies inside).
+    rows, cols : (m,) int64, rs : (m,) float64
+        Receive the cells in traversal order with their centre distance (cm).
+
+    Returns
+    -------
+    n : int
+        Number of cells written.
+    """
+    col = int(math.floor(u0))
+    row = int(math.floor(v0))
+    inf = math.inf
+    if du > 0.0:
+        step_c = 1
+        t_max_c = (col + 1.0 - u0) / du * cell
+        t_delta_c = cell / du
+    elif du < 0.0:
+        step_c = -1
+        t_max_c = (u0 - col) / (-du) * cell
+        t_delta_c = cell / (-du)
+    else:
+        step_c = 0
+        t_max_c = inf
+        t_delta_c = inf
+    if dv > 0.0:
+        step_r = 1
+        t_max_r = (row + 1.0 - v0) / dv * cell
+        t_delta_r = cell / dv
+    elif dv < 0.0:
+        step_r = -1
+        t_max_r = (v0 - row) / (-dv) * cell
+        t_delta_r = cell / (-dv)
+    else:
+        step_r = 0
+        t_max_r = inf
+        t_delta_r = inf
+    n = 0
+    m = rows.shape[0]
+    while True:
+        dx = col + 0.5 - u0
+        dy = row + 0.5 - v0
+        rc = math.sqrt(dx * dx + dy * dy) * cell
+        if rc < r_max and 0 <= row < nrows and 0 <= col < ncols and n < m:
+            rows[n] = row
+            cols[n] = col
+            rs[n] = rc
+            n += 1
+        if t_max_c < t_max_r:
+            t = t_max_c
+            col += step_c
+            t_max_c += t_delta_c
+        else:
+            t = t_max_r
+            row += step_r
+            t_max_r += t_delta_r
+        if t > t_end or t > r_max + cell:
+            break
+    return n
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _sort_by_distance(rows, cols, rs, n):
+    """Stable insertion sort by centre distance (the traversal order is
+    nearly sorted, so this costs little); ties keep traversal order."""
+    for i in range(1, n):
+        ri = rs[i]
+        ro = rows[i]
+        co = cols[i]
+        j = i - 1
+        while j >= 0 and rs[j] > ri:
+            rs[j + 1] = rs[j]
+            rows[j + 1] = rows[j]
+            cols[j + 1] = cols[j]
+            j -= 1
+        rs[j + 1] = ri
+        rows[j + 1] = ro
+        cols[j + 1] = co
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def nn_correct_cm(raw_cm, w1, b1, w2, b2, w3, b3, out):
+    """Eq. 2 network applied to readings in cm (metres inside), elementwise,
+    in a fixed order of operations so the result of a reading does not depend
+    on how many are corrected together."""
+    for i in range(raw_cm.shape[0]):
+        x = raw_cm[i] / 100.0
+        s0 = b2[0]
+        s1 = b2[1]
+        for k in range(6):
+            t = math.tanh(w1[k] * x + b1[k])
+            s0 += w2[0, k] * t
+            s1 += w2[1, k] * t
+        out[i] = (w3[0] * math.tanh(s0) + w3[1] * math.tanh(s1) + b3) * 100.0
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def map_scans(log_odds, counts, cell, x0, y0,
+              sensor_x, sensor_y, sensor_cos, sensor_sin, active,
+              beam_cos, beam_sin, z_cm, kind,
+              sig_a, sig_b, sig_c, alpha, r_max, lo, hi, half, mode,
+              hit_lo, miss_lo,
+              local, touched, touched_list, state, region_out):
+    """Map scans into the grid (in place): the whole mapping step.
+
+    Parameters
+    ----------
+    log_odds : (H, W) float64, counts : (H, W) uint32
+        The global grid, changed in place.
+    cell, x0, y0 : float
+        Grid frame (cell size, world position of the centre of cell (0, 0)).
+    sensor_x, sensor_y, sensor_cos, sensor_sin : (N,) float64
+        Sensor pose of each scan in the world (cm; cos and sin of its heading).
+    active : (N,) bool
+        Scans to map (False: skipped, e.g. a bad pose).
+    beam_cos, beam_sin : (B,) float64
+        Beam directions in the sensor frame.
+    z_cm : (N, B) float64
+        Corrected readings (cm), used where ``kind == BEAM_RETURN``.
+    kind : (N, B) int8
+        BEAM_RETURN, BEAM_NO_RETURN or BEAM_SKIP.
+    sig_a, sig_b, sig_c : float
+        Eq. 1 coefficients.
+    alpha, r_max : float
+    lo, hi : float
+        Log-odds clamp.
+    half : int
+        Half-size of the local window (cells); the window is
+        ``(2 half + 1)^2`` around the cell containing the sensor and must
+        lie inside the grid.
+    mode : int
+        MODE_BAYES, MODE_DIRECT or MODE_INVERSE.
+    hit_lo, miss_lo : float
+        Log-odds of a hit and a miss (MODE_INVERSE).
+    local : ((2 half + 1)^2,) float64, touched : same shape, uint8
+        Scratch for the local map; all zero / unset on entry. On return they
+        hold the local map of the last mapped scan (``touched`` flags set).
+    touched_list : ((2 half + 1)^2,) int64
+        Indices of the touched window cells of the last scan.
+    state : (8,) int64
+        In/out: [0] number of touched cells of the last scan (cleared on
+        entry), [1], [2] window origin (row, col) of the last scan.
+        Out: [3] returns mapped, [4] no-returns mapped, [5] beams skipped,
+        [6] scans mapped.
+    region_out : (4,) int64
+        Out: bounding box (row0, row1, col0, col1), half-open, of the cells
+        changed by all the scans; empty (0, 0, 0, 0) when none.
+    """
+    nrows, ncols = log_odds.shape
+    wsize = 2 * half + 1
+    nscan, nbeam = z_cm.shape
+    m = int(2.0 * r_max / cell) + 8
+    rows = np.empty(m, np.int64)
+    cols = np.empty(m, np.int64)
+    rs = np.empty(m, np.float64)
+    ps = np.empty(m, np.float64)
+    g = np.empty(m, np.float64)
+    h = np.empty(m, np.float64)
+    pdet = np.empty(m, np.float64)
+    q = np.empty(m, np.float64)
+    a = np.empty(m, np.float64)
+    ratio = np.empty(m, np.float64)
+    p_lo = 1.0 / (1.0 + math.exp(-lo))
+    p_hi = 1.0 / (1.0 + math.exp(-hi))
+    inv_cell = 1.0 / cell
+    rr0 = nrows
+    rr1 = -1
+    cc0 = ncols
+    cc1 = -1
+    n_ret = 0
+    n_nor = 0
+    n_skip = 0
+    n_scans = 0
+    for s in range(nscan):
+        if not active[s]:
+            continue
+        # clear the previous scan's local map (only what it touched)
+        nt = state[0]
+        for t in range(nt):
+            li = touched_list[t]
+            local[li] = 0.0
+            touched[li] = 0
+        nt = 0
+        u0 = (sensor_x[s] - x0) * inv_cell + 0.5
+        v0 = (y0 - sensor_y[s]) * inv_cell + 0.5
+        wr0 = int(math.floor(v0)) - half
+        wc0 = int(math.floor(u0)) - half
+        state[1] = wr0
+        state[2] = wc0
+        cs = sensor_cos[s]
+        sn = sensor_sin[s]
+        for b in range(nbeam):
+            kb = kind[s, b]
+            if kb == BEAM_SKIP or (kb == BEAM_NO_RETURN and mode == MODE_DIRECT):
+                n_skip += 1
+                continue
+            # world direction = sensor heading rotated by the beam angle
+            wx = cs * beam_cos[b] - sn * beam_sin[b]
+            wy = sn * beam_cos[b] + cs * beam_sin[b]
+            z = z_cm[s, b]
+            if kb == BEAM_RETURN:
+                sigma = (sig_a * z + sig_b) * z + sig_c
+                if mode == MODE_BAYES:
+                    t_end = z + 2.0 * sigma
+                else:
+                    t_end = z
+                if t_end > r_max:
+                    t_end = r_max
+                n_ret += 1
+            else:
+                sigma = 1.0
+                t_end = r_max
+                n_nor += 1
+            n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, nrows, ncols, rows, cols, rs)
+            if n == 0:
+                continue
+            end_row = -1
+            end_col = -1
+            if kb == BEAM_RETURN and mode != MODE_BAYES:
+                # the cell containing the reading's end point (a hit)
+                end_col = int(math.floor(u0 + wx * z * inv_cell))
+                end_row = int(math.floor(v0 - wy * z * inv_cell))
+            if mode == MODE_BAYES:
+                _sort_by_distance(rows, cols, rs, n)
+                for k in range(n):
+                    lk = log_odds[rows[k], cols[k]]
+                    if lk == 0.0:
+                        ps[k] = 0.5
+                    elif lk == lo:
+                        ps[k] = p_lo
+                    elif lk == hi:
+                        ps[k] = p_hi
+                    else:
+                        ps[k] = 1.0 / (1.0 + math.exp(-lk))
+                if kb == BEAM_RETURN:
+                    eq12_ratios(rs, ps, n, z, sigma, alpha, r_max, g, h, pdet, q, a, ratio)
+                else:
+                    no_return_ratios(rs, n, alpha, r_max, ratio)
+            for k in range(n):
+                li = (rows[k] - wr0) * wsize + (cols[k] - wc0)
+                if touched[li] == 0:
+                    touched[li] = 1
+                    touched_list[nt] = li
+                    nt += 1
+                if mode == MODE_BAYES:
+                    local[li] += _safe_log(ratio[k])
+                else:
+                    # 1 = free, 2 = occupied; occupied wins within a scan
+                    v = 1.0
+                    if k == n - 1 and end_row == rows[k] and end_col == cols[k]:
+                        v = 2.0
+                    if v > local[li]:
+                        local[li] = v
+                c = counts[rows[k], cols[k]]
+                if c < 4294967295:
+                    counts[rows[k], cols[k]] = c + 1
+        # eq. 7: add the local map to the global one, clamp
+        for t in range(nt):
+            li = touched_list[t]
+            i = wr0 + li // wsize
+            j = wc0 + li % wsize
+            if mode == MODE_BAYES:
+                x = log_odds[i, j] + local[li]
+            elif mode == MODE_INVERSE:
+                if local[li] == 2.0:
+                    x = log_odds[i, j] + hit_lo
+                else:
+                    x = log_odds[i, j] + miss_lo
+            else:
+                if local[li] == 2.0:
+                    x = hi
+                else:
+                    x = lo
+            if x < lo:
+                x = lo
+            elif x > hi:
+                x = hi
+            log_odds[i, j] = x
+            if i < rr0:
+                rr0 = i
+            if i > rr1:
+                rr1 = i
+            if j < cc0:
+                cc0 = j
+            if j > cc1:
+                cc1 = j
+        state[0] = nt
+        n_scans += 1
+    state[3] = n_ret
+    state[4] = n_nor
+    state[5] = n_skip
+    state[6] = n_scans
+    if rr1 >= rr0:
+        region_out[0] = rr0
+        region_out[1] = rr1 + 1
+        region_out[2] = cc0
+        region_out[3] = cc1 + 1
+    else:
+        region_out[0] = 0
+        region_out[1] = 0
+        region_out[2] = 0
+        region_out[3] = 0

@@ -1,0 +1,717 @@
+"""The mapper: scans + poses in, a log-odds occupancy grid out.
+
+One step takes the robot's pose and the *raw* readings of one scan, corrects
+them (eq. 2, ``correction="nn"``) or not (``"raw"``), builds the scan's local
+map from the sensor model with every beam reading the map as it was before
+the scan, adds it to the global grid (eq. 7, an addition in log-odds), clamps,
+and returns the changed region so views redraw only that. The rules are
+written out in ``docs/mapping.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from irmap_gui.core import kernels
+from irmap_gui.core.corrector import PAPER_CORRECTOR, Corrector
+from irmap_gui.core.grid import GROW_BLOCK, OccupancyGrid
+from irmap_gui.core.scan import Pose
+from irmap_gui.core.spec import PB9_01, MountPose, SensorSpec
+
+
+def logit(p: float) -> float:
+    """``log(p / (1 - p))``."""
+    return math.log(p / (1.0 - p))
+
+
+#: OctoMap's defaults: hit 0.7, miss 0.4, clamping 0.12 / 0.97.
+OCTOMAP_HIT = 0.7
+OCTOMAP_MISS = 0.4
+OCTOMAP_CLAMP = (0.12, 0.97)
+
+MAPPINGS = ("bayes", "direct", "inverse")
+CORRECTIONS = ("nn", "raw")
+NO_RETURN_RULES = ("pass", "skip")
+
+_MODE = {"bayes": kernels.MODE_BAYES, "direct": kernels.MODE_DIRECT,
+         "inverse": kernels.MODE_INVERSE}
+
+
+class Region(NamedTuple):
+    """A half-open block of grid cells, ``[row0, row1) x [col0, col1)``, in the
+    indices of the grid as it is after the step that returned it."""
+
+    row0: int
+    row1: int
+    col0: int
+    col1: int
+
+    @property
+    def empty(self) -> bool:
+        return self.row1 <= self.row0 or self.col1 <= self.col0
+
+    @property
+    def slices(self) -> tuple[slice, slice]:
+        """``grid.log_odds[region.slices]`` is the block."""
+        return slice(self.row0, self.row1), slice(self.col0, self.col1)
+
+    def union(self, other: "Region") -> "Region":
+        if self.empty:
+            return Region(*other)
+        if other.empty:
+            return self
+        return Region(min(self.row0, other.row0), max(self.row1, other.row1),
+                      min(self.col0, other.col0), max(self.col1, other.col1))
+
+    def shifted(self, d_row: int, d_col: int) -> "Region":
+        if self.empty:
+            return self
+        return Region(self.row0 + d_row, self.row1 + d_row, self.col0 + d_col, self.col1 + d_col)
+
+
+EMPTY_REGION = Region(0, 0, 0, 0)
+
+
+@dataclass(frozen=True)
+class MapperSettings:
+    """Everything that decides the map, validated by :meth:`validate`.
+
+    Attributes
+    ----------
+    cell_cm : float
+        Cell side (cm); Table II: 5.
+    size_cm : float
+        Initial extent of the global grid on each side (cm), measured between
+        the outermost cell centres: ``ceil(size_cm / cell_cm) + 1`` cells
+        (1750 cm -> 351 at 5 cm, Table II). The grid grows when scans reach
+        past it.
+    origin_cm : (float, float)
+        World position (x, y) of the centre of cell (0, 0); the grid extends
+        towards +x and -y from it.
+    alpha : float
+        Eq. 10's weight in [0, 1): the chance of a false stop at an empty cell
+        relative to a detection. The paper does not give it.
+    r_max_cm : float
+        R_max of eq. 9 (cm): cells at or beyond it are never updated, and a
+        corrected reading at or beyond it is a no return.
+    clamp_logodds : (float, float)
+        (low, high) bounds of every cell's log-odds, low < 0 < high. Default:
+        OctoMap's 0.12 / 0.97 in log-odds.
+    mapping : {"bayes", "direct", "inverse"}
+        ``bayes``: the paper's eqs. 7-12. ``direct``: the paper's Fig. 10,
+        readings written straight into the grid: per scan, the cell containing
+        each return's end point is set to the high clamp and the cells the beam
+        crossed before it to the low clamp (occupied wins within a scan; a
+        later scan overwrites); no-return beams change nothing. ``inverse``:
+        the fixed hit/miss inverse model (OctoMap): the end-point cell adds
+        ``logit(inverse_hit)``, every cell crossed before it
+        ``logit(inverse_miss)``, once per cell per scan, hit over miss.
+    correction : {"nn", "raw"}
+        ``nn``: readings go through the corrector (eq. 2) first; ``raw``: as read.
+    mount : MountPose or None
+        Sensor pose on the robot; None takes the sensor spec's.
+    no_return : {"pass", "skip"}
+        ``pass``: a beam with no return (or a corrected reading >= R_max) is
+        evidence that it passed every cell up to R_max (sensor model's ratio
+        ``(1 - pdet) / (1 - pfal)``; misses in ``inverse``). ``skip``: such beams
+        change nothing (counted).
+    inverse_hit, inverse_miss : float
+        Probabilities of the ``inverse`` model (OctoMap: 0.7, 0.4).
+    max_size_cm : float
+        Largest extent the grid may grow to on either side (cm); a scan that
+        would need more is skipped (counted), so an absurd pose cannot
+        exhaust memory.
+    """
+
+    cell_cm: float = 5.0
+    size_cm: float = 1750.0
+    origin_cm: tuple[float, float] = (0.0, 0.0)
+    alpha: float = 0.1
+    r_max_cm: float = 300.0
+    clamp_logodds: tuple[float, float] = field(
+        default=(logit(OCTOMAP_CLAMP[0]), logit(OCTOMAP_CLAMP[1])))
+    mapping: str = "bayes"
+    correction: str = "nn"
+    mount: MountPose | None = None
+    no_return: str = "pass"
+    inverse_hit: float = OCTOMAP_HIT
+    inverse_miss: float = OCTOMAP_MISS
+    max_size_cm: float = 20000.0
+
+    # -- derived -------------------------------------------------------------
+    @property
+    def grid_cells(self) -> int:
+        """Cells per side of the initial grid."""
+        return int(math.ceil(self.size_cm / self.cell_cm - 1e-9)) + 1
+
+    @property
+    def window_half(self) -> int:
+        """Half-size (cells) of the local map: every cell whose centre lies
+        closer than R_max to a sensor anywhere in the centre cell is inside."""
+        return int(math.ceil(self.r_max_cm / self.cell_cm + 0.5)) - 1
+
+    @property
+    def window_cells(self) -> int:
+        """Cells per side of the local map (121 at the defaults)."""
+        return 2 * self.window_half + 1
+
+    def validate(self) -> "MapperSettings":
+        """Check every field; raise ValueError naming the first bad one."""
+
+        def num(name, lo=None, hi=None, lo_open=False, hi_open=False):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ValueError(f"MapperSettings.{name} must be a number, got {v!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise ValueError(f"MapperSettings.{name} must be finite, got {v!r}")
+            if lo is not None and (v < lo or (lo_open and v == lo)):
+                raise ValueError(f"MapperSettings.{name} = {v:g} is below its range "
+                                 f"{'(' if lo_open else '['}{lo:g}, {'∞' if hi is None else f'{hi:g}'}"
+                                 f"{')' if hi_open or hi is None else ']'}")
+            if hi is not None and (v > hi or (hi_open and v == hi)):
+                raise ValueError(f"MapperSettings.{name} = {v:g} is above its range "
+                                 f"{'(' if lo_open else '['}{'-∞' if lo is None else f'{lo:g}'}, {hi:g}"
+                                 f"{')' if hi_open else ']'}")
+            return v
+
+        cell = num("cell_cm", 0.1, 100.0)
+        num("r_max_cm", 1.0, 10000.0)
+        num("alpha", 0.0, 1.0, hi_open=True)
+        size = num("size_cm", 0.0)
+        if size < cell:
+            raise ValueError(f"MapperSettings.size_cm = {size:g} is smaller than one cell ({cell:g} cm)")
+        max_size = num("max_size_cm", 0.0)
+        if max_size < size:
+            raise ValueError(f"MapperSettings.max_size_cm = {max_size:g} is smaller than size_cm = {size:g}")
+        if max_size / cell > 20000:
+            raise ValueError(f"MapperSettings.max_size_cm = {max_size:g} allows {max_size / cell:.0f} "
+                             "cells per side; at most 20000")
+        if self.r_max_cm / cell > 2000:
+            raise ValueError(f"MapperSettings.r_max_cm / cell_cm = {self.r_max_cm / cell:.0f} cells; at most 2000")
+        try:
+            ox, oy = (float(v) for v in self.origin_cm)
+        except (TypeError, ValueError):
+            raise ValueError(f"MapperSettings.origin_cm must be (x, y) in cm, got {self.origin_cm!r}") from None
+        if not (math.isfinite(ox) and math.isfinite(oy)):
+            raise ValueError(f"MapperSettings.origin_cm must be finite, got {self.origin_cm!r}")
+        try:
+            lo, hi = (float(v) for v in self.clamp_logodds)
+        except (TypeError, ValueError):
+            raise ValueError("MapperSettings.clamp_logodds must be (low, high) log-odds, "
+                             f"got {self.clamp_logodds!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and -50.0 <= lo < 0.0 < hi <= 50.0):
+            raise ValueError("MapperSettings.clamp_logodds must satisfy -50 <= low < 0 < high <= 50, "
+                             f"got {self.clamp_logodds!r}")
+        if self.mapping not in MAPPINGS:
+            raise ValueError(f"MapperSettings.mapping must be one of {', '.join(MAPPINGS)}; got {self.mapping!r}")
+        if self.correction not in CORRECTIONS:
+            raise ValueError(f"MapperSettings.correction must be one of {', '.join(CORRECTIONS)}; "
+                             f"got {self.correction!r}")
+        if self.no_return not in NO_RETURN_RULES:
+            raise ValueError(f"MapperSettings.no_return must be one of {', '.join(NO_RETURN_RULES)}; "
+                             f"got {self.no_return!r}")
+        hit = num("inverse_hit", 0.5, 1.0, lo_open=True, hi_open=True)
+        miss = num("inverse_miss", 0.0, 0.5, lo_open=True, hi_open=True)
+        del hit, miss
+        if self.mount is not None:
+            if not isinstance(self.mount, MountPose):
+                raise ValueError(f"MapperSettings.mount must be a MountPose, got {self.mount!r}")
+            try:
+                self.mount.validate()
+            except ValueError as exc:
+                raise ValueError(f"MapperSettings.mount: {exc}") from None
+        return self
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["origin_cm"] = list(self.origin_cm)
+        d["clamp_logodds"] = list(self.clamp_logodds)
+        d["mount"] = None if self.mount is None else asdict(self.mount)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MapperSettings":
+        """Settings from :meth:`to_dict`'s form; unknown keys are an error."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"mapper settings: unknown field(s) {', '.join(unknown)}")
+        kw = dict(d)
+        if "origin_cm" in kw:
+            kw["origin_cm"] = tuple(kw["origin_cm"])
+        if "clamp_logodds" in kw:
+            kw["clamp_logodds"] = tuple(kw["clamp_logodds"])
+        if kw.get("mount") is not None:
+            m = kw["mount"]
+            if not isinstance(m, dict):
+                raise ValueError(f"mapper settings: mount must be an object, got {m!r}")
+            kw["mount"] = MountPose(**m)
+        return cls(**kw).validate()
+
+
+@dataclass
+class MapperStats:
+    """Counters of a mapping run.
+
+    Attributes
+    ----------
+    scans : int
+        Scans mapped.
+    scans_skipped : int
+        Scans not mapped: pose not finite, or the map would have to grow past
+        ``max_size_cm``.
+    beams_returned : int
+        Beams with a return that were mapped.
+    beams_no_return : int
+        Beams with no return (or a corrected reading >= R_max); mapped only
+        with ``no_return="pass"`` in the ``bayes`` and ``inverse`` mappings.
+    beams_invalid : int
+        Beams skipped for a reading that is no distance: negative, zero,
+        infinite, absurd (> 2 R_max), or a corrector output that is not a
+        positive number.
+    grid_growths : int
+        Times the grid grew.
+    """
+
+    scans: int = 0
+    scans_skipped: int = 0
+    beams_returned: int = 0
+    beams_no_return: int = 0
+    beams_invalid: int = 0
+    grid_growths: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _as_pose(pose) -> tuple[float, float, float]:
+    if isinstance(pose, Pose):
+        return pose.x_cm, pose.y_cm, pose.theta_rad
+    try:
+        x, y, t = (float(v) for v in pose)
+    except (TypeError, ValueError):
+        raise ValueError(f"pose must be a Pose or (x_cm, y_cm, theta_rad), got {pose!r}") from None
+    return x, y, t
+
+
+class Mapper:
+    """Occupancy-grid mapper of the paper (or of a baseline, by settings).
+
+    Parameters
+    ----------
+    settings : MapperSettings, optional
+        Validated here; defaults to ``MapperSettings()``.
+    corrector : Corrector or object with ``correct_cm``, optional
+        Used when ``settings.correction == "nn"``; default the paper's network.
+    spec : SensorSpec
+        Beam layout, eq. 1 coefficients, default mounting.
+
+    Attributes
+    ----------
+    grid : OccupancyGrid
+        The global map. Its arrays are replaced when it grows (see
+        :attr:`grid_generation`).
+    stats : MapperStats
+    grid_generation : int
+        Increases whenever the grid's shape or frame changes (growth, reset,
+        set_state): indices of earlier regions are then stale.
+    last_raw_cm, last_corrected_cm : (n_beams,) ndarray or None
+        The last mapped scan's readings before and after correction (NaN
+        where there was no return or the reading was invalid).
+    last_beam_kind : (n_beams,) ndarray of int8 or None
+        ``kernels.BEAM_RETURN``, ``BEAM_NO_RETURN`` or ``BEAM_SKIP`` per beam.
+    last_region : Region
+        What the last step changed.
+    """
+
+    def __init__(self, settings: MapperSettings | None = None, corrector=None,
+                 spec: SensorSpec = PB9_01):
+        self.settings = (settings or MapperSettings()).validate()
+        self.spec = spec
+        self.corrector = PAPER_CORRECTOR if corrector is None else corrector
+        s = self.settings
+        a, b, c = (float(v) for v in spec.sigma_coeffs)
+        # sigma must be positive on (0, R_max]: check the quadratic's minimum there
+        cand = [1e-6, s.r_max_cm]
+        if a != 0.0 and 0.0 < -b / (2 * a) < s.r_max_cm:
+            cand.append(-b / (2 * a))
+        if min(a * d * d + b * d + c for d in cand) <= 0.0 or not all(map(math.isfinite, (a, b, c))):
+            raise ValueError(f"sensor sigma coefficients {spec.sigma_coeffs} give sigma <= 0 "
+                             f"somewhere in (0, {s.r_max_cm:g}] cm")
+        self._sigma = (a, b, c)
+        mount = s.mount if s.mount is not None else spec.mount
+        mount.validate()
+        self.mount = mount
+        angles = spec.beam_angles_rad + mount.theta_rad
+        self._beam_cos = np.ascontiguousarray(np.cos(angles))
+        self._beam_sin = np.ascontiguousarray(np.sin(angles))
+        self.n_beams = int(spec.n_beams)
+        self._mode = _MODE[s.mapping]
+        self._lo, self._hi = (float(v) for v in s.clamp_logodds)
+        self._hit = logit(s.inverse_hit)
+        self._miss = logit(s.inverse_miss)
+        self._half = s.window_half
+        self._max_cells = int(math.floor(s.max_size_cm / s.cell_cm + 1e-9)) + 1
+        w = s.window_cells
+        self._local = np.zeros(w * w, dtype=np.float64)
+        self._touched = np.zeros(w * w, dtype=np.uint8)
+        self._touched_list = np.zeros(w * w, dtype=np.int64)
+        self._kstate = np.zeros(8, dtype=np.int64)
+        self._region_buf = np.zeros(4, dtype=np.int64)
+        self._nn = None
+        if s.correction == "nn" and isinstance(self.corrector, Corrector):
+            cr = self.corrector
+            self._nn = (np.ascontiguousarray(cr.W1, dtype=float), np.ascontiguousarray(cr.b1, dtype=float),
+                        np.ascontiguousarray(cr.W2, dtype=float), np.ascontiguousarray(cr.b2, dtype=float),
+                        np.ascontiguousarray(cr.W3, dtype=float), float(cr.b3))
+        self.reset()
+
+    # -- state -----------------------------------------------------------------
+    def reset(self) -> None:
+        """Empty map of the initial size and frame, counters at zero."""
+        s = self.settings
+        n = s.grid_cells
+        self.grid = OccupancyGrid((n, n), s.cell_cm, s.origin_cm[0], s.origin_cm[1])
+        self.stats = MapperStats()
+        self.grid_generation = getattr(self, "grid_generation", -1) + 1
+        self.last_raw_cm = None
+        self.last_corrected_cm = None
+        self.last_beam_kind = None
+        self.last_pose = None
+        self.last_region = EMPTY_REGION
+        self.last_grew = False
+        self._local.fill(0.0)
+        self._touched.fill(0)
+        self._kstate[:] = 0
+        self._has_local = False
+        self._last_shift = None
+
+    def get_state(self) -> dict:
+        """The complete mapping state as plain values (arrays are copies)."""
+        return {
+            "log_odds": self.grid.log_odds.copy(),
+            "counts": self.grid.counts.copy(),
+            "cell_cm": self.grid.cell_cm,
+            "x0_cm": self.grid.x0_cm,
+            "y0_cm": self.grid.y0_cm,
+            "stats": self.stats.as_dict(),
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state`'s result (arrays are copied in)."""
+        try:
+            lo = np.array(state["log_odds"], dtype=np.float64)
+            co = np.array(state["counts"])
+            cell = float(state["cell_cm"])
+            x0 = float(state["x0_cm"])
+            y0 = float(state["y0_cm"])
+            st = MapperStats(**state.get("stats", {}))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"mapper state is incomplete or malformed: {exc}") from None
+        if lo.ndim != 2 or co.shape != lo.shape:
+            raise ValueError(f"mapper state: log_odds {lo.shape} and counts {co.shape} must be one 2-D shape")
+        if cell != self.settings.cell_cm:
+            raise ValueError(f"mapper state has cells of {cell:g} cm, the settings {self.settings.cell_cm:g} cm")
+        if not np.all(np.isfinite(lo)) or not (math.isfinite(x0) and math.isfinite(y0)):
+            raise ValueError("mapper state holds non-finite values")
+        if co.dtype != np.uint32:
+            if co.size and (co.min() < 0 or co.max() > np.iinfo(np.uint32).max):
+                raise ValueError("mapper state: counts out of range")
+            co = co.astype(np.uint32)
+        g = OccupancyGrid.__new__(OccupancyGrid)
+        g.cell_cm, g.x0_cm, g.y0_cm = cell, x0, y0
+        g.log_odds = np.clip(lo, self._lo, self._hi)
+        g.counts = np.ascontiguousarray(co)
+        self.grid = g
+        self.stats = st
+        self.grid_generation += 1
+        self.last_region = EMPTY_REGION
+        self._has_local = False
+
+    def copy(self) -> "Mapper":
+        """An independent mapper with the same settings, corrector and state."""
+        m = Mapper(self.settings, self.corrector, self.spec)
+        m.set_state(self.get_state())
+        return m
+
+    # -- readings --------------------------------------------------------------
+    def classify(self, ranges_cm):
+        """Correct one or more scans' raw readings and class every beam.
+
+        Parameters
+        ----------
+        ranges_cm : (n_beams,) or (N, n_beams) array_like
+            Raw readings (cm); NaN = no return.
+
+        Returns
+        -------
+        corrected : ndarray of float64, same shape
+            Corrected readings; NaN where the raw reading was NaN or invalid.
+        kind : ndarray of int8, same shape
+            ``kernels.BEAM_RETURN`` / ``BEAM_NO_RETURN`` / ``BEAM_SKIP``
+            (``BEAM_SKIP`` = invalid here; the no-return rule is applied later).
+        """
+        raw = np.asarray(ranges_cm, dtype=np.float64)
+        if raw.shape[-1:] != (self.n_beams,) or raw.ndim not in (1, 2):
+            raise ValueError(f"a scan must have {self.n_beams} ranges, got an array of shape {raw.shape}")
+        r_max = self.settings.r_max_cm
+        with np.errstate(invalid="ignore"):
+            no_ret = np.isnan(raw)
+            ok = (raw > 0.0) & (raw <= 2.0 * r_max)  # False for NaN and inf
+        corrected = np.full(raw.shape, np.nan)
+        if self.settings.correction == "raw":
+            corrected[ok] = raw[ok]
+        elif ok.any():
+            vals = np.ascontiguousarray(raw[ok])
+            if self._nn is not None:
+                out = np.empty_like(vals)
+                kernels.nn_correct_cm(vals, *self._nn, out)
+            else:
+                out = np.asarray(self.corrector.correct_cm(vals), dtype=np.float64)
+                if out.shape != vals.shape:
+                    raise ValueError(f"corrector returned shape {out.shape} for {vals.shape} readings")
+            corrected[ok] = out
+        kind = np.full(raw.shape, kernels.BEAM_SKIP, dtype=np.int8)
+        with np.errstate(invalid="ignore"):
+            good = ok & (corrected > 0.0) & np.isfinite(corrected)
+        beyond = good & (corrected >= r_max)
+        kind[good & ~beyond] = kernels.BEAM_RETURN
+        kind[no_ret | beyond] = kernels.BEAM_NO_RETURN
+        return corrected, kind
+
+    def sensor_pose(self, pose) -> tuple[float, float, float]:
+        """World pose (x_cm, y_cm, heading_rad) of the sensor for a robot pose."""
+        x, y, t = _as_pose(pose)
+        m = self.mount
+        c, s = math.cos(t), math.sin(t)
+        return x + c * m.x_cm - s * m.y_cm, y + s * m.x_cm + c * m.y_cm, t
+
+    def window(self, pose) -> Region:
+        """The local map's block for a robot pose, in current grid indices
+        (may reach outside the grid)."""
+        sx, sy, _ = self.sensor_pose(pose)
+        r, c = self.grid.world_to_cell(sx, sy)
+        h = self._half
+        return Region(r - h, r + h + 1, c - h, c + h + 1)
+
+    # -- mapping ---------------------------------------------------------------
+    def step(self, pose, ranges_cm) -> Region:
+        """Map one scan.
+
+        Parameters
+        ----------
+        pose : Pose or (x_cm, y_cm, theta_rad)
+            Robot pose (odometry, taken as exact).
+        ranges_cm : (n_beams,) array_like
+            Raw readings in cm, beam 0 rightmost; NaN = no return.
+
+        Returns
+        -------
+        Region
+            Cells changed, in the grid's indices after this step (the grid may
+            have grown: see :attr:`last_grew`). Empty when the scan was skipped.
+        """
+        x, y, t = _as_pose(pose)
+        raw = np.asarray(ranges_cm, dtype=np.float64)
+        corrected, kind = self.classify(raw)
+        self.last_grew = False
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)) or abs(x) > 1e9 or abs(y) > 1e9:
+            self.stats.scans_skipped += 1
+            self.last_region = EMPTY_REGION
+            return EMPTY_REGION
+        if not self._make_room(*self.window((x, y, t))):
+            self.stats.scans_skipped += 1
+            self.last_region = EMPTY_REGION
+            return EMPTY_REGION
+        region = self._map(np.array([[x, y, t]]), corrected[None, :], kind[None, :])
+        self.last_raw_cm = raw.copy()
+        self.last_corrected_cm = corrected
+        self.last_beam_kind = kind
+        self.last_pose = Pose(x, y, t)
+        return region
+
+    def run(self, poses, ranges_cm) -> Region:
+        """Map many scans in order: the same result as ``step`` on each.
+
+        Parameters
+        ----------
+        poses : (N, 3) array_like or sequence of Pose
+            Robot poses (x_cm, y_cm, theta_rad).
+        ranges_cm : (N, n_beams) array_like
+            Raw readings (cm), NaN = no return.
+
+        Returns
+        -------
+        Region
+            Union of the cells changed, in the grid's indices at the end.
+        """
+        if len(poses) and isinstance(poses[0], Pose):
+            poses = [(p.x_cm, p.y_cm, p.theta_rad) for p in poses]
+        P = np.array(poses, dtype=np.float64).reshape(-1, 3)
+        raw = np.asarray(ranges_cm, dtype=np.float64)
+        if raw.ndim != 2 or raw.shape[0] != P.shape[0]:
+            raise ValueError(f"run needs one scan of ranges per pose: {P.shape[0]} poses, "
+                             f"ranges of shape {raw.shape}")
+        corrected, kind = self.classify(raw)
+        self.last_grew = False
+        if P.shape[0] == 0:
+            return EMPTY_REGION
+        active = np.all(np.isfinite(P), axis=1) & np.all(np.abs(P[:, :2]) <= 1e9, axis=1)
+        total = EMPTY_REGION
+        if active.any():
+            c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
+            m = self.mount
+            sx = P[:, 0] + c * m.x_cm - s * m.y_cm
+            sy = P[:, 1] + s * m.x_cm + c * m.y_cm
+            rows, cols = self.grid.world_to_cell(sx[active], sy[active])
+            h = self._half
+            grew_before = self.grid_generation
+            if not self._make_room(int(rows.min()) - h, int(rows.max()) + h + 1,
+                                   int(cols.min()) - h, int(cols.max()) + h + 1):
+                # the batch as a whole does not fit: scan by scan, skipping what cannot
+                for i in range(P.shape[0]):
+                    gen = self.grid_generation
+                    region = self.step(P[i], raw[i])
+                    if self.grid_generation != gen and self._last_shift is not None:
+                        total = total.shifted(*self._last_shift)
+                    total = total.union(region)
+                self.last_grew = self.grid_generation != grew_before
+                self.last_region = total
+                return total
+            total = self._map(P, corrected, kind, active=active)
+            last = int(np.flatnonzero(active)[-1])
+            self.last_raw_cm = raw[last].copy()
+            self.last_corrected_cm = corrected[last]
+            self.last_beam_kind = kind[last]
+            self.last_pose = Pose(*P[last])
+        self.stats.scans_skipped += int((~active).sum())
+        return total
+
+    def _make_room(self, row0, row1, col0, col1) -> bool:
+        """Grow the grid so the block fits; False if it would pass max size."""
+        if self.grid.contains(row0, row1, col0, col1):
+            self._last_shift = None
+            return True
+        try:
+            d = self.grid.grow_to_include(row0, row1, col0, col1, GROW_BLOCK, self._max_cells)
+        except ValueError:
+            return False
+        self._last_shift = d
+        self.stats.grid_growths += 1
+        self.grid_generation += 1
+        self.last_grew = True
+        return True
+
+    def _map(self, P, corrected, kind, active=None) -> Region:
+        s = self.settings
+        n = P.shape[0]
+        if active is None:
+            active = np.ones(n, dtype=np.bool_)
+        self.stats.beams_invalid += int(np.count_nonzero(kind[active] == kernels.BEAM_SKIP))
+        if s.no_return == "skip":
+            kind = np.where(kind == kernels.BEAM_NO_RETURN, kernels.BEAM_SKIP, kind).astype(np.int8)
+        m = self.mount
+        th = P[:, 2]
+        c, sn = np.cos(th), np.sin(th)
+        sx = np.ascontiguousarray(P[:, 0] + c * m.x_cm - sn * m.y_cm)
+        sy = np.ascontiguousarray(P[:, 1] + sn * m.x_cm + c * m.y_cm)
+        z = np.ascontiguousarray(np.where(kind == kernels.BEAM_RETURN, corrected, 0.0))
+        kind = np.ascontiguousarray(kind)
+        g = self.grid
+        kernels.map_scans(g.log_odds, g.counts, g.cell_cm, g.x0_cm, g.y0_cm,
+                          sx, sy, np.ascontiguousarray(c), np.ascontiguousarray(sn),
+                          np.ascontiguousarray(active),
+                          self._beam_cos, self._beam_sin, z, kind,
+                          self._sigma[0], self._sigma[1], self._sigma[2],
+                          float(s.alpha), float(s.r_max_cm), self._lo, self._hi, self._half,
+                          self._mode, self._hit, self._miss,
+                          self._local, self._touched, self._touched_list,
+                          self._kstate, self._region_buf)
+        st = self.stats
+        act = kind[active]
+        st.scans += int(self._kstate[6])
+        st.beams_returned += int(np.count_nonzero(act == kernels.BEAM_RETURN))
+        raw_nr = np.count_nonzero(act == kernels.BEAM_NO_RETURN)
+        st.beams_no_return += int(raw_nr)
+        self._has_local = self._kstate[6] > 0
+        r = self._region_buf
+        region = Region(int(r[0]), int(r[1]), int(r[2]), int(r[3]))
+        self.last_region = region
+        return region
+
+    # -- the last scan's local map ---------------------------------------------
+    def local_map(self):
+        """The last scan's local map (its evidence, in log-odds per cell).
+
+        Returns
+        -------
+        region : Region or None
+            The window in current grid indices (None before any scan).
+        local_log_odds : (h, w) ndarray of float64 or None
+            Sum of the beams' log-ratios per cell (``bayes``); 0 where no beam
+            passed. For ``inverse``/``direct``: the change written (hit/miss).
+        """
+        if not self._has_local:
+            return None, None
+        w = self.settings.window_cells
+        wr0, wc0 = int(self._kstate[1]), int(self._kstate[2])
+        vals = self._local.reshape(w, w).copy()
+        if self._mode != kernels.MODE_BAYES:
+            touched = self._touched.reshape(w, w).astype(bool)
+            if self._mode == kernels.MODE_INVERSE:
+                vals = np.where(vals == 2.0, self._hit, np.where(touched, self._miss, 0.0))
+            else:
+                vals = np.where(vals == 2.0, self._hi, np.where(touched, self._lo, 0.0))
+        return Region(wr0, wr0 + w, wc0, wc0 + w), vals
+
+    def beam_cells(self, pose, beam: int, z_cm: float):
+        """The cells one beam updates, as the mapper chooses them.
+
+        Parameters
+        ----------
+        pose : Pose or (x_cm, y_cm, theta_rad)
+        beam : int
+            Beam index.
+        z_cm : float
+            Corrected reading (cm); NaN or >= R_max for no return.
+
+        Returns
+        -------
+        rows, cols : (n,) ndarray of int64
+        r_cm : (n,) ndarray of float64
+            Centre distances from the sensor, ascending (ties in traversal
+            order) for ``bayes``; traversal order otherwise.
+        """
+        s = self.settings
+        sx, sy, t = self.sensor_pose(pose)
+        g = self.grid
+        u0 = (sx - g.x0_cm) / g.cell_cm + 0.5
+        v0 = (g.y0_cm - sy) / g.cell_cm + 0.5
+        c, sn = math.cos(t), math.sin(t)
+        wx = c * self._beam_cos[beam] - sn * self._beam_sin[beam]
+        wy = sn * self._beam_cos[beam] + c * self._beam_sin[beam]
+        if math.isnan(z_cm) or z_cm >= s.r_max_cm:
+            t_end = s.r_max_cm
+        else:
+            a, b, cc = self._sigma
+            sigma = (a * z_cm + b) * z_cm + cc
+            t_end = min(z_cm + 2 * sigma if self._mode == kernels.MODE_BAYES else z_cm, s.r_max_cm)
+        m = int(2.0 * s.r_max_cm / g.cell_cm) + 8
+        rows = np.empty(m, np.int64)
+        cols = np.empty(m, np.int64)
+        rs = np.empty(m, np.float64)
+        n = kernels.trace_beam(u0, v0, wx, -wy, t_end, g.cell_cm, s.r_max_cm,
+                               g.shape[0], g.shape[1], rows, cols, rs)
+        if self._mode == kernels.MODE_BAYES:
+            kernels._sort_by_distance(rows, cols, rs, n)
+        return rows[:n].copy(), cols[:n].copy(), rs[:n].copy()
+
+
+def settings_with(settings: MapperSettings, **changes) -> MapperSettings:
+    """A validated copy of ``settings`` with some fields changed."""
+    return replace(settings, **changes).validate()
