@@ -211,6 +211,8 @@ class VirtualRobot:
         self._decoder = protocol.FrameDecoder(on_reject=self._on_reject)
         self._out = bytearray()
         self._out += self._identity()
+        self._emit_odometry()  # the pose at power-on
+        self._next_odo_ms = ODOMETRY_PERIOD_MS
         #: true poses at each scan, in order (for ground truth and tests)
         self.scan_poses: list[Pose] = []
 
