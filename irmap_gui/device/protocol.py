@@ -196,7 +196,7 @@ class ScanFrame:
     TYPE = "SCAN"
 
     def __post_init__(self):
-        object.__setattr__(self, "ranges_mm", tuple(int(r) for r in self.ranges_mm))
+        object.__setattr__(self, "ranges_mm", tuple(self.ranges_mm))
 
     def validate(self) -> "ScanFrame":
         _check_int("seq", self.seq, 0, _U32)
