@@ -1,0 +1,376 @@
+"""The scan view: the current scan in the sensor frame, raw beside corrected.
+
+Two tabs:
+
+- **Sensor frame**: a top view with the sensor at the origin and *forward
+  up*, the robot's left on the left (screen x = -y_sensor, screen y =
+  x_sensor, REP 103 sensor frame). Raw readings and NN-corrected readings are
+  drawn in two colours, the 10-300 cm limits as arcs across the field of
+  view, a polar grid (rings every 50 cm, spokes every 30 deg), and lost beams
+  (no return) as faint rays to the maximum range ending in a cross.
+- **Range vs angle**: range per beam angle (left of the heading on the left,
+  as in the top view), raw and corrected, with the correction
+  (corrected - raw) below it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from irmap_gui.ui.pg_setup import pg
+
+#: Ring spacing of the polar grid, cm.
+RING_STEP_CM = 50.0
+#: Spoke spacing of the polar grid, degrees.
+SPOKE_STEP_DEG = 30.0
+
+_LIGHT_COLOURS = {"raw": (230, 97, 1), "corrected": (31, 120, 180), "lost": (200, 30, 30),
+                  "grid": (0, 0, 0, 45), "limit": (90, 90, 90)}
+_DARK_COLOURS = {"raw": (253, 184, 99), "corrected": (128, 185, 240), "lost": (255, 110, 110),
+                 "grid": (255, 255, 255, 50), "limit": (170, 170, 170)}
+
+
+def sensor_to_screen(range_cm, angle_rad):
+    """Screen coordinates of readings in the top view (forward up, left on the left).
+
+    Parameters
+    ----------
+    range_cm, angle_rad : (n,) array_like
+        Readings and their beam angles (counter-clockwise, 0 = straight ahead).
+
+    Returns
+    -------
+    (n, 2) ndarray
+        ``(-r sin a, r cos a)``: x to the robot's right, y forward.
+    """
+    r = np.asarray(range_cm, float)
+    a = np.asarray(angle_rad, float)
+    return np.column_stack([-r * np.sin(a), r * np.cos(a)])
+
+
+def _arc(radius, a0, a1, n=64):
+    a = np.linspace(a0, a1, n)
+    xy = sensor_to_screen(np.full(n, radius), a)
+    return xy[:, 0], xy[:, 1]
+
+
+def _as_beams(name, values, n=None) -> np.ndarray:
+    a = np.asarray(values, dtype=float)
+    if a.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array of beams, got shape {a.shape}")
+    if n is not None and a.shape[0] != n:
+        raise ValueError(f"{name} has {a.shape[0]} beams but angles_rad has {n}")
+    return a
+
+
+class ScanView(QtWidgets.QWidget):
+    """The current scan: raw and NN-corrected readings, limits, lost beams.
+
+    Parameters
+    ----------
+    parent : QWidget, optional
+
+    Attributes
+    ----------
+    n_beams, n_lost, n_beyond : int
+        Of the last scan: beams, beams with no return (raw NaN), and corrected
+        readings at or beyond the maximum range (the mapper counts those as
+        no return too).
+    """
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self.n_beams = 0
+        self.n_lost = 0
+        self.n_beyond = 0
+        self._limits: tuple[float, float, float, float] | None = None  # min, max, a0, a1
+        self._colours = _LIGHT_COLOURS
+        self._build_ui()
+        self._apply_palette()
+
+    # -- construction --------------------------------------------------------
+
+    def _build_ui(self) -> None:
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        self.tabs = QtWidgets.QTabWidget(self)
+        layout.addWidget(self.tabs)
+
+        # top view in the sensor frame
+        self.polar_widget = pg.GraphicsLayoutWidget()
+        self.polar = self.polar_widget.addPlot()
+        self.polar.setAspectLocked(True, ratio=1.0)
+        self.polar.setMenuEnabled(False)
+        self.polar.hideButtons()
+        self.polar.setLabel("bottom", "right of the heading", units="cm")
+        self.polar.setLabel("left", "forward", units="cm")
+        for side in ("bottom", "left"):
+            self.polar.getAxis(side).enableAutoSIPrefix(False)
+        self.polar.showGrid(x=False, y=False)
+        self.polar_legend = self.polar.addLegend(offset=(8, 8))
+
+        self.grid_curve = pg.PlotCurveItem(connect="finite")
+        self.limit_curve = pg.PlotCurveItem(connect="finite")
+        self.lost_rays = pg.PlotCurveItem(connect="pairs")
+        self.lost_crosses = pg.ScatterPlotItem(symbol="x", size=9)
+        self.raw_scatter = pg.ScatterPlotItem(symbol="o", size=5)
+        self.corrected_curve = pg.PlotCurveItem(connect="finite")
+        self.corrected_scatter = pg.ScatterPlotItem(symbol="o", size=5)
+        self.sensor_marker = pg.ScatterPlotItem(symbol="t1", size=12)
+        for z, item in enumerate((self.grid_curve, self.limit_curve, self.lost_rays,
+                                  self.lost_crosses, self.raw_scatter, self.corrected_curve,
+                                  self.corrected_scatter, self.sensor_marker)):
+            item.setZValue(z)
+            self.polar.addItem(item)
+        self.polar_legend.addItem(self.raw_scatter, "raw")
+        self.polar_legend.addItem(self.corrected_scatter, "NN-corrected")
+        self.polar_legend.addItem(self.lost_crosses, "no return")
+        self.ring_labels: list[pg.TextItem] = []
+        self.status = pg.TextItem(anchor=(1, 0))
+        self.polar.addItem(self.status, ignoreBounds=True)
+        self.tabs.addTab(self.polar_widget, "Sensor frame")
+
+        # range against beam angle
+        self.range_widget = pg.GraphicsLayoutWidget()
+        self.range_plot = self.range_widget.addPlot(row=0, col=0)
+        self.range_plot.setLabel("left", "range", units="cm")
+        self.range_plot.getAxis("left").enableAutoSIPrefix(False)
+        self.range_plot.invertX(True)  # left of the heading (positive angles) on the left
+        self.range_plot.showGrid(x=True, y=True, alpha=0.25)
+        self.range_plot.hideButtons()
+        self.range_legend = self.range_plot.addLegend(offset=(8, 8))
+        self.raw_range = pg.PlotDataItem(symbol="o", symbolSize=4, connect="finite")
+        self.corrected_range = pg.PlotDataItem(symbol="o", symbolSize=4, connect="finite")
+        self.lost_range = pg.ScatterPlotItem(symbol="x", size=9)
+        self.min_line = pg.InfiniteLine(angle=0, movable=False)
+        self.max_line = pg.InfiniteLine(angle=0, movable=False)
+        for item in (self.min_line, self.max_line, self.raw_range, self.corrected_range,
+                     self.lost_range):
+            self.range_plot.addItem(item)
+        self.range_legend.addItem(self.raw_range, "raw")
+        self.range_legend.addItem(self.corrected_range, "NN-corrected")
+        self.range_legend.addItem(self.lost_range, "no return")
+        self.range_widget.nextRow()
+        self.correction_plot = self.range_widget.addPlot(row=1, col=0)
+        self.correction_plot.setXLink(self.range_plot)
+        self.correction_plot.invertX(True)
+        self.correction_plot.setLabel("left", "corrected − raw", units="cm")
+        self.correction_plot.getAxis("left").enableAutoSIPrefix(False)
+        self.correction_plot.setLabel("bottom", "beam angle (deg, + = left)")
+        self.correction_plot.showGrid(x=True, y=True, alpha=0.25)
+        self.correction_plot.hideButtons()
+        self.correction_curve = pg.PlotDataItem(symbol="o", symbolSize=3, connect="finite")
+        self.correction_plot.addItem(self.correction_curve)
+        self.correction_plot.addItem(pg.InfiniteLine(pos=0.0, angle=0, movable=False,
+                                                     pen=pg.mkPen(128, 128, 128)))
+        self.range_widget.ci.layout.setRowStretchFactor(0, 3)
+        self.range_widget.ci.layout.setRowStretchFactor(1, 1)
+        self.tabs.addTab(self.range_widget, "Range vs angle")
+
+    def _apply_palette(self) -> None:
+        pal = self.palette()
+        bg = pal.color(QtGui.QPalette.ColorRole.Base)
+        fg = pal.color(QtGui.QPalette.ColorRole.WindowText)
+        self._colours = _DARK_COLOURS if bg.lightnessF() < 0.5 else _LIGHT_COLOURS
+        c = self._colours
+        for w in (self.polar_widget, self.range_widget):
+            w.setBackground(bg)
+        for plot in (self.polar, self.range_plot, self.correction_plot):
+            for side in ("bottom", "left", "top", "right"):
+                axis = plot.getAxis(side)
+                axis.setPen(pg.mkPen(fg))
+                axis.setTextPen(pg.mkPen(fg))
+        for legend in (self.polar_legend, self.range_legend):
+            legend.setLabelTextColor(fg)
+            for _sample, label in legend.items:
+                label.setText(label.text)  # setAttr alone does not re-render the text
+            legend.setBrush(pg.mkBrush(bg.red(), bg.green(), bg.blue(), 200))
+        self.grid_curve.setPen(pg.mkPen(c["grid"], width=1))
+        self.limit_curve.setPen(pg.mkPen(c["limit"], width=1.5, style=QtCore.Qt.PenStyle.DashLine))
+        lost = c["lost"]
+        self.lost_rays.setPen(pg.mkPen(*lost, 70, width=1))
+        self.lost_crosses.setPen(pg.mkPen(lost, width=1.5))
+        self.lost_crosses.setBrush(pg.mkBrush(None))
+        self.raw_scatter.setPen(None)
+        self.raw_scatter.setBrush(pg.mkBrush(*c["raw"], 220))
+        self.corrected_curve.setPen(pg.mkPen(*c["corrected"], 140, width=1))
+        self.corrected_scatter.setPen(None)
+        self.corrected_scatter.setBrush(pg.mkBrush(*c["corrected"], 240))
+        self.sensor_marker.setPen(pg.mkPen(fg))
+        self.sensor_marker.setBrush(pg.mkBrush(fg))
+        self.raw_range.setPen(pg.mkPen(c["raw"], width=1))
+        self.raw_range.setSymbolBrush(pg.mkBrush(c["raw"]))
+        self.raw_range.setSymbolPen(None)
+        self.corrected_range.setPen(pg.mkPen(c["corrected"], width=1))
+        self.corrected_range.setSymbolBrush(pg.mkBrush(c["corrected"]))
+        self.corrected_range.setSymbolPen(None)
+        self.correction_curve.setPen(pg.mkPen(c["corrected"], width=1))
+        self.correction_curve.setSymbolBrush(pg.mkBrush(c["corrected"]))
+        self.correction_curve.setSymbolPen(None)
+        self.lost_range.setPen(pg.mkPen(lost, width=1.5))
+        self.lost_range.setBrush(pg.mkBrush(None))
+        limit_pen = pg.mkPen(c["limit"], width=1, style=QtCore.Qt.PenStyle.DashLine)
+        self.min_line.setPen(limit_pen)
+        self.max_line.setPen(limit_pen)
+        self.status.setColor(fg)
+        for label in self.ring_labels:
+            label.setColor(fg)
+
+    def changeEvent(self, event: QtCore.QEvent) -> None:
+        if event.type() == QtCore.QEvent.Type.PaletteChange:
+            self._apply_palette()
+        super().changeEvent(event)
+
+    # -- public API ----------------------------------------------------------
+
+    def set_scan(self, raw_cm, corrected_cm, angles_rad, min_cm: float = 10.0,
+                 max_cm: float = 300.0) -> None:
+        """Show one scan.
+
+        Parameters
+        ----------
+        raw_cm : (n,) array_like of float
+            Raw readings, cm; NaN = no return.
+        corrected_cm : (n,) array_like of float or None
+            The same beams after the corrector (None: raw only).
+        angles_rad : (n,) array_like of float
+            Beam angles in the sensor frame, counter-clockwise (0 = ahead).
+        min_cm, max_cm : float
+            The sensor's distance range, drawn as arcs.
+
+        Raises
+        ------
+        ValueError
+            For arrays of different lengths or non-finite angles or limits.
+        """
+        angles = _as_beams("angles_rad", angles_rad)
+        n = angles.shape[0]
+        if not np.all(np.isfinite(angles)):
+            raise ValueError("angles_rad must be finite")
+        raw = _as_beams("raw_cm", raw_cm, n)
+        corrected = None if corrected_cm is None else _as_beams("corrected_cm", corrected_cm, n)
+        min_cm, max_cm = float(min_cm), float(max_cm)
+        if not (math.isfinite(min_cm) and math.isfinite(max_cm) and 0.0 <= min_cm < max_cm):
+            raise ValueError(f"need 0 <= min_cm < max_cm, got {min_cm} and {max_cm}")
+
+        lost = ~np.isfinite(raw)
+        self.n_beams = n
+        self.n_lost = int(lost.sum())
+        self.n_beyond = 0 if corrected is None else int(np.sum(np.isfinite(corrected) & (corrected >= max_cm)))
+
+        a0, a1 = (float(angles.min()), float(angles.max())) if n else (-math.pi / 2, math.pi / 2)
+        limits = (min_cm, max_cm, a0, a1)
+        if limits != self._limits:
+            self._limits = limits
+            self._draw_frame(*limits)
+
+        ok = ~lost
+        self.raw_scatter.setData(pos=sensor_to_screen(raw[ok], angles[ok]))
+        if corrected is not None:
+            cok = np.isfinite(corrected)
+            xy = sensor_to_screen(np.where(cok, corrected, np.nan), angles)
+            self.corrected_curve.setData(xy[:, 0], xy[:, 1])
+            self.corrected_scatter.setData(pos=xy[cok])
+        else:
+            self.corrected_curve.setData([], [])
+            self.corrected_scatter.setData([])
+        ends = sensor_to_screen(np.full(self.n_lost, max_cm), angles[lost])
+        starts = sensor_to_screen(np.full(self.n_lost, min_cm), angles[lost])
+        rays = np.empty((2 * self.n_lost, 2))
+        rays[0::2], rays[1::2] = starts, ends
+        self.lost_rays.setData(rays[:, 0], rays[:, 1])
+        self.lost_crosses.setData(pos=ends)
+
+        deg = np.degrees(angles)
+        self.raw_range.setData(deg, raw)
+        if corrected is not None:
+            self.corrected_range.setData(deg, corrected)
+            self.correction_curve.setData(deg, corrected - raw)
+        else:
+            self.corrected_range.setData([], [])
+            self.correction_curve.setData([], [])
+        self.lost_range.setData(deg[lost], np.full(self.n_lost, max_cm))
+
+        text = f"{n} beams · {self.n_lost} lost"
+        if self.n_beyond:
+            text += f" · {self.n_beyond} ≥ {max_cm:g} cm"
+        self.status.setText(text)
+        self.range_plot.setTitle(text, size="9pt",
+                                 color=self.palette().color(QtGui.QPalette.ColorRole.WindowText))
+
+    def clear(self) -> None:
+        """Show no scan (the grid and limits stay)."""
+        for item in (self.raw_scatter, self.corrected_scatter, self.lost_crosses, self.lost_range):
+            item.setData([])
+        for item in (self.corrected_curve, self.lost_rays, self.raw_range, self.corrected_range,
+                     self.correction_curve):
+            item.setData([], [])
+        self.n_beams = self.n_lost = self.n_beyond = 0
+        self.status.setText("")
+
+    # -- the fixed frame: grid, limits ----------------------------------------
+
+    def _draw_frame(self, min_cm, max_cm, a0, a1) -> None:
+        fov_lo, fov_hi = min(a0, -math.pi / 2), max(a1, math.pi / 2)
+        xs, ys = [], []
+        # rings every RING_STEP_CM over the half plane ahead
+        radii = np.arange(RING_STEP_CM, max_cm + 1e-9, RING_STEP_CM)
+        for r in radii:
+            x, y = _arc(r, fov_lo, fov_hi)
+            xs += [x, [np.nan]]
+            ys += [y, [np.nan]]
+        spokes = np.arange(-90.0, 90.0 + 1e-9, SPOKE_STEP_DEG)
+        for s in np.radians(spokes):
+            xy = sensor_to_screen([0.0, max_cm], [s, s])
+            xs += [xy[:, 0], [np.nan]]
+            ys += [xy[:, 1], [np.nan]]
+        self.grid_curve.setData(np.concatenate(xs), np.concatenate(ys))
+
+        # the distance range across the field of view, closed by its edge beams
+        xs, ys = [], []
+        for r in (min_cm, max_cm):
+            x, y = _arc(r, a0, a1)
+            xs += [x, [np.nan]]
+            ys += [y, [np.nan]]
+        for a in (a0, a1):
+            xy = sensor_to_screen([min_cm, max_cm], [a, a])
+            xs += [xy[:, 0], [np.nan]]
+            ys += [xy[:, 1], [np.nan]]
+        self.limit_curve.setData(np.concatenate(xs), np.concatenate(ys))
+        self.sensor_marker.setData(pos=[(0.0, 0.0)])
+
+        for label in self.ring_labels:
+            self.polar.removeItem(label)
+        self.ring_labels = []
+        fg = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
+        for r in list(radii[1::2]) + [max_cm]:
+            if r > max_cm or any(abs(r - float(lbl.r)) < 1e-9 for lbl in self.ring_labels):
+                continue
+            label = pg.TextItem(f"{r:g} cm", anchor=(0.5, 0.0), color=fg)
+            label.r = r
+            # just below the right edge of the field of view, where no beam is
+            xy = sensor_to_screen([r], [a0])[0]
+            label.setPos(xy[0], xy[1])
+            self.polar.addItem(label, ignoreBounds=True)
+            self.ring_labels.append(label)
+        for s in spokes:
+            if abs(s) < 1e-9 or abs(abs(s) - 90.0) < 1e-9:
+                continue
+            label = pg.TextItem(f"{s:+.0f}°", anchor=(0.5, 1.0), color=fg)
+            label.r = -1.0
+            xy = sensor_to_screen([max_cm * 1.04], [math.radians(s)])[0]
+            label.setPos(*xy)
+            self.polar.addItem(label, ignoreBounds=True)
+            self.ring_labels.append(label)
+
+        self.status.setPos(max_cm, max_cm * 1.12)
+        self.polar.setRange(xRange=(-max_cm * 1.05, max_cm * 1.12),
+                            yRange=(min(0.0, max_cm * math.cos(max(abs(a0), abs(a1)))), max_cm * 1.12),
+                            padding=0.03)
+        self.min_line.setValue(min_cm)
+        self.max_line.setValue(max_cm)
+        self.range_plot.setXRange(math.degrees(a0), math.degrees(a1), padding=0.02)
+        self.range_plot.setYRange(0.0, max_cm * 1.05, padding=0)

@@ -1,0 +1,129 @@
+"""ScanView: beams in the sensor frame, lost beams, limits, the range plot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from irmap_gui.core.corrector import PAPER_CORRECTOR
+from irmap_gui.core.spec import PB9_01
+from irmap_gui.ui.scan_view import ScanView, sensor_to_screen
+
+
+@pytest.fixture
+def view(qtbot):
+    v = ScanView()
+    qtbot.addWidget(v)
+    v.resize(640, 480)
+    v.show()
+    qtbot.waitExposed(v)
+    return v
+
+
+def scatter_xy(item) -> np.ndarray:
+    x, y = item.getData()
+    return np.column_stack([x, y]) if x is not None else np.zeros((0, 2))
+
+
+def a_scan(n_lost_idx=(3, 4, 5, 60, 61)):
+    angles = PB9_01.beam_angles_rad
+    raw = np.linspace(40.0, 280.0, angles.size)
+    raw[list(n_lost_idx)] = np.nan
+    corrected = PAPER_CORRECTOR.correct_cm(raw)
+    return raw, corrected, angles
+
+
+def test_forward_is_up_and_left_is_left():
+    xy = sensor_to_screen([100.0, 50.0, 80.0], [0.0, math.pi / 2, -math.pi / 2])
+    np.testing.assert_allclose(xy, [[0.0, 100.0], [-50.0, 0.0], [80.0, 0.0]], atol=1e-12)
+
+
+def test_draws_every_return_and_marks_lost_beams(view):
+    raw, corrected, angles = a_scan()
+    view.set_scan(raw, corrected, angles, min_cm=10.0, max_cm=300.0)
+    ok = np.isfinite(raw)
+    assert view.n_beams == 91 and view.n_lost == 5
+
+    raw_xy = scatter_xy(view.raw_scatter)
+    assert raw_xy.shape == (86, 2)
+    # a brute-force transcription of the top view: x = -r sin a, y = r cos a
+    expect = np.array([(-r * math.sin(a), r * math.cos(a)) for r, a in zip(raw[ok], angles[ok])])
+    np.testing.assert_allclose(raw_xy, expect, atol=1e-9)
+    corr_xy = scatter_xy(view.corrected_scatter)
+    assert corr_xy.shape == (86, 2)
+    np.testing.assert_allclose(np.hypot(*corr_xy.T), corrected[ok], atol=1e-9)
+
+    crosses = scatter_xy(view.lost_crosses)
+    assert crosses.shape == (5, 2)
+    np.testing.assert_allclose(np.hypot(*crosses.T), 300.0)
+    np.testing.assert_allclose(np.arctan2(-crosses[:, 0], crosses[:, 1]), angles[~ok], atol=1e-12)
+    rx, ry = view.lost_rays.getData()
+    assert len(rx) == 10  # one segment (two points) per lost beam
+    np.testing.assert_allclose(np.hypot(rx[0::2], ry[0::2]), 10.0)
+    np.testing.assert_allclose(np.hypot(rx[1::2], ry[1::2]), 300.0)
+    assert "5 lost" in view.status.toPlainText()
+
+    # the range tab shows the same beams
+    x, y = view.raw_range.getData()
+    np.testing.assert_allclose(x, np.degrees(angles))
+    np.testing.assert_array_equal(np.isnan(y), ~ok)
+    lx, ly = view.lost_range.getData()
+    np.testing.assert_allclose(lx, np.degrees(angles[~ok]))
+    cx, cy = view.correction_curve.getData()
+    np.testing.assert_allclose(cy[ok], (corrected - raw)[ok])
+
+
+def test_limits_are_arcs_at_min_and_max(view):
+    raw, corrected, angles = a_scan()
+    view.set_scan(raw, corrected, angles, min_cm=20.0, max_cm=250.0)
+    x, y = view.limit_curve.getData()
+    r = np.hypot(x, y)
+    r = r[np.isfinite(r)]
+    # two arcs (64 points each) and two edge lines between them
+    assert np.sum(np.isclose(r, 20.0)) >= 64 and np.sum(np.isclose(r, 250.0)) >= 64
+    assert r.min() == pytest.approx(20.0) and r.max() == pytest.approx(250.0)
+    a = np.arctan2(-x, y)
+    a = a[np.isfinite(a)]
+    assert a.min() == pytest.approx(angles.min()) and a.max() == pytest.approx(angles.max())
+    assert view.max_line.value() == 250.0 and view.min_line.value() == 20.0
+    assert view.polar.getViewBox().state["aspectLocked"] == 1.0
+    labels = [lbl.toPlainText() for lbl in view.ring_labels]
+    assert "250 cm" in labels
+
+
+def test_beyond_range_corrected_readings_are_counted(view):
+    angles = np.radians([-10.0, 0.0, 10.0])
+    view.set_scan([100.0, 290.0, np.nan], [98.0, 305.0, np.nan], angles)
+    assert view.n_lost == 1 and view.n_beyond == 1
+    assert "1 ≥ 300 cm" in view.status.toPlainText()
+
+
+def test_raw_only_scan(view):
+    raw, _corrected, angles = a_scan(())
+    view.set_scan(raw, None, angles)
+    assert scatter_xy(view.raw_scatter).shape == (91, 2)
+    assert scatter_xy(view.corrected_scatter).shape == (0, 2)
+    assert view.n_lost == 0 and scatter_xy(view.lost_crosses).shape == (0, 2)
+
+
+def test_clear_removes_the_scan(view):
+    raw, corrected, angles = a_scan()
+    view.set_scan(raw, corrected, angles)
+    view.clear()
+    assert scatter_xy(view.raw_scatter).shape == (0, 2)
+    assert view.n_lost == 0 and view.status.toPlainText() == ""
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(raw_cm=np.zeros(90)), "raw_cm has 90 beams but angles_rad has 91"),
+    (dict(corrected_cm=np.zeros((91, 2))), "corrected_cm must be a 1-D array"),
+    (dict(min_cm=300.0, max_cm=10.0), "need 0 <= min_cm < max_cm"),
+    (dict(angles_rad=np.full(91, np.nan)), "angles_rad must be finite"),
+])
+def test_bad_input_is_refused_with_a_message(view, kwargs, message):
+    args = dict(raw_cm=np.zeros(91), corrected_cm=np.zeros(91), angles_rad=PB9_01.beam_angles_rad)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        view.set_scan(**args)
