@@ -246,6 +246,10 @@ class Session:
             raise SessionError(path, "view must be a JSON object", M_VIEW)
         _check_json_value(self.view, path, M_VIEW)
 
+    def scans(self, spec=None) -> list:
+        """The scans of the raw log, paired with poses (see :func:`scans_from_log`)."""
+        return scans_from_log(self.log_bytes, spec=spec)[0]
+
     def mapper_settings(self):
         """The settings rebuilt as ``core.mapper.MapperSettings`` (validated).
 
@@ -268,47 +272,75 @@ class Session:
 # -----------------------------------------------------------------------------
 
 def settings_to_dict(settings) -> dict:
-    """JSON form of mapper settings (a dataclass such as ``MapperSettings``, or a dict)."""
+    """JSON form of mapper settings (``MapperSettings`` via its ``to_dict``, or a dict)."""
     if settings is None:
         return {}
     if isinstance(settings, dict):
-        return json.loads(json.dumps(settings, allow_nan=False))
-    if dataclasses.is_dataclass(settings):
-        return json.loads(json.dumps(dataclasses.asdict(settings), allow_nan=False))
-    raise TypeError(f"cannot store settings of type {type(settings).__name__}")
+        d = settings
+    elif hasattr(settings, "to_dict"):
+        d = settings.to_dict()
+    elif dataclasses.is_dataclass(settings):
+        d = dataclasses.asdict(settings)
+    else:
+        raise TypeError(f"cannot store settings of type {type(settings).__name__}")
+    return json.loads(json.dumps(d, allow_nan=False))
 
 
 def settings_from_dict(d: dict, path="<session>"):
-    """Rebuild ``core.mapper.MapperSettings`` from its stored JSON form.
+    """Rebuild ``core.mapper.MapperSettings`` from its stored JSON form (validated).
 
     Unknown fields are refused (they would be silently dropped otherwise);
     missing fields take the defaults of this irmap.
     """
-    from irmap_gui.core import mapper as _mapper  # imported late: a sibling module
-    from irmap_gui.core.spec import MountPose
+    from irmap_gui.core.mapper import MapperSettings
 
-    cls = _mapper.MapperSettings
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - set(names))
-    if unknown:
-        raise SessionError(path, f"unknown mapper setting(s): {', '.join(unknown)}", M_SETTINGS)
-    kwargs = dict(d)
-    if isinstance(kwargs.get("mount"), dict):
-        try:
-            kwargs["mount"] = MountPose(**kwargs["mount"])
-        except TypeError as exc:
-            raise SessionError(path, f"mount: {exc}", M_SETTINGS) from None
-    for k, v in list(kwargs.items()):
-        # JSON has no tuples; restore them where the dataclass default is one
-        if isinstance(v, list) and isinstance(names[k].default, tuple):
-            kwargs[k] = tuple(v)
     try:
-        s = cls(**kwargs)
-        if hasattr(s, "validate"):
-            s.validate()
+        return MapperSettings.from_dict(d)
     except (TypeError, ValueError) as exc:
         raise SessionError(path, f"invalid mapper settings: {exc}", M_SETTINGS) from None
-    return s
+
+
+def scans_from_log(log_bytes: bytes, *, spec=None, name: str = "log.irlog"):
+    """Decode the scans of a raw ``.irlog`` held in memory.
+
+    The received bytes go through the same decoder and scan assembler as live
+    data (``device.protocol.FrameDecoder``, ``device.assembler.ScanAssembler``),
+    so the scans and their poses are those the mapper saw.
+
+    Parameters
+    ----------
+    log_bytes : bytes
+        The log content (header line first).
+    spec : SensorSpec, optional
+        Defaults to the PB9-01.
+    name : str
+        Shown in problem messages.
+
+    Returns
+    -------
+    (list of Scan, list of str)
+        The scans in order, and one message per unreadable log line.
+    """
+    from irmap_gui.device.assembler import ScanAssembler
+    from irmap_gui.device.protocol import FrameDecoder
+    from irmap_gui.store import irlog
+
+    fh = io.BytesIO(bytes(log_bytes))
+    first = fh.readline()
+    if not first.startswith(b"#irlog "):
+        raise FormatError(f"{name}:1: not an irlog (expected a first line starting with "
+                          "'#irlog <version>')")
+    problems: list = []
+    decoder = FrameDecoder()
+    assembler = ScanAssembler() if spec is None else ScanAssembler(spec)
+    scans = []
+    for rec in irlog.iter_records(name, fh, len(first), 2, problems):
+        if rec.kind != "RX":
+            continue
+        for frame in decoder.feed(rec.data):
+            scans.extend(assembler.push(frame, rec.host_t_s))
+    scans.extend(assembler.flush_scans())
+    return scans, [str(p) for p in problems]
 
 
 def calibration_to_dict(calibration) -> dict | None:
@@ -798,6 +830,10 @@ def _load_v1(zf, by_name, manifest, scan_index, path) -> Session:
                 x0_cm=x0_cm, y0_cm=y0_cm, trajectory=trajectory, scan_index=scan_index,
                 settings=settings, calibration=calibration, view=view, manifest=manifest)
     s.validate(path)
+    # the settings and the calibration must rebuild into the objects the mapper takes
+    settings_from_dict(settings, path)
+    if calibration is not None:
+        calibration_from_dict(calibration, path)
     return s
 
 

@@ -5,6 +5,20 @@ import numpy as np
 from irmap_gui.store.session import Manifest, Session
 
 
+def paper_calibration():
+    """A valid calibration: the paper's corrector and eq. 1, a synthetic table."""
+    from irmap_gui.core.calibration import Calibration, CalibrationTable
+    from irmap_gui.core.corrector import PAPER_CORRECTOR
+    from irmap_gui.core.spec import SIGMA_PAPER
+
+    d = np.arange(10.0, 310.0, 10.0)
+    table = CalibrationTable(distances_cm=d, means_cm=d * 1.02,
+                             stds_cm=1e-4 * d * d - 1.7e-3 * d + 0.7544,
+                             counts=np.full(len(d), 200))
+    return Calibration(PAPER_CORRECTOR, SIGMA_PAPER, table,
+                       meta={"created": "2026-12-13T21:00:00Z"})
+
+
 def make_session(seed: int = 0, shape=(30, 40), n_poses: int = 12, with_calibration=True):
     rng = np.random.default_rng(seed)
     log_odds = rng.normal(0.0, 2.0, size=shape)
@@ -16,7 +30,7 @@ def make_session(seed: int = 0, shape=(30, 40), n_poses: int = 12, with_calibrat
                             np.linspace(0.0, 1.0, n_poses)])
     log = b"".join(b"$SCAN,%d,%d,1,2,3*ABCD\t%.3f\n" % (i, i * 160, 1.7e9 + i)
                    for i in range(n_poses))
-    cal = {"format": "irmap-calibration", "version": 1, "sigma_coeffs": [1e-4, -1.7e-3, 0.7544]}
+    cal = paper_calibration().to_dict()
     return Session(
         log_bytes=log, log_odds=log_odds, counts=counts, cell_cm=5.0, x0_cm=-2.5 * seed,
         y0_cm=10.0, trajectory=traj, scan_index=n_poses,
@@ -41,3 +55,39 @@ def assert_sessions_equal(a: Session, b: Session):
     assert a.calibration == b.calibration
     assert a.view == b.view
     assert a.manifest == b.manifest
+
+
+def record_virtual_log(path, n_scans: int = 30, seed: int = 1, world: str = "lecture_room"):
+    """Record a short real ``.irlog`` of the virtual robot (no wall clock, no threads)."""
+    from irmap_gui.device.simulator import VirtualRobot
+    from irmap_gui.store.irlog import LineRecorder, LogWriter
+
+    robot = VirtualRobot(world, seed=seed)
+    t0 = 1_765_660_000.0
+    with LogWriter(path, {"port": "virtual", "world": world}, clock=lambda: t0) as w:
+        rec = LineRecorder(w)
+        w.write_event("connected", host_t_s=t0, port="virtual")
+        seen = 0
+        while seen < n_scans:
+            data = robot.advance(0.04)
+            seen += data.count(b"$SCAN")
+            rec.feed(data, t0 + robot.t_s + 0.002)
+        rec.flush(t0 + robot.t_s)
+    return path
+
+
+def make_real_session(tmp_path, n_scans: int = 30, seed: int = 1):
+    """A session of a real short run: virtual robot log -> decoder -> mapper."""
+    from irmap_gui.core.mapper import Mapper, MapperSettings
+    from irmap_gui.store.session import scans_from_log, session_from_run
+
+    log = record_virtual_log(tmp_path / f"run{seed}.irlog", n_scans=n_scans, seed=seed)
+    scans, problems = scans_from_log(log.read_bytes())
+    assert not problems
+    mapper = Mapper(MapperSettings())
+    mapped = []
+    for s in scans:
+        if s.pose is not None:
+            mapper.step(s.pose, s.ranges_cm)
+            mapped.append(s)
+    return session_from_run(log, mapper, mapped, notes="virtual run"), scans

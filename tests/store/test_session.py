@@ -113,6 +113,9 @@ def _rewrite(src, dst, change):
     (lambda m: m.update({S.M_COUNTS: _npy(np.zeros((30, 40), np.int64))}), "dtype"),
     (lambda m: m.update({S.M_COUNTS: _npy(np.zeros((3, 4), np.uint32))}), "counts"),
     (lambda m: m.update({S.M_LOG_ODDS: _npy(np.array([None, 1], dtype=object))}), "dtype object"),
+    (lambda m: m.update({S.M_SETTINGS: b'{"alpha": 5.0}'}), "settings.json: invalid mapper settings"),
+    (lambda m: m.update({S.M_SETTINGS: b'{"bogus": 1}'}), "settings.json: .*bogus"),
+    (lambda m: m.update({S.M_CALIBRATION: b'{"format": "other"}'}), "calibration.json: invalid"),
 ])
 def test_bad_members_give_session_errors_naming_them(tmp_path, change, pattern):
     good = tmp_path / "good.irmap"
@@ -272,3 +275,27 @@ def test_first_version_session_still_loads():
     assert float(s.log_odds.sum()) == pytest.approx(expected["log_odds_sum"], rel=1e-12)
     assert int(s.counts.sum()) == expected["counts_sum"]
     assert len(s.log_bytes) == expected["log_bytes"]
+
+
+def test_real_run_reloads_and_remaps_bit_for_bit(tmp_path):
+    from irmap_gui.core.mapper import Mapper
+    from session_helpers import make_real_session
+
+    s, scans = make_real_session(tmp_path, n_scans=25)
+    path = tmp_path / "real.irmap"
+    S.save_session(path, s)
+    back = S.load_session(path)
+    assert_sessions_equal(back, s)
+    # re-running the mapper on the session's own log gives its map, bit for bit
+    mapper = Mapper(back.mapper_settings(), corrector=None)
+    n = 0
+    for scan in back.scans():
+        if scan.pose is not None:
+            mapper.step(scan.pose, scan.ranges_cm)
+            n += 1
+    assert n == back.scan_index == len(back.trajectory) == 25
+    assert np.array_equal(mapper.grid.log_odds, back.log_odds)
+    assert np.array_equal(mapper.grid.counts, back.counts)
+    assert (mapper.grid.x0_cm, mapper.grid.y0_cm, mapper.grid.cell_cm) == (back.x0_cm, back.y0_cm,
+                                                                           back.cell_cm)
+    np.testing.assert_array_equal(back.trajectory[:, 0], [sc.t_s for sc in scans[:25]])
