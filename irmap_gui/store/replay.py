@@ -1,0 +1,347 @@
+"""Replay of an ``.irlog``: the recorded bytes through the live decoding path.
+
+:class:`Replay` reads a log once, feeding every ``RX`` record through a
+:class:`~irmap_gui.device.protocol.FrameDecoder` and a
+:class:`~irmap_gui.device.assembler.ScanAssembler`, exactly as live data goes
+(an ``EV disconnected`` record ends the byte stream as a live disconnect does).
+That pass builds an index: per scan its host and device time, sequence number
+and the record it arrived in, and a checkpoint (file offset + decoder and
+assembler state) every ``checkpoint_every`` scans. :meth:`Replay.scan` and
+:meth:`Replay.iter_scans` then start from the nearest checkpoint, so seeking
+never reads the whole file again.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from irmap_gui.core.scan import Scan
+from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.device.assembler import AssemblerStats, ScanAssembler
+from irmap_gui.device.protocol import DecoderStats, FrameDecoder, IdentityFrame
+from irmap_gui.store.irlog import LogProblem, LogRecord, iter_records, open_log
+
+#: Replay speeds allowed (factor of the recorded pace); None = as fast as possible.
+MIN_SPEED, MAX_SPEED = 0.25, 16.0
+#: Pauses in a recording longer than this are shortened to it when pacing.
+MAX_GAP_S = 2.0
+
+
+@dataclass(frozen=True)
+class ReplayEvent:
+    """A host event of the log (``EV`` record).
+
+    Attributes
+    ----------
+    record_index : int
+        Index of the record among the log's readable records.
+    line_no : int
+        Line in the file.
+    host_t_s : float
+    name : str
+        The ``"event"`` field (``station_begin``, ``disconnected``, ...).
+    fields : dict
+        The other fields.
+    scans_before : int
+        Number of scans whose ``SCAN`` frame arrived before this event; scans
+        ``scans_before ..`` arrived after it.
+    """
+
+    record_index: int
+    line_no: int
+    host_t_s: float
+    name: str
+    fields: dict
+    scans_before: int
+
+
+@dataclass(frozen=True)
+class _Checkpoint:
+    scans: int          # scans emitted before this record
+    record_index: int
+    offset: int
+    line_no: int
+    decoder_state: tuple
+    assembler_state: dict
+
+
+def check_speed(speed: float | None) -> float | None:
+    """Validate a replay speed: None, or a factor in [0.25, 16]."""
+    if speed is None:
+        return None
+    s = float(speed)
+    if not (MIN_SPEED <= s <= MAX_SPEED):
+        raise ValueError(f"replay speed {speed!r} must be between {MIN_SPEED:g} and "
+                         f"{MAX_SPEED:g} (or as fast as possible)")
+    return s
+
+
+def replay_clock(host_times, max_gap_s: float = MAX_GAP_S) -> np.ndarray:
+    """(n,) replay time of each scan from its recorded host time, starting at 0.
+
+    Gaps longer than ``max_gap_s`` (a pause, a reconnect) and backward steps
+    of the host clock are shortened; the result never decreases.
+    """
+    t = np.asarray(host_times, dtype=float)
+    if t.size == 0:
+        return t.copy()
+    d = np.diff(t)
+    d = np.where(np.isfinite(d), np.clip(d, 0.0, max_gap_s), 0.0)
+    return np.concatenate([[0.0], np.cumsum(d)])
+
+
+class Replay:
+    """A recorded log, decoded as live, with random access by scan index.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.irlog``.
+    spec : SensorSpec
+        The sensor the scans are checked against (beam count).
+    checkpoint_every : int
+        Scans between checkpoints (random access reads at most this many).
+    progress : callable(done_bytes, total_bytes) or None
+        Called during the indexing pass.
+
+    Attributes
+    ----------
+    n_scans : int
+    scan_host_times : (n_scans,) ndarray of float
+        Host receive time of each scan (seconds since the epoch).
+    scan_device_times : (n_scans,) ndarray of float
+        Device time of each scan, seconds.
+    scan_seqs : (n_scans,) ndarray of int64
+    scan_record_index : (n_scans,) ndarray of int64
+        Index (among readable records) of the ``RX`` record holding the scan.
+    events : list of ReplayEvent
+    commands : list of (host_t_s, bytes)
+        ``TX`` records: the command lines sent to the device.
+    problems : list of LogProblem
+        Lines of the file that could not be read (torn, corrupted).
+    decoder_stats : DecoderStats
+        Frames and rejected lines of the whole log, as counted live.
+    assembler_stats : AssemblerStats
+    identity : IdentityFrame or None
+        The first ``ID`` frame.
+    meta : dict
+        Header metadata.
+    """
+
+    def __init__(self, path, spec: SensorSpec = PB9_01, *, checkpoint_every: int = 16,
+                 progress: Callable[[int, int], None] | None = None):
+        self.path = Path(path)
+        self.spec = spec
+        self.checkpoint_every = max(int(checkpoint_every), 1)
+        self.problems: list[LogProblem] = []
+        self.events: list[ReplayEvent] = []
+        self.commands: list[tuple[float, bytes]] = []
+        self.identity: IdentityFrame | None = None
+        self.device_problems: list[str] = []
+        self._checkpoints: list[_Checkpoint] = []
+        self._index(progress)
+
+    # -- the one pass ------------------------------------------------------
+    def _new_pipeline(self) -> tuple[FrameDecoder, ScanAssembler]:
+        return FrameDecoder(), ScanAssembler(self.spec)
+
+    @staticmethod
+    def _process(rec: LogRecord, index: int, dec: FrameDecoder, asm: ScanAssembler,
+                 frames_out: list | None = None) -> list:
+        """One record through the live path; returns [(Scan, record_index)]."""
+        out: list = []
+        if rec.kind == "RX":
+            for frame in dec.feed(rec.data):
+                if frames_out is not None:
+                    frames_out.append(frame)
+                out.extend(asm.push_tagged(frame, rec.host_t_s, index))
+        elif rec.kind == "EV":
+            name = rec.data.get("event")
+            if name == "disconnected":
+                dec.end_of_stream()
+                out.extend(asm.flush())
+            elif name == "connected":
+                asm.restart()
+        return out
+
+    def _index(self, progress) -> None:
+        fh, self.version, self.meta, off, no = open_log(self.path)
+        total = os.fstat(fh.fileno()).st_size
+        dec, asm = self._new_pipeline()
+        host, dev, seqs, recidx = [], [], [], []
+        frames: list = []
+        n = 0
+        next_cp = 0
+        i = -1
+        with fh:
+            for i, rec in enumerate(iter_records(self.path, fh, off, no, self.problems)):
+                if n >= next_cp:
+                    self._checkpoints.append(_Checkpoint(n, i, rec.offset, rec.line_no,
+                                                         dec.get_state(), asm.get_state()))
+                    next_cp = n + self.checkpoint_every
+                if rec.kind == "EV":
+                    fields = {k: v for k, v in rec.data.items() if k != "event"}
+                    self.events.append(ReplayEvent(i, rec.line_no, rec.host_t_s,
+                                                   rec.data["event"], fields, -1))
+                elif rec.kind == "TX":
+                    self.commands.append((rec.host_t_s, rec.data))
+                frames.clear()
+                emitted = self._process(rec, i, dec, asm, frames)
+                if self.identity is None:
+                    for f in frames:
+                        if isinstance(f, IdentityFrame):
+                            self.identity = f
+                            self.device_problems = list(asm.problems)
+                            break
+                for scan, tag in emitted:
+                    host.append(scan.host_t_s)
+                    dev.append(scan.t_s)
+                    seqs.append(scan.seq)
+                    recidx.append(tag)
+                n += len(emitted)
+                if progress is not None and i % 512 == 0:
+                    progress(rec.offset, total)
+            dec.end_of_stream()
+            for scan, tag in asm.flush():
+                host.append(scan.host_t_s)
+                dev.append(scan.t_s)
+                seqs.append(scan.seq)
+                recidx.append(tag)
+        if progress is not None:
+            progress(total, total)
+        self.n_records = i + 1
+        self.scan_host_times = np.asarray(host, dtype=float)
+        self.scan_device_times = np.asarray(dev, dtype=float)
+        self.scan_seqs = np.asarray(seqs, dtype=np.int64)
+        self.scan_record_index = np.asarray(recidx, dtype=np.int64)
+        self.decoder_stats: DecoderStats = dec.stats
+        self.assembler_stats: AssemblerStats = asm.stats
+        for a in (self.scan_host_times, self.scan_device_times, self.scan_seqs,
+                  self.scan_record_index):
+            a.setflags(write=False)
+        self._cp_scans = [c.scans for c in self._checkpoints]
+        # scans arrive in record order: those before an event are a prefix
+        before = np.searchsorted(self.scan_record_index, [e.record_index for e in self.events])
+        self.events = [ReplayEvent(e.record_index, e.line_no, e.host_t_s, e.name, e.fields, int(b))
+                       for e, b in zip(self.events, before)]
+
+    # -- access ------------------------------------------------------------
+    @property
+    def n_scans(self) -> int:
+        return int(self.scan_seqs.size)
+
+    def __len__(self) -> int:
+        return self.n_scans
+
+    @property
+    def duration_s(self) -> float:
+        """Host time from the first to the last scan (0 with fewer than 2 scans)."""
+        t = self.scan_host_times
+        return float(t[-1] - t[0]) if t.size >= 2 else 0.0
+
+    @property
+    def bad_frames(self) -> int:
+        return self.decoder_stats.bad_frames
+
+    def events_named(self, name: str) -> list[ReplayEvent]:
+        return [e for e in self.events if e.name == name]
+
+    def _check_index(self, i: int) -> int:
+        i = int(i)
+        if i < 0:
+            i += self.n_scans
+        if not 0 <= i < self.n_scans:
+            raise IndexError(f"scan index {i} outside 0..{self.n_scans - 1} of {self.path}")
+        return i
+
+    def iter_scans(self, start: int = 0, stop: int | None = None) -> Iterator[Scan]:
+        """Scans ``start .. stop-1`` in order, read from the nearest checkpoint."""
+        stop = self.n_scans if stop is None else min(int(stop), self.n_scans)
+        if start >= stop:
+            return
+        start = self._check_index(start)
+        cp = self._checkpoints[bisect.bisect_right(self._cp_scans, start) - 1]
+        dec, asm = self._new_pipeline()
+        dec.set_state(cp.decoder_state)
+        asm.set_state(cp.assembler_state)
+        n = cp.scans
+        scratch: list[LogProblem] = []
+        fh, *_ = open_log(self.path)
+        with fh:
+            i = cp.record_index
+            for rec in iter_records(self.path, fh, cp.offset, cp.line_no, scratch):
+                for scan, _ in self._process(rec, i, dec, asm):
+                    if n >= start:
+                        yield scan
+                    n += 1
+                    if n >= stop:
+                        return
+                i += 1
+            dec.end_of_stream()
+            for scan, _ in asm.flush():
+                if n >= start:
+                    yield scan
+                n += 1
+                if n >= stop:
+                    return
+
+    def scan(self, i: int) -> Scan:
+        """Scan ``i`` (negative counts from the end)."""
+        i = self._check_index(i)
+        for s in self.iter_scans(i, i + 1):
+            return s
+        raise IndexError(f"scan {i} could not be read again from {self.path}")
+
+    def __getitem__(self, i: int) -> Scan:
+        return self.scan(i)
+
+    # -- pacing --------------------------------------------------------------
+    def iter_paced(self, start: int = 0, speed: float | None = 1.0, *,
+                   stop_event: threading.Event | None = None, max_gap_s: float = MAX_GAP_S,
+                   clock: Callable[[], float] = time.monotonic) -> Iterator[Scan]:
+        """Scans from ``start`` at the recorded pace times ``speed``.
+
+        ``speed`` None yields as fast as possible. Waiting is on
+        ``stop_event``, so setting it ends the iteration at once.
+        """
+        speed = check_speed(speed)
+        stop_event = stop_event or threading.Event()
+        rel = replay_clock(self.scan_host_times, max_gap_s)
+        t0 = clock()
+        for k, scan in enumerate(self.iter_scans(start), start=start):
+            if stop_event.is_set():
+                return
+            if speed is not None:
+                due = t0 + (rel[k] - rel[start]) / speed
+                delay = due - clock()
+                if delay > 0 and stop_event.wait(delay):
+                    return
+            yield scan
+
+    def summary(self) -> dict:
+        """Counts of the whole log, for reports."""
+        a = self.assembler_stats
+        return {
+            "path": str(self.path),
+            "scans": self.n_scans,
+            "bad_frames": self.decoder_stats.bad_frames,
+            "bad_frames_by_reason": dict(sorted(self.decoder_stats.rejected.items())),
+            "frames": dict(sorted(self.decoder_stats.frames.items())),
+            "garbage_bytes": self.decoder_stats.garbage_bytes,
+            "dropped_scans": a.dropped,
+            "out_of_order_scans": a.out_of_order,
+            "unusable_frames": dict(sorted(a.unusable.items())),
+            "scans_without_pose": a.without_pose,
+            "log_seconds": self.duration_s,
+            "log_problems": [str(p) for p in self.problems],
+            "device_problems": list(self.device_problems),
+        }

@@ -1,0 +1,274 @@
+"""Replay: the same frames and counts as live, random access, pacing."""
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from irmap_gui.device import protocol as P
+from irmap_gui.device.assembler import ScanAssembler
+from irmap_gui.store.irlog import LineRecorder, LogWriter
+from irmap_gui.store.replay import Replay, check_speed, replay_clock
+
+N = 91
+
+
+def robot_bytes(n_scans: int, seq0: int = 0, t0_ms: int = 0, seed: int = 0) -> list[bytes]:
+    """Lines of a robot driving a circle: ID, then ODO + SCAN per 160 ms."""
+    rng = np.random.default_rng(seed)
+    lines = [P.encode_identity()]
+    for k in range(n_scans):
+        t = t0_ms + 160 * k
+        th = 0.05 * k
+        lines.append(P.encode_odometry(t, int(3300 + 1000 * math.sin(th)),
+                                       int(-3300 + 1000 * math.cos(th)),
+                                       int(math.degrees(th) * 1000), 10 * k, 11 * k))
+        ranges = rng.integers(80, 3000, N)
+        ranges[rng.random(N) < 0.05] = 0
+        lines.append(P.encode_scan(seq0 + k, t + 80, ranges.tolist()))  # between two ODO
+    lines.append(P.encode_odometry(t0_ms + 160 * n_scans, 0, 0, 0, 0, 0))
+    return lines
+
+
+def write_log(path, chunks_with_events, t0=1000.0, dt=0.08):
+    """Write a log the way the live recorder does; returns the bytes received."""
+    received = bytearray()
+    with LogWriter(path, meta={"port": "test"}) as w:
+        rec = LineRecorder(w)
+        t = t0
+        for item in chunks_with_events:
+            t += dt
+            if isinstance(item, dict):
+                if item["event"] == "disconnected":
+                    rec.flush(t)
+                w.write_event(host_t_s=t, **item)
+            else:
+                rec.feed(item, t)
+                received += item
+        rec.flush(t + dt)
+    return bytes(received)
+
+
+def live_scans(chunks_with_events):
+    """What the live path gives for the same bytes (decoder + assembler)."""
+    dec, asm = P.FrameDecoder(), ScanAssembler()
+    out = []
+    for item in chunks_with_events:
+        if isinstance(item, dict):
+            if item["event"] == "disconnected":
+                dec.end_of_stream()
+                out += asm.flush_scans()
+            elif item["event"] == "connected":
+                asm.restart()
+            continue
+        for f in dec.feed(item):
+            out += asm.push(f)
+    dec.end_of_stream()
+    out += asm.flush_scans()
+    return out, dec.stats
+
+
+def damaged_session():
+    """Two connections, with noise, bad frames and a line cut by the disconnect."""
+    lines = robot_bytes(60)
+    bad = bytearray(lines[22])  # the scan with seq 10
+    bad[12] ^= 0x04  # one flipped bit: crc_mismatch
+    lines[22] = bytes(bad)
+    lines.insert(30, b"\x00\xffnoise at power-up\r\n")
+    lines.insert(40, lines[40][:25] + b"\r\n")  # a cut frame: bad syntax
+    session = [{"event": "connected", "port": "test"}]
+    # deliver in irregular chunks, like a serial port
+    blob = b"".join(lines)
+    rng = random.Random(5)
+    pos = 0
+    while pos < len(blob):
+        n = rng.randrange(1, 700)
+        session.append(blob[pos:pos + n])
+        pos += n
+    session.append(P.encode_scan(60, 60 * 160 + 80, [1000] * N)[:30])  # cut by the pulled cable
+    session.append({"event": "disconnected", "reason": "device disconnected"})
+    session.append({"event": "connected", "port": "test"})
+    session += robot_bytes(40, seq0=0, t0_ms=0, seed=1)  # the device restarted
+    return session
+
+
+@pytest.fixture
+def damaged_log(tmp_path):
+    session = damaged_session()
+    path = tmp_path / "damaged.irlog"
+    write_log(path, session)
+    return path, session
+
+
+def same_scan(a, b):
+    return (a.seq == b.seq and a.t_s == b.t_s and a.pose == b.pose
+            and np.array_equal(a.ranges_cm, b.ranges_cm, equal_nan=True))
+
+
+def test_replay_gives_the_live_frames_and_counts(damaged_log):
+    path, session = damaged_log
+    rp = Replay(path)
+    expected, live_stats = live_scans(session)
+    assert rp.n_scans == len(expected) == 100 - 1  # the damaged scan is lost, nothing else
+    got = list(rp.iter_scans())
+    assert all(same_scan(a, b) for a, b in zip(got, expected))
+    assert rp.decoder_stats == live_stats
+    assert rp.decoder_stats.rejected == {"crc_mismatch": 1, "no_start": 1, "no_checksum": 1,
+                                         "truncated": 1}
+    assert rp.bad_frames == 4
+    assert rp.assembler_stats.dropped == 1 and rp.assembler_stats.restarts >= 1
+    assert rp.problems == []
+
+
+def test_random_access_matches_sequential_reading(damaged_log):
+    path, _ = damaged_log
+    rp = Replay(path, checkpoint_every=7)
+    seq = list(rp.iter_scans())
+    assert len(seq) == rp.n_scans
+    order = list(range(rp.n_scans))
+    random.Random(2).shuffle(order)
+    for i in order:
+        assert same_scan(rp.scan(i), seq[i])
+    assert same_scan(rp[-1], seq[-1])
+    for start in (0, 1, 6, 7, 8, 50, rp.n_scans - 1):
+        tail = list(rp.iter_scans(start))
+        assert len(tail) == rp.n_scans - start and all(same_scan(a, b) for a, b in zip(tail, seq[start:]))
+    with pytest.raises(IndexError, match="outside"):
+        rp.scan(rp.n_scans)
+
+
+def test_index_arrays_describe_the_scans(damaged_log):
+    path, _ = damaged_log
+    rp = Replay(path)
+    scans = list(rp.iter_scans())
+    assert np.array_equal(rp.scan_seqs, [s.seq for s in scans])
+    assert np.array_equal(rp.scan_device_times, [s.t_s for s in scans])
+    assert np.array_equal(rp.scan_host_times, [s.host_t_s for s in scans])
+    assert np.all(np.diff(rp.scan_host_times) >= 0)
+    assert not rp.scan_host_times.flags.writeable
+
+
+def test_seeking_reads_only_from_the_nearest_checkpoint(damaged_log):
+    path, _ = damaged_log
+
+    class Counting(Replay):
+        processed = 0
+
+        @staticmethod
+        def _process(rec, index, dec, asm, frames_out=None):
+            Counting.processed += 1
+            return Replay._process(rec, index, dec, asm, frames_out)
+
+    rp = Counting(path, checkpoint_every=4)
+    total = Counting.processed
+    Counting.processed = 0
+    rp.scan(rp.n_scans - 2)
+    # a scan spans ~2 records (ODO + SCAN) plus chunking: far less than the whole log
+    assert 0 < Counting.processed < 20 < total
+
+
+def test_a_torn_last_line_is_reported_and_the_scans_before_kept(tmp_path):
+    path = tmp_path / "torn.irlog"
+    write_log(path, [P.encode_identity()] + robot_bytes(10)[1:])
+    data = path.read_bytes()
+    path.write_bytes(data[:-7])
+    rp = Replay(path)
+    (p,) = rp.problems
+    assert "cut off" in str(p) and str(path) in str(p)
+    assert rp.n_scans == 10  # the cut line was the final odometry: the last scan is flushed
+
+
+def test_events_are_indexed_by_the_scans_that_arrived_before(tmp_path):
+    lines = robot_bytes(30)
+    session = [lines[0]]
+    for k in range(30):
+        if k == 10:
+            session.append({"event": "station_begin", "index": 0, "true_cm": 50.0})
+        if k == 20:
+            session.append({"event": "station_end", "index": 0, "accepted": True})
+        session += lines[1 + 2 * k: 3 + 2 * k]
+    session.append(lines[-1])
+    path = tmp_path / "cal.irlog"
+    write_log(path, session)
+    rp = Replay(path)
+    (b,) = rp.events_named("station_begin")
+    (e,) = rp.events_named("station_end")
+    assert b.fields == {"index": 0, "true_cm": 50.0} and e.fields["accepted"] is True
+    assert (b.scans_before, e.scans_before) == (10, 20)
+    assert list(rp.scan_seqs[b.scans_before:e.scans_before]) == list(range(10, 20))
+
+
+def test_empty_log_has_no_scans(tmp_path):
+    path = tmp_path / "empty.irlog"
+    LogWriter(path).close()
+    rp = Replay(path)
+    assert rp.n_scans == 0 and list(rp.iter_scans()) == [] and rp.duration_s == 0.0
+
+
+# -- pacing -------------------------------------------------------------------
+
+class FakeTime:
+    """A clock that moves only when the replay waits on the stop event."""
+
+    def __init__(self):
+        self.now = 0.0
+        self.waits = []
+        self.stop_after = None
+
+    def clock(self):
+        return self.now
+
+    def is_set(self):
+        return self.stop_after is not None and len(self.waits) >= self.stop_after
+
+    def wait(self, timeout):
+        self.waits.append(timeout)
+        self.now += timeout
+        return self.is_set()
+
+
+def test_replay_clock_shortens_long_gaps_and_never_goes_back():
+    t = [10.0, 10.16, 10.32, 40.0, 40.16, 40.1, np.nan, 41.0]
+    np.testing.assert_allclose(replay_clock(t, max_gap_s=2.0),
+                               [0, 0.16, 0.32, 2.32, 2.48, 2.48, 2.48, 2.48])
+
+
+@pytest.mark.parametrize("speed", [0.25, 1.0, 16.0])
+def test_paced_replay_follows_recorded_times(tmp_path, speed):
+    path = tmp_path / "p.irlog"
+    write_log(path, robot_bytes(12), dt=0.08)
+    rp = Replay(path)
+    ft = FakeTime()
+    yielded = []
+    for s in rp.iter_paced(2, speed, stop_event=ft, clock=ft.clock):
+        yielded.append((ft.now, s.seq))
+    assert [q for _, q in yielded] == list(range(2, 12))
+    times = np.array([t for t, _ in yielded])
+    expected = (rp.scan_host_times[2:] - rp.scan_host_times[2]) / speed
+    np.testing.assert_allclose(times, expected, atol=1e-9)
+
+
+def test_paced_replay_stops_when_asked(tmp_path):
+    path = tmp_path / "s.irlog"
+    write_log(path, robot_bytes(12))
+    rp = Replay(path)
+    ft = FakeTime()
+    ft.stop_after = 3
+    got = list(rp.iter_paced(0, 1.0, stop_event=ft, clock=ft.clock))
+    assert len(got) == 3
+
+
+def test_as_fast_as_possible_never_waits(tmp_path):
+    path = tmp_path / "f.irlog"
+    write_log(path, robot_bytes(12))
+    ft = FakeTime()
+    assert len(list(Replay(path).iter_paced(0, None, stop_event=ft, clock=ft.clock))) == 12
+    assert ft.waits == []
+
+
+@pytest.mark.parametrize("bad", [0.1, 17, 0, -1, float("nan")])
+def test_speed_outside_the_range_is_refused(bad):
+    with pytest.raises(ValueError, match="between 0.25 and 16"):
+        check_speed(bad)
+    assert check_speed(None) is None and check_speed(4) == 4.0
