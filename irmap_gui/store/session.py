@@ -303,8 +303,8 @@ def settings_from_dict(d: dict, path="<session>"):
 def scans_from_log(log_bytes: bytes, *, spec=None, name: str = "log.irlog"):
     """Decode the scans of a raw ``.irlog`` held in memory.
 
-    The received bytes go through the same decoder and scan assembler as live
-    data (``device.protocol.FrameDecoder``, ``device.assembler.ScanAssembler``),
+    The log goes through :class:`irmap_gui.store.replay.Replay`, the same
+    decoder, scan assembler and event handling as every replay and live run,
     so the scans and their poses are those the mapper saw.
 
     Parameters
@@ -320,27 +320,30 @@ def scans_from_log(log_bytes: bytes, *, spec=None, name: str = "log.irlog"):
     -------
     (list of Scan, list of str)
         The scans in order, and one message per unreadable log line.
-    """
-    from irmap_gui.device.assembler import ScanAssembler
-    from irmap_gui.device.protocol import FrameDecoder
-    from irmap_gui.store import irlog
 
-    fh = io.BytesIO(bytes(log_bytes))
-    first = fh.readline()
-    if not first.startswith(b"#irlog "):
-        raise FormatError(f"{name}:1: not an irlog (expected a first line starting with "
-                          "'#irlog <version>')")
-    problems: list = []
-    decoder = FrameDecoder()
-    assembler = ScanAssembler() if spec is None else ScanAssembler(spec)
-    scans = []
-    for rec in irlog.iter_records(name, fh, len(first), 2, problems):
-        if rec.kind != "RX":
-            continue
-        for frame in decoder.feed(rec.data):
-            scans.extend(assembler.push(frame, rec.host_t_s))
-    scans.extend(assembler.flush_scans())
-    return scans, [str(p) for p in problems]
+    Raises
+    ------
+    FormatError
+        When the bytes are not an irlog at all.
+    """
+    import os
+    import tempfile
+
+    from irmap_gui.store.replay import Replay
+
+    fd, tmp = tempfile.mkstemp(prefix="irmap-log-", suffix=".irlog")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(bytes(log_bytes))
+        try:
+            replay = Replay(tmp) if spec is None else Replay(tmp, spec)
+            scans = list(replay.iter_scans())
+        except FormatError as exc:
+            raise FormatError(str(exc).replace(tmp, name)) from None
+        problems = [str(p).replace(tmp, name) for p in replay.problems]
+    finally:
+        os.unlink(tmp)
+    return scans, problems
 
 
 def calibration_to_dict(calibration) -> dict | None:

@@ -1,18 +1,20 @@
 """Write ``session_v1.irmap``, the committed first-version session fixture.
 
-Run once, from the repository root, when the fixture is (re)created:
+Run once, from the repository root, when the fixture is created:
 
     python tests/data/make_session_v1.py
 
+It records 20 scans of the virtual robot in the bundled lecture room
+(seed 1), maps them with the default mapper settings and saves the session.
 The fixture must keep loading in every later irmap, so it is committed and
 never regenerated after a format change: a format version 2 gets its own
 fixture beside this one. ``session_v1.expected.json`` holds the figures the
-test checks. The map is a small synthetic room (a box of walls, free inside);
-the log is a few lines in the ``.irlog`` layout.
+test checks.
 """
 
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -20,46 +22,47 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))
 
-from irmap_gui.store.session import Manifest, Session, save_session  # noqa: E402
+from irmap_gui.core.mapper import Mapper, MapperSettings  # noqa: E402
+from irmap_gui.device.simulator import VirtualRobot  # noqa: E402
+from irmap_gui.store.irlog import LineRecorder, LogWriter  # noqa: E402
+from irmap_gui.store.session import (Manifest, save_session, scans_from_log,  # noqa: E402
+                                     session_from_run)
+
+N_SCANS = 20
 
 
-def build() -> Session:
-    h, w = 24, 32
-    log_odds = np.zeros((h, w))
-    counts = np.zeros((h, w), np.uint32)
-    log_odds[3:21, 3:29] = -2.0        # free floor inside the room
-    counts[3:21, 3:29] = 7
-    for sl in [(slice(2, 22), 2), (slice(2, 22), 29), (2, slice(2, 30)), (21, slice(2, 30))]:
-        log_odds[sl] = 3.5              # walls
-        counts[sl] = 11
-    log_odds[8:11, 10:14] = 2.5         # a box
-    n = 20
-    t = np.arange(n) * 0.16
-    traj = np.column_stack([t, 40.0 + 4.0 * np.arange(n), -60.0 + 0.0 * t, 0.05 * np.arange(n)])
-    lines = []
-    for i in range(n):
-        lines.append(f"RX\t{1700000000.0 + 0.16 * i:.6f}\t$ODO,{160 * i},{400 + 40 * i},-600,"
-                     f"{int(2865 * i)},0,0*0000")
-        lines.append(f"RX\t{1700000000.0 + 0.16 * i + 0.01:.6f}\t$SCAN,{i},{160 * i},"
-                     + ",".join(["1500"] * 91) + "*0000")
-    log = ("\n".join(lines) + "\n").encode()
-    return Session(
-        log_bytes=log, log_odds=log_odds, counts=counts, cell_cm=5.0, x0_cm=0.0, y0_cm=0.0,
-        trajectory=traj, scan_index=n,
-        settings={"alpha": 0.1, "r_max_cm": 300.0, "cell_cm": 5.0, "mapping": "bayes",
-                  "correction": "nn"},
-        calibration=None, view={"zoom": 1.0},
-        manifest=Manifest(app_version="0.1.0", created="2026-12-13T21:30:00Z",
-                          notes="first-version fixture: a synthetic room"),
-    )
+def record(path: Path) -> None:
+    robot = VirtualRobot("lecture_room", seed=1)
+    t0 = 1_765_660_000.0
+    with LogWriter(path, {"port": "virtual", "world": "lecture_room"}, clock=lambda: t0) as w:
+        rec = LineRecorder(w)
+        w.write_event("connected", host_t_s=t0, port="virtual")
+        seen = 0
+        while seen < N_SCANS:
+            data = robot.advance(0.04)
+            seen += data.count(b"$SCAN")
+            rec.feed(data, t0 + robot.t_s + 0.002)
+        rec.flush(t0 + robot.t_s)
 
 
 def main():
-    s = build()
-    save_session(HERE / "session_v1.irmap", s)
-    expected = {"scan_index": s.scan_index, "shape": list(s.log_odds.shape),
-                "created": s.manifest.created, "log_odds_sum": float(s.log_odds.sum()),
-                "counts_sum": int(s.counts.sum()), "log_bytes": len(s.log_bytes)}
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "fixture.irlog"
+        record(log)
+        scans, _ = scans_from_log(log.read_bytes())
+        mapper = Mapper(MapperSettings())
+        mapped = [s for s in scans if s.pose is not None]
+        for s in mapped:
+            mapper.step(s.pose, s.ranges_cm)
+        session = session_from_run(log, mapper, mapped, view={"zoom": 1.0})
+    session.manifest = Manifest(app_version="0.1.0", created="2026-12-13T21:30:00Z",
+                                notes="first-version fixture: 20 scans of the virtual lecture room")
+    save_session(HERE / "session_v1.irmap", session)
+    expected = {"scan_index": session.scan_index, "shape": list(session.log_odds.shape),
+                "created": session.manifest.created,
+                "log_odds_sum": float(session.log_odds.sum()),
+                "counts_sum": int(session.counts.sum()), "log_bytes": len(session.log_bytes),
+                "observed_cells": int(np.count_nonzero(session.counts))}
     (HERE / "session_v1.expected.json").write_text(json.dumps(expected, indent=2) + "\n")
 
 

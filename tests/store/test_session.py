@@ -275,6 +275,10 @@ def test_first_version_session_still_loads():
     assert float(s.log_odds.sum()) == pytest.approx(expected["log_odds_sum"], rel=1e-12)
     assert int(s.counts.sum()) == expected["counts_sum"]
     assert len(s.log_bytes) == expected["log_bytes"]
+    assert int(np.count_nonzero(s.counts)) == expected["observed_cells"]
+    # its parts still rebuild into today's objects, and its log still decodes
+    s.mapper_settings()
+    assert len(s.scans()) >= s.scan_index
 
 
 def test_real_run_reloads_and_remaps_bit_for_bit(tmp_path):
