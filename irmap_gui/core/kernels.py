@@ -108,14 +108,28 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, out):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def no_return_ratios(r, n, alpha, r_max, out):
-    """Ratios for a beam that passed every one of its ``n`` cells:
-    ``(1 - pdet_j) / (1 - pfal_j)`` (the product over the other cells cancels)."""
+def no_return_ratios(r, p, n, alpha, r_max, out):
+    """Ratios for a beam that passed every one of its ``n`` cells.
+
+    The likelihood of passing is ``prod_i (1 - H_i)``; every factor but the
+    j-th cancels, leaving ``(1 - pdet_j) / (1 - pfal_j)``, unless another cell
+    cannot be passed at all (``h_i = 1``: p = 1 at r = 0), which makes both
+    likelihoods 0: ratio 1, no evidence.
+    """
+    blocked = 0
+    for i in range(n):
+        rr = r[i] / r_max
+        pd = 1.0 - rr * rr
+        if p[i] * pd + (1.0 - p[i]) * (alpha * pd) == 1.0:
+            blocked += 1
     for j in range(n):
         rr = r[j] / r_max
         pd = 1.0 - rr * rr
-        den = 1.0 - alpha * pd
-        out[j] = (1.0 - pd) / den
+        own = 1 if p[j] * pd + (1.0 - p[j]) * (alpha * pd) == 1.0 else 0
+        if blocked - own > 0:
+            out[j] = 1.0
+        else:
+            out[j] = (1.0 - pd) / (1.0 - alpha * pd)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -383,7 +397,7 @@ def map_scans(log_odds, counts, cell, x0, y0,
                 if kb == BEAM_RETURN:
                     eq12_ratios(rs, ps, n, z, sigma, alpha, r_max, g, h, pdet, q, a, ratio)
                 else:
-                    no_return_ratios(rs, n, alpha, r_max, ratio)
+                    no_return_ratios(rs, ps, n, alpha, r_max, ratio)
             for k in range(n):
                 li = (rows[k] - wr0) * wsize + (cols[k] - wc0)
                 if touched[li] == 0:

@@ -17,8 +17,9 @@ A beam with **no return** (the scanner reported nothing, or the corrected
 reading is at or beyond ``R_max``) is the same model's other outcome: the beam
 passed every cell up to ``R_max`` without stopping. Its likelihood is
 ``prod_i (1 - H_i)``, so the ratio of cell ``j`` is
-``(1 - pdet_j) / (1 - pfal_j)`` (the other cells' factors cancel). Pass
-``z_cm = nan`` for it.
+``(1 - pdet_j) / (1 - pfal_j)`` (the other cells' factors cancel; if another
+cell cannot be passed at all, h = 1, both likelihoods are 0 and the ratio is
+1). Pass ``z_cm = nan`` for it.
 
 Which cells a beam covers (up to ``z + 2 sigma``, below ``R_max``, the cell
 containing the reading always) is the mapper's choice, not this module's:
@@ -107,7 +108,7 @@ def ray_likelihood_ratios(r_cm, z_cm, p_occ, alpha, r_max_cm,
     if r.size == 0:
         return out
     if math.isnan(z) or z >= r_max_cm:
-        kernels.no_return_ratios(r, r.size, alpha, r_max_cm, out)
+        kernels.no_return_ratios(r, p, r.size, alpha, r_max_cm, out)
         return out
     if not (math.isfinite(z) and z > 0.0):
         raise ValueError(f"z_cm must be a positive reading, NaN or >= r_max_cm for no return; got {z!r}")

@@ -1,0 +1,234 @@
+"""The compiled mapping kernel (irmap_gui.core.kernels): beam traversal, one-beam
+updates equal to the sensor model, one kernel for step and run, determinism."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from irmap_gui.core import kernels
+from irmap_gui.core.corrector import PAPER_CORRECTOR
+from irmap_gui.core.mapper import Mapper, MapperSettings
+from irmap_gui.core.sensor_model import ray_likelihood_ratios
+from irmap_gui.core.spec import MountPose
+
+N_BEAMS = 91
+
+
+def brute_force_cells(u0, v0, du, dv, t_end_cells, r_max_cells, half, closed=True):
+    """Cells whose closed square meets the segment from (u0, v0) of length
+    t_end_cells along (du, dv) (all in cell units), found by clipping the
+    segment against every square of the window (Liang-Barsky), kept when the
+    centre is closer than r_max. ``closed=False``: only cells that the segment
+    crosses over a positive length, plus the one it starts in."""
+    out = set()
+    if math.hypot(math.floor(u0) + 0.5 - u0, math.floor(v0) + 0.5 - v0) < r_max_cells:
+        out.add((math.floor(v0), math.floor(u0)))
+    c0, r0 = math.floor(u0), math.floor(v0)
+    for i in range(r0 - half - 1, r0 + half + 2):
+        for j in range(c0 - half - 1, c0 + half + 2):
+            t_lo, t_hi = 0.0, t_end_cells
+            ok = True
+            for p0, d, lo, hi in ((u0, du, j, j + 1), (v0, dv, i, i + 1)):
+                if d == 0.0:
+                    if not (lo <= p0 <= hi if closed else lo < p0 < hi):
+                        ok = False
+                    continue
+                ta, tb = (lo - p0) / d, (hi - p0) / d
+                if ta > tb:
+                    ta, tb = tb, ta
+                t_lo, t_hi = max(t_lo, ta), min(t_hi, tb)
+            if ok and (t_lo <= t_hi if closed else t_lo < t_hi) and math.hypot(j + 0.5 - u0, i + 0.5 - v0) < r_max_cells:
+                out.add((i, j))
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(u0=st.floats(100.0, 101.0), v0=st.floats(100.0, 101.0), phi=st.floats(-math.pi, math.pi),
+       t_end=st.floats(0.0, 300.0))
+@example(u0=100.3, v0=100.8, phi=0.7, t_end=300.0)  # a generic beam, always tried
+def test_traversal_matches_brute_force(u0, v0, phi, t_end):
+    cell, r_max = 5.0, 300.0
+    du, dv = math.cos(phi), -math.sin(phi)
+    m = 200
+    rows, cols = np.empty(m, np.int64), np.empty(m, np.int64)
+    rs = np.empty(m)
+    n = kernels.trace_beam(u0, v0, du, dv, t_end, cell, r_max, 400, 400, rows, cols, rs)
+    got = list(zip(rows[:n].tolist(), cols[:n].tolist()))
+    assert len(set(got)) == len(got), "a cell is visited twice"
+    closed = brute_force_cells(u0, v0, du, dv, t_end / cell, r_max / cell, 61)
+    crossed = brute_force_cells(u0, v0, du, dv, t_end / cell, r_max / cell, 61, closed=False)
+    # the two differ only where the line grazes a corner or ends on an edge;
+    # the traversal takes every cell crossed and no cell it does not touch
+    assert crossed <= set(got) <= closed
+    # centre distances are the Euclidean ones, in cm
+    np.testing.assert_allclose(rs[:n], cell * np.hypot(cols[:n] + 0.5 - u0, rows[:n] + 0.5 - v0), rtol=1e-12)
+
+
+def test_axis_parallel_beams_are_traversed():
+    m = 200
+    rows, cols = np.empty(m, np.int64), np.empty(m, np.int64)
+    rs = np.empty(m)
+    for du, dv in ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)):
+        n = kernels.trace_beam(100.3, 100.6, du, dv, 52.0, 5.0, 300.0, 400, 400, rows, cols, rs)
+        # 52 cm = 10.4 cells from inside the first cell: 11 or 12 cells
+        want = brute_force_cells(100.3, 100.6, du, dv, 52.0 / 5.0, 60.0, 61)
+        assert set(zip(rows[:n].tolist(), cols[:n].tolist())) == want
+
+
+def _one_beam_mapper(**kw):
+    s = MapperSettings(correction="raw", no_return="skip", clamp_logodds=(-50.0, 50.0), **kw)
+    return Mapper(s)
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(330.0, 1400.0), y=st.floats(-1400.0, -330.0), theta=st.floats(-math.pi, math.pi),
+       beam=st.integers(0, N_BEAMS - 1), z=st.floats(8.0, 299.0), alpha=st.floats(0.0, 0.9),
+       seed=st.integers(0, 2**32 - 1))
+def test_one_beam_step_adds_log_of_the_sensor_model(x, y, theta, beam, z, alpha, seed):
+    m = _one_beam_mapper(alpha=alpha)
+    rng = np.random.default_rng(seed)
+    # a prior map with varied evidence, so the model sees p != 0.5
+    m.grid.log_odds[:] = rng.uniform(-4.0, 4.0, m.grid.shape)
+    before = m.grid.log_odds.copy()
+    p_before = m.grid.probability()
+    ranges = np.full(N_BEAMS, np.nan)
+    ranges[beam] = z
+    rows, cols, r = m.beam_cells((x, y, theta), beam, z)
+    region = m.step((x, y, theta), ranges)
+    assert not m.last_grew
+    want = np.log(ray_likelihood_ratios(r, z, p_before[rows, cols], alpha, 300.0))
+    got = m.grid.log_odds[rows, cols] - before[rows, cols]
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-9)
+    changed = np.zeros(m.grid.shape, bool)
+    changed[rows, cols] = True
+    np.testing.assert_array_equal(m.grid.log_odds[~changed], before[~changed])
+    assert np.all(m.grid.counts[changed] == 1) and np.all(m.grid.counts[~changed] == 0)
+    # the region is the bounding box of what changed
+    assert region == (rows.min(), rows.max() + 1, cols.min(), cols.max() + 1)
+
+
+def _end_cell(m, pose, beam, z):
+    sx, sy, t = m.sensor_pose(pose)
+    a = t + m.spec.beam_angles_rad[beam] + m.mount.theta_rad
+    return m.grid.world_to_cell(sx + z * math.cos(a), sy + z * math.sin(a))
+
+
+@pytest.mark.parametrize("mapping", ["bayes", "inverse", "direct"])
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(200.0, 1500.0), y=st.floats(-1500.0, -200.0), theta=st.floats(-math.pi, math.pi),
+       beam=st.integers(0, N_BEAMS - 1), z=st.floats(5.0, 297.0))
+def test_cell_containing_the_reading_is_updated(mapping, x, y, theta, beam, z):
+    m = _one_beam_mapper(mapping=mapping)
+    ranges = np.full(N_BEAMS, np.nan)
+    ranges[beam] = z
+    m.step((x, y, theta), ranges)
+    i, j = _end_cell(m, (x, y, theta), beam, z)
+    r_centre = math.dist(m.grid.cell_to_world(i, j), m.sensor_pose((x, y, theta))[:2])
+    if r_centre >= 300.0:
+        return  # beyond R_max: never touched (its own test)
+    assert m.grid.counts[i, j] == 1
+    if mapping != "bayes":
+        # the hit is the end-point cell, and only it
+        hi = m.grid.log_odds.max()
+        assert m.grid.log_odds[i, j] == hi > 0
+        assert np.count_nonzero(m.grid.log_odds == hi) == 1
+
+
+def test_cells_at_or_beyond_r_max_are_never_touched():
+    m = _one_beam_mapper()
+    rng = np.random.default_rng(3)
+    sensor = []
+    for _ in range(30):
+        pose = (rng.uniform(400, 1300), rng.uniform(-1300, -400), rng.uniform(-3, 3))
+        m.step(pose, rng.uniform(250, 299.9, N_BEAMS))
+        sensor.append(m.sensor_pose(pose)[:2])
+    rows, cols = np.nonzero(m.grid.counts)
+    x, y = m.grid.cell_to_world(rows, cols)
+    near = np.zeros(rows.size, bool)
+    for sx, sy in sensor:
+        near |= np.hypot(x - sx, y - sy) < 300.0
+    assert near.all()
+
+
+def _random_path(n, seed, n_beams=N_BEAMS, lo=10.0, hi=300.0):
+    rng = np.random.default_rng(seed)
+    xy = np.array([875.0, -875.0]) + np.cumsum(rng.normal(0, 8.0, (n, 2)), axis=0)
+    theta = np.cumsum(rng.normal(0, 0.1, n))
+    poses = np.column_stack([xy, theta])
+    ranges = rng.uniform(lo, hi, (n, n_beams))
+    ranges[rng.random((n, n_beams)) < 0.05] = np.nan
+    return poses, ranges
+
+
+@pytest.mark.parametrize("mapping", ["bayes", "inverse", "direct"])
+def test_step_and_run_use_one_kernel_bit_for_bit(mapping):
+    poses, ranges = _random_path(60, seed=1)
+    a = Mapper(MapperSettings(mapping=mapping))
+    for p, r in zip(poses, ranges):
+        a.step(p, r)
+    b = Mapper(MapperSettings(mapping=mapping))
+    b.run(poses, ranges)
+    np.testing.assert_array_equal(a.grid.log_odds, b.grid.log_odds)
+    np.testing.assert_array_equal(a.grid.counts, b.grid.counts)
+    assert a.stats == b.stats
+    np.testing.assert_array_equal(a.last_corrected_cm, b.last_corrected_cm)
+    ra, la = a.local_map()
+    rb, lb = b.local_map()
+    assert ra == rb
+    np.testing.assert_array_equal(la, lb)
+
+
+def test_same_inputs_same_map_bit_for_bit():
+    poses, ranges = _random_path(100, seed=2)
+    maps = []
+    for _ in range(2):
+        m = Mapper()
+        m.run(poses[:50], ranges[:50])
+        m.run(poses[50:], ranges[50:])
+        maps.append((m.grid.log_odds.copy(), m.grid.counts.copy()))
+    np.testing.assert_array_equal(maps[0][0], maps[1][0])
+    np.testing.assert_array_equal(maps[0][1], maps[1][1])
+
+
+def test_compiled_corrector_matches_the_network():
+    raw = np.linspace(1.0, 600.0, 2000)
+    out = np.empty_like(raw)
+    c = PAPER_CORRECTOR
+    kernels.nn_correct_cm(raw, np.asarray(c.W1), np.asarray(c.b1), np.asarray(c.W2),
+                          np.asarray(c.b2), np.asarray(c.W3), c.b3, out)
+    np.testing.assert_allclose(out, c.correct_cm(raw), rtol=1e-12)
+
+
+def test_local_map_is_the_scans_evidence():
+    poses, ranges = _random_path(5, seed=4)
+    m = Mapper(MapperSettings(clamp_logodds=(-50.0, 50.0)))
+    m.run(poses[:4], ranges[:4])
+    before = m.grid.log_odds.copy()
+    m.step(poses[4], ranges[4])
+    region, local = m.local_map()
+    assert local.shape == (121, 121)
+    diff = m.grid.log_odds - before
+    lo, hi = m.settings.clamp_logodds
+    want = np.clip(before[region.slices] + local, lo, hi) - before[region.slices]
+    np.testing.assert_allclose(diff[region.slices], want, rtol=1e-12, atol=1e-12)
+    assert np.count_nonzero(local) > 500
+    outside = np.ones(m.grid.shape, bool)
+    outside[region.slices] = False
+    assert np.all(diff[outside] == 0)
+
+
+def test_side_mounted_sensor_window_is_centred_on_the_sensor():
+    m = Mapper(MapperSettings(mount=MountPose(0.0, 40.0, math.pi / 2)))
+    pose = (875.0, -875.0, 0.0)
+    w = m.window(pose)
+    i, j = m.grid.world_to_cell(875.0, -835.0)
+    assert (w.row0 + w.row1 - 1) // 2 == i and (w.col0 + w.col1 - 1) // 2 == j
+    m.step(pose, np.full(N_BEAMS, 299.0))
+    rows, cols = np.nonzero(m.grid.counts)
+    assert rows.min() >= w.row0 and rows.max() < w.row1
+    assert cols.min() >= w.col0 and cols.max() < w.col1
+    # the sensor looks to the robot's left (+y): all cells above the sensor row
+    assert rows.max() <= i
