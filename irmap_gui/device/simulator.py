@@ -27,6 +27,7 @@ give the same bytes.
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass
 
@@ -73,6 +74,7 @@ class ReadingModel:
         self.p_mirror = float(p["glossy_p_mirror"])
         self.p_dropout = float(p["p_dropout"])
         self.noise = bool(p["noise"])
+        self.sweep_s = float(p["sweep_s"])
         # The inverse network tabulated every 0.05 cm over 5-320 cm (true
         # distance) and interpolated: the bisection of Corrector.inverse_m on
         # every beam of every scan would dominate the simulation's cost, and
@@ -84,8 +86,21 @@ class ReadingModel:
         """Noise-free reading (cm) for a true distance (cm): the sensor's nonlinearity."""
         return np.interp(true_cm, self._true_tab_cm, self._read_tab_cm)
 
-    def scan(self, pose: Pose, rng: np.random.Generator, plate_cm: float | None = None):
+    def scan(self, pose: Pose, rng: np.random.Generator, plate_cm: float | None = None,
+             beam_poses=None):
         """One scan from a robot pose.
+
+        Parameters
+        ----------
+        pose : Pose
+            Robot pose at the scan's time stamp (the end of the sweep).
+        rng : numpy.random.Generator
+        plate_cm : float or None
+            Distance of the calibration plate from the sensor, if the world has one.
+        beam_poses : (n_beams, 3) array_like, optional
+            Robot pose (x_cm, y_cm, theta_rad) at the moment each beam is
+            measured, for a scan taken while the robot moves; default ``pose``
+            for every beam.
 
         Returns
         -------
@@ -103,8 +118,18 @@ class ReadingModel:
 
         sx, sy, sh = sensor_pose(pose, self.spec)
         segs, gl = self.world.segments_with_plate(sx, sy, sh, plate_cm)
-        dirs = beam_directions(sh, self.spec)
-        hits = cast_rays((sx, sy), dirs, segs, gl)
+        if beam_poses is None:
+            origins = np.broadcast_to(np.array([sx, sy]), (n, 2))
+            dirs = beam_directions(sh, self.spec)
+        else:
+            bp = np.asarray(beam_poses, dtype=float)
+            m = self.spec.mount
+            c, s_ = np.cos(bp[:, 2]), np.sin(bp[:, 2])
+            origins = np.stack([bp[:, 0] + c * m.x_cm - s_ * m.y_cm,
+                                bp[:, 1] + s_ * m.x_cm + c * m.y_cm], axis=1)
+            ang = bp[:, 2] + m.theta_rad + self.spec.beam_angles_rad
+            dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        hits = cast_rays(origins, dirs, segs, gl)
         true_cm = hits.distance_cm
         path_cm = true_cm.copy()
 
@@ -115,7 +140,7 @@ class ReadingModel:
             idx = np.nonzero(mirrored)[0]
             d = dirs[idx]
             nrm = hits.normal[idx]
-            hit_pts = np.array([sx, sy]) + d * true_cm[idx, None]
+            hit_pts = origins[idx] + d * true_cm[idx, None]
             refl = d - 2.0 * np.sum(d * nrm, axis=1)[:, None] * nrm
             second = cast_rays(hit_pts, refl, segs, gl, min_t=1e-3)
             path_cm[idx] = true_cm[idx] + second.distance_cm
@@ -215,6 +240,9 @@ class VirtualRobot:
         self._next_odo_ms = ODOMETRY_PERIOD_MS
         #: true poses at each scan, in order (for ground truth and tests)
         self.scan_poses: list[Pose] = []
+        # recent true poses (t_ms, x, y, unwrapped theta), for the beams of a sweep
+        self._history: collections.deque = collections.deque(maxlen=64)
+        self._history.append((0, sp.x_cm, sp.y_cm, sp.theta_rad))
 
     # -- public state ---------------------------------------------------------
     @property
@@ -333,6 +361,7 @@ class VirtualRobot:
         v, w = self._control()
         self._integrate(v, w, dt)
         self.t_ms += STEP_MS
+        self._history.append((self.t_ms, self._d.x, self._d.y, self._d.th))
         odo_due = self.streaming and self.t_ms >= self._next_odo_ms
         scan_due = (self.streaming and self.t_ms >= self._next_scan_ms) or self._once
         if odo_due or scan_due:
@@ -353,8 +382,25 @@ class VirtualRobot:
             int(round(math.degrees(d.odo_th) * 1000.0)),
             int(round(d.left_cm / self.cm_per_tick)), int(round(d.right_cm / self.cm_per_tick)))
 
+    def _beam_poses(self):
+        """Robot pose at each beam's moment of the sweep, or None when standing still.
+
+        The mirror sweeps from beam 0 (rightmost) to the last beam in
+        ``sweep_s`` (at most the scan period), ending at the scan's time stamp.
+        """
+        sweep_ms = min(self.model.sweep_s * 1000.0, float(self.scan_period_ms), 600.0)
+        if sweep_ms <= 0.0 or len(self._history) < 2:
+            return None
+        h = np.array(self._history, dtype=float)
+        recent = h[h[:, 0] >= self.t_ms - sweep_ms - STEP_MS]
+        if np.allclose(recent[:, 1:], recent[-1, 1:], atol=1e-9, rtol=0.0):
+            return None  # not moving: every beam sees from the same pose
+        n = self.spec.n_beams
+        t = self.t_ms - sweep_ms * (n - 1 - np.arange(n)) / max(n - 1, 1)
+        return np.stack([np.interp(t, h[:, 0], h[:, k]) for k in (1, 2, 3)], axis=1)
+
     def _emit_scan(self) -> None:
-        mm, _ = self.model.scan(self.pose, self._rng, self.plate_cm)
+        mm, _ = self.model.scan(self.pose, self._rng, self.plate_cm, self._beam_poses())
         self._out += protocol.encode_scan(self.seq, self.t_ms, mm.tolist())
         self.scan_poses.append(self.pose)
         self.seq += 1

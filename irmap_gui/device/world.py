@@ -37,6 +37,7 @@ SENSOR_DEFAULTS = {
     "glossy_p_lost": 0.75,  # ... and the beam is lost with this probability
     "glossy_p_mirror": 0.25,  # ... or returns along the mirrored path (a long, spurious reading)
     "p_dropout": 0.0,  # a return lost at random on any surface
+    "sweep_s": 0.16,  # the mirror sweeps beam 0 to beam 90 in this time, ending at the scan's time stamp
     "noise": True,  # Gaussian noise of eq. 1 on the reading
 }
 
@@ -208,26 +209,41 @@ class World:
 
         segs: list[tuple[float, float, float, float]] = []
         gloss: list[bool] = []
+        solids: list[np.ndarray] = []
         walls = data.get("walls", [])
         if not isinstance(walls, list):
             ctx.fail("walls", "expected a list of walls")
         for i, wall in enumerate(walls):
             where = f"walls[{i}]"
-            ctx.obj(wall, where, {"points", "glossy", "closed", "name"})
+            ctx.obj(wall, where, {"points", "glossy", "closed", "name", "thickness_cm"})
             if "points" not in wall:
                 ctx.fail(where, "missing field 'points'")
             pts = ctx.points(wall["points"], f"{where}.points", 2)
             g = ctx.boolean(wall.get("glossy", False), f"{where}.glossy")
             closed = ctx.boolean(wall.get("closed", False), f"{where}.closed")
+            thick = ctx.number(wall.get("thickness_cm", 0.0), f"{where}.thickness_cm", lo=0.0, hi=200.0)
             if closed:
                 pts = np.vstack([pts, pts[:1]])
-            for a, b in zip(pts[:-1], pts[1:]):
+            n_seg = len(pts) - 1
+            for k, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
                 if np.allclose(a, b):
                     ctx.fail(f"{where}.points", f"two consecutive points are equal ({a[0]:g}, {a[1]:g})")
-                segs.append((a[0], a[1], b[0], b[1]))
-                gloss.append(g)
+                if thick == 0.0:
+                    segs.append((a[0], a[1], b[0], b[1]))
+                    gloss.append(g)
+                    continue
+                # a thick wall is a solid rectangle along the segment, centred on
+                # it, lengthened by half the thickness where it joins a neighbour
+                # so that corners close
+                joined_before = closed or k > 0
+                joined_after = closed or k < n_seg - 1
+                rect = _wall_rectangle(a, b, thick, joined_before, joined_after)
+                solids.append(rect)
+                ring = np.vstack([rect, rect[:1]])
+                for p, q in zip(ring[:-1], ring[1:]):
+                    segs.append((p[0], p[1], q[0], q[1]))
+                    gloss.append(g)
 
-        solids: list[np.ndarray] = []
         boxes = data.get("boxes", [])
         if not isinstance(boxes, list):
             ctx.fail("boxes", "expected a list of boxes")
@@ -582,6 +598,123 @@ def points_in_polygon(x, y, poly) -> np.ndarray:
     return inside
 
 
+def _wall_rectangle(a, b, thickness, extend_start, extend_end) -> np.ndarray:
+    """(4, 2) corners of a wall of ``thickness`` centred on segment a-b."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    u = (b - a) / np.hypot(*(b - a))
+    n = np.array([-u[1], u[0]])
+    h = thickness / 2.0
+    a2 = a - u * h if extend_start else a
+    b2 = b + u * h if extend_end else b
+    return np.array([a2 - n * h, b2 - n * h, b2 + n * h, a2 + n * h])
+
+
 def _polygon_area(p: np.ndarray) -> float:
     x, y = p[:, 0], p[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+# --------------------------------------------------------------------------
+# ground truth of a run, as saved beside the sample logs
+# --------------------------------------------------------------------------
+TRUTH_FORMAT = "irmap-truth"
+TRUTH_VERSION = 1
+_TRUTH_MASKS = ("occupied", "observable", "visible", "free")
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruth:
+    """A world's ground truth on one grid, for one run.
+
+    Attributes
+    ----------
+    occupied : (H, W) ndarray of bool
+        :meth:`World.rasterise`.
+    observable : (H, W) ndarray of bool
+        True surface cells a noise-free scan from the run's poses hits.
+    visible : (H, W) ndarray of bool
+        Cells such a scan crosses or hits (the explored area).
+    free : (H, W) ndarray of bool
+        Truly free cells: not occupied and inside the world's ``interior``
+        region (everywhere when the world has none).
+    regions : dict of str to (H, W) ndarray of bool
+        Cells whose centre lies in each named region.
+    cell_cm, x0_cm, y0_cm : float
+        The grid frame (column j at x0 + j*cell, row i at y0 - i*cell).
+    world : str
+        The world's name.
+    """
+
+    occupied: np.ndarray
+    observable: np.ndarray
+    visible: np.ndarray
+    free: np.ndarray
+    regions: dict
+    cell_cm: float
+    x0_cm: float
+    y0_cm: float
+    world: str = ""
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.occupied.shape
+
+    def save(self, path) -> None:
+        """Write an ``.npz`` archive: boolean arrays plus a JSON ``meta`` (no pickles)."""
+        meta = {"format": TRUTH_FORMAT, "version": TRUTH_VERSION, "world": self.world,
+                "cell_cm": self.cell_cm, "x0_cm": self.x0_cm, "y0_cm": self.y0_cm,
+                "regions": sorted(self.regions)}
+        arrays = {name: getattr(self, name) for name in _TRUTH_MASKS}
+        arrays.update({f"region_{k}": v for k, v in self.regions.items()})
+        arrays["meta"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+        with open(path, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+    @classmethod
+    def load(cls, path) -> "GroundTruth":
+        """Read a file written by :meth:`save`; errors name the file and the array."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if "meta" not in z.files:
+                    raise FormatError(f"{path}: not a ground-truth file (no 'meta' array)")
+                try:
+                    meta = json.loads(z["meta"].tobytes().decode("utf-8"))
+                except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                    raise FormatError(f"{path}: 'meta' is not JSON ({exc})") from None
+                if not isinstance(meta, dict) or meta.get("format") != TRUTH_FORMAT:
+                    raise FormatError(f"{path}: not a ground-truth file (format {meta!r})")
+                if meta.get("version") != TRUTH_VERSION:
+                    raise FormatError(f"{path}: ground-truth version {meta.get('version')!r} is not supported")
+                masks = {}
+                names = list(_TRUTH_MASKS) + [f"region_{r}" for r in meta.get("regions", [])]
+                for name in names:
+                    if name not in z.files:
+                        raise FormatError(f"{path}: array {name!r} is missing")
+                    a = z[name]
+                    if a.dtype != np.bool_ or a.ndim != 2:
+                        raise FormatError(f"{path}: array {name!r} must be a 2-D bool grid, got {a.dtype} {a.shape}")
+                    masks[name] = a
+                shapes = {a.shape for a in masks.values()}
+                if len(shapes) != 1:
+                    raise FormatError(f"{path}: arrays have different shapes {sorted(shapes)}")
+        except (OSError, ValueError) as exc:
+            if isinstance(exc, FormatError):
+                raise
+            raise FormatError(f"{path}: not a readable ground-truth archive ({exc})") from None
+        regions = {r: masks[f"region_{r}"] for r in meta.get("regions", [])}
+        return cls(masks["occupied"], masks["observable"], masks["visible"], masks["free"], regions,
+                   float(meta["cell_cm"]), float(meta["x0_cm"]), float(meta["y0_cm"]), str(meta.get("world", "")))
+
+
+def ground_truth(world: World, poses, rows: int, cols: int, cell_cm: float, x0_cm: float,
+                 y0_cm: float, spec: SensorSpec = PB9_01, plate_cm=None) -> GroundTruth:
+    """The ground truth of a run on a grid (see ``docs/evaluation.md``)."""
+    occupied = world.rasterise(rows, cols, cell_cm, x0_cm, y0_cm)
+    observable, visible = observed_truth(world, poses, rows, cols, cell_cm, x0_cm, y0_cm, spec, plate_cm)
+    regions = {name: world.region_mask(name, rows, cols, cell_cm, x0_cm, y0_cm) for name in world.regions}
+    free = ~occupied
+    if "interior" in regions:
+        free &= regions["interior"]
+    return GroundTruth(occupied, observable, visible, free, regions, float(cell_cm), float(x0_cm),
+                       float(y0_cm), world.name)

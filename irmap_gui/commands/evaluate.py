@@ -1,0 +1,216 @@
+"""``irmap evaluate``: map a log and score the map against its world's ground truth.
+
+The log is replayed through the same decoder, assembler and mapper as live
+data; the ground truth is the world rasterised on the map's own grid, and
+what a noise-free scanner would have seen from the log's poses. The measures
+are defined in ``docs/evaluation.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+from irmap_gui.commands.progress import Progress
+from irmap_gui.core.evaluate import evaluate_map
+from irmap_gui.core.spec import PB9_01
+from irmap_gui.errors import UserError
+
+MAPPINGS = ("bayes", "direct", "inverse")
+CORRECTIONS = ("nn", "raw")
+_SCORES = ("precision", "recall", "f1", "free_accuracy", "coverage")
+
+
+def _choices(text: str, allowed: tuple[str, ...], option: str) -> list[str]:
+    if text == "all":
+        return list(allowed)
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in items if t not in allowed]
+    if bad or not items:
+        raise UserError(f"{option}: {', '.join(bad) or repr(text)} is not one of "
+                        f"{', '.join(allowed)} (or 'all', or a comma list)")
+    return list(dict.fromkeys(items))
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate",
+        help="score the map of a log against its world's ground truth",
+        description="Replay LOG through the mapper and score the map against the world's ground "
+                    "truth: occupied precision and recall with a one-cell tolerance, F1, free-cell "
+                    "accuracy and coverage (docs/evaluation.md).",
+    )
+    p.add_argument("log", metavar="LOG", help="an .irlog recorded in the world")
+    p.add_argument("--world", metavar="NAME|FILE",
+                   help="bundled world name or world file (default: the 'world' named in the log's header)")
+    p.add_argument("--mapping", default="bayes", metavar="M",
+                   help="bayes, direct, inverse, a comma list, or 'all' (default bayes)")
+    p.add_argument("--correction", default="nn", metavar="C",
+                   help="nn, raw, a comma list, or 'all' (default nn)")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="a calibration file: its corrector and eq. 1 coefficients replace the paper's")
+    p.add_argument("--alpha", type=float, help="eq. 10's alpha (default: the mapper's)")
+    p.add_argument("--r-max", type=float, dest="r_max", metavar="CM", help="R_max of eq. 9 in cm (default 300)")
+    p.add_argument("--cell", type=float, metavar="CM", help="cell size in cm (default 5)")
+    p.add_argument("--tolerance", type=int, default=1, metavar="CELLS",
+                   help="occupied-cell tolerance in cells (default 1: the 8-neighbourhood)")
+    p.add_argument("--json", action="store_true", help="print the scores as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=run)
+
+
+def _settings(args, mapping: str, correction: str):
+    from irmap_gui.core.mapper import MapperSettings
+
+    changes = {"mapping": mapping, "correction": correction}
+    if args.alpha is not None:
+        changes["alpha"] = args.alpha
+    if args.r_max is not None:
+        changes["r_max_cm"] = args.r_max
+    if args.cell is not None:
+        changes["cell_cm"] = args.cell
+    try:
+        return MapperSettings(**changes).validate()
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def load_scans(path, spec=PB9_01, quiet: bool = True):
+    """The scans of a log (with poses), through the live decoding path.
+
+    Returns
+    -------
+    scans : list of Scan
+    replay : Replay
+    """
+    from irmap_gui.store.replay import Replay
+
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{path}: no such log file")
+    bar = Progress(max(p.stat().st_size, 1), f"reading {p.name}", quiet=quiet)
+    replay = Replay(p, spec, progress=lambda done, total: bar.update(done))
+    bar.close()
+    scans = [s for s in replay.iter_scans() if s.pose is not None]
+    if not scans:
+        raise UserError(f"{path}: the log holds no scans with odometry poses to map")
+    return scans, replay
+
+
+def _world_name(args, replay) -> str:
+    if args.world:
+        return args.world
+    name = replay.meta.get("world") if isinstance(replay.meta, dict) else None
+    if not name:
+        raise UserError(f"{args.log}: the log's header names no world; pass --world NAME|FILE")
+    return str(name)
+
+
+def score_map(grid, world, poses, spec=PB9_01, tolerance_cells: int = 1, truth_cache=None) -> dict:
+    """Scores of a mapped grid (``Mapper.grid``) against a world, overall and per region."""
+    from irmap_gui.device.world import ground_truth
+
+    H, W = grid.log_odds.shape
+    key = (H, W, grid.cell_cm, grid.x0_cm, grid.y0_cm)
+    truth = truth_cache.get(key) if truth_cache is not None else None
+    if truth is None:
+        truth = ground_truth(world, poses, H, W, grid.cell_cm, grid.x0_cm, grid.y0_cm, spec)
+        if truth_cache is not None:
+            truth_cache[key] = truth
+    prob = grid.probability()
+    result = evaluate_map(prob, truth.occupied, truth.observable, free_truth=truth.free,
+                          known=truth.visible, tolerance_cells=tolerance_cells)
+    regions = {}
+    for name, mask in truth.regions.items():
+        if name == "interior":
+            continue
+        p_in = prob.copy()
+        p_in[~mask] = math.nan  # cells outside the region are not counted
+        regions[name] = evaluate_map(p_in, truth.occupied, truth.observable & mask,
+                                     free_truth=truth.free, known=truth.visible & mask,
+                                     tolerance_cells=tolerance_cells)
+    result["regions"] = regions
+    return result
+
+
+def run(args) -> int:
+    from irmap_gui.core.mapper import Mapper
+    from irmap_gui.device.world import World
+
+    mappings = _choices(args.mapping, MAPPINGS, "--mapping")
+    corrections = _choices(args.correction, CORRECTIONS, "--correction")
+    if args.tolerance < 0:
+        raise UserError(f"--tolerance must be >= 0, got {args.tolerance}")
+    spec = PB9_01
+    corrector = None
+    if args.calibration:
+        from irmap_gui.core.calibration import Calibration
+
+        cal = Calibration.load(args.calibration)
+        corrector = cal.corrector
+        spec = dataclasses.replace(PB9_01, sigma_coeffs=tuple(cal.sigma_coeffs))
+    combos = [(m, c) for m in mappings for c in corrections]
+    settings = {combo: _settings(args, *combo) for combo in combos}  # fail early on bad options
+
+    scans, replay = load_scans(args.log, spec, quiet=args.quiet)
+    try:
+        world = World.load(_world_name(args, replay))
+    except FileNotFoundError as exc:
+        raise UserError(str(exc).strip("'\"")) from None
+    poses = [s.pose for s in scans]
+    bar = Progress(len(scans) * len(combos), "mapping", quiet=args.quiet)
+    results = []
+    cache: dict = {}
+    done = 0
+    for combo in combos:
+        mapper = Mapper(settings[combo], corrector, spec=spec)
+        for i, s in enumerate(scans):
+            mapper.step(s.pose, s.ranges_cm)
+            if i % 32 == 0:
+                bar.update(done + i)
+        done += len(scans)
+        scores = score_map(mapper.grid, world, poses, spec, args.tolerance, cache)
+        results.append({"mapping": combo[0], "correction": combo[1],
+                        "settings": settings[combo].to_dict(), **scores})
+    bar.close()
+    g = mapper.grid
+    report = {
+        "log": str(args.log),
+        "world": world.name,
+        "scans": len(scans),
+        "calibration": str(args.calibration) if args.calibration else None,
+        "grid": {"rows": int(g.log_odds.shape[0]), "cols": int(g.log_odds.shape[1]),
+                 "cell_cm": g.cell_cm, "x0_cm": g.x0_cm, "y0_cm": g.y0_cm},
+        "results": results,
+    }
+    if args.json:
+        print(json.dumps(report, indent=1, allow_nan=False, default=_jsonable))
+    else:
+        _print_table(report)
+    return 0
+
+
+def _jsonable(o):
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _print_table(report: dict) -> None:
+    g = report["grid"]
+    print(f"{report['log']}: {report['scans']} scans in world {report['world']}, "
+          f"grid {g['rows']}x{g['cols']} of {g['cell_cm']:g} cm")
+    head = f"{'mapping':<8} {'corr':<4} " + " ".join(f"{k:>13}" for k in _SCORES)
+    print(head)
+    for r in report["results"]:
+        print(f"{r['mapping']:<8} {r['correction']:<4} " + " ".join(f"{r[k]:>13.3f}" for k in _SCORES))
+    names = sorted({n for r in report["results"] for n in r["regions"]})
+    if names:
+        print("F1 by region: " + ", ".join(names))
+        for r in report["results"]:
+            cells = ", ".join(f"{n} {r['regions'][n]['f1']:.3f}" for n in names if n in r["regions"])
+            print(f"{r['mapping']:<8} {r['correction']:<4} {cells}")
+    sys.stdout.flush()
