@@ -53,7 +53,7 @@ _ROBOT_MIN_PX = 14.0
 #: Opacity of the global map under the evidence of the last scan.
 _UNDERLAY_OPACITY = 0.35
 
-_TRAJECTORY_PEN = dict(color=(26, 152, 80), width=2)
+_TRAJECTORY_PEN = dict(color=(231, 41, 138), width=2)  # magenta: apart from every layer's colours
 _SCAN_BRUSH = (228, 26, 28, 230)
 _ROBOT_FILL = (255, 140, 0, 170)
 

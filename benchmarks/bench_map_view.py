@@ -1,0 +1,163 @@
+"""How fast the map view draws: ms per snapshot + repaint, and frames/s.
+
+Run::
+
+    QT_QPA_PLATFORM=offscreen python benchmarks/bench_map_view.py [--frames 120] [--size 1280x900]
+
+Cases (each a real offscreen window, repainted synchronously after every
+snapshot so the figure is snapshot handling *and* drawing):
+
+- ``small``: a robot driving across the map; each frame changes the
+  bounding box of three consecutive 121 x 121 local windows (what three scans
+  between two 30 Hz pulls touch), follow mode on, trajectory and scan points
+  updated;
+- ``spread``: three 121 x 121 windows far apart, so the one changed region
+  is a large bounding box (a worst case for a single-rectangle region);
+- ``skipped``: every other version reaches the view, so it finds what
+  changed by comparing with the last snapshot it drew;
+- ``rebuild``: the grid grows every frame (``grid_changed``), full recolour.
+
+Grids: 351 x 351 (the paper's 17.5 m at 5 cm) and 2001 x 2001 (100 m at 5 cm).
+Snapshots are prepared before the clock starts: building them is the
+mapper's cost, not the view's. Figures are medians over the frames (and the
+95th percentile); timings on a shared machine are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+import numpy as np  # noqa: E402
+from PySide6 import QtWidgets  # noqa: E402
+
+from irmap_gui.core.scan import Pose  # noqa: E402
+from irmap_gui.core.snapshot import MapSnapshot  # noqa: E402
+from irmap_gui.ui.map_view import MapView  # noqa: E402
+
+LOCAL = 121
+CELL = 5.0
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.setflags(write=False)  # MapSnapshot keeps read-only arrays without copying
+    return v
+
+
+def _window(centre_rc, shape):
+    r, c = centre_rc
+    h = LOCAL // 2
+    return (max(r - h, 0), min(r + h + 1, shape[0]), max(c - h, 0), min(c + h + 1, shape[1]))
+
+
+def _union(regions):
+    return (min(r[0] for r in regions), max(r[1] for r in regions),
+            min(r[2] for r in regions), max(r[3] for r in regions))
+
+
+def _frames(n_cells: int, frames: int, case: str, rng):
+    """Yield snapshots to draw, one per frame (made outside the timed part)."""
+    shape = (n_cells, n_cells)
+    L = np.zeros(shape)
+    counts = np.zeros(shape, np.uint32)
+    traj = []
+    version = 1
+    start = np.array([n_cells // 4, n_cells // 4], float)
+    step_cells = 0.6  # ~3 cm per scan at 5 cm cells (18 cm/s, 160 ms scans)
+    for f in range(frames):
+        base = start + np.array([0.35, 1.0]) * step_cells * 3 * f
+        base = np.mod(base, n_cells - 2 * LOCAL) + LOCAL
+        path = [(int(base[0] + k * 0.2), int(base[1] + k * step_cells)) for k in range(3)]
+        if case == "spread":
+            # the robot drives as before; the changed windows are far apart
+            centres = [(int(rng.integers(LOCAL, n_cells - LOCAL)),
+                        int(rng.integers(LOCAL, n_cells - LOCAL))) for _ in range(3)]
+        else:
+            centres = path
+        regions = [_window(c, shape) for c in centres]
+        if case == "skipped":
+            # the view compares with the snapshot it drew: it needs real copies
+            L = L.copy()
+            counts = counts.copy()
+        for r0, r1, c0, c1 in regions:
+            L[r0:r1, c0:c1] += rng.normal(0.0, 0.3, (r1 - r0, c1 - c0))
+            counts[r0:r1, c0:c1] += 1
+        rc = path[-1]
+        x, y = rc[1] * CELL, -rc[0] * CELL
+        traj.append((x, y))
+        pts = np.column_stack([x + 200 * np.cos(np.linspace(-1.4, 1.4, 91)),
+                               y + 200 * np.sin(np.linspace(-1.4, 1.4, 91))])
+        version += 2 if case == "skipped" else 1
+        grid_changed = case == "rebuild"
+        x0 = -CELL * f if grid_changed else 0.0  # a rebuilt grid in a new frame
+        yield MapSnapshot(
+            version=version, scan_index=3 * f, log_odds=_readonly(L), counts=_readonly(counts),
+            cell_cm=CELL, x0_cm=x0, y0_cm=0.0, changed=_union(regions), grid_changed=grid_changed,
+            pose=Pose(x, y, 0.3), trajectory=np.array(traj), scan_points=pts)
+
+
+def _bench(view: MapView, app, snaps) -> tuple[list[float], MapSnapshot]:
+    view.set_snapshot(next(snaps))
+    view.set_follow(True)
+    app.processEvents()
+    times = []
+    snap = None
+    for snap in snaps:
+        t0 = time.perf_counter()
+        view.set_snapshot(snap)
+        t1 = time.perf_counter()
+        view.graphics.viewport().repaint()
+        t2 = time.perf_counter()
+        times.append((t2 - t0, t1 - t0, t2 - t1))
+    app.processEvents()
+    return times, snap
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=120)
+    parser.add_argument("--size", default="1280x900", help="window size, WxH pixels")
+    parser.add_argument("--grids", default="351,2001", help="grid sizes (cells per side)")
+    args = parser.parse_args(argv)
+    w, h = (int(v) for v in args.size.lower().split("x"))
+
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
+    print(f"map view, window {w}x{h}, {args.frames} frames per case; ms per set_snapshot + repaint"
+          " (snapshot / paint: the medians of each part)")
+    print(f"{'grid':>11} {'case':>8} {'region':>11} {'median':>8} {'p95':>8} {'fps':>7}"
+          f" {'snapshot':>9} {'paint':>7}")
+    for n in (int(v) for v in args.grids.split(",")):
+        for case in ("small", "spread", "skipped", "rebuild"):
+            frames = args.frames if case != "rebuild" else max(5, args.frames // 10)
+            rng = np.random.default_rng(0)
+            snaps = _frames(n, frames + 1, case, rng)
+            view = MapView()
+            view.resize(w, h)
+            view.show()
+            app.processEvents()
+            view.view_box.setRange(xRange=(0, 1500), yRange=(-1100, 0), padding=0)
+            times, last = _bench(view, app, snaps)
+            total = [t[0] for t in times]
+            med = statistics.median(total) * 1e3
+            p95 = sorted(total)[int(0.95 * (len(total) - 1))] * 1e3
+            med_snap = statistics.median(t[1] for t in times) * 1e3
+            med_paint = statistics.median(t[2] for t in times) * 1e3
+            r = last.changed
+            region = f"{r[1] - r[0]}x{r[3] - r[2]}" if case != "rebuild" else f"{n}x{n}"
+            if case == "skipped":
+                region = "diff"
+            print(f"{n:>5}x{n:<5} {case:>8} {region:>11} {med:8.2f} {p95:8.2f} {1e3 / med:7.1f}"
+                  f" {med_snap:9.2f} {med_paint:7.2f}")
+            view.close()
+            view.deleteLater()
+            app.processEvents()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
