@@ -1,0 +1,147 @@
+"""One export run over a session: the formats chosen, written in turn.
+
+Used by ``irmap export`` and by the desktop app's export dialog (from a
+worker thread), so both write the same files the same way. Each file is
+written atomically; a failure stops the run with the files written so far
+left in place and the failing one unchanged.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from irmap_gui.store.export_ros import MODES as ROS_MODES
+
+
+class ExportCancelled(Exception):
+    """The run was cancelled between two files (or two scans of the MCAP)."""
+
+
+@dataclass(frozen=True)
+class ExportJob:
+    """What to export, and where; None leaves a format out.
+
+    Attributes
+    ----------
+    png : Path or None
+        The map as shown (colour), one pixel per cell.
+    png_gray : Path or None
+        Plain greyscale map.
+    ros : Path or None
+        A folder (``<ros_name>.yaml`` + image inside) or a ``.yaml`` path.
+    ros_mode : {"trinary", "scale"}
+    ros_name : str
+    mcap : Path or None
+        MCAP file for Foxglove / Lichtblick.
+    csv : Path or None
+        Folder for ``trajectory.csv`` and ``scans.csv``.
+    """
+
+    png: Path | None = None
+    png_gray: Path | None = None
+    ros: Path | None = None
+    ros_mode: str = "trinary"
+    ros_name: str = "map"
+    mcap: Path | None = None
+    csv: Path | None = None
+
+    def __post_init__(self):
+        for name in ("png", "png_gray", "ros", "mcap", "csv"):
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, Path):
+                object.__setattr__(self, name, Path(v))
+
+    @property
+    def empty(self) -> bool:
+        return all(getattr(self, n) is None for n in ("png", "png_gray", "ros", "mcap", "csv"))
+
+    def validate(self) -> None:
+        """Raise ValueError for a job that cannot run (no format, bad mode, clashing paths)."""
+        if self.empty:
+            raise ValueError("nothing to export: choose at least one format")
+        if self.ros_mode not in ROS_MODES:
+            raise ValueError(f"ROS map mode must be one of {', '.join(ROS_MODES)}, "
+                             f"got {self.ros_mode!r}")
+        files = [p for p in (self.png, self.png_gray, self.mcap) if p is not None]
+        if len({p.resolve() for p in files}) != len(files):
+            raise ValueError("two exports would write the same file")
+
+
+def run_export(session, job: ExportJob, *,
+               progress: Callable[[int, int, str], object] | None = None,
+               cancel: threading.Event | None = None) -> list[Path]:
+    """Write every format of ``job`` for ``session``.
+
+    Parameters
+    ----------
+    session : Session
+    job : ExportJob
+    progress : callable(done, total, label), optional
+        ``done`` of ``total`` steps, and what is being written.
+    cancel : threading.Event, optional
+        Set it to stop at the next file (or MCAP scan); raises ExportCancelled.
+
+    Returns
+    -------
+    list of Path
+        Files written, in order.
+    """
+    from irmap_gui.store import export_csv, export_mcap, export_png, export_ros
+
+    job.validate()
+    need_scans = job.mcap is not None or job.csv is not None
+    n_scans = session.scan_index if need_scans else 0
+    steps = [(n, w) for n, w in (("png", 1), ("png_gray", 1), ("ros", 1), ("csv", 2),
+                                 ("mcap", max(n_scans, 1) + 1))
+             if getattr(job, n) is not None]
+    total = sum(w for _, w in steps) + (2 if need_scans else 0)
+    done = 0
+    written: list[Path] = []
+
+    def report(label):
+        if progress is not None:
+            progress(min(done, total), total, label)
+
+    def check():
+        if cancel is not None and cancel.is_set():
+            raise ExportCancelled("export cancelled")
+
+    scans = None
+    if need_scans:
+        report("reading the log")
+        check()
+        scans = session.scans()
+        done += 2
+    for name, weight in steps:
+        check()
+        if name == "png":
+            report(f"writing {job.png.name}")
+            written.append(export_png.export_png(job.png, session))
+        elif name == "png_gray":
+            report(f"writing {job.png_gray.name}")
+            written.append(export_png.export_png_gray(job.png_gray, session))
+        elif name == "ros":
+            report("writing the ROS map")
+            written.extend(export_ros.export_session_ros(job.ros, session, mode=job.ros_mode,
+                                                         name=job.ros_name))
+        elif name == "csv":
+            report("writing the CSV files")
+            written.extend(export_csv.export_csv(job.csv, session, scans=scans))
+        elif name == "mcap":
+            base = done
+            label = f"writing {job.mcap.name}"
+            report(label)
+
+            def mcap_progress(d, t, base=base, weight=weight):
+                check()
+                if progress is not None:
+                    progress(min(base + round(d / max(t, 1) * weight), total), total, label)
+
+            written.append(export_mcap.export_mcap(job.mcap, session, scans=scans,
+                                                   progress=mcap_progress))
+        done += weight
+        report("done" if done >= total else f"{name} written")
+    return written
