@@ -1,0 +1,405 @@
+"""The serial link to the robot: a port, a reader thread, events; no Qt.
+
+:class:`SerialLink` owns a pyserial port opened by device path, by pyserial
+URL (``socket://host:port``, ``loop://``, ``rfc2217://``...) or passed in
+already open. A reader thread blocks on the port with a short timeout (pyserial
+``select``s on the file descriptor: no busy loop) and hands every chunk of
+bytes, with its host receive time, to the recorder (before any framing) and to
+``on_bytes``; it also decodes them, for the watchdog and ``on_frames``.
+
+A pulled cable makes the read fail (``SerialException`` / ``OSError``): the
+link reports one ``disconnected`` event, writes the partial line and the event
+to the log, closes the port and stops its thread. :meth:`SerialLink.reconnect`
+opens the same path again.
+"""
+
+from __future__ import annotations
+
+import errno
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import serial
+import serial.tools.list_ports
+
+from irmap_gui.device.protocol import (
+    DEFAULT_BAUD,
+    CommandFrame,
+    FrameDecoder,
+    IdentityFrame,
+    ScanFrame,
+)
+from irmap_gui.errors import UserError
+
+#: World names of the bundled virtual robots (see ``irmap simulate``).
+VIRTUAL_WORLDS = {
+    "lecture_room": "Virtual PB9-01 robot in the lecture room",
+    "calibration_rig": "Virtual PB9-01 on the calibration rig",
+}
+VIRTUAL_PREFIX = "virtual:"
+
+EVENT_KINDS = ("connected", "disconnected", "silent", "alive", "error")
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """Something that happened to a link.
+
+    Attributes
+    ----------
+    kind : str
+        ``connected``, ``disconnected`` (the port went away or was closed),
+        ``silent`` (the watchdog: no valid frame for 3 scan periods while
+        streaming), ``alive`` (frames again after ``silent``) or ``error``.
+    host_t_s : float
+        Host time (seconds since the epoch).
+    port : str
+    reason : str
+        A message for the user.
+    """
+
+    kind: str
+    host_t_s: float
+    port: str
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class PortInfo:
+    """A port the user can pick: a system serial port or a virtual robot."""
+
+    port: str
+    description: str
+    kind: str = "serial"       # "serial" or "virtual"
+    world: str | None = None
+    hwid: str = ""
+
+
+def list_ports(include_virtual: bool = True) -> list[PortInfo]:
+    """The system's serial ports (``serial.tools.list_ports``) and the virtual robots.
+
+    A virtual robot's ``port`` is ``virtual:<world>``; start it with
+    :func:`irmap_gui.device.virtual_port.start_pty` and open the path it gives.
+    """
+    out = []
+    for p in sorted(serial.tools.list_ports.comports(), key=lambda p: p.device):
+        desc = p.description if p.description and p.description != "n/a" else p.device
+        out.append(PortInfo(p.device, desc, "serial", None, p.hwid or ""))
+    if include_virtual:
+        for world, label in VIRTUAL_WORLDS.items():
+            out.append(PortInfo(VIRTUAL_PREFIX + world, label, "virtual", world))
+    return out
+
+
+def _is_url(port: str) -> bool:
+    return "://" in port
+
+
+def open_port(port: str, baud: int = DEFAULT_BAUD, *, timeout: float = 0.05,
+              bytesize: int = 8, parity: str = "N", stopbits: float = 1) -> serial.SerialBase:
+    """Open a device path or pyserial URL, 8N1 by default, with clear errors.
+
+    Raises
+    ------
+    UserError
+        The port does not exist, is busy, or the user may not open it (the
+        message says how to fix permissions).
+    """
+    if port.startswith(VIRTUAL_PREFIX):
+        raise UserError(f"{port} is a virtual robot: start it with 'irmap simulate' "
+                        "and open the path it prints")
+    kwargs = dict(baudrate=int(baud), bytesize=bytesize, parity=parity, stopbits=stopbits,
+                  timeout=timeout, write_timeout=1.0)
+    if not _is_url(port):
+        kwargs["exclusive"] = True  # a second program on the port garbles both
+    try:
+        return serial.serial_for_url(port, **kwargs)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise _open_error(port, exc) from None
+
+
+def _open_error(port: str, exc: Exception) -> UserError:
+    code = getattr(exc, "errno", None)
+    text = str(exc)
+    if isinstance(exc, PermissionError) or code in (errno.EACCES, errno.EPERM) \
+            or "Permission denied" in text:
+        return UserError(
+            f"permission denied opening {port}: your user may not use serial ports. "
+            "On Linux add it to the 'dialout' group (sudo usermod -aG dialout $USER; "
+            "on Arch Linux the group is 'uucp'), then log out and back in")
+    if isinstance(exc, FileNotFoundError) or code == errno.ENOENT or "No such file" in text:
+        known = ", ".join(p.port for p in list_ports(include_virtual=False)) or "none found"
+        return UserError(f"serial port {port} does not exist (serial ports here: {known})")
+    if code == errno.EBUSY or "busy" in text.lower() or "lock" in text.lower():
+        return UserError(f"serial port {port} is busy: another program has it open")
+    return UserError(f"could not open {port}: {text}")
+
+
+class SerialLink:
+    """A serial port with a reader thread, recording, a watchdog and events.
+
+    Parameters
+    ----------
+    port : str or serial.SerialBase
+        A device path (``/dev/ttyUSB0``, ``COM3``), a pyserial URL, or an
+        already-open port (then :meth:`reconnect` is not possible).
+    baud : int
+        115200 by default (8N1).
+    on_bytes : callable(data: bytes, host_t_s: float) or None
+        Every chunk received, from the reader thread.
+    on_event : callable(LinkEvent) or None
+        Connection events, from the reader thread (``connected`` from the
+        thread that opened the link).
+    on_frames : callable(frames: list, host_t_s: float) or None
+        Decoded frames of each chunk, from the reader thread.
+    recorder : irmap_gui.store.irlog.LogWriter or None
+        The log: every received line (RX), every command sent (TX), and the
+        connection events (EV).
+    watchdog_periods : float
+        ``silent`` after this many scan periods without a valid frame while
+        the device is streaming (after ``START`` or any ``SCAN`` frame).
+    scan_period_s : float
+        Until the device's ``ID`` frame says otherwise.
+    read_timeout_s : float
+        How long one blocking read waits; bounds the watchdog's and
+        :meth:`close`'s latency.
+    open_now : bool
+        Open the port at once (else call :meth:`open`).
+    """
+
+    def __init__(self, port, baud: int = DEFAULT_BAUD, *,
+                 on_bytes: Callable[[bytes, float], None] | None = None,
+                 on_event: Callable[[LinkEvent], None] | None = None,
+                 on_frames: Callable[[list, float], None] | None = None,
+                 recorder=None, watchdog_periods: float = 3.0, scan_period_s: float = 0.16,
+                 read_timeout_s: float = 0.05, bytesize: int = 8, parity: str = "N",
+                 stopbits: float = 1, open_now: bool = True):
+        self._given = port if isinstance(port, serial.SerialBase) else None
+        self.port_name = (getattr(port, "port", None) or getattr(port, "name", None) or "port") \
+            if self._given is not None else str(port)
+        self.baud = int(baud)
+        self.on_bytes = on_bytes
+        self.on_event = on_event
+        self.on_frames = on_frames
+        self.watchdog_periods = float(watchdog_periods)
+        self.scan_period_s = float(scan_period_s)
+        self.read_timeout_s = float(read_timeout_s)
+        self._serial_kw = dict(bytesize=bytesize, parity=parity, stopbits=stopbits)
+        self.decoder = FrameDecoder()
+        self.identity: IdentityFrame | None = None
+        self.bytes_received = 0
+        self.disconnect_reason: str | None = None
+        self._recorder = recorder
+        self._lines = None
+        if recorder is not None:
+            from irmap_gui.store.irlog import LineRecorder  # store is above device; lazily
+
+            self._lines = LineRecorder(recorder)
+        self._ser: serial.SerialBase | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._write_lock = threading.Lock()
+        self._state_lock = threading.Lock()
+        self._streaming = False
+        self._silent = False
+        self._last_frame_mono = time.monotonic()
+        if open_now:
+            self.open()
+
+    # -- properties ----------------------------------------------------------
+    @property
+    def is_open(self) -> bool:
+        return self._ser is not None and self._thread is not None and self._thread.is_alive()
+
+    @property
+    def records_tx(self) -> bool:
+        """True when this link writes the commands it sends to a log itself."""
+        return self._recorder is not None
+
+    # -- open / close ------------------------------------------------------
+    def open(self) -> None:
+        """Open the port and start the reader thread; ``connected`` event."""
+        with self._state_lock:
+            if self.is_open:
+                return
+            if self._given is not None:
+                ser = self._given
+                if not ser.is_open:
+                    try:
+                        ser.open()
+                    except (serial.SerialException, OSError) as exc:
+                        raise _open_error(self.port_name, exc) from None
+                ser.timeout = self.read_timeout_s
+            else:
+                ser = open_port(self.port_name, self.baud, timeout=self.read_timeout_s,
+                                **self._serial_kw)
+            self._ser = ser
+            self._stop.clear()
+            self.disconnect_reason = None
+            self._silent = False
+            self._last_frame_mono = time.monotonic()
+            self._thread = threading.Thread(target=self._reader, args=(ser,),
+                                            name=f"irmap-link {self.port_name}", daemon=True)
+            self._thread.start()
+        now = time.time()
+        if self._recorder is not None:
+            self._recorder.write_event("connected", now, port=self.port_name, baud=self.baud)
+        self._emit(LinkEvent("connected", now, self.port_name, f"opened {self.port_name}"))
+
+    def close(self) -> None:
+        """Stop the reader and close the port (a ``disconnected`` event if it was open)."""
+        with self._state_lock:
+            thread, ser = self._thread, self._ser
+            self._stop.set()
+            if ser is not None:
+                cancel = getattr(ser, "cancel_read", None)
+                if callable(cancel):
+                    try:
+                        cancel()
+                    except Exception:  # the port may be gone already
+                        pass
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=5.0)
+        with self._state_lock:
+            ser, self._ser = self._ser, None
+            self._thread = None
+        if ser is not None:
+            self._finish(ser, "closed by the host")
+
+    def reconnect(self) -> None:
+        """Close (if needed) and open the same path again.
+
+        Raises
+        ------
+        UserError
+            The port is still not there, or the link was given an open port.
+        """
+        if self._given is not None and not hasattr(self._given, "open"):
+            raise UserError("this link was given an open port; it cannot reopen it by path")
+        self.close()
+        self.open()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- sending -------------------------------------------------------------
+    def send_command(self, command, *args) -> bytes:
+        """Send a command: a :class:`CommandFrame`, an encoded line, or a name and args.
+
+        ``send_command("RATE", 160)``, ``send_command(protocol.cmd_start())``.
+        The line is written to the log as a ``TX`` record.
+        """
+        if isinstance(command, (bytes, bytearray)):
+            line = bytes(command)
+            name = line[5:].split(b",")[0].split(b"*")[0].decode("ascii", "replace")
+        elif isinstance(command, CommandFrame):
+            line, name = command.encode(), command.name
+        else:
+            line, name = CommandFrame(str(command), args).encode(), str(command)
+        ser = self._ser
+        if ser is None:
+            raise UserError(f"{self.port_name} is not connected: cannot send {name}")
+        with self._write_lock:
+            now = time.time()
+            try:
+                ser.write(line)
+                ser.flush()
+            except (serial.SerialException, OSError) as exc:
+                raise UserError(f"could not send {name} to {self.port_name}: {exc}") from None
+            if self._recorder is not None:
+                self._recorder.write_tx(line, now)
+        if name == "START":
+            self._streaming = True
+            self._last_frame_mono = time.monotonic()
+        elif name == "STOP":
+            self._streaming = False
+        return line
+
+    # -- the reader thread -------------------------------------------------
+    def _emit(self, event: LinkEvent) -> None:
+        if self.on_event is not None:
+            self.on_event(event)
+
+    def _reader(self, ser) -> None:
+        reason = None
+        while not self._stop.is_set():
+            try:
+                waiting = ser.in_waiting
+                data = ser.read(waiting if waiting > 0 else 1)
+            except (serial.SerialException, OSError) as exc:
+                if self._stop.is_set():
+                    break  # closing: cancel_read or close made the read fail
+                reason = f"device disconnected ({exc})"
+                break
+            except (TypeError, AttributeError) as exc:
+                # pyserial raises these when the port is closed under it
+                if self._stop.is_set():
+                    break
+                reason = f"device disconnected ({exc!r})"
+                break
+            if data:
+                self._received(bytes(data))
+            self._watchdog()
+        if reason is not None:
+            with self._state_lock:
+                mine = self._ser is ser
+                if mine:
+                    self._ser = None
+                    self._thread = None
+            if mine:
+                self._finish(ser, reason)
+
+    def _received(self, data: bytes) -> None:
+        now = time.time()
+        self.bytes_received += len(data)
+        if self._lines is not None:
+            self._lines.feed(data, now)  # to disk before anything else may fail
+        if self.on_bytes is not None:
+            self.on_bytes(data, now)
+        frames = self.decoder.feed(data)
+        if frames:
+            self._last_frame_mono = time.monotonic()
+            for f in frames:
+                if isinstance(f, ScanFrame):
+                    self._streaming = True
+                elif isinstance(f, IdentityFrame):
+                    self.identity = f
+                    self.scan_period_s = f.scan_period_s
+            if self._silent:
+                self._silent = False
+                self._emit(LinkEvent("alive", now, self.port_name, "valid frames again"))
+            if self.on_frames is not None:
+                self.on_frames(frames, now)
+
+    def _watchdog(self) -> None:
+        if not self._streaming or self._silent:
+            return
+        limit = self.watchdog_periods * self.scan_period_s
+        quiet = time.monotonic() - self._last_frame_mono
+        if quiet > limit:
+            self._silent = True
+            self._emit(LinkEvent(
+                "silent", time.time(), self.port_name,
+                f"no valid frame for {quiet:.2f} s ({self.watchdog_periods:g} scan periods)"))
+
+    def _finish(self, ser, reason: str) -> None:
+        """The port is gone (pulled cable or close): log, reset, close, tell."""
+        now = time.time()
+        self.disconnect_reason = reason
+        self._streaming = False
+        if self._lines is not None:
+            self._lines.flush(now)
+        if self._recorder is not None and not self._recorder.closed:
+            self._recorder.write_event("disconnected", now, reason=reason)
+        self.decoder.end_of_stream()
+        try:
+            ser.close()
+        except Exception:  # closing a vanished device may fail; it is gone either way
+            pass
+        self._emit(LinkEvent("disconnected", now, self.port_name, reason))
+

@@ -1,0 +1,259 @@
+"""The serial link on real pseudo-terminals: data, unplug, reconnect, watchdog, errors."""
+
+import os
+import queue
+import threading
+import tty
+
+import pytest
+import serial
+
+from irmap_gui.device import link as L
+from irmap_gui.device import protocol as P
+from irmap_gui.errors import UserError
+from irmap_gui.store.irlog import LogWriter, read_log
+
+TIMEOUT = 5.0
+
+
+class Pty:
+    """A pseudo-terminal pair; the master side plays the robot."""
+
+    def __init__(self):
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+
+    def send(self, data: bytes):
+        os.write(self.master, data)
+
+    def read_from_host(self, n: int) -> bytes:
+        out = b""
+        while len(out) < n:
+            out += os.read(self.master, n - len(out))
+        return out
+
+    def pull_cable(self):
+        os.close(self.master)
+        self.master = None
+
+    def close(self):
+        for fd in (self.master, self.slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+
+class Collector:
+    """Callbacks that put what they get on queues, for waiting with timeouts."""
+
+    def __init__(self):
+        self.events = queue.Queue()
+        self.frames = queue.Queue()
+        self.bytes = bytearray()
+        self.cond = threading.Condition()
+
+    def on_event(self, ev):
+        self.events.put(ev)
+
+    def on_frames(self, frames, host_t):
+        for f in frames:
+            self.frames.put(f)
+
+    def on_bytes(self, data, host_t):
+        with self.cond:
+            self.bytes += data
+            self.cond.notify_all()
+
+    def wait_bytes(self, predicate):
+        with self.cond:
+            assert self.cond.wait_for(lambda: predicate(bytes(self.bytes)), timeout=TIMEOUT)
+
+    def next_event(self, kind):
+        while True:
+            ev = self.events.get(timeout=TIMEOUT)
+            if ev.kind == kind:
+                return ev
+
+    def take_frames(self, n):
+        return [self.frames.get(timeout=TIMEOUT) for _ in range(n)]
+
+
+@pytest.fixture
+def pty():
+    p = Pty()
+    yield p
+    p.close()
+
+
+def make_link(path, col, **kw):
+    return L.SerialLink(path, on_event=col.on_event, on_frames=col.on_frames,
+                        on_bytes=col.on_bytes, **kw)
+
+
+def test_frames_arrive_and_commands_go_out(pty, tmp_path):
+    col = Collector()
+    log = LogWriter(tmp_path / "a.irlog")
+    link = make_link(pty.path, col, recorder=log)
+    try:
+        assert col.next_event("connected").port == pty.path and link.is_open
+        frames = [P.encode_identity(), P.encode_odometry(0, 1, 2, 3), P.encode_scan(0, 0, [1000] * 91)]
+        pty.send(b"".join(frames))
+        got = col.take_frames(3)
+        assert [type(f) for f in got] == [P.IdentityFrame, P.OdometryFrame, P.ScanFrame]
+        sent = link.send_command("RATE", 160)
+        assert sent == P.cmd_rate(160) and pty.read_from_host(len(sent)) == sent
+        assert link.records_tx
+    finally:
+        link.close()
+        log.close()
+    recs = read_log(tmp_path / "a.irlog").records
+    assert [r.kind for r in recs] == ["EV", "RX", "RX", "RX", "TX", "EV"]
+    assert [r.data for r in recs[1:4]] == frames and recs[4].data == P.cmd_rate(160)
+    assert recs[-1].data == {"event": "disconnected", "reason": "closed by the host"}
+
+
+def test_unplug_gives_one_disconnect_keeps_the_log_and_reconnects_by_path(tmp_path):
+    first = Pty()
+    second = Pty()
+    link_path = tmp_path / "robot"
+    os.symlink(first.path, link_path)
+    col = Collector()
+    log = LogWriter(tmp_path / "u.irlog")
+    link = make_link(str(link_path), col, recorder=log)
+    try:
+        col.next_event("connected")
+        lines = [P.encode_odometry(k, k, 0, 0) for k in range(20)]
+        first.send(b"".join(lines) + lines[0][:11])  # then the cable goes mid-frame
+        assert len(col.take_frames(20)) == 20
+        col.wait_bytes(lambda b: b.endswith(lines[0][:11]))  # all bytes are in
+        first.pull_cable()
+        ev = col.next_event("disconnected")
+        assert "disconnected" in ev.reason and not link.is_open
+        assert link.decoder.stats.rejected == {"truncated": 1}
+        with pytest.raises(queue.Empty):  # exactly one disconnect
+            while True:
+                extra = col.events.get(timeout=0.3)
+                assert extra.kind != "disconnected"
+        # the device is back on another pty; the stable path now points there
+        tmp = tmp_path / "robot.new"
+        os.symlink(second.path, tmp)
+        os.replace(tmp, link_path)
+        link.reconnect()
+        col.next_event("connected")
+        second.send(P.encode_scan(5, 800, [1200] * 91))
+        (f,) = col.take_frames(1)
+        assert f.seq == 5
+    finally:
+        link.close()
+        log.close()
+        first.close()
+        second.close()
+    recs = read_log(tmp_path / "u.irlog").records
+    kinds = [r.kind for r in recs]
+    assert kinds == ["EV"] + ["RX"] * 21 + ["EV", "EV", "RX", "EV"]
+    assert [r.data for r in recs[1:21]] == lines
+    assert recs[21].data == lines[0][:11]  # the partial line is kept
+    assert recs[22].data["event"] == "disconnected"
+    assert recs[23].data["event"] == "connected"
+
+
+def test_reconnect_while_the_device_is_still_missing_says_so(tmp_path):
+    p = Pty()
+    link_path = tmp_path / "robot"
+    os.symlink(p.path, link_path)
+    col = Collector()
+    link = make_link(str(link_path), col)
+    col.next_event("connected")
+    p.pull_cable()
+    col.next_event("disconnected")
+    p.close()
+    os.unlink(link_path)
+    with pytest.raises(UserError, match="does not exist"):
+        link.reconnect()
+    link.close()
+
+
+def test_watchdog_reports_a_silent_device_then_alive(pty):
+    col = Collector()
+    link = make_link(pty.path, col, scan_period_s=0.05, read_timeout_s=0.02)
+    try:
+        col.next_event("connected")
+        link.send_command(P.cmd_start())
+        pty.read_from_host(len(P.cmd_start()))
+        ev = col.next_event("silent")
+        assert "no valid frame" in ev.reason
+        pty.send(b"garbage without frames\r\n")  # bytes, but no valid frame: still silent
+        pty.send(P.encode_scan(0, 0, [1] * 91))
+        col.next_event("alive")
+    finally:
+        link.close()
+
+
+def test_an_idle_device_is_not_silent(pty):
+    col = Collector()
+    link = make_link(pty.path, col, scan_period_s=0.01, read_timeout_s=0.01)
+    try:
+        col.next_event("connected")
+        # not streaming: a quiet device is fine; the next event is our own close
+        link.close()
+        assert col.next_event("disconnected").reason == "closed by the host"
+        assert all(e.kind != "silent" for e in list(col.events.queue))
+    finally:
+        link.close()
+
+
+def test_loop_url_and_an_open_port_work(tmp_path):
+    col = Collector()
+    link = make_link("loop://", col)
+    try:
+        link.send_command(P.cmd_start())
+        assert col.take_frames(1) == [P.CommandFrame("START")]
+    finally:
+        link.close()
+    ser = serial.serial_for_url("loop://", timeout=0.05)
+    col2 = Collector()
+    link2 = make_link(ser, col2)
+    try:
+        link2.send_command(P.CommandFrame("PLATE", (1500,)))
+        assert col2.take_frames(1) == [P.CommandFrame("PLATE", (1500,))]
+    finally:
+        link2.close()
+
+
+def test_permission_denied_says_how_to_fix_it(monkeypatch):
+    def denied(port, **kw):
+        raise serial.SerialException(13, f"could not open port {port}: [Errno 13] "
+                                         f"Permission denied: '{port}'")
+    monkeypatch.setattr(serial, "serial_for_url", denied)
+    with pytest.raises(UserError) as exc:
+        L.SerialLink("/dev/ttyUSB0")
+    msg = str(exc.value)
+    assert "permission denied opening /dev/ttyUSB0" in msg and "dialout" in msg and "uucp" in msg
+
+
+def test_missing_port_is_named(tmp_path):
+    with pytest.raises(UserError, match=f"{tmp_path}/nope does not exist"):
+        L.SerialLink(str(tmp_path / "nope"))
+
+
+def test_virtual_port_names_are_explained():
+    with pytest.raises(UserError, match="virtual robot"):
+        L.open_port("virtual:lecture_room")
+
+
+def test_list_ports_includes_the_virtual_robots():
+    ports = L.list_ports()
+    virtual = [p for p in ports if p.kind == "virtual"]
+    assert {p.world for p in virtual} == {"lecture_room", "calibration_rig"}
+    assert all(p.port == "virtual:" + p.world for p in virtual)
+    assert all(p.kind == "serial" for p in L.list_ports(include_virtual=False))
+
+
+def test_send_on_a_closed_link_is_a_clear_error(pty):
+    link = L.SerialLink(pty.path)
+    link.close()
+    with pytest.raises(UserError, match="not connected"):
+        link.send_command("STOP")
