@@ -203,16 +203,57 @@ class LossCurvePlot(pg.PlotWidget):
         item.setLogMode(y=True)
         self.goal = item.plot([], [], pen=_pen(PAPER, 1, QtCore.Qt.PenStyle.DashLine),
                               name=f"goal {goal_mse:.1e} m² (RMS {math.sqrt(goal_mse) * 1000:.0f} mm)")
-        self.curve = item.plot([], [], pen=_pen(FITTED, 2), name="this run")
+        self.others = item.plot([], [], pen=_pen((*PAPER, 150), 1), connect="finite",
+                                name="other restarts")
+        self.curve = item.plot([], [], pen=_pen(FITTED, 2), name="training")
         self.goal_mse = goal_mse
 
     def set_history(self, mse) -> None:
-        """Draw the loss history, (K,) array of MSE in m² (non-positive dropped)."""
+        """Draw one loss history, (K,) MSE in m² per iteration (non-positive dropped).
+
+        While training runs this is every iteration so far, restarts one
+        after another.
+        """
         y = np.asarray(mse, float)
         x = np.arange(len(y), dtype=float)
         keep = np.isfinite(y) & (y > 0)
         self.curve.setData(x[keep], y[keep])
-        n = max(len(y), 2)
+        self.others.setData([], [])
+        self._goal(len(y))
+
+    def set_restarts(self, histories, chosen: int) -> None:
+        """Draw every restart from iteration 0, the chosen one over the others.
+
+        Parameters
+        ----------
+        histories : list of (K_i,) array_like
+            MSE (m²) per iteration of each restart.
+        chosen : int
+            Index of the restart that was kept.
+        """
+        xs, ys = [], []
+        for i, h in enumerate(histories):
+            if i == chosen:
+                continue
+            h = np.asarray(h, float)
+            xs.append(np.arange(len(h), dtype=float))
+            ys.append(np.where(h > 0, h, np.nan))
+            # a NaN between restarts breaks the line
+            xs.append([np.nan])
+            ys.append([np.nan])
+        if xs:
+            self.others.setData(np.concatenate(xs), np.concatenate(ys))
+        else:
+            self.others.setData([], [])
+        best = np.asarray(histories[chosen], float) if histories else np.zeros(0)
+        keep = np.isfinite(best) & (best > 0)
+        self.curve.setData(np.arange(len(best), dtype=float)[keep], best[keep])
+        self.curve.opts["name"] = f"restart {chosen + 1} (kept)"
+        _refresh_legend(self)
+        self._goal(max((len(h) for h in histories), default=2))
+
+    def _goal(self, n: int) -> None:
+        n = max(int(n), 2)
         self.goal.setData([0.0, float(n - 1)], [self.goal_mse, self.goal_mse])
 
 

@@ -38,10 +38,12 @@ class CalibrationSource(QObject):
 
     Signals
     -------
-    scan_received(object)
-        A :class:`~irmap_gui.core.scan.Scan` arrived. Sources may deliver
-        scans between stations too; the wizard counts only those after
-        :meth:`station_begin`.
+    scan_received(object, int)
+        A :class:`~irmap_gui.core.scan.Scan` arrived, with the number of the
+        station take it belongs to: takes count the :meth:`station_begin`
+        calls from 1, 0 before the first. A scan still in flight from a take
+        the wizard already ended (a retake) carries the old number, so it
+        cannot leak into the next take.
     plate_placed(float)
         The source moved the plate itself and it now stands at this true
         distance (cm). Only sources with ``moves_plate``.
@@ -50,7 +52,7 @@ class CalibrationSource(QObject):
         command, link lost); the text says what and where.
     """
 
-    scan_received = Signal(object)
+    scan_received = Signal(object, int)
     plate_placed = Signal(float)
     failed = Signal(str)
 
@@ -131,6 +133,9 @@ class VirtualRigSource(CalibrationSource):
                             f"recording to {self._log_path}")
         self._commands: queue.Queue = queue.Queue()
         self._stop = threading.Event()
+        # the newest take the GUI ended; the thread stops streaming it early
+        self._ended_take = 0
+        self._takes = 0
         self._thread: threading.Thread | None = None
 
     @property
@@ -149,9 +154,12 @@ class VirtualRigSource(CalibrationSource):
         self._commands.put(("plate", float(true_cm)))
 
     def station_begin(self, index: int, true_cm: float, n_scans: int) -> None:
-        self._commands.put(("station_begin", int(index), float(true_cm), int(n_scans)))
+        self._takes += 1
+        self._commands.put(("station_begin", int(index), float(true_cm), int(n_scans), self._takes))
 
     def station_end(self, index: int, accepted: bool) -> None:
+        # an int assignment is atomic: the streaming thread sees it at its next scan
+        self._ended_take = self._takes
         self._commands.put(("station_end", int(index), bool(accepted)))
 
     def note(self, text: str) -> None:
@@ -251,9 +259,9 @@ class _RigLoop:
             self.expect_ack("PLATE")
             src.plate_placed.emit(true_cm)
         elif kind == "station_begin":
-            _, index, true_cm, n = cmd
+            _, index, true_cm, n, take = cmd
             self.log.write_event("station_begin", index=index, true_cm=true_cm)
-            self.stream(n)
+            self.stream(n, take)
         elif kind == "station_end":
             self.log.write_event("station_end", index=cmd[1], accepted=cmd[2])
         elif kind == "note":
@@ -289,8 +297,8 @@ class _RigLoop:
             raise _RigFailure(f"the virtual rig did not answer {name} within "
                               f"{self.ACK_TIMEOUT_S:g} s")
 
-    def stream(self, n_scans: int) -> None:
-        """Deliver exactly ``n_scans`` scans, then stop the scanner."""
+    def stream(self, n_scans: int, take: int) -> None:
+        """Deliver ``n_scans`` scans (fewer if the GUI ends the take), then stop."""
         src = self.src
         self.send(protocol.cmd_start())
         sent = 0
@@ -298,7 +306,7 @@ class _RigLoop:
         # give up well after that (the device stopped scanning)
         budget_s = (n_scans + 10) * 0.16 * 3 + 1.0
         t = 0.0
-        while sent < n_scans and not src._stop.is_set():
+        while sent < n_scans and not src._stop.is_set() and src._ended_take < take:
             if t > budget_s:
                 raise _RigFailure(f"the virtual rig sent {sent} of {n_scans} scans in "
                                   f"{t:.0f} s of device time")
@@ -307,7 +315,7 @@ class _RigLoop:
                     # the robot stands still: a calibration scan needs no pose
                     src.scan_received.emit(Scan(seq=frame.seq, t_s=frame.t_ms / 1000.0,
                                                 ranges_cm=frame.ranges_cm(),
-                                                host_t_s=time.time()))
+                                                host_t_s=time.time()), take)
                     sent += 1
             t += self.STEP_S
         self.send(protocol.cmd_stop())
@@ -347,6 +355,7 @@ class LinkSource(CalibrationSource):
         self.port = port
         self.description = f"the robot on {port}" if port else "the connected robot"
         self._connected = False
+        self._takes = 0
 
     @property
     def log_path(self) -> str | None:
@@ -354,7 +363,7 @@ class LinkSource(CalibrationSource):
 
     def _on_scan(self, scan) -> None:
         if isinstance(scan, Scan):
-            self.scan_received.emit(scan)
+            self.scan_received.emit(scan, self._takes)
 
     def begin(self, plan: dict) -> None:
         if not self._connected:
@@ -363,6 +372,7 @@ class LinkSource(CalibrationSource):
         self._record("calibration_begin", {"plan": dict(plan)})
 
     def station_begin(self, index: int, true_cm: float, n_scans: int) -> None:
+        self._takes += 1
         self._record("station_begin", {"index": int(index), "true_cm": float(true_cm)})
 
     def station_end(self, index: int, accepted: bool) -> None:
