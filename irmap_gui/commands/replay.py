@@ -1,0 +1,221 @@
+"""``irmap replay LOG``: decode a recorded log as live, map it, print a summary.
+
+The log goes through the same decoder, scan assembler and mapper as live
+data. Options choose the mapping (``bayes`` = the paper, ``direct``,
+``inverse``), the range correction (``nn`` or ``raw``) and a calibration file;
+outputs are a PNG, the log-odds grid as ``.npz`` and a session.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from irmap_gui.commands.progress import Progress
+from irmap_gui.core.spec import PB9_01
+from irmap_gui.errors import UserError
+
+MAPPINGS = ("bayes", "direct", "inverse")
+CORRECTIONS = ("nn", "raw")
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="map a recorded .irlog through the live decoding path and print a summary",
+        description="Decode a recorded log exactly as live data (same decoder, same bad-frame "
+                    "counts), map its scans, and print a summary. See docs/irlog.md.",
+    )
+    p.add_argument("log", metavar="LOG", help="the .irlog file")
+    p.add_argument("--mapping", choices=MAPPINGS, default="bayes",
+                   help="bayes: the paper's sensor model (default); direct: readings written "
+                        "straight into the grid; inverse: fixed hit/miss log-odds (OctoMap)")
+    p.add_argument("--correction", choices=CORRECTIONS, default="nn",
+                   help="nn: correct readings with the network (default); raw: use them as read")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="a calibration file (irmap calibrate): its corrector and sigma coefficients")
+    p.add_argument("--alpha", type=float, metavar="A",
+                   help="false-detection weight of eq. 10, 0 <= A < 1 (default: the mapper's)")
+    p.add_argument("--r-max-cm", type=float, metavar="CM", help="R_max of eq. 9 (default 300)")
+    p.add_argument("--cell-cm", type=float, metavar="CM", help="cell size (default 5)")
+    p.add_argument("--scans", type=int, metavar="N", help="map only the first N scans")
+    p.add_argument("--png", metavar="FILE", help="write the map as a colour PNG")
+    p.add_argument("--map-out", metavar="FILE.npz",
+                   help="write log_odds, counts, cell_cm, x0_cm, y0_cm (numpy .npz, no pickles)")
+    p.add_argument("--session", metavar="OUT.irmap", help="save the run as a session")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=run)
+
+
+def _check_output(option: str, value: str | None, suffix: str | None = None) -> Path | None:
+    if value is None:
+        return None
+    path = Path(value)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise UserError(f"{option} {value}: folder {parent} does not exist")
+    if path.is_dir():
+        raise UserError(f"{option} {value} is a folder, not a file")
+    if suffix and path.suffix.lower() != suffix:
+        raise UserError(f"{option} {value}: the file name must end in {suffix}")
+    return path
+
+
+def _settings(args):
+    from irmap_gui.core.mapper import MapperSettings
+
+    changes = {"mapping": args.mapping, "correction": args.correction}
+    for opt, name in (("alpha", "alpha"), ("r_max_cm", "r_max_cm"), ("cell_cm", "cell_cm")):
+        v = getattr(args, opt)
+        if v is not None:
+            if not math.isfinite(v):
+                raise UserError(f"--{opt.replace('_', '-')} must be a finite number, got {v}")
+            changes[name] = float(v)
+    try:
+        return MapperSettings(**changes).validate()
+    except ValueError as exc:
+        raise UserError(f"bad mapping settings: {exc}") from None
+
+
+def _save_npz(path: Path, grid) -> None:
+    """``np.savez`` into a temporary file, then rename: never a half-written map."""
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, log_odds=np.asarray(grid.log_odds, dtype=np.float64),
+                     counts=np.asarray(grid.counts, dtype=np.uint32),
+                     cell_cm=np.float64(grid.cell_cm), x0_cm=np.float64(grid.x0_cm),
+                     y0_cm=np.float64(grid.y0_cm))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def run(args) -> int:
+    from irmap_gui.core.mapper import Mapper
+    from irmap_gui.store.replay import Replay
+
+    png = _check_output("--png", args.png, ".png")
+    npz = _check_output("--map-out", args.map_out, ".npz")
+    session_path = _check_output("--session", args.session)
+    if args.scans is not None and args.scans < 0:
+        raise UserError(f"--scans must be >= 0, got {args.scans}")
+    settings = _settings(args)
+    spec, corrector, calibration = PB9_01, None, None
+    if args.calibration:
+        from irmap_gui.core.calibration import Calibration
+
+        calibration = Calibration.load(args.calibration)
+        corrector = calibration.corrector
+        spec = dataclasses.replace(PB9_01, sigma_coeffs=tuple(calibration.sigma_coeffs))
+
+    t0 = time.perf_counter()
+    size = max(Path(args.log).stat().st_size, 1) if Path(args.log).is_file() else 1
+    bar = Progress(size, "reading log", quiet=args.quiet)
+    replay = Replay(args.log, spec, progress=lambda done, total: bar.update(done))
+    bar.close()
+    for p in replay.problems:
+        print(f"irmap replay: warning: {p}", file=sys.stderr)
+    for msg in replay.device_problems:
+        print(f"irmap replay: warning: {args.log}: {msg}", file=sys.stderr)
+
+    try:
+        mapper = Mapper(settings, corrector, spec)
+    except ValueError as exc:
+        raise UserError(f"cannot map with these settings: {exc}") from None
+    n = replay.n_scans if args.scans is None else min(args.scans, replay.n_scans)
+    bar = Progress(n, "mapping", quiet=args.quiet)
+    mapped = []
+    without_pose = 0
+    for k, scan in enumerate(replay.iter_scans(0, n)):
+        if scan.pose is None:
+            without_pose += 1
+        else:
+            mapper.step(scan.pose, scan.ranges_cm)
+            mapped.append(scan)
+        bar.update(k + 1)
+    bar.close()
+    seconds = time.perf_counter() - t0
+
+    outputs = {}
+    grid = mapper.grid
+    if png is not None:
+        from irmap_gui.core.render import render_map_rgb, save_png
+
+        save_png(png, render_map_rgb(grid.probability(), grid.counts))
+        outputs["png"] = str(png)
+    if npz is not None:
+        _save_npz(npz, grid)
+        outputs["map_out"] = str(npz)
+    if session_path is not None:
+        from irmap_gui.store.session import save_session, session_from_run
+
+        session = session_from_run(replay.path, mapper, mapped, settings=settings,
+                                   calibration=calibration, scan_index=len(mapped),
+                                   notes=f"irmap replay {Path(args.log).name}")
+        save_session(session_path, session)
+        outputs["session"] = str(session_path)
+
+    ms = mapper.stats
+    summary = replay.summary()
+    summary.update({
+        "scans": n,
+        "scans_in_log": replay.n_scans,
+        "mapped_scans": ms.scans,
+        "scans_skipped": ms.scans_skipped + without_pose,
+        "scans_without_pose": without_pose,
+        "skipped_beams": ms.beams_no_return + ms.beams_invalid,
+        "beams_returned": ms.beams_returned,
+        "beams_no_return": ms.beams_no_return,
+        "beams_invalid": ms.beams_invalid,
+        "seconds": seconds,
+        "scans_per_s": n / seconds if seconds > 0 else float("inf"),
+        "mapping": settings.mapping,
+        "correction": settings.correction,
+        "calibration": str(args.calibration) if args.calibration else None,
+        "grid": {"rows": int(grid.log_odds.shape[0]), "cols": int(grid.log_odds.shape[1]),
+                 "cell_cm": float(grid.cell_cm), "x0_cm": float(grid.x0_cm),
+                 "y0_cm": float(grid.y0_cm)},
+        "outputs": outputs,
+    })
+    if args.json:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        print(_human(summary))
+    return 0
+
+
+def _human(s: dict) -> str:
+    reasons = ", ".join(f"{k} {v}" for k, v in s["bad_frames_by_reason"].items())
+    beams = s["beams_returned"] + s["skipped_beams"]
+    lines = [
+        f"log:           {s['path']} ({s['log_seconds']:.1f} s recorded)",
+        f"scans:         {s['scans']} of {s['scans_in_log']} in the log; mapped {s['mapped_scans']}, "
+        f"skipped {s['scans_skipped']} ({s['scans_without_pose']} without pose); "
+        f"dropped {s['dropped_scans']}, out of order {s['out_of_order_scans']}",
+        f"bad frames:    {s['bad_frames']}" + (f" ({reasons})" if reasons else ""),
+        f"skipped beams: {s['skipped_beams']} of {beams} "
+        f"({s['beams_no_return']} no return, {s['beams_invalid']} invalid)",
+        f"mapping:       {s['mapping']}, correction {s['correction']}"
+        + (f", calibration {s['calibration']}" if s["calibration"] else ""),
+        f"time:          {s['seconds']:.2f} s ({s['scans_per_s']:.0f} scans/s)",
+    ]
+    if s["unusable_frames"]:
+        lines.append("unusable:      " + ", ".join(f"{k} {v}" for k, v in s["unusable_frames"].items()))
+    for key, label in (("png", "png"), ("map_out", "map"), ("session", "session")):
+        if key in s["outputs"]:
+            lines.append(f"wrote {label}:{' ' * (8 - len(label))}{s['outputs'][key]}")
+    return "\n".join(lines)
