@@ -1,16 +1,29 @@
 """Training the 1-6-2-1 range corrector with Levenberg–Marquardt (paper §III.A).
 
 The paper trains its network on (mean reading, true distance) pairs with
-Levenberg–Marquardt and stops at an error goal of 2.5e-5, which we read as a
-mean squared error in m² (an RMS of 5 mm; see the design notes). We follow it:
+Levenberg–Marquardt, "learning rate 0.01", and stops at an error goal of
+2.5e-5, which we read as a mean squared error in m² (an RMS of 5 mm; see the
+design notes). We follow it:
 
-* :func:`scipy.optimize.least_squares` with ``method="lm"`` (MINPACK) and an
-  analytic Jacobian;
-* training stops as soon as the MSE reaches ``goal_mse`` (the paper's goal
-  is also what keeps a 29-weight network from chasing the noise of 30
-  station means), or after ``max_iter`` iterations;
+* Levenberg–Marquardt with an analytic Jacobian: each iteration solves
+  ``(JᵀJ + μI) Δ = Jᵀe``; μ starts at the paper's 0.01, is divided by 10
+  after a step that lowers the error and multiplied by 10 until one does
+  (the rule of MATLAB's ``trainlm``, the usual trainer of such networks);
+* a restart stops as soon as its MSE reaches ``goal_mse`` (the paper's goal
+  is also what keeps 29 weights from chasing the noise of 30 station
+  means), after ``max_iter`` iterations, or when no step lowers the error
+  (μ beyond 1e10: "stalled");
 * several restarts from seeded Nguyen–Widrow initialisations; the result is
-  deterministic for a seed.
+  the same, bit for bit, for a seed.
+
+``solver="scipy"`` runs each restart through
+:func:`scipy.optimize.least_squares` with ``method="lm"`` (MINPACK's
+``lmder``) instead, or ``method="trf"`` when there are fewer pairs than the
+29 weights (MINPACK's LM needs at least as many residuals as parameters).
+It reaches the same quality but is not the default: with scipy 1.17 the
+MINPACK path gave different networks for the same seed from one call to the
+next (its steps depend on what the heap held before the call; the inputs it
+was given were identical bit for bit), and training must be repeatable.
 
 Which restart wins. A restart is *usable* when its network is strictly
 increasing over the training readings (a corrector that folds back cannot be
@@ -21,13 +34,10 @@ joining the two stations' targets. On 10 cm stations the true curve is within
 a millimetre of that line, so a large gap means the network wiggles between
 the points it was fitted to. This uses only the training data.
 
-"Did not converge" means: no usable restart reached ``goal_mse`` within
-``max_iter`` iterations. The best usable restart (lowest MSE) is still
-returned, with ``converged=False`` and a message saying what to try.
-
-With fewer residuals than the 29 weights MINPACK's LM cannot run; training
-then uses ``method="trf"`` (which accepts under-determined problems) and says
-so in ``message``.
+"Did not converge" means: no usable restart reached ``goal_mse`` (within
+``max_iter`` iterations, before stalling). The best usable restart (lowest
+MSE) is still returned, with ``converged=False`` and a message saying what
+to try.
 
 Inputs are scaled to [-1, 1] internally; the scaling is folded back into the
 weights, so the returned :class:`~irmap_gui.core.corrector.Corrector` takes
@@ -47,6 +57,12 @@ from irmap_gui.errors import UserError
 
 #: The paper's training goal, read as a mean squared error in m².
 GOAL_MSE_M2 = 2.5e-5
+#: Initial Levenberg–Marquardt damping: the paper's "learning rate" 0.01.
+MU_INITIAL = 0.01
+#: Damping is divided by this after a step that lowers the error, multiplied after one that does not.
+MU_FACTOR = 10.0
+#: Damping beyond which no step lowers the error: the restart has stalled.
+MU_MAX = 1e10
 
 
 class TrainingCancelled(UserError):
@@ -85,9 +101,14 @@ class TrainingResult:
     restart_histories : list of list of float
         Per-iteration MSE of every restart run.
     method : str
-        ``"lm"`` or ``"trf"`` (the fallback for fewer pairs than weights).
+        ``"lm"`` (this module's Levenberg–Marquardt), ``"scipy-lm"`` (MINPACK)
+        or ``"scipy-trf"`` (scipy's fallback for fewer pairs than weights).
     goal_mse : float
         The goal the restarts were stopped at, m².
+    stop_reasons : list of str
+        Why each restart stopped: ``"goal"``, ``"iteration cap"``,
+        ``"stalled"`` (no step lowers the error any more) or, for
+        ``solver="scipy"``, ``"optimiser tolerance"``.
     roughness_m : float
         Largest midpoint gap of the chosen network (see module notes), m;
         NaN with fewer than two pairs.
@@ -107,6 +128,7 @@ class TrainingResult:
     method: str = "lm"
     roughness_m: float = float("nan")
     goal_mse: float = GOAL_MSE_M2
+    stop_reasons: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """JSON-able summary (for calibration files and ``--json``)."""
@@ -130,19 +152,22 @@ class _Stop(Exception):
     """Raised from inside the optimiser to end a restart early."""
 
 
-class _CancelRequested(Exception):
-    pass
-
-
 def _unpack(p):
     return p[0:6], p[6:12], p[12:24].reshape(2, 6), p[24:26], p[26:28], p[28]
 
 
+# The products below are written as broadcasts and short sums rather than
+# matrix products: BLAS kernels may round differently depending on how an
+# array happens to be aligned in memory, and Levenberg–Marquardt amplifies a
+# last-bit difference into a different network. Training must be the same,
+# bit for bit, for a seed.
+
+
 def _forward(p, xn):
     W1, b1, W2, b2, W3, b3 = _unpack(p)
-    h1 = np.tanh(np.multiply.outer(xn, W1) + b1)  # (n, 6)
-    h2 = np.tanh(h1 @ W2.T + b2)  # (n, 2)
-    return h1, h2, h2 @ W3 + b3
+    h1 = np.tanh(xn[:, None] * W1 + b1)  # (n, 6)
+    h2 = np.tanh((h1[:, None, :] * W2).sum(axis=2) + b2)  # (n, 2)
+    return h1, h2, h2[:, 0] * W3[0] + h2[:, 1] * W3[1] + b3
 
 
 def _jacobian(p, xn):
@@ -152,7 +177,7 @@ def _jacobian(p, xn):
     n = xn.shape[0]
     J = np.empty((n, N_PARAMS))
     d2 = (1.0 - h2 * h2) * W3  # (n, 2) dy/d(pre-activation 2)
-    d1 = (d2 @ W2) * (1.0 - h1 * h1)  # (n, 6) dy/d(pre-activation 1)
+    d1 = (d2[:, 0:1] * W2[0] + d2[:, 1:2] * W2[1]) * (1.0 - h1 * h1)  # (n, 6) dy/d(pre-act. 1)
     J[:, 0:6] = d1 * xn[:, None]
     J[:, 6:12] = d1
     J[:, 12:24] = (d2[:, :, None] * h1[:, None, :]).reshape(n, 12)
@@ -216,6 +241,109 @@ def _is_increasing(corrector, lo: float, hi: float, n: int = 400) -> bool:
     return bool(np.all(np.diff(np.asarray(corrector(g))) > 0))
 
 
+def _levenberg_marquardt(p, xn, yn, on_iteration, *, mu=MU_INITIAL):
+    """One restart of Levenberg–Marquardt on the scaled pairs.
+
+    Each iteration solves ``(JᵀJ + μI) Δ = Jᵀe`` and takes ``p − Δ`` if it
+    lowers the squared error, dividing μ by 10; otherwise μ is multiplied
+    by 10 and the step retried (Marquardt 1963; the rule of MATLAB's
+    ``trainlm``, the trainer of networks like the paper's). Products are
+    written as broadcasts and sums rather than BLAS calls so that the
+    result is the same bit for bit on every run.
+
+    Parameters
+    ----------
+    p : (29,) ndarray
+        Initial parameters (scaled units).
+    xn, yn : (N,) ndarray
+        Scaled inputs and targets.
+    on_iteration : callable(mse) -> str or None
+        Called at the start and after every accepted step with the current
+        MSE (scaled units); a returned reason stops the restart.
+
+    Returns
+    -------
+    p : (29,) ndarray
+    reason : str
+    """
+    e = _forward(p, xn)[2] - yn
+    mse = float(np.mean(e * e))
+    eye = np.eye(N_PARAMS)
+    reason = on_iteration(mse)
+    while reason is None:
+        J = _jacobian(p, xn)
+        jj = (J[:, :, None] * J[:, None, :]).sum(axis=0)  # (29, 29) JᵀJ
+        je = (J * e[:, None]).sum(axis=0)  # (29,) Jᵀe
+        if float(np.max(np.abs(je))) <= 1e-15:
+            return p, "stalled"
+        while mu <= MU_MAX:
+            try:
+                step = np.linalg.solve(jj + mu * eye, je)
+            except np.linalg.LinAlgError:
+                step = None
+            if step is not None:
+                trial = p - step
+                e_trial = _forward(trial, xn)[2] - yn
+                mse_trial = float(np.mean(e_trial * e_trial))
+                if mse_trial < mse:
+                    p, e, mse = trial, e_trial, mse_trial
+                    mu = max(mu / MU_FACTOR, 1e-20)
+                    break
+            mu *= MU_FACTOR
+        else:
+            return p, "stalled"
+        reason = on_iteration(mse)
+    return p, reason
+
+
+def _scipy_least_squares(p0, xn, yn, on_iteration, method, max_iter):
+    """One restart through :func:`scipy.optimize.least_squares` (``lm`` or ``trf``).
+
+    The Jacobian is evaluated once per iteration, at the accepted point, so
+    that is where iterations are counted and stopped (MINPACK has no
+    callback).
+    """
+    state = {"p": p0.copy(), "reason": "optimiser tolerance"}
+    # scipy's MINPACK wrapper (seen with scipy 1.17) is sensitive to what the
+    # heap holds: keeping every array handed to it alive until it returns
+    # makes repeats within a process agree far more often, though not always.
+    handed_out: list = []
+
+    def residuals(p):
+        r = _forward(p, xn)[2] - yn
+        handed_out.append(r)
+        return r
+
+    def jac(p):
+        r = _forward(p, xn)[2] - yn
+        state["p"] = p.copy()
+        reason = on_iteration(float(np.mean(r * r)))
+        if reason is not None:
+            state["reason"] = reason
+            raise _Stop
+        J = _jacobian(p, xn)
+        handed_out.append(J)
+        return J
+
+    try:
+        out = least_squares(residuals, p0, jac=jac, method=method,
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                            max_nfev=(max_iter + 1) * 30)
+        p = out.x
+    except _Stop:
+        p = state["p"]
+    finally:
+        handed_out.clear()
+    return p, state["reason"]
+
+
+def _reasons(runs) -> str:
+    counts: dict[str, int] = {}
+    for r in runs:
+        counts[r[3]] = counts.get(r[3], 0) + 1
+    return ", ".join(f"{n} {k}" for k, n in counts.items())
+
+
 def _check_inputs(reading_m, true_m):
     x = np.asarray(reading_m, dtype=float)
     y = np.asarray(true_m, dtype=float)
@@ -251,6 +379,8 @@ def train_corrector(
     goal_mse: float = GOAL_MSE_M2,
     progress=None,
     cancel=None,
+    solver: str = "lm",
+    mu: float = MU_INITIAL,
 ) -> TrainingResult:
     """Fit the 1-6-2-1 corrector to (mean reading, true distance) pairs.
 
@@ -278,6 +408,14 @@ def train_corrector(
         Checked between iterations; when true (``cancel()`` or
         ``cancel.is_set()``) training stops and :class:`TrainingCancelled`
         is raised.
+    solver : {"lm", "scipy"}
+        ``"lm"``: the Levenberg–Marquardt iteration of this module (the
+        default: repeatable bit for bit). ``"scipy"``:
+        :func:`scipy.optimize.least_squares` with ``method="lm"`` (MINPACK),
+        or ``method="trf"`` with fewer pairs than weights; not repeatable
+        bit for bit with scipy 1.17 (see the module notes).
+    mu : float
+        Initial damping of ``"lm"`` (the paper's "learning rate" 0.01).
 
     Returns
     -------
@@ -300,6 +438,10 @@ def train_corrector(
         raise UserError(f"max_iter must be at least 1, got {max_iter}")
     if not (np.isfinite(goal_mse) and goal_mse >= 0):
         raise UserError(f"goal_mse must be a finite number >= 0, got {goal_mse}")
+    if solver not in ("lm", "scipy"):
+        raise UserError(f"solver must be 'lm' or 'scipy', got {solver!r}")
+    if not (np.isfinite(mu) and mu > 0):
+        raise UserError(f"mu must be a positive number, got {mu}")
 
     if cancel is None:
         is_cancelled = lambda: False  # noqa: E731
@@ -313,71 +455,72 @@ def train_corrector(
     xn = (x - x_mid) / x_half
     yn = (y - y_mid) / y_half
     goal_n = goal_mse / y_half**2  # the goal in scaled units
-    method = "lm" if x.size >= N_PARAMS else "trf"
-
-    def residuals(p):
-        return _forward(p, xn)[2] - yn
+    if solver == "lm":
+        method = "lm"
+    else:
+        method = "scipy-lm" if x.size >= N_PARAMS else "scipy-trf"
 
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(restarts)]
     total_iter = 0
-    runs = []  # (params, mse_m2, history)
+    runs = []  # (params, mse_m2, history, stop reason)
     for rng in rngs:
         if is_cancelled():
             raise TrainingCancelled("training cancelled; the previous corrector stays in force")
         p0 = _nguyen_widrow(rng)
         history: list[float] = []
-        state = {"p": p0.copy()}
 
-        def jac(p):
-            # MINPACK evaluates the Jacobian once per iteration, at the accepted
-            # point, so this is where an iteration is counted, reported and stopped.
+        def on_iteration(mse_n):
+            """Record one iteration; a reason string asks the solver to stop (cancel raises)."""
             nonlocal total_iter
-            mse_n = float(np.mean(residuals(p) ** 2))
-            state["p"] = p.copy()
             history.append(mse_n * y_half**2)
             if len(history) > 1:
                 total_iter += 1
                 if progress is not None:
                     progress(total_iter, history[-1])
             if is_cancelled():
-                raise _CancelRequested
-            if mse_n <= goal_n or len(history) > max_iter:
-                raise _Stop
-            return _jacobian(p, xn)
+                raise TrainingCancelled(
+                    "training cancelled; the previous corrector stays in force"
+                )
+            if mse_n <= goal_n:
+                return "goal"
+            if len(history) > max_iter:
+                return "iteration cap"
+            return None
 
-        try:
-            out = least_squares(
-                residuals, p0, jac=jac, method=method,
-                xtol=1e-12, ftol=1e-12, gtol=1e-12,
-                max_nfev=(max_iter + 1) * 30,
-            )
-            p = out.x
-        except _Stop:
-            p = state["p"]
-        except _CancelRequested:
-            raise TrainingCancelled(
-                "training cancelled; the previous corrector stays in force"
-            ) from None
-        mse = float(np.mean(residuals(p) ** 2)) * y_half**2
+        if solver == "lm":
+            p, reason = _levenberg_marquardt(p0, xn, yn, on_iteration, mu=mu)
+        else:
+            p, reason = _scipy_least_squares(p0, xn, yn, on_iteration, method[6:], max_iter)
+        mse = float(np.mean((_forward(p, xn)[2] - yn) ** 2)) * y_half**2
         if not history or history[-1] != mse:
             history.append(mse)
-        runs.append((p, mse, history))
+        runs.append((p, mse, history, reason))
 
     candidates = []
-    for i, (p, mse, history) in enumerate(runs):
+    for i, (p, mse, _history, _reason) in enumerate(runs):
         net = _fold_scaling(p, x_mid, x_half, y_mid, y_half)
-        increasing = _is_increasing(net, x.min(), x.max())
+
+        def scaled_net(xm, p=p):  # the same network, evaluated without BLAS
+            return _forward(p, (np.asarray(xm, dtype=float) - x_mid) / x_half)[2] * y_half + y_mid
+
+        increasing = _is_increasing(scaled_net, x.min(), x.max())
         reached = mse <= goal_mse * (1 + 1e-9)
-        candidates.append((i, net, mse, increasing, reached, roughness_m(net, x, y)))
+        candidates.append((i, net, mse, increasing, reached, roughness_m(scaled_net, x, y)))
 
     good = [c for c in candidates if c[3] and c[4]]
     usable = [c for c in candidates if c[3]]
     notes = []
-    if method == "trf":
+    if method == "scipy-trf":
         notes.append(
             f"{x.size} pairs are fewer than the network's {N_PARAMS} weights, so "
-            "Levenberg–Marquardt (MINPACK) cannot run; trained with the trust-region "
-            "method (trf) instead. More stations give a better-determined fit."
+            "MINPACK's Levenberg–Marquardt cannot run; trained with scipy's trust-region "
+            "method (trf) instead. More stations give a better-determined fit"
+        )
+    elif x.size < N_PARAMS:
+        notes.append(
+            f"{x.size} pairs are fewer than the network's {N_PARAMS} weights: the fit is "
+            "under-determined (held in check only by the damping and the goal stop), so "
+            "check it at distances it was not trained on, or record more stations"
         )
     if good:
         best = min(good, key=lambda c: c[5])
@@ -393,7 +536,7 @@ def train_corrector(
         converged = False
         notes.insert(0, (
             f"did not converge: no restart reached the goal MSE {goal_mse:.3g} m² within "
-            f"{max_iter} iterations; the best reached {best[2]:.3g} m² "
+            f"{max_iter} iterations ({_reasons(runs)}); the best reached {best[2]:.3g} m² "
             f"(RMS {np.sqrt(best[2]) * 1000:.2f} mm). Try more restarts or another seed, "
             "and check the calibration table for a bad station"
         ))
@@ -418,6 +561,7 @@ def train_corrector(
         best_restart=i,
         restart_mse=[r[1] for r in runs],
         restart_histories=[list(r[2]) for r in runs],
+        stop_reasons=[r[3] for r in runs],
         method=method,
         roughness_m=best[5],
         goal_mse=float(goal_mse),
