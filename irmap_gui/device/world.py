@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -539,8 +540,11 @@ def observed_truth(world: World, poses, rows: int, cols: int, cell_cm: float, x0
         hits = cast_rays((sx, sy), dirs, segs, gl)
         dist = hits.distance_cm
         ok = (dist >= rmin) & (dist <= rmax)
-        hx = sx + dirs[ok, 0] * dist[ok]
-        hy = sy + dirs[ok, 1] * dist[ok]
+        # a hit lies on a surface, which may be a cell boundary: look a hair
+        # past it, into the solid, to pick the occupied cell
+        into = dist[ok] + 1e-3
+        hx = sx + dirs[ok, 0] * into
+        hy = sy + dirs[ok, 1] * into
         _mark(observable, hx, hy, cell_cm, x0_cm, y0_cm)
         reach = np.minimum(dist, rmax)
         # stop the free-space samples just short of the surface
@@ -548,6 +552,8 @@ def observed_truth(world: World, poses, rows: int, cols: int, cell_cm: float, x0
         px = sx + dirs[:, 0:1] * samples[None, :]
         py = sy + dirs[:, 1:2] * samples[None, :]
         _mark(visible, px[inside], py[inside], cell_cm, x0_cm, y0_cm)
+    if plate_cm is None:  # (a moving plate is not part of the floorplan's truth)
+        observable &= world.rasterise(rows, cols, cell_cm, x0_cm, y0_cm)
     visible |= observable
     return observable, visible
 
@@ -698,7 +704,7 @@ class GroundTruth:
                 shapes = {a.shape for a in masks.values()}
                 if len(shapes) != 1:
                     raise FormatError(f"{path}: arrays have different shapes {sorted(shapes)}")
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
             if isinstance(exc, FormatError):
                 raise
             raise FormatError(f"{path}: not a readable ground-truth archive ({exc})") from None

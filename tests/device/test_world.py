@@ -1,0 +1,202 @@
+"""Worlds: loading and validation, ray casting, ground-truth rasterising."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from irmap_gui.core.scan import Pose
+from irmap_gui.core.spec import PB9_01
+from irmap_gui.device.world import (
+    GroundTruth,
+    World,
+    beam_directions,
+    cast_rays,
+    ground_truth,
+    observed_truth,
+    points_in_polygon,
+    sensor_pose,
+)
+from irmap_gui.errors import FormatError
+
+
+def _world(**extra):
+    d = {"format": "irmap-world", "version": 1, "name": "t",
+         "walls": [{"points": [[0, 0], [400, 0], [400, -400], [0, -400]], "closed": True}]}
+    d.update(extra)
+    return d
+
+
+# -- loading ----------------------------------------------------------------
+def test_bundled_worlds_load_and_describe_the_paper_experiment():
+    room = World.load("lecture_room")
+    assert room.scans == 635
+    assert (room.start_pose.x_cm, room.start_pose.y_cm) == (330.0, -330.0)
+    assert {"A", "B", "C", "room", "interior"} <= set(room.regions)
+    xmin, xmax, ymin, ymax = room.bounds_cm()
+    assert 0 <= xmin and xmax <= 1750 and -1750 <= ymin and ymax <= 0  # inside the paper's global map
+    assert room.glossy.any()  # cabinet B
+    # the start pose lies in region C, box A's centre in A, the glossy edges in B
+    assert points_in_polygon(np.array([330.0]), np.array([-330.0]), room.regions["C"])[0]
+    g = room.segments[room.glossy]
+    mid = (g[:, :2] + g[:, 2:]) / 2
+    assert points_in_polygon(mid[:, 0], mid[:, 1], room.regions["B"]).all()
+    rig = World.load("calibration_rig")
+    assert rig.plate is not None and rig.path == ()
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"format": "something"}, "format"),
+    ({"version": 2}, "version"),
+    ({"walls": [{"points": [[0, 0]]}]}, r"walls\[0\]\.points"),
+    ({"walls": [{"points": [[0, 0], [1, "x"]]}]}, r"walls\[0\]\.points\[1\]\[1\]"),
+    ({"walls": [{"points": [[0, 0], [1, 1]], "glossy": "yes"}]}, r"walls\[0\]\.glossy"),
+    ({"walls": [{"points": [[0, 0], [1, 1]], "colour": 3}]}, "unknown field"),
+    ({"walls": [{"points": [[0, 0], [0, 0]]}]}, "equal"),
+    ({"boxes": [{"center": [1, 1]}]}, "size"),
+    ({"boxes": [{"polygon": [[0, 0], [1, 1], [2, 2]]}]}, "no area"),
+    ({"start_pose": {"x_cm": 1}}, "y_cm"),
+    ({"path": {"waypoints": [[1, 2, -3]]}}, r"path\.waypoints\[0\]\[2\]"),
+    ({"scans": 0}, "scans"),
+    ({"sensor": {"glossy_p_lost": 1.5}}, "sensor.glossy_p_lost"),
+    ({"sensor": {"glossy_p_lost": 0.8, "glossy_p_mirror": 0.5}}, "exceed 1"),
+    ({"robot": {"ticks_per_rev": 1.5}}, "robot.ticks_per_rev"),
+    ({"plate": {"distance_cm": float("nan")}}, "plate.distance_cm"),
+    ({"wat": 1}, "unknown field"),
+])
+def test_bad_world_fields_are_named(tmp_path, change, field):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(_world(**change)))
+    with pytest.raises(FormatError, match=field) as err:
+        World.load(path)
+    assert str(path) in str(err.value)
+
+
+def test_bad_json_names_line(tmp_path):
+    path = tmp_path / "broken.json"
+    path.write_text('{"format": "irmap-world",\n "version": 1,\n "walls": [}\n')
+    with pytest.raises(FormatError, match=r"broken\.json: line 3"):
+        World.load(path)
+
+
+def test_unknown_world_name_lists_bundled():
+    with pytest.raises(FileNotFoundError, match="lecture_room"):
+        World.load("no_such_world")
+
+
+def test_rotated_box_and_thick_wall_geometry():
+    w = World.from_dict(_world(
+        walls=[{"points": [[0, 0], [100, 0], [100, -100]], "thickness_cm": 10}],
+        boxes=[{"center": [50, -50], "size": [20, 10], "angle_deg": 90}]))
+    # the box rotated by 90 degrees is 10 wide in x and 20 tall in y
+    box = w.solids[-1]
+    assert np.allclose(box[:, 0].min(), 45) and np.allclose(box[:, 0].max(), 55)
+    assert np.allclose(box[:, 1].min(), -60) and np.allclose(box[:, 1].max(), -40)
+    # the thick wall's first rectangle starts at the free end (x=0) and runs past the corner
+    first = w.solids[0]
+    assert np.isclose(first[:, 0].min(), 0.0) and np.isclose(first[:, 0].max(), 105.0)
+    assert np.isclose(first[:, 1].min(), -5.0) and np.isclose(first[:, 1].max(), 5.0)
+
+
+# -- ray casting ----------------------------------------------------------------
+def _brute_force_cast(o, d, segs):
+    """First hit by solving each ray/segment pair on its own (a 2x2 system)."""
+    best = math.inf
+    for x1, y1, x2, y2 in segs:
+        a = np.array([[d[0], -(x2 - x1)], [d[1], -(y2 - y1)]])
+        if abs(np.linalg.det(a)) < 1e-12:
+            continue
+        t, u = np.linalg.solve(a, [x1 - o[0], y1 - o[1]])
+        if t > 1e-6 and 0 <= u <= 1:
+            best = min(best, t)
+    return best
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(10, 1100), st.floats(-900, -150), st.floats(-math.pi, math.pi))
+def test_cast_rays_matches_brute_force(x, y, heading):
+    room = World.load("lecture_room")
+    dirs = beam_directions(heading)
+    hits = cast_rays((x, y), dirs, room.segments, room.glossy)
+    for k in range(0, len(dirs), 9):
+        expect = _brute_force_cast((x, y), dirs[k], room.segments)
+        if math.isinf(expect):
+            assert math.isinf(hits.distance_cm[k])
+        else:
+            assert hits.distance_cm[k] == pytest.approx(expect, rel=1e-9, abs=1e-7)
+
+
+def test_cast_rays_incidence_and_normal():
+    seg = np.array([[100.0, -50.0, 100.0, 50.0]])  # a wall at x = 100
+    ang = np.deg2rad([0.0, 20.0, 60.0])
+    d = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    h = cast_rays((0.0, 0.0), d, seg, np.array([True]))
+    assert np.allclose(h.distance_cm[:2], [100.0, 100.0 / math.cos(math.radians(20))])
+    assert math.isinf(h.distance_cm[2])  # passes above the wall's end (y = 173 > 50)
+    assert np.allclose(h.cos_incidence[:2], np.cos(ang[:2]))
+    assert np.allclose(h.normal[0], [-1.0, 0.0])  # faces the ray's origin
+    assert h.glossy[:2].all() and not h.glossy[2] and h.segment[2] == -1
+
+
+def test_sensor_pose_applies_the_mount():
+    sx, sy, sh = sensor_pose(Pose(10.0, 20.0, math.pi / 2))
+    assert (sx, sy) == pytest.approx((10.0, 20.0 + PB9_01.mount.x_cm))
+    assert sh == pytest.approx(math.pi / 2)
+
+
+# -- ground truth -----------------------------------------------------------------
+def test_rasterise_hand_checked():
+    # one horizontal wall from x=0 to x=20 at y=-10, and a 10x10 box centred on (50, -30)
+    w = World.from_dict(_world(walls=[{"points": [[0, -10], [20, -10]]}],
+                               boxes=[{"center": [50, -30], "size": [10, 10]}]))
+    occ = w.rasterise(rows=10, cols=15, cell_cm=5.0, x0_cm=0.0, y0_cm=0.0)
+    expect = np.zeros((10, 15), bool)
+    expect[2, 0:5] = True  # y=-10 is row 2; x = 0..20 are columns 0..4
+    # the box spans x 45..55, y -35..-25: its edges lie on cell boundaries 45/55 -> cells whose
+    # square the edge crosses: columns 9..11 (x 45..55 with centres 45, 50, 55) and rows 5..7
+    expect[5:8, 9:12] = True
+    assert np.array_equal(occ, expect)
+
+
+def test_observed_truth_in_a_square_room():
+    w = World.from_dict(_world())  # 400 x 400 room
+    pose = Pose(200.0, -200.0, 0.0)  # sensor at (212, -200), facing +x
+    obs, vis = observed_truth(w, [pose], 81, 81, 5.0, 0.0, 0.0)
+    occ = w.rasterise(81, 81, 5.0, 0.0, 0.0)
+    assert obs.any() and not (obs & ~occ).any()  # only true surface cells
+    # the wall behind the robot (x = 0) is never seen: 212 cm behind the sensor
+    assert not obs[:, 0].any()
+    # the wall ahead at x = 400 (column 80) is, at 188 cm
+    assert obs[40, 80]
+    assert vis[40, 50] and vis[40, 79] and not vis[40, 30]  # cells crossed by the centre beam only ahead
+    # range limits: a robot 320 cm from every wall it faces sees nothing of it
+    w2 = World.from_dict(_world(walls=[{"points": [[600, -100], [600, 100]]}]))
+    obs2, _ = observed_truth(w2, [Pose(268.0, 0.0, 0.0)], 81, 161, 5.0, 0.0, 200.0)
+    assert not obs2.any()  # sensor at 280: the wall is 320 cm away
+    obs3, _ = observed_truth(w2, [Pose(290.0, 0.0, 0.0)], 81, 161, 5.0, 0.0, 200.0)
+    assert obs3.any()  # 298 cm: within range
+
+
+def test_ground_truth_round_trip_and_bad_files(tmp_path):
+    room = World.load("lecture_room")
+    gt = ground_truth(room, [room.start_pose], 60, 80, 5.0, 100.0, -100.0)
+    assert set(gt.regions) == set(room.regions)
+    assert not (gt.free & gt.occupied).any()
+    assert not (gt.free & ~gt.regions["interior"]).any()
+    path = tmp_path / "t.npz"
+    gt.save(path)
+    back = GroundTruth.load(path)
+    for name in ("occupied", "observable", "visible", "free"):
+        assert np.array_equal(getattr(back, name), getattr(gt, name))
+    assert (back.cell_cm, back.x0_cm, back.y0_cm, back.world) == (5.0, 100.0, -100.0, "lecture_room")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(FormatError, match="bad.npz"):
+        GroundTruth.load(bad)
+    other = tmp_path / "other.npz"
+    np.savez(other, occupied=np.zeros((2, 2), bool))
+    with pytest.raises(FormatError, match="meta"):
+        GroundTruth.load(other)
