@@ -15,7 +15,10 @@ snapshot so the figure is snapshot handling *and* drawing):
   is a large bounding box (a worst case for a single-rectangle region);
 - ``skipped``: every other version reaches the view, so it finds what
   changed by comparing with the last snapshot it drew;
-- ``rebuild``: the grid grows every frame (``grid_changed``), full recolour.
+- ``grow``: the grid grows by 64 cells on two sides (``grid_changed``, the
+  old grid inside the new one): old colours are kept, the margins and the
+  cells that differ are recoloured;
+- ``rebuild``: a grid in a new frame every frame, full recolour.
 
 Grids: 351 x 351 (the paper's 17.5 m at 5 cm) and 2001 x 2001 (100 m at 5 cm).
 Snapshots are prepared before the clock starts: building them is the
@@ -49,6 +52,12 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
+def _frozen_copy(a: np.ndarray) -> np.ndarray:
+    c = a.copy()
+    c.setflags(write=False)
+    return c
+
+
 def _window(centre_rc, shape):
     r, c = centre_rc
     h = LOCAL // 2
@@ -80,10 +89,6 @@ def _frames(n_cells: int, frames: int, case: str, rng):
         else:
             centres = path
         regions = [_window(c, shape) for c in centres]
-        if case == "skipped":
-            # the view compares with the snapshot it drew: it needs real copies
-            L = L.copy()
-            counts = counts.copy()
         for r0, r1, c0, c1 in regions:
             L[r0:r1, c0:c1] += rng.normal(0.0, 0.3, (r1 - r0, c1 - c0))
             counts[r0:r1, c0:c1] += 1
@@ -95,8 +100,14 @@ def _frames(n_cells: int, frames: int, case: str, rng):
         version += 2 if case == "skipped" else 1
         grid_changed = case == "rebuild"
         x0 = -CELL * f if grid_changed else 0.0  # a rebuilt grid in a new frame
+        if case == "skipped":
+            # frozen copies (the view compares with the snapshot it drew);
+            # read-only views of a live array would make it recolour everything
+            arrays = (_frozen_copy(L), _frozen_copy(counts))
+        else:
+            arrays = (_readonly(L), _readonly(counts))
         yield MapSnapshot(
-            version=version, scan_index=3 * f, log_odds=_readonly(L), counts=_readonly(counts),
+            version=version, scan_index=3 * f, log_odds=arrays[0], counts=arrays[1],
             cell_cm=CELL, x0_cm=x0, y0_cm=0.0, changed=_union(regions), grid_changed=grid_changed,
             pose=Pose(x, y, 0.3), trajectory=np.array(traj), scan_points=pts)
 
@@ -118,6 +129,40 @@ def _bench(view: MapView, app, snaps) -> tuple[list[float], MapSnapshot]:
     return times, snap
 
 
+def _bench_growth(view: MapView, app, n_cells: int, frames: int, rng):
+    """Time only the snapshots in which the grid grows by 64 cells left and top."""
+    block = 64
+    small_shape = (n_cells - block, n_cells - block)
+    L_small = rng.normal(0.0, 1.0, small_shape)
+    c_small = np.ones(small_shape, np.uint32)
+    L_big = np.zeros((n_cells, n_cells))
+    c_big = np.zeros((n_cells, n_cells), np.uint32)
+    L_big[block:, block:] = L_small
+    c_big[block:, block:] = c_small
+    r0 = small_shape[0] // 2
+    L_big[block + r0:block + r0 + LOCAL, block:block + LOCAL] += 0.5  # the step that grew it
+    pose = Pose(100.0, -100.0, 0.0)
+    small = MapSnapshot(version=1, scan_index=1, log_odds=L_small, counts=c_small, cell_cm=CELL,
+                        x0_cm=0.0, y0_cm=0.0, pose=pose)
+    times = []
+    version = 1
+    for _ in range(frames):
+        small = MapSnapshot(**{**small.__dict__, "version": version})
+        view.set_snapshot(small)  # untimed: back to the small grid (a rebuild)
+        big = MapSnapshot(version=version + 1, scan_index=version + 1, log_odds=L_big, counts=c_big,
+                          cell_cm=CELL, x0_cm=-block * CELL, y0_cm=block * CELL, pose=pose,
+                          changed=(0, n_cells, 0, n_cells), grid_changed=True)
+        version += 2
+        t0 = time.perf_counter()
+        view.set_snapshot(big)
+        t1 = time.perf_counter()
+        view.graphics.viewport().repaint()
+        t2 = time.perf_counter()
+        assert view.last_update[0] == "grow"
+        times.append((t2 - t0, t1 - t0, t2 - t1))
+    return times
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=120)
@@ -132,25 +177,33 @@ def main(argv=None) -> int:
     print(f"{'grid':>11} {'case':>8} {'region':>11} {'median':>8} {'p95':>8} {'fps':>7}"
           f" {'snapshot':>9} {'paint':>7}")
     for n in (int(v) for v in args.grids.split(",")):
-        for case in ("small", "spread", "skipped", "rebuild"):
-            frames = args.frames if case != "rebuild" else max(5, args.frames // 10)
+        for case in ("small", "spread", "skipped", "grow", "rebuild"):
+            frames = args.frames if case not in ("grow", "rebuild") else max(5, args.frames // 10)
             rng = np.random.default_rng(0)
-            snaps = _frames(n, frames + 1, case, rng)
             view = MapView()
             view.resize(w, h)
             view.show()
             app.processEvents()
             view.view_box.setRange(xRange=(0, 1500), yRange=(-1100, 0), padding=0)
-            times, last = _bench(view, app, snaps)
+            if case == "grow":
+                times = _bench_growth(view, app, n, frames, rng)
+                last = None
+            else:
+                times, last = _bench(view, app, _frames(n, frames + 1, case, rng))
             total = [t[0] for t in times]
             med = statistics.median(total) * 1e3
             p95 = sorted(total)[int(0.95 * (len(total) - 1))] * 1e3
             med_snap = statistics.median(t[1] for t in times) * 1e3
             med_paint = statistics.median(t[2] for t in times) * 1e3
-            r = last.changed
-            region = f"{r[1] - r[0]}x{r[3] - r[2]}" if case != "rebuild" else f"{n}x{n}"
             if case == "skipped":
                 region = "diff"
+            elif case == "grow":
+                region = "+64 rows/cols"
+            elif case == "rebuild":
+                region = f"{n}x{n}"
+            else:
+                r = last.changed
+                region = f"{r[1] - r[0]}x{r[3] - r[2]}"
             print(f"{n:>5}x{n:<5} {case:>8} {region:>11} {med:8.2f} {p95:8.2f} {1e3 / med:7.1f}"
                   f" {med_snap:9.2f} {med_paint:7.2f}")
             view.close()

@@ -92,6 +92,46 @@ def format_length_cm(length_cm: float) -> str:
     return f"{length_cm:g} cm"
 
 
+def _is_frozen(a: np.ndarray) -> bool:
+    """True if no writeable array lies beneath ``a`` (nobody can change it)."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        a = a.base
+    return True
+
+
+def _diff_box(log_odds, counts, old_log_odds, old_counts) -> tuple | None:
+    """Bounding box (row0, row1, col0, col1) of the cells that differ, or None."""
+    diff = (log_odds != old_log_odds) | (counts != old_counts)
+    rows = np.flatnonzero(diff.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(diff[rows[0]:rows[-1] + 1].any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+def _growth_shift(prev: MapSnapshot, snap: MapSnapshot) -> tuple[int, int] | None:
+    """(d_row, d_col) of the old grid inside a grown one, or None if it is not one.
+
+    A grown grid has the same cell size, a frame moved by whole cells, and
+    contains every old cell: old cell (i, j) is new cell (i + d_row, j + d_col).
+    """
+    if float(snap.cell_cm) != float(prev.cell_cm):
+        return None
+    cell = float(snap.cell_cm)
+    fc = (prev.x0_cm - snap.x0_cm) / cell
+    fr = (snap.y0_cm - prev.y0_cm) / cell
+    d_col, d_row = int(round(fc)), int(round(fr))
+    if abs(fc - d_col) > 1e-6 or abs(fr - d_row) > 1e-6 or d_row < 0 or d_col < 0:
+        return None
+    ph, pw = prev.shape
+    h, w = snap.shape
+    if d_row + ph > h or d_col + pw > w:
+        return None
+    return d_row, d_col
+
+
 class _ScaleBar(pg.ScaleBar):
     """A scale bar whose length follows the zoom (a 1-2-5 length, in cm or m)."""
 
@@ -358,21 +398,35 @@ class MapView(QtWidgets.QWidget):
         Parameters
         ----------
         snapshot : MapSnapshot
-            Read-only; kept (not copied) until the next call.
+            Kept (not copied) until the next call, and read again for the
+            hover read-out and :meth:`fit`. Its arrays may be read-only views
+            of a mirror that the producer updates in place: then the producer
+            must hand over every version (consecutive ``version`` numbers),
+            or the view recolours the whole map to stay correct.
         """
         prev = self._snap
         if snapshot is prev:
             return
         key = (snapshot.shape, float(snapshot.cell_cm), float(snapshot.x0_cm), float(snapshot.y0_cm))
-        first = prev is None
-        if first or snapshot.grid_changed or key != self._grid_key or self._global_packed is None:
-            old_view = None if first else self.view_box.viewRect()
+        h, w = snapshot.shape
+        if prev is None or self._global_packed is None:
             self._rebuild(snapshot, key)
-            self.last_update = ("rebuild", (0, snapshot.shape[0], 0, snapshot.shape[1]))
+            self.last_update = ("rebuild", (0, h, 0, w))
+            self._snap = snapshot
+            self.fit()
+        elif snapshot.grid_changed or key != self._grid_key:
+            old_view = self.view_box.viewRect()
+            shift = _growth_shift(prev, snapshot)
+            if shift is not None and self._prev_is_on_screen(prev, snapshot):
+                self.last_update = ("grow", self._grow(prev, snapshot, key, shift))
+            else:
+                self._rebuild(snapshot, key)
+                self.last_update = ("rebuild", (0, h, 0, w))
             new_extent = _grid_rect(snapshot.shape, snapshot.cell_cm, snapshot.x0_cm,
                                     snapshot.y0_cm).normalized()
-            if old_view is None or not old_view.intersects(new_extent):
-                # a first map, or one that shares no ground with the view
+            # the view stays on its world coordinates, unless the new grid
+            # shares no ground with it (another run): then show the new map
+            if not old_view.intersects(new_extent):
                 self._snap = snapshot
                 self.fit()
         else:
@@ -515,6 +569,16 @@ class MapView(QtWidgets.QWidget):
             return
         self.image.setImage(colormaps.unpack(packed), autoLevels=False)
 
+    @staticmethod
+    def _prev_is_on_screen(prev: MapSnapshot, snap: MapSnapshot) -> bool:
+        """Do ``prev``'s arrays still hold what the view drew from them?
+
+        True when nothing can have changed them since: the next version
+        follows directly, or they are frozen (no writeable array beneath).
+        """
+        return snap.version == prev.version + 1 or (
+            _is_frozen(prev.log_odds) and _is_frozen(prev.counts))
+
     def _region_to_redraw(self, prev: MapSnapshot, snap: MapSnapshot):
         h, w = snap.shape
         if snap.version == prev.version + 1:
@@ -526,14 +590,53 @@ class MapView(QtWidgets.QWidget):
             return "region", (r0, r1, c0, c1)
         # snapshots were skipped (or a run restarted): the changed region only
         # covers the last step, so find what differs from what is on screen
+        if not self._prev_is_on_screen(prev, snap):
+            # a mirror updated in place: what was drawn is no longer known
+            return "full", (0, h, 0, w)
         if snap.log_odds is prev.log_odds and snap.counts is prev.counts:
             return "diff", None
-        diff = (snap.log_odds != prev.log_odds) | (snap.counts != prev.counts)
-        rows = np.flatnonzero(diff.any(axis=1))
-        if rows.size == 0:
-            return "diff", None
-        cols = np.flatnonzero(diff[rows[0]:rows[-1] + 1].any(axis=0))
-        return "diff", (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+        return "diff", _diff_box(snap.log_odds, snap.counts, prev.log_odds, prev.counts)
+
+    def _grow(self, prev: MapSnapshot, snap: MapSnapshot, key, shift) -> tuple | None:
+        """Take over the old buffers into a grown grid; recolour what is new.
+
+        Returns the recoloured box inside the old grid's area (None if none).
+        """
+        d_row, d_col = shift
+        ph, pw = prev.shape
+        h, w = snap.shape
+        inner = (d_row, d_row + ph, d_col, d_col + pw)
+        box = _diff_box(snap.log_odds[d_row:d_row + ph, d_col:d_col + pw],
+                        snap.counts[d_row:d_row + ph, d_col:d_col + pw],
+                        prev.log_odds, prev.counts)
+        margins = [(0, d_row, 0, w), (d_row + ph, h, 0, w),
+                   (d_row, d_row + ph, 0, d_col), (d_row, d_row + ph, d_col + pw, w)]
+        if box is not None:
+            box = (box[0] + d_row, box[1] + d_row, box[2] + d_col, box[3] + d_col)
+        redo = [m for m in margins + [box] if m is not None and m[0] < m[1] and m[2] < m[3]]
+
+        def grown(old: np.ndarray, colour) -> np.ndarray:
+            new = np.empty((h, w), dtype=np.uint32)
+            new[inner[0]:inner[1], inner[2]:inner[3]] = old
+            for r0, r1, c0, c1 in redo:
+                new[r0:r1, c0:c1] = colour(r0, r1, c0, c1)
+            return new
+
+        self._grid_key = key
+        self._global_packed = grown(self._global_packed, lambda r0, r1, c0, c1: colormaps.probability_packed(
+            snap.log_odds[r0:r1, c0:c1], snap.counts[r0:r1, c0:c1]))
+        if self._counts_packed is not None:
+            top = self._counts_top
+            new_max = max([self._counts_max] + [int(snap.counts[r0:r1, c0:c1].max()) for r0, r1, c0, c1 in redo])
+            if new_max > 10 ** top:
+                self._rebuild_counts(snap)
+            else:
+                self._counts_max = new_max
+                self._counts_packed = grown(self._counts_packed, lambda r0, r1, c0, c1: colormaps.counts_packed(
+                    snap.counts[r0:r1, c0:c1], top))
+        self.image.setImage(colormaps.unpack(self._base_packed()), autoLevels=False)
+        self.image.setRect(_grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm))
+        return box
 
     def _redraw_region(self, snap: MapSnapshot, region) -> None:
         r0, r1, c0, c1 = region

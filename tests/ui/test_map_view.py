@@ -384,3 +384,53 @@ def test_scale_bar_length_follows_the_zoom(view, qtbot):
     assert big > small
     assert view.scale_bar.text.toPlainText() == format_length_cm(small)
     assert format_length_cm(200.0) == "2 m" and format_length_cm(20.0) == "20 cm"
+
+
+def test_growth_keeps_the_old_colours_and_recolours_the_new(view):
+    rng = np.random.default_rng(7)
+    L = rng.normal(0.0, 2.0, (60, 80))
+    counts = rng.integers(0, 5, L.shape).astype(np.uint32)
+    view.set_snapshot(make_snapshot(L, counts, x0=0.0, y0=0.0))
+    # grow by 64 rows on top and 64 columns on the right; the step that made
+    # it grow also changed a few old cells
+    big_L = rng.normal(0.0, 2.0, (124, 144))
+    big_c = rng.integers(0, 5, big_L.shape).astype(np.uint32)
+    big_L[64:124, 0:80] = L
+    big_c[64:124, 0:80] = counts
+    big_L[64 + 10:64 + 13, 20:24] += 1.0
+    view.set_snapshot(make_snapshot(big_L, big_c, version=2, x0=0.0, y0=64 * 5.0))
+    assert view.last_update == ("grow", (74, 77, 20, 24))
+    np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(big_L), big_c))
+
+
+def test_a_grid_moved_by_part_of_a_cell_is_rebuilt(view):
+    view.set_snapshot(make_snapshot(np.zeros((20, 20))))
+    L = np.full((30, 30), 2.0)
+    view.set_snapshot(make_snapshot(L, version=2, x0=-2.5))
+    assert view.last_update[0] == "rebuild"
+    np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(L)))
+
+
+def test_a_mirror_updated_in_place_with_skipped_versions_is_recoloured(view):
+    """Snapshots that are read-only views of one live array, not all handed over."""
+    L = np.zeros((50, 50))
+    counts = np.ones((50, 50), np.uint32)
+
+    def mirror_snapshot(version, changed):
+        lv, cv = L.view(), counts.view()
+        lv.setflags(write=False)
+        cv.setflags(write=False)
+        return MapSnapshot(version=version, scan_index=version, log_odds=lv, counts=cv,
+                           cell_cm=5.0, x0_cm=0.0, y0_cm=0.0, changed=changed,
+                           grid_changed=version == 1)
+
+    view.set_snapshot(mirror_snapshot(1, (0, 50, 0, 50)))
+    L[2:4, 2:4] = 3.0            # version 2, never shown
+    L[40:42, 40:42] = -3.0       # version 3
+    view.set_snapshot(mirror_snapshot(3, (40, 42, 40, 42)))
+    assert view.last_update[0] == "full"
+    np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(L), counts))
+    L[10, 10] = 1.0              # version 4, handed over: the region is trusted
+    view.set_snapshot(mirror_snapshot(4, (10, 11, 10, 11)))
+    assert view.last_update == ("region", (10, 11, 10, 11))
+    np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(L), counts))
