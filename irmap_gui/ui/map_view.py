@@ -218,7 +218,8 @@ class MapView(QtWidgets.QWidget):
         The cell under the mouse: ``x_cm``, ``y_cm``, ``row``, ``col``,
         ``inside`` (bool), ``p`` (p(occupied), None outside the grid),
         ``count`` (observations, None outside), and ``evidence`` (the last
-        scan's log-odds there, None when not in the local map). Re-emitted
+        scan's log-odds there, None when not in the local map), ``layer``
+        (the layer shown). Re-emitted
         when a new snapshot changes the values under a still mouse.
     follow_changed(bool)
         Following the robot was switched on or off (by the user dragging
@@ -301,6 +302,7 @@ class MapView(QtWidgets.QWidget):
         self.color_bar = pg.ColorBarItem(
             values=(0.0, 1.0), colorMap=colormaps.probability_colormap(),
             label="p(occupied)", interactive=False, colorMapMenu=False, width=16)
+        self.color_bar.axis.setWidth(96)  # room for "0.5 unknown"
         self.graphics.addItem(self.color_bar, row=0, col=1)
 
         # the map image (global probability or counts), placed in world cm
@@ -511,7 +513,8 @@ class MapView(QtWidgets.QWidget):
     def readout_at(self, x_cm: float, y_cm: float) -> dict:
         """The hover read-out for a world point (see the ``hovered`` signal)."""
         out = {"x_cm": float(x_cm), "y_cm": float(y_cm), "row": None, "col": None,
-               "inside": False, "p": None, "count": None, "evidence": None}
+               "inside": False, "p": None, "count": None, "evidence": None,
+               "layer": self._layer}
         snap = self._snap
         if snap is None:
             return out
@@ -688,7 +691,8 @@ class MapView(QtWidgets.QWidget):
         else:
             cb.setColorMap(colormaps.probability_colormap())
             cb.setLevels((0.0, 1.0))
-            axis.setTicks(None)
+            axis.setTicks([[(0.0, "0 free"), (0.5, "0.5 unknown"), (1.0, "1 occupied")],
+                           [(v, f"{v:g}") for v in (0.1, 0.2, 0.3, 0.4, 0.6, 0.7, 0.8, 0.9)]])
             cb.getAxis("left").setLabel("p(occupied)")
         self.image.setOpacity(_UNDERLAY_OPACITY if self._layer == "local" else 1.0)
 
@@ -797,7 +801,7 @@ class MapView(QtWidgets.QWidget):
             text += "   p(occ) —  never observed"
         else:
             text += f"   p(occ) {info['p']:.3f}   {info['count']} obs"
-        if info["evidence"] is not None:
+        if info["evidence"] is not None and info.get("layer") == "local":
             text += f"   evidence {info['evidence']:+.2f}"
         return text
 

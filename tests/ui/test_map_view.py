@@ -434,3 +434,17 @@ def test_a_mirror_updated_in_place_with_skipped_versions_is_recoloured(view):
     view.set_snapshot(mirror_snapshot(4, (10, 11, 10, 11)))
     assert view.last_update == ("region", (10, 11, 10, 11))
     np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(L), counts))
+
+
+def test_a_tiny_robot_also_gets_a_fixed_size_marker(view, qtbot):
+    view.set_snapshot(_robot_snapshot(1, 1000.0, -1000.0, theta=1.0, shape=(2001, 2001),
+                                      grid_changed=True))
+    settle(qtbot, view)
+    view.view_box.setRange(xRange=(0, 10000), yRange=(-10000, 0), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    assert len(view.robot_marker.data) == 1        # 40 cm is ~3 px here
+    x, y = view.robot_marker.getData()
+    assert (x[0], y[0]) == (1000.0, -1000.0)
+    view.view_box.setRange(xRange=(900, 1100), yRange=(-1100, -900), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    assert len(view.robot_marker.data) == 0        # the outline itself is big enough
