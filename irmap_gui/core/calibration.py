@@ -469,8 +469,11 @@ class StationCollector:
         r = np.array(st.readings_cm, dtype=float)
         problems = check_station(st.true_cm, r, min_valid=self.min_valid)
         n_valid = station_stats(r)[2]
-        if problems and (not force or n_valid < self.min_valid):
+        if problems and not force:
             raise CalibrationError(problems[0])
+        if n_valid < self.min_valid:
+            few = [p for p in problems if "too few valid" in p]
+            raise CalibrationError(few[0] if few else problems[0])
         self.accepted[st.index] = r
         self._current = None
         self._index += 1
@@ -892,3 +895,45 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
     readings = [readings[i] for i in order]
     table = CalibrationTable.from_readings([true_list[i] for i in order], readings)
     return LoggedRun(table=table, readings_cm=readings, plan=plan, problems=problems)
+
+
+def stations_from_replay(replay, *, source: str | None = None,
+                         min_valid: int = MIN_VALID_READINGS) -> LoggedRun:
+    """Rebuild a calibration run from a decoded log.
+
+    Parameters
+    ----------
+    replay : irmap_gui.store.replay.Replay
+        Or anything with ``events`` (each with ``name``, ``fields`` and
+        ``scans_before``: how many scans arrived before it), ``iter_scans()``
+        and, optionally, ``problems`` and ``bad_frames``. Passed in rather
+        than opened here so that the core does not depend on the store.
+    source : str, optional
+        Named in messages; the replay's ``path`` by default.
+
+    Returns
+    -------
+    LoggedRun
+        With the log's unreadable lines and rejected frames added to
+        ``problems``.
+    """
+    source = source or str(getattr(replay, "path", "log"))
+    events = [(int(e.scans_before), {"event": e.name, **e.fields}) for e in replay.events]
+
+    def stream():
+        k = 0
+        for i, scan in enumerate(replay.iter_scans()):
+            while k < len(events) and events[k][0] <= i:
+                yield events[k][1]
+                k += 1
+            yield scan
+        for _, ev in events[k:]:
+            yield ev
+
+    run = stations_from_stream(stream(), source=source, min_valid=min_valid)
+    notes = [str(p) for p in getattr(replay, "problems", [])[:5]]
+    bad = int(getattr(replay, "bad_frames", 0) or 0)
+    if bad:
+        notes.append(f"{source}: {bad} damaged frame(s) were rejected (their scans are missing)")
+    run.problems.extend(notes)
+    return run
