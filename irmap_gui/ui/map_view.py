@@ -92,6 +92,16 @@ def format_length_cm(length_cm: float) -> str:
     return f"{length_cm:g} cm"
 
 
+def _points(a) -> np.ndarray:
+    """(N, 2) float array of points from a snapshot field (None or empty -> (0, 2))."""
+    if a is None:
+        return np.zeros((0, 2))
+    a = np.asarray(a, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 2:
+        return np.zeros((0, 2))
+    return a
+
+
 def _is_frozen(a: np.ndarray) -> bool:
     """True if no writeable array lies beneath ``a`` (nobody can change it)."""
     while isinstance(a, np.ndarray):
@@ -318,7 +328,9 @@ class MapView(QtWidgets.QWidget):
         self.local_outline.setZValue(5)
         self.view_box.addItem(self.local_outline)
 
-        self.trajectory_curve = pg.PlotCurveItem(pen=pg.mkPen(**_TRAJECTORY_PEN), antialias=True)
+        # connect="finite": a NaN pose breaks the line instead of spoiling it
+        self.trajectory_curve = pg.PlotCurveItem(pen=pg.mkPen(**_TRAJECTORY_PEN), antialias=True,
+                                                 connect="finite")
         self.trajectory_curve.setZValue(10)
         self.view_box.addItem(self.trajectory_curve)
         self.scan_scatter = pg.ScatterPlotItem(
@@ -469,6 +481,11 @@ class MapView(QtWidgets.QWidget):
         if snap is None:
             return
         rect = self._observed_rect(snap)
+        if rect.width() <= 0 or rect.height() <= 0:
+            if snap.pose is None or not snap.pose.is_finite():
+                return
+            # nothing to frame but the robot: show the sensor's reach around it
+            rect = QtCore.QRectF(snap.pose.x_cm - 300.0, snap.pose.y_cm - 300.0, 600.0, 600.0)
         self.view_box.setRange(rect=rect, padding=0.04)
 
     def set_follow(self, on: bool) -> None:
@@ -556,6 +573,9 @@ class MapView(QtWidgets.QWidget):
         self._counts_packed = None
         if self._layer == "counts":
             self._rebuild_counts(snap)
+        if 0 in snap.shape:
+            self.image.clear()  # an empty grid: nothing to place
+            return
         self.image.setImage(colormaps.unpack(self._base_packed()), autoLevels=False)
         self.image.setRect(_grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm))
 
@@ -699,14 +719,14 @@ class MapView(QtWidgets.QWidget):
     # -- overlays ------------------------------------------------------------
 
     def _update_overlays(self, snap: MapSnapshot) -> None:
-        traj = snap.trajectory
-        if traj is not None and len(traj) > 0:
+        traj = _points(snap.trajectory)
+        if len(traj) > 0:
             self.trajectory_curve.setData(traj[:, 0], traj[:, 1])
         else:
             self.trajectory_curve.setData([], [])
-        pts = snap.scan_points
-        if pts is not None and len(pts) > 0:
-            self.scan_scatter.setData(pos=np.asarray(pts, float))
+        pts = _points(snap.scan_points)
+        if len(pts) > 0:
+            self.scan_scatter.setData(pos=pts[np.all(np.isfinite(pts), axis=1)])
         else:
             self.scan_scatter.setData([])
         pose = snap.pose
@@ -746,8 +766,10 @@ class MapView(QtWidgets.QWidget):
             rect = _grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm).normalized()
             return rect
         extra = []
-        if snap.trajectory is not None and len(snap.trajectory):
-            extra.append(np.asarray(snap.trajectory, float))
+        traj = _points(snap.trajectory)
+        traj = traj[np.all(np.isfinite(traj), axis=1)]
+        if len(traj):
+            extra.append(traj)
         if snap.pose is not None and snap.pose.is_finite():
             extra.append(np.array([[snap.pose.x_cm, snap.pose.y_cm]]))
         if extra:

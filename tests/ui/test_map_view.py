@@ -448,3 +448,22 @@ def test_a_tiny_robot_also_gets_a_fixed_size_marker(view, qtbot):
     view.view_box.setRange(xRange=(900, 1100), yRange=(-1100, -900), padding=0)
     QtCore.QCoreApplication.processEvents()
     assert len(view.robot_marker.data) == 0        # the outline itself is big enough
+
+
+def test_degenerate_snapshots_are_drawn_without_errors(view, qtbot):
+    """An empty grid, a NaN pose, NaN points and NaN log-odds: no exception, no warning."""
+    view.set_snapshot(make_snapshot(np.zeros((0, 0)), pose=Pose(10.0, 20.0, 0.0)))
+    assert view.display_rgba().shape == (0, 0, 4)
+    assert view.readout_at(0.0, 0.0)["inside"] is False
+    L = np.zeros((20, 20))
+    L[3, 3] = np.nan
+    traj = np.array([[0.0, 0.0], [np.nan, np.nan], [50.0, -50.0]])
+    pts = np.array([[10.0, -10.0], [np.nan, 5.0]])
+    view.set_snapshot(make_snapshot(L, version=2, pose=Pose(np.nan, 0.0, 0.0),
+                                    trajectory=traj, scan_points=pts))
+    np.testing.assert_array_equal(view.display_rgba()[..., :3], render_map_rgb(prob_of(L)))
+    assert tuple(view.display_rgba()[3, 3]) == colormaps.UNKNOWN_RGBA
+    assert not view.robot.isVisible()
+    assert len(view.scan_scatter.data) == 1
+    view.fit()
+    view.grab()  # paints
