@@ -383,7 +383,7 @@ _UINT = rb"(?:0|[1-9][0-9]{0,9})"
 _INT = rb"(?:0|-?[1-9][0-9]{0,9})"
 _TEXT = rb"[\x20-\x23\x25-\x29\x2b\x2d-\x7e]"  # printable ASCII without $ * ,
 _FIELD_RE = {
-    b"SCAN": re.compile(rb"(%s),(%s)((?:,%s)+)" % (_UINT, _UINT, _UINT)),
+    b"SCAN": re.compile(rb"(%s),(%s)((?:,(?:0|[1-9][0-9]{0,4}))+)" % (_UINT, _UINT)),
     b"ODO": re.compile(rb"(%s),(%s),(%s),(%s),(%s),(%s)" % (_UINT, _INT, _INT, _INT, _INT, _INT)),
     b"ID": re.compile(rb"(%s{1,32}),(%s{1,32}),(%s),(%s),(%s),(%s),(%s)"
                       % (_TEXT, _TEXT, _UINT, _UINT, _INT, _UINT, _UINT)),
@@ -402,11 +402,18 @@ def _parse_payload(payload: bytes) -> Frame:
     if m is None:
         raise ProtocolError("bad_fields", f"{ftype.decode()} frame: fields do not parse")
     try:
+        # the hot paths check ranges directly (the regex already fixed the syntax)
         if ftype == b"SCAN":
             ranges = tuple(map(int, m.group(3)[1:].split(b",")))
-            frame: Frame = ScanFrame(int(m.group(1)), int(m.group(2)), ranges)
+            seq, t = int(m.group(1)), int(m.group(2))
+            if seq > _U32 or t > _U32 or max(ranges) > MAX_RANGE_MM or len(ranges) > 400:
+                ScanFrame(seq, t, ranges).validate()  # raises with the field named
+            return ScanFrame(seq, t, ranges)
         elif ftype == b"ODO":
-            frame = OdometryFrame(*map(int, m.groups()))
+            v = tuple(map(int, m.groups()))
+            if v[0] > _U32 or max(v[1:]) > _I32 or min(v[1:]) < -_I32:
+                OdometryFrame(*v).validate()
+            return OdometryFrame(*v)
         elif ftype == b"ID":
             g = m.groups()
             frame = IdentityFrame(g[0].decode(), g[1].decode(), *map(int, g[2:]))

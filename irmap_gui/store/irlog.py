@@ -77,6 +77,10 @@ def unescape_bytes(text: bytes) -> bytes:
         if not _PLAIN.fullmatch(text):
             raise ValueError("raw byte outside printable ASCII")
         return bytes(text)
+    if text.endswith(b"\\r\\n"):  # the common case: a plain line and its CR LF
+        body = text[:-4]
+        if b"\\" not in body and _PLAIN.fullmatch(body):
+            return body + b"\r\n"
     out = _ESCAPE_RE.sub(_unescape_one, text)
     rest = _ESCAPE_RE.sub(b"", text)  # every backslash must belong to a valid escape
     if b"\\" in rest:

@@ -1,0 +1,181 @@
+"""``irmap record PORT -o LOG``: record everything a robot sends into an ``.irlog``.
+
+Runs until Ctrl+C, until the device disconnects, or until ``--seconds`` /
+``--scans`` are reached, then prints a summary. Every line received, good or
+bad, is in the log with its host time, and so are the commands sent.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+
+from irmap_gui.commands.progress import Progress
+from irmap_gui.device import protocol
+from irmap_gui.device.link import VIRTUAL_PREFIX, SerialLink
+from irmap_gui.errors import UserError
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "record",
+        help="record a robot's serial stream into an .irlog file",
+        description="Open a serial port (device path, pyserial URL such as socket://host:port, "
+                    "or virtual:<world> for a built-in virtual robot), ask the robot to stream "
+                    "and record every line received into a new .irlog file. Stops on Ctrl+C, "
+                    "when the device disconnects, or after --seconds / --scans.",
+    )
+    p.add_argument("port", metavar="PORT", help="serial port, pyserial URL, or virtual:lecture_room")
+    p.add_argument("-o", "--output", required=True, metavar="LOG", help="the new .irlog file")
+    p.add_argument("--baud", type=int, default=protocol.DEFAULT_BAUD,
+                   help=f"baud rate (default {protocol.DEFAULT_BAUD}, 8N1)")
+    p.add_argument("--seconds", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--scans", type=int, metavar="N", help="stop after N valid scans")
+    p.add_argument("--rate", type=int, metavar="MS", help="ask for this scan period first (RATE)")
+    p.add_argument("--no-start", action="store_true",
+                   help="do not send IDENT and START (the device streams by itself)")
+    p.add_argument("--overwrite", action="store_true", help="replace LOG if it exists")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def _validate(args) -> Path:
+    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise UserError(f"--seconds must be a positive number, got {args.seconds}")
+    if args.scans is not None and args.scans <= 0:
+        raise UserError(f"--scans must be a positive number, got {args.scans}")
+    if args.baud <= 0:
+        raise UserError(f"--baud must be positive, got {args.baud}")
+    out = Path(args.output)
+    if not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise UserError(f"-o {out}: folder {out.parent} does not exist")
+    if out.exists() and not args.overwrite:
+        raise UserError(f"-o {out} already exists; choose another name or pass --overwrite")
+    if out.is_dir():
+        raise UserError(f"-o {out} is a folder")
+    return out
+
+
+def run(args) -> int:
+    from irmap_gui.store.irlog import LogWriter
+
+    out = _validate(args)
+    runner = None
+    port = args.port
+    if port.startswith(VIRTUAL_PREFIX):
+        from irmap_gui.device.virtual_port import start_pty
+
+        world = port[len(VIRTUAL_PREFIX):]
+        try:
+            runner = start_pty(world)
+        except (OSError, ValueError) as exc:
+            raise UserError(f"could not start the virtual robot {world!r}: {exc}") from None
+        port = str(runner.path)
+
+    done = threading.Event()
+    state = {"scans": 0, "reason": None}
+
+    def on_frames(frames, host_t):
+        n = sum(1 for f in frames if isinstance(f, protocol.ScanFrame))
+        if n:
+            state["scans"] += n
+            if args.scans is not None and state["scans"] >= args.scans:
+                state["reason"] = state["reason"] or f"{args.scans} scans recorded"
+                done.set()
+
+    def on_event(ev):
+        if ev.kind == "disconnected":
+            state["reason"] = state["reason"] or ev.reason
+            done.set()
+        elif ev.kind in ("silent", "alive") and not args.quiet:
+            print(f"\nirmap record: {ev.kind}: {ev.reason}", file=sys.stderr)
+
+    meta = {"port": args.port, "baud": args.baud, "source": "irmap record"}
+    if runner is not None:
+        meta["world"] = args.port[len(VIRTUAL_PREFIX):]
+    writer = None
+    link = None
+    interrupted = False
+    t0 = time.monotonic()
+    try:
+        writer = LogWriter(out, meta=meta, overwrite=args.overwrite, fsync_every=200)
+        try:
+            link = SerialLink(port, args.baud, on_frames=on_frames, on_event=on_event,
+                              recorder=writer)
+        except UserError:
+            writer.close()
+            out.unlink(missing_ok=True)  # nothing was recorded: leave no empty log behind
+            writer = None
+            raise
+        if not args.no_start:
+            link.send_command("IDENT")
+            if args.rate is not None:
+                link.send_command("RATE", args.rate)
+            link.send_command("START")
+        elif args.rate is not None:
+            link.send_command("RATE", args.rate)
+        total = args.scans if args.scans is not None else None
+        bar = None
+        if not args.quiet:
+            if total is not None:
+                bar = Progress(total, "recording scans")
+            elif args.seconds is not None:
+                bar = Progress(int(math.ceil(args.seconds * 10)), "recording (0.1 s)")
+        deadline = None if args.seconds is None else t0 + args.seconds
+        try:
+            while not done.is_set():
+                wait = 0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic()))
+                done.wait(wait)
+                if bar is not None:
+                    bar.update(state["scans"] if total is not None
+                               else int((time.monotonic() - t0) * 10))
+                if deadline is not None and time.monotonic() >= deadline and not done.is_set():
+                    state["reason"] = f"{args.seconds:g} s recorded"
+                    break
+        except KeyboardInterrupt:
+            interrupted = True
+            state["reason"] = "stopped by Ctrl+C"
+        if bar is not None:
+            bar.close()
+    finally:
+        if link is not None:
+            if link.is_open and not args.no_start:
+                try:
+                    link.send_command("STOP")
+                except UserError:
+                    pass  # the device went away meanwhile: nothing to stop
+            link.close()
+        if writer is not None:
+            writer.close()
+        if runner is not None:
+            runner.stop()
+
+    seconds = time.monotonic() - t0
+    stats = link.decoder.stats
+    summary = {
+        "log": str(out),
+        "port": args.port,
+        "scans": stats.frames.get("SCAN", 0),
+        "frames": dict(sorted(stats.frames.items())),
+        "bad_frames": stats.bad_frames,
+        "bad_frames_by_reason": dict(sorted(stats.rejected.items())),
+        "bytes": link.bytes_received,
+        "records": writer.records,
+        "seconds": seconds,
+        "stopped": state["reason"] or "stopped",
+        "interrupted": interrupted,
+    }
+    if args.json:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        reasons = ", ".join(f"{k} {v}" for k, v in summary["bad_frames_by_reason"].items())
+        print(f"recorded:   {out} ({summary['records']} records, {summary['bytes']} bytes)")
+        print(f"scans:      {summary['scans']} in {seconds:.1f} s")
+        print(f"bad frames: {summary['bad_frames']}" + (f" ({reasons})" if reasons else ""))
+        print(f"stopped:    {summary['stopped']}")
+    return 0

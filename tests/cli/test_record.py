@@ -1,0 +1,136 @@
+"""``irmap record``: a robot on a real pty, recorded until N scans or a disconnect."""
+
+import json
+import os
+import threading
+import tty
+
+import pytest
+
+from irmap_gui import cli
+from irmap_gui.device import protocol as P
+from irmap_gui.store.irlog import read_log
+from irmap_gui.store.replay import Replay
+
+N = 91
+
+
+class PtyRobot(threading.Thread):
+    """Waits for the host's START on the pty, then sends ``n`` scans (and noise)."""
+
+    def __init__(self, n, pull_cable=False):
+        super().__init__(daemon=True)
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+        self.n = n
+        self.pull_cable = pull_cable
+        self.host_sent = b""
+        self.sent = []
+
+    def run(self):
+        while b"START" not in self.host_sent:
+            try:
+                self.host_sent += os.read(self.master, 256)
+            except OSError:
+                return
+        self.sent = [P.encode_identity()]
+        for k in range(self.n):
+            self.sent.append(P.encode_odometry(160 * k, 3300, -3300, 0))
+            self.sent.append(P.encode_scan(k, 160 * k, [1500] * N))
+            if k == 3:
+                self.sent.append(b"$SCAN,garbled*0000\r\n")
+        os.write(self.master, b"".join(self.sent))
+        if self.pull_cable:
+            os.close(self.master)
+            self.master = None
+            return
+        try:  # keep the line up until the host says STOP (or closes)
+            while b"STOP" not in self.host_sent:
+                chunk = os.read(self.master, 256)
+                if not chunk:
+                    break
+                self.host_sent += chunk
+        except OSError:
+            pass
+
+    def close(self):
+        for fd in (self.master, self.slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+
+@pytest.fixture
+def robot_factory():
+    robots = []
+
+    def make(*a, **kw):
+        r = PtyRobot(*a, **kw)
+        r.start()
+        robots.append(r)
+        return r
+    yield make
+    for r in robots:
+        r.close()
+        r.join(timeout=5)
+
+
+def test_records_until_n_scans_and_replays_the_same(capsys, tmp_path, robot_factory):
+    robot = robot_factory(12)
+    out = tmp_path / "rec.irlog"
+    rc = cli.main(["record", robot.path, "-o", str(out), "--scans", "10", "--json", "--quiet"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    s = json.loads(captured.out)
+    assert s["scans"] >= 10 and s["stopped"] == "10 scans recorded"
+    assert s["bad_frames_by_reason"] == {"crc_mismatch": 1}
+    robot.join(timeout=5)
+    assert b"$CMD,IDENT" in robot.host_sent and b"$CMD,START" in robot.host_sent
+    log = read_log(out)
+    assert log.problems == [] and log.meta["port"] == robot.path
+    tx = [r.data for r in log.records if r.kind == "TX"]
+    assert tx[:2] == [P.cmd_identify(), P.cmd_start()] and tx[-1] == P.cmd_stop()
+    rp = Replay(out)
+    assert rp.n_scans == s["scans"] and rp.decoder_stats.rejected == {"crc_mismatch": 1}
+
+
+def test_a_disconnect_ends_the_recording_and_keeps_everything(capsys, tmp_path, robot_factory):
+    robot = robot_factory(5, pull_cable=True)
+    out = tmp_path / "cut.irlog"
+    rc = cli.main(["record", robot.path, "-o", str(out), "--quiet"])
+    captured = capsys.readouterr()
+    assert rc == 0
+    assert "stopped:    device disconnected" in captured.out
+    log = read_log(out)
+    assert log.records[-1].kind == "EV" and log.records[-1].data["event"] == "disconnected"
+    rx = b"".join(r.data for r in log.records if r.kind == "RX")
+    assert P.encode_identity() in rx  # the start of what was sent was recorded
+    assert b"".join(robot.sent).startswith(rx)  # and nothing else, in order
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--seconds", "0"], "--seconds must be a positive number"),
+    (["--scans", "-3"], "--scans must be a positive number"),
+])
+def test_bad_options_are_one_line(capsys, tmp_path, args, match):
+    rc = cli.main(["record", "/dev/null", "-o", str(tmp_path / "x.irlog"), *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and match in err and err.count("\n") == 1
+
+
+def test_existing_log_is_not_overwritten(capsys, tmp_path):
+    out = tmp_path / "keep.irlog"
+    out.write_text("precious")
+    rc = cli.main(["record", "/dev/null", "-o", str(out)])
+    assert rc == 2 and "already exists" in capsys.readouterr().err
+    assert out.read_text() == "precious"
+
+
+def test_missing_port_leaves_no_log(capsys, tmp_path):
+    out = tmp_path / "none.irlog"
+    rc = cli.main(["record", str(tmp_path / "ttyNOPE"), "-o", str(out)])
+    assert rc == 2 and "does not exist" in capsys.readouterr().err
+    assert not out.exists()
