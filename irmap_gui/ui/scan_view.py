@@ -129,8 +129,8 @@ class ScanView(QtWidgets.QWidget):
         self.polar_legend.addItem(self.corrected_scatter, "NN-corrected")
         self.polar_legend.addItem(self.lost_crosses, "no return")
         self.ring_labels: list[pg.TextItem] = []
-        self.status = pg.TextItem(anchor=(1, 0))
-        self.polar.addItem(self.status, ignoreBounds=True)
+        #: the line above both plots: "91 beams · 3 lost" (plus readings beyond range)
+        self.status_text = ""
         self.tabs.addTab(self.polar_widget, "Sensor frame")
 
         # range against beam angle
@@ -215,9 +215,16 @@ class ScanView(QtWidgets.QWidget):
         limit_pen = pg.mkPen(c["limit"], width=1, style=QtCore.Qt.PenStyle.DashLine)
         self.min_line.setPen(limit_pen)
         self.max_line.setPen(limit_pen)
-        self.status.setColor(fg)
+        self._show_status()
         for label in self.ring_labels:
             label.setColor(fg)
+
+    def _show_status(self) -> None:
+        # a title, not a text in data coordinates: it must not collide with
+        # the grid labels however narrow the view is
+        fg = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
+        for plot in (self.polar, self.range_plot):
+            plot.setTitle(self.status_text or None, size="9pt", color=fg)
 
     def changeEvent(self, event: QtCore.QEvent) -> None:
         if event.type() == QtCore.QEvent.Type.PaletteChange:
@@ -297,9 +304,8 @@ class ScanView(QtWidgets.QWidget):
         text = f"{n} beams · {self.n_lost} lost"
         if self.n_beyond:
             text += f" · {self.n_beyond} ≥ {max_cm:g} cm"
-        self.status.setText(text)
-        self.range_plot.setTitle(text, size="9pt",
-                                 color=self.palette().color(QtGui.QPalette.ColorRole.WindowText))
+        self.status_text = text
+        self._show_status()
 
     def clear(self) -> None:
         """Show no scan (the grid and limits stay)."""
@@ -309,7 +315,8 @@ class ScanView(QtWidgets.QWidget):
                      self.correction_curve):
             item.setData([], [])
         self.n_beams = self.n_lost = self.n_beyond = 0
-        self.status.setText("")
+        self.status_text = ""
+        self._show_status()
 
     # -- the fixed frame: grid, limits ----------------------------------------
 
@@ -366,9 +373,8 @@ class ScanView(QtWidgets.QWidget):
             self.polar.addItem(label, ignoreBounds=True)
             self.ring_labels.append(label)
 
-        self.status.setPos(max_cm, max_cm * 1.12)
         self.polar.setRange(xRange=(-max_cm * 1.05, max_cm * 1.12),
-                            yRange=(min(0.0, max_cm * math.cos(max(abs(a0), abs(a1)))), max_cm * 1.12),
+                            yRange=(min(0.0, max_cm * math.cos(max(abs(a0), abs(a1)))), max_cm * 1.08),
                             padding=0.03)
         self.min_line.setValue(min_cm)
         self.max_line.setValue(max_cm)

@@ -63,7 +63,8 @@ def test_draws_every_return_and_marks_lost_beams(view):
     assert len(rx) == 10  # one segment (two points) per lost beam
     np.testing.assert_allclose(np.hypot(rx[0::2], ry[0::2]), 10.0)
     np.testing.assert_allclose(np.hypot(rx[1::2], ry[1::2]), 300.0)
-    assert "5 lost" in view.status.toPlainText()
+    assert "5 lost" in view.status_text
+    assert view.polar.titleLabel.text == view.status_text
 
     # the range tab shows the same beams
     x, y = view.raw_range.getData()
@@ -97,7 +98,7 @@ def test_beyond_range_corrected_readings_are_counted(view):
     angles = np.radians([-10.0, 0.0, 10.0])
     view.set_scan([100.0, 290.0, np.nan], [98.0, 305.0, np.nan], angles)
     assert view.n_lost == 1 and view.n_beyond == 1
-    assert "1 ≥ 300 cm" in view.status.toPlainText()
+    assert "1 ≥ 300 cm" in view.status_text
 
 
 def test_raw_only_scan(view):
@@ -113,7 +114,7 @@ def test_clear_removes_the_scan(view):
     view.set_scan(raw, corrected, angles)
     view.clear()
     assert scatter_xy(view.raw_scatter).shape == (0, 2)
-    assert view.n_lost == 0 and view.status.toPlainText() == ""
+    assert view.n_lost == 0 and view.status_text == ""
 
 
 @pytest.mark.parametrize("kwargs, message", [
