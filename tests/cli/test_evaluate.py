@@ -1,0 +1,97 @@
+"""irmap evaluate: scores of a log's map against the world; the paper's claims on the sample run."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from irmap_gui.cli import main
+
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "lecture_room.irlog"
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("eval") / "short.irlog"
+    assert main(["simulate", "--log", str(path), "--scans", "150", "--seed", "9", "--quiet"]) == 0
+    return path
+
+
+def _json(capsys, argv):
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    return json.loads(out)
+
+
+def test_json_report_fields_and_consistency(short_log, capsys):
+    rep = _json(capsys, ["evaluate", str(short_log), "--json", "--quiet", "--mapping", "bayes,direct"])
+    assert rep["world"] == "lecture_room"  # taken from the log's header
+    assert rep["scans"] == 150
+    assert rep["grid"]["rows"] == 351 and rep["grid"]["cell_cm"] == 5.0
+    assert [(r["mapping"], r["correction"]) for r in rep["results"]] == [("bayes", "nn"), ("direct", "nn")]
+    for r in rep["results"]:
+        assert r["precision"] == pytest.approx(r["n_correct_occupied"] / r["n_classed_occupied"])
+        assert r["recall"] == pytest.approx(r["n_recalled"] / r["n_observable"])
+        p, q = r["precision"], r["recall"]
+        assert r["f1"] == pytest.approx(2 * p * q / (p + q))
+        assert set(r["regions"]) == {"A", "B", "C", "room"}
+        assert r["settings"]["mapping"] == r["mapping"]
+    # region scores count subsets of the whole map's cells
+    for r in rep["results"]:
+        for name, reg in r["regions"].items():
+            assert reg["n_observable"] <= r["n_observable"], name
+            assert reg["n_classed_occupied"] <= r["n_classed_occupied"], name
+            assert reg["n_known"] < r["n_known"], name
+
+
+def test_text_table(short_log, capsys):
+    assert main(["evaluate", str(short_log), "--quiet", "--mapping", "inverse", "--correction", "raw"]) == 0
+    out = capsys.readouterr().out
+    assert "precision" in out and "inverse  raw" in out and "F1 by region" in out
+
+
+def test_sample_run_reproduces_the_papers_claims(capsys):
+    rep = _json(capsys, ["evaluate", str(SAMPLE), "--world", "lecture_room", "--json", "--quiet",
+                         "--mapping", "all", "--correction", "all"])
+    f1 = {(r["mapping"], r["correction"]): r["f1"] for r in rep["results"]}
+    assert rep["scans"] == 635
+    # claim 1: the NN correction improves every mapping
+    for m in ("bayes", "direct", "inverse"):
+        assert f1[(m, "nn")] > f1[(m, "raw")] + 0.1
+    # claim 2: the probabilistic map beats direct mapping (F1 and free cells)
+    res = {(r["mapping"], r["correction"]): r for r in rep["results"]}
+    assert f1[("bayes", "nn")] > f1[("direct", "nn")]
+    assert res[("bayes", "nn")]["free_accuracy"] > res[("direct", "nn")]["free_accuracy"]
+    # claim 3: cabinet B (specular) is still mapped
+    assert res[("bayes", "nn")]["regions"]["B"]["f1"] > 0.8
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["evaluate", "missing.irlog", "--world", "lecture_room"], "no such log file"),
+    (["evaluate", "{log}", "--mapping", "fancy"], "--mapping: fancy"),
+    (["evaluate", "{log}", "--correction", "nn,magic"], "--correction: magic"),
+    (["evaluate", "{log}", "--world", "atlantis"], "unknown world 'atlantis'"),
+    (["evaluate", "{log}", "--alpha", "1.5"], "alpha"),
+    (["evaluate", "{log}", "--calibration", "{nocal}"], "nocal.json"),
+])
+def test_errors_are_one_line(short_log, tmp_path, monkeypatch, capsys, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    nocal = tmp_path / "nocal.json"
+    nocal.write_text("{not json")
+    argv = [a.format(log=short_log, nocal=nocal) for a in argv]
+    assert main(argv + ["--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+
+
+def test_log_without_world_needs_world_option(tmp_path, capsys):
+    from irmap_gui.store.irlog import LogWriter
+
+    path = tmp_path / "bare.irlog"
+    src = Path(SAMPLE).read_bytes().split(b"\n", 1)[1]  # the records without the header
+    with LogWriter(path, {"port": "/dev/ttyUSB0"}) as w:
+        pass
+    with open(path, "ab") as fh:
+        fh.write(src[:200000].rsplit(b"\n", 1)[0] + b"\n")
+    assert main(["evaluate", str(path), "--quiet"]) == 2
+    assert "--world" in capsys.readouterr().err
