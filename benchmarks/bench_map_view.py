@@ -209,7 +209,33 @@ def main(argv=None) -> int:
             view.close()
             view.deleteLater()
             app.processEvents()
+    _bench_scan_view(app, args.frames)
     return 0
+
+
+def _bench_scan_view(app, frames: int) -> None:
+    from irmap_gui.core.corrector import PAPER_CORRECTOR
+    from irmap_gui.core.spec import PB9_01
+    from irmap_gui.ui.scan_view import ScanView
+
+    rng = np.random.default_rng(0)
+    angles = PB9_01.beam_angles_rad
+    view = ScanView()
+    view.resize(640, 480)
+    view.show()
+    app.processEvents()
+    times = []
+    for _ in range(frames):
+        raw = rng.uniform(10.0, 320.0, angles.size)
+        raw[rng.random(angles.size) < 0.1] = np.nan
+        corrected = PAPER_CORRECTOR.correct_cm(raw)
+        t0 = time.perf_counter()
+        view.set_scan(raw, corrected, angles)
+        view.polar_widget.viewport().repaint()
+        times.append(time.perf_counter() - t0)
+    med = statistics.median(times) * 1e3
+    print(f"scan view 640x480, 91 beams: {med:.2f} ms per set_scan + repaint ({1e3 / med:.0f} /s)")
+    view.close()
 
 
 if __name__ == "__main__":

@@ -467,3 +467,18 @@ def test_degenerate_snapshots_are_drawn_without_errors(view, qtbot):
     assert len(view.scan_scatter.data) == 1
     view.fit()
     view.grab()  # paints
+
+
+def test_pg_setup_picks_pyside6_and_row_major_images():
+    """Even with another binding asked for in the environment."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import irmap_gui.ui.pg_setup as s, pyqtgraph as pg\n"
+            "print(pg.Qt.QT_LIB, pg.getConfigOption('imageAxisOrder'))\n")
+    env = dict(os.environ, PYQTGRAPH_QT_LIB="PyQt6", QT_QPA_PLATFORM="offscreen")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["PySide6", "row-major"]
