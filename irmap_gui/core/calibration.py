@@ -565,6 +565,11 @@ class Calibration:
     def sigma_cm(self, d_cm):
         return sigma_cm(d_cm, self.sigma_coeffs)
 
+    def holdout_table(self) -> CalibrationTable | None:
+        """The held-out run it was checked on (``meta["check"]["table"]``), if any."""
+        t = (self.meta.get("check") or {}).get("table")
+        return None if t is None else CalibrationTable(**t)
+
     def to_dict(self) -> dict:
         d = {
             "format": FORMAT_NAME,
@@ -659,6 +664,23 @@ class Calibration:
                          ("training", (dict, type(None)))):
             if key in meta and not isinstance(meta[key], typ):
                 fail(f"meta.{key}", f"has the wrong type ({type(meta[key]).__name__})")
+        check = meta.get("check")
+        if check is not None:
+            if not isinstance(check, dict):
+                fail("meta.check", "expected an object")
+            if "table" in check:
+                ct = check["table"]
+                if not isinstance(ct, dict):
+                    fail("meta.check.table", "expected an object")
+                for key in ("distances_cm", "means_cm", "stds_cm", "counts"):
+                    if not isinstance(ct.get(key), list):
+                        fail(f"meta.check.table.{key}", "expected a list of numbers")
+                    _check_numbers(ct[key], f"meta.check.table.{key}", fail)
+                try:
+                    CalibrationTable(**{k: ct[k] for k in ("distances_cm", "means_cm",
+                                                           "stds_cm", "counts")})
+                except ValueError as exc:
+                    fail("meta.check.table", str(exc))
         readings = d.get("readings_cm")
         if readings is not None:
             if not isinstance(readings, list) or len(readings) != len(table):
@@ -702,6 +724,7 @@ def fit_calibration(
     progress=None,
     cancel=None,
     meta: dict | None = None,
+    solver: str = "lm",
 ):
     """Check the table, fit eq. 1 and train the corrector.
 
@@ -710,7 +733,7 @@ def fit_calibration(
     table : CalibrationTable
     readings_cm : sequence of (K_i,) ndarray, optional
         The stations' raw readings (kept in the calibration for the figures).
-    seed, restarts, max_iter, progress, cancel
+    seed, restarts, max_iter, progress, cancel, solver
         Passed to :func:`~irmap_gui.core.training.train_corrector`.
     meta : dict, optional
         Extra metadata (e.g. ``source_log``, ``beams``).
@@ -735,6 +758,7 @@ def fit_calibration(
     result = train_corrector(
         table.means_cm / 100.0, table.distances_cm / 100.0,
         seed=seed, restarts=restarts, max_iter=max_iter, progress=progress, cancel=cancel,
+        solver=solver,
     )
     info = {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -797,7 +821,8 @@ class LoggedRun:
     problems: list
 
 
-def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VALID_READINGS) -> LoggedRun:
+def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VALID_READINGS,
+                         beams=None) -> LoggedRun:
     """Rebuild the stations of a calibration run from events and scans in log order.
 
     Parameters
@@ -811,6 +836,9 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
     min_valid : int
         Valid readings a station needs; stations with fewer, or that fail
         another :func:`check_station` test, are left out (see ``problems``).
+    beams : "centre" or sequence of int, optional
+        The beams read per scan; by default those of the run's plan (every
+        scan holds all beams, so a run can be refitted with others).
 
     Raises
     ------
@@ -836,6 +864,8 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
                 problems.append(f"{source}: a second calibration run starts; the last one is used")
                 kept.clear()
             plan = CalibrationPlan.from_dict(item.get("plan", {}))
+            if beams is not None:
+                plan = CalibrationPlan(plan.stations_cm, plan.scans_per_station, beams)
             current = None
         elif plan is None:
             continue
@@ -898,7 +928,7 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
 
 
 def stations_from_replay(replay, *, source: str | None = None,
-                         min_valid: int = MIN_VALID_READINGS) -> LoggedRun:
+                         min_valid: int = MIN_VALID_READINGS, beams=None) -> LoggedRun:
     """Rebuild a calibration run from a decoded log.
 
     Parameters
@@ -910,6 +940,8 @@ def stations_from_replay(replay, *, source: str | None = None,
         than opened here so that the core does not depend on the store.
     source : str, optional
         Named in messages; the replay's ``path`` by default.
+    min_valid, beams
+        As for :func:`stations_from_stream`.
 
     Returns
     -------
@@ -930,7 +962,7 @@ def stations_from_replay(replay, *, source: str | None = None,
         for _, ev in events[k:]:
             yield ev
 
-    run = stations_from_stream(stream(), source=source, min_valid=min_valid)
+    run = stations_from_stream(stream(), source=source, min_valid=min_valid, beams=beams)
     notes = [str(p) for p in getattr(replay, "problems", [])[:5]]
     bad = int(getattr(replay, "bad_frames", 0) or 0)
     if bad:

@@ -269,7 +269,8 @@ def write_calibration_figures(out_dir, calibration, *, holdout=None,
         Created if missing.
     calibration : Calibration
     holdout : CalibrationTable, optional
-        A held-out run, shown in Fig. 6.
+        A held-out run, shown in Fig. 6; by default the one the calibration
+        records it was checked on, if any.
     station_cm : float
         Station for Fig. 3(b) (the nearest one is used).
 
@@ -282,6 +283,8 @@ def write_calibration_figures(out_dir, calibration, *, holdout=None,
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if holdout is None:
+        holdout = calibration.holdout_table()
     t = calibration.table
     paths = [plot_distance_measurement(out / "fig3a_distance.png", t)]
     if calibration.readings_cm is not None:

@@ -1,0 +1,282 @@
+"""``irmap calibrate``: fit a calibration from a recorded calibration run.
+
+The log is decoded through the live path (:class:`~irmap_gui.store.replay.Replay`),
+its stations rebuilt from the ``calibration_begin`` / ``station_begin`` /
+``station_end`` events, eq. 1 fitted and the corrector trained
+(:func:`~irmap_gui.core.calibration.fit_calibration`). ``--check`` scores the
+result on another run that training never saw, ``--report`` writes the
+paper's figures. See ``docs/calibration.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from irmap_gui.commands.progress import Progress
+from irmap_gui.core.calibration import (
+    MIN_VALID_READINGS, Calibration, LoggedRun, error_stats, fit_calibration,
+    stations_from_replay,
+)
+from irmap_gui.core.spec import SIGMA_PAPER, sigma_cm
+from irmap_gui.errors import UserError
+
+#: ``--beams central``: the centre beam and its two neighbours (±1.78°), averaged per scan.
+CENTRAL_BEAMS = (44, 45, 46)
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "calibrate",
+        help="fit eq. 1 and train the range corrector from a recorded calibration run",
+        description="Rebuild the stations of a recorded calibration run (LOG), fit the random-"
+                    "error polynomial (eq. 1) and train the 1-6-2-1 corrector (eq. 2) with "
+                    "Levenberg-Marquardt, and write a calibration file. See docs/calibration.md.",
+    )
+    p.add_argument("log", metavar="LOG",
+                   help="an .irlog holding a calibration run (or a calibration file, with "
+                        "--report and no -o: draw its figures again)")
+    p.add_argument("-o", "--output", metavar="FILE",
+                   help="the calibration file to write (JSON); required with a log")
+    p.add_argument("--check", metavar="HELD_OUT_LOG",
+                   help="another calibration run to score the result on (never trained on)")
+    p.add_argument("--report", metavar="DIR",
+                   help="write the figures (Fig. 3(a), 3(b), 3(c), Fig. 6, training loss) as PNGs")
+    p.add_argument("--seed", type=int, default=0, help="seed of the training restarts (default 0)")
+    p.add_argument("--restarts", type=int, default=8, help="training restarts (default 8)")
+    p.add_argument("--max-iter", type=int, default=2000, dest="max_iter", metavar="N",
+                   help="iteration cap per restart (default 2000)")
+    p.add_argument("--beams", default=None, metavar="centre|central|I,J,...",
+                   help="beams read per scan: the centre beam, the three central beams averaged, "
+                        "or a list of beam indices (default: those of the run's plan)")
+    p.add_argument("--solver", choices=("lm", "scipy"), default="lm",
+                   help="lm (default, repeatable) or scipy (MINPACK's lm via least_squares)")
+    p.add_argument("--force", action="store_true",
+                   help="write the file even if training did not reach its goal")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def parse_beams(text: str | None, n_beams: int = 91):
+    """``--beams`` as a plan's beams: None, ``"centre"`` or a tuple of indices."""
+    if text is None:
+        return None
+    t = text.strip().lower()
+    if t in ("centre", "center"):
+        return "centre"
+    if t == "central":
+        return CENTRAL_BEAMS
+    try:
+        beams = tuple(int(v) for v in t.split(",") if v.strip())
+    except ValueError:
+        beams = ()
+    if not beams or any(not 0 <= b < n_beams for b in beams):
+        raise UserError(f"--beams {text!r}: expected centre, central or beam indices "
+                        f"0..{n_beams - 1} separated by commas")
+    return beams
+
+
+def read_calibration_run(path, *, beams=None, quiet: bool = True,
+                         min_valid: int = MIN_VALID_READINGS) -> LoggedRun:
+    """The stations of the calibration run recorded in a log.
+
+    Parameters
+    ----------
+    path : path-like
+        An ``.irlog``.
+    beams : "centre" or sequence of int, optional
+        Override the beams of the run's plan.
+    quiet : bool
+        No progress bar on stderr.
+
+    Returns
+    -------
+    LoggedRun
+        ``table``, ``readings_cm``, ``plan``, ``problems``.
+    """
+    from irmap_gui.store.replay import Replay
+
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{path}: no such log file")
+    bar = Progress(max(p.stat().st_size, 1), f"reading {p.name}", quiet=quiet)
+    replay = Replay(p, progress=lambda done, total: bar.update(done))
+    bar.close()
+    return stations_from_replay(replay, source=str(path), beams=beams, min_valid=min_valid)
+
+
+def calibration_from_log(path, *, beams=None):
+    """``(table, readings per station)`` of the calibration run in a log.
+
+    Parameters
+    ----------
+    path : path-like
+    beams : "centre" or sequence of int, optional
+
+    Returns
+    -------
+    table : CalibrationTable
+    readings_cm : list of (K_i,) ndarray
+        Raw readings of each table row (NaN = no return).
+    """
+    run_ = read_calibration_run(path, beams=beams)
+    return run_.table, run_.readings_cm
+
+
+def sigma_agreement(coeffs, reference=SIGMA_PAPER, lo_cm: float = 10.0, hi_cm: float = 300.0) -> float:
+    """Largest |σ_fitted(d) − σ_reference(d)| over ``lo_cm``..``hi_cm``, cm."""
+    d = np.linspace(lo_cm, hi_cm, 291)
+    return float(np.max(np.abs(sigma_cm(d, coeffs) - sigma_cm(d, reference))))
+
+
+def _summary(run_: LoggedRun) -> dict:
+    t = run_.table
+    return {
+        "stations": len(t),
+        "from_cm": float(t.distances_cm[0]),
+        "to_cm": float(t.distances_cm[-1]),
+        "readings_median": int(np.median(t.counts)),
+        "problems": list(run_.problems),
+    }
+
+
+def _is_calibration_file(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64).lstrip()
+    except OSError:
+        return False
+    return head.startswith(b"{")
+
+
+def redraw(args) -> int:
+    """``irmap calibrate CAL.json --report DIR``: the figures of a saved calibration."""
+    if args.output or args.check:
+        raise UserError(f"{args.log} is a calibration file: it can only be drawn again "
+                        "(--report DIR); -o and --check need a recorded log")
+    if not args.report:
+        raise UserError(f"{args.log} is a calibration file: pass --report DIR to draw its figures")
+    from irmap_gui.report.calibration_figures import write_calibration_figures
+
+    cal = Calibration.load(args.log)
+    figures = [str(p) for p in write_calibration_figures(args.report, cal)]
+    if args.json:
+        print(json.dumps({"calibration": str(args.log), "figures": figures}))
+    else:
+        print(f"figures: {', '.join(Path(f).name for f in figures)} in {Path(figures[0]).parent}")
+    return 0
+
+
+def run(args) -> int:
+    if _is_calibration_file(Path(args.log)):
+        return redraw(args)
+    if not args.output:
+        raise UserError("-o/--output FILE is required: where to write the calibration")
+    out = Path(args.output)
+    if out.exists() and not args.overwrite:
+        raise UserError(f"{out} already exists; pass --overwrite to replace it")
+    if not out.parent.is_dir():
+        raise UserError(f"{out.parent}: no such folder for the calibration file")
+    if args.restarts < 1:
+        raise UserError(f"--restarts must be at least 1, got {args.restarts}")
+    if args.max_iter < 1:
+        raise UserError(f"--max-iter must be at least 1, got {args.max_iter}")
+    beams = parse_beams(args.beams)
+    quiet = args.quiet or args.json
+
+    train_run = read_calibration_run(args.log, beams=beams, quiet=quiet)
+    check_run = None
+    if args.check:
+        check_run = read_calibration_run(args.check, beams=beams if beams is not None
+                                         else train_run.plan.beams, quiet=quiet)
+    used_beams = train_run.plan.beams
+    meta = {
+        "source_log": str(args.log),
+        "beams": used_beams if isinstance(used_beams, str) else list(used_beams),
+        "solver": args.solver,
+    }
+    if not quiet:
+        print("training the corrector ...", file=sys.stderr, flush=True)
+    cal, result = fit_calibration(
+        train_run.table, train_run.readings_cm, seed=args.seed, restarts=args.restarts,
+        max_iter=args.max_iter, meta=meta, solver=args.solver,
+    )
+    report = {
+        "log": str(args.log),
+        "output": str(out),
+        "training_stations": _summary(train_run),
+        "beams": meta["beams"],
+        "sigma_coeffs": list(cal.sigma_coeffs),
+        "sigma_paper": list(SIGMA_PAPER),
+        "sigma_max_diff_cm": sigma_agreement(cal.sigma_coeffs),
+        "training": result.summary(),
+        "errors_training": error_stats(cal.corrector, train_run.table),
+    }
+    report["training"].pop("history_mse_m2", None)
+    if check_run is not None:
+        held = error_stats(cal.corrector, check_run.table)
+        sig_resid = check_run.table.stds_cm - cal.sigma_cm(check_run.table.means_cm)
+        held["sigma_rms_cm"] = float(np.sqrt(np.mean(sig_resid**2)))
+        report["check"] = {"log": str(args.check), "stations": _summary(check_run), **held}
+        cal.meta["check"] = {"log": str(args.check), **held,
+                             "table": check_run.table.to_dict()}
+
+    if not result.converged and not args.force:
+        raise UserError(
+            f"{args.log}: {result.message}; nothing written (pass --force to write it anyway)"
+        )
+    cal.save(out)
+    figures = []
+    if args.report:
+        from irmap_gui.report.calibration_figures import write_calibration_figures
+
+        figures = [str(p) for p in write_calibration_figures(
+            args.report, cal, holdout=None if check_run is None else check_run.table)]
+    report["figures"] = figures
+
+    if args.json:
+        print(json.dumps(report, indent=None, allow_nan=False))
+    else:
+        _print_text(report, train_run, check_run)
+    return 0
+
+
+def _print_text(r: dict, train_run: LoggedRun, check_run) -> None:
+    s = r["training_stations"]
+    print(f"{r['log']}: {s['stations']} stations, {s['from_cm']:g}-{s['to_cm']:g} cm, "
+          f"{s['readings_median']} readings each (median); beams: "
+          f"{r['beams'] if isinstance(r['beams'], str) else ','.join(map(str, r['beams']))}")
+    for p in train_run.problems:
+        print(f"  warning: {p}")
+    a, b, c = r["sigma_coeffs"]
+    pa, pb, pc = r["sigma_paper"]
+    print("eq. 1, sigma(d) = a d^2 + b d + c (cm):")
+    print(f"  {'':8}{'a':>11}{'b':>11}{'c':>9}")
+    print(f"  {'fitted':8}{a:>11.6f}{b:>11.5f}{c:>9.4f}")
+    print(f"  {'paper':8}{pa:>11.6f}{pb:>11.5f}{pc:>9.4f}")
+    print(f"  largest difference of the two curves over 10-300 cm: {r['sigma_max_diff_cm']:.3f} cm")
+    t = r["training"]
+    print(f"corrector: {t['message']} ({t['seconds']:.2f} s)")
+
+    def row(label, e):
+        return (f"  {label:<30}{e['raw_rms_cm']:>9.2f}{e['raw_max_cm']:>7.2f}"
+                f"{e['corrected_rms_cm']:>9.2f}{e['corrected_max_cm']:>7.2f}")
+
+    print(f"{'error against the true distance, cm':<32}{'raw RMS':>9}{'max':>7}{'NN RMS':>9}{'max':>7}")
+    e = r["errors_training"]
+    print(row(f"training stations ({e['n_stations']})", e))
+    if "check" in r:
+        h = r["check"]
+        print(row(f"held-out run ({h['n_stations']})", h))
+        print(f"  held-out stds against the fitted eq. 1: RMS {h['sigma_rms_cm']:.3f} cm")
+        for p in check_run.problems:
+            print(f"  warning: {p}")
+    print(f"wrote {r['output']}")
+    if r["figures"]:
+        print(f"figures: {', '.join(Path(f).name for f in r['figures'])} in "
+              f"{Path(r['figures'][0]).parent}")
