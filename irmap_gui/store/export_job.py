@@ -115,8 +115,8 @@ def run_export(session, job: ExportJob, *,
         check()
         scans = session.scans()
         done += 2
-    for name, weight in steps:
-        check()
+
+    def write_one(name, weight):
         if name == "png":
             report(f"writing {job.png.name}")
             written.append(export_png.export_png(job.png, session))
@@ -135,13 +135,24 @@ def run_export(session, job: ExportJob, *,
             label = f"writing {job.mcap.name}"
             report(label)
 
-            def mcap_progress(d, t, base=base, weight=weight):
+            def mcap_progress(d, t):
                 check()
                 if progress is not None:
                     progress(min(base + round(d / max(t, 1) * weight), total), total, label)
 
             written.append(export_mcap.export_mcap(job.mcap, session, scans=scans,
                                                    progress=mcap_progress))
+
+    for name, weight in steps:
+        check()
+        try:
+            write_one(name, weight)
+        except OSError as exc:
+            # a failed write (disk full, no permission) must say which file
+            target = str(getattr(job, name))
+            if target in str(exc):
+                raise
+            raise type(exc)(exc.errno, f"cannot write {target}: {exc.strerror or exc}") from None
         done += weight
         report("done" if done >= total else f"{name} written")
     return written

@@ -28,8 +28,9 @@ def make_session(seed: int = 0, shape=(30, 40), n_poses: int = 12, with_calibrat
     t = np.arange(n_poses) * 0.16
     traj = np.column_stack([t, 330.0 + 3.0 * np.arange(n_poses), -330.0 - np.arange(n_poses),
                             np.linspace(0.0, 1.0, n_poses)])
-    log = b"".join(b"$SCAN,%d,%d,1,2,3*ABCD\t%.3f\n" % (i, i * 160, 1.7e9 + i)
-                   for i in range(n_poses))
+    # an irlog with host events only (no scans): enough for the store's own tests
+    log = b"#irlog 1 {}\n" + b"".join(
+        b'%.6f EV {"event":"note","text":"pose %d"}\n' % (1.7e9 + i, i) for i in range(n_poses))
     cal = paper_calibration().to_dict()
     return Session(
         log_bytes=log, log_odds=log_odds, counts=counts, cell_cm=5.0, x0_cm=-2.5 * seed,

@@ -1,0 +1,143 @@
+"""Export dialog: runs off the GUI thread, reports progress, shows failures, cancels."""
+
+import threading
+from pathlib import Path
+
+import pytest
+import yaml
+from PIL import Image
+
+from irmap_gui.store.session import load_session
+from irmap_gui.ui.export_dialog import ExportDialog, TaskRunner
+
+TIMEOUT_MS = 30000
+FIXTURE = Path(__file__).resolve().parents[1] / "data" / "session_v1.irmap"
+
+
+@pytest.fixture(scope="module")
+def session():
+    return load_session(FIXTURE)
+
+
+def _dialog(qtbot, session, tmp_path, **kw):
+    d = ExportDialog(session, tmp_path / "lab", summary="run.irmap: 20 scans, 351 × 351 cells of 5 cm", **kw)
+    qtbot.addWidget(d)
+    d.show()
+    return d
+
+
+def test_defaults_follow_the_base_path(qtbot, session, tmp_path):
+    d = _dialog(qtbot, session, tmp_path)
+    assert d.rows["png"].check.isChecked()
+    assert Path(d.rows["png"].edit.text()) == tmp_path / "lab.png"
+    assert Path(d.rows["ros"].edit.text()) == tmp_path / "lab_ros"
+    assert not d.rows["ros"].edit.isEnabled()  # unchecked rows are greyed out
+    job = d.job()
+    assert job.png == tmp_path / "lab.png" and job.ros is None and job.mcap is None
+
+
+def test_export_png_and_ros_in_the_background(qtbot, session, tmp_path):
+    d = _dialog(qtbot, session, tmp_path)
+    d.rows["png_gray"].check.setChecked(True)
+    d.rows["ros"].check.setChecked(True)
+    d.ros_scale.setChecked(True)
+    d.rows["mcap"].check.setChecked(True)
+    seen = []
+    d.progress.valueChanged.connect(seen.append)
+    with qtbot.waitSignal(d.export_finished, timeout=TIMEOUT_MS) as blocker:
+        qtbot.mouseClick(d.export_button, qtbot_button())
+        assert d.running and not d.export_button.isEnabled()
+        assert d.close_button.text() == "Cancel"
+    paths = [Path(p) for p in blocker.args[0]]
+    assert paths == [tmp_path / "lab.png", tmp_path / "lab-gray.png",
+                     tmp_path / "lab_ros" / "map.yaml", tmp_path / "lab_ros" / "map.png",
+                     tmp_path / "lab.mcap"]
+    with Image.open(tmp_path / "lab.png") as im:
+        assert im.size == session.shape[::-1]
+    assert yaml.safe_load((tmp_path / "lab_ros" / "map.yaml").read_text())["mode"] == "scale"
+    qtbot.waitUntil(lambda: not d.running, timeout=TIMEOUT_MS)
+    assert d.export_button.isEnabled() and d.close_button.text() == "Close"
+    assert "Exported 5 files" in d.status.text()
+    assert d.progress.value() == d.progress.maximum() and seen
+
+
+def test_failure_is_shown_and_the_dialog_stays_usable(qtbot, session, tmp_path):
+    blocker_file = tmp_path / "not_a_folder"
+    blocker_file.write_text("x")
+    d = _dialog(qtbot, session, tmp_path)
+    d.rows["png"].check.setChecked(False)
+    d.rows["csv"].check.setChecked(True)
+    d.rows["csv"].edit.setText(str(blocker_file / "csv"))
+    with qtbot.waitSignal(d.export_failed, timeout=TIMEOUT_MS) as blocker:
+        assert d.start_export()
+    msg = blocker.args[0]
+    assert str(blocker_file) in msg
+    qtbot.waitUntil(lambda: not d.running, timeout=TIMEOUT_MS)
+    assert d.isVisible() and d.export_button.isEnabled()
+    assert d.status.text().startswith("Export failed:") and str(blocker_file) in d.status.text()
+    # fix the path and try again: it works
+    d.rows["csv"].edit.setText(str(tmp_path / "csv"))
+    with qtbot.waitSignal(d.export_finished, timeout=TIMEOUT_MS):
+        assert d.start_export()
+    assert (tmp_path / "csv" / "trajectory.csv").exists()
+
+
+def test_bad_choices_are_refused_before_starting(qtbot, session, tmp_path):
+    d = _dialog(qtbot, session, tmp_path)
+    d.rows["png"].check.setChecked(False)
+    assert not d.start_export() and "Nothing to export" in d.status.text()
+    d.rows["png"].check.setChecked(True)
+    d.rows["png"].edit.setText(str(tmp_path / "missing" / "m.png"))
+    assert not d.start_export() and "does not exist" in d.status.text()
+    d.rows["png"].edit.setText("")
+    assert not d.start_export() and "choose where" in d.status.text()
+    assert not d.running
+
+
+def test_slow_session_does_not_block_the_window_and_cancel_works(qtbot, session, tmp_path):
+    release = threading.Event()
+    started = threading.Event()
+
+    def slow_session():
+        started.set()
+        assert release.wait(20), "test did not release the worker"
+        return session
+
+    d = _dialog(qtbot, slow_session, tmp_path)
+    with qtbot.waitSignal(d.export_cancelled, timeout=TIMEOUT_MS):
+        assert d.start_export()
+        assert started.wait(10)
+        # the worker is blocked, the GUI thread is not: it still handles clicks
+        qtbot.mouseClick(d.close_button, qtbot_button())
+        assert d.status.text() == "Cancelling…" and d.isVisible()
+        release.set()
+    # Close while exporting meant "cancel, then close"
+    qtbot.waitUntil(lambda: not d.isVisible(), timeout=TIMEOUT_MS)
+    assert not (tmp_path / "lab.png").exists()
+
+
+def test_task_runner_reports_result_and_errors(qtbot):
+    ok = TaskRunner(lambda progress, cancel: (progress(1, 2, "half"), 42)[1])
+    with qtbot.waitSignals([ok.succeeded, ok.stopped], timeout=TIMEOUT_MS) as b:
+        ok.start()
+    bad = TaskRunner(lambda progress, cancel: open("/nonexistent/dir/file"))
+    with qtbot.waitSignal(bad.failed, timeout=TIMEOUT_MS) as b2:
+        bad.start()
+    assert "/nonexistent/dir/file" in b2.args[0]
+    qtbot.waitUntil(lambda: not bad.running, timeout=TIMEOUT_MS)
+
+
+def test_screenshot_reads_clearly(qtbot, session, tmp_path):
+    d = _dialog(qtbot, session, tmp_path)
+    d.rows["ros"].check.setChecked(True)
+    d.resize(d.sizeHint())
+    img = d.grab()
+    assert img.width() > 400 and img.height() > 250
+    img.save(str(tmp_path / "export_dialog.png"))
+    assert (tmp_path / "export_dialog.png").stat().st_size > 1000
+
+
+def qtbot_button():
+    from PySide6.QtCore import Qt
+
+    return Qt.LeftButton
