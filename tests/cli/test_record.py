@@ -3,23 +3,36 @@
 import json
 import os
 import threading
+import time
 import tty
 
 import pytest
 
 from irmap_gui import cli
 from irmap_gui.device import protocol as P
-from irmap_gui.store.irlog import read_log
+from irmap_gui.store.irlog import escape_bytes, read_log
 from irmap_gui.store.replay import Replay
 
 N = 91
 
 
+def wait_until(predicate, timeout_s=10.0):
+    """Re-check a condition until it holds (like qtbot.waitUntil); False on timeout."""
+    deadline = time.monotonic() + timeout_s
+    pause = threading.Event()
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        pause.wait(0.005)
+    return True
+
+
 class PtyRobot(threading.Thread):
     """Waits for the host's START on the pty, then sends ``n`` scans (and noise)."""
 
-    def __init__(self, n, pull_cable=False):
+    def __init__(self, n, pull_cable=False, log=None):
         super().__init__(daemon=True)
+        self.log = log
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.path = os.ttyname(self.slave)
@@ -42,6 +55,11 @@ class PtyRobot(threading.Thread):
                 self.sent.append(b"$SCAN,garbled*0000\r\n")
         os.write(self.master, b"".join(self.sent))
         if self.pull_cable:
+            # a hang-up discards what the host has not read yet: pull once it is
+            # in the log (the kernel moves pty bytes asynchronously, so FIONREAD
+            # alone cannot tell)
+            last = escape_bytes(self.sent[-1])
+            self.drained = wait_until(lambda: last in self.log.read_bytes())
             os.close(self.master)
             self.master = None
             return
@@ -98,8 +116,8 @@ def test_records_until_n_scans_and_replays_the_same(capsys, tmp_path, robot_fact
 
 
 def test_a_disconnect_ends_the_recording_and_keeps_everything(capsys, tmp_path, robot_factory):
-    robot = robot_factory(5, pull_cable=True)
     out = tmp_path / "cut.irlog"
+    robot = robot_factory(5, pull_cable=True, log=out)
     rc = cli.main(["record", robot.path, "-o", str(out), "--quiet"])
     captured = capsys.readouterr()
     assert rc == 0
@@ -107,8 +125,8 @@ def test_a_disconnect_ends_the_recording_and_keeps_everything(capsys, tmp_path, 
     log = read_log(out)
     assert log.records[-1].kind == "EV" and log.records[-1].data["event"] == "disconnected"
     rx = b"".join(r.data for r in log.records if r.kind == "RX")
-    assert P.encode_identity() in rx  # the start of what was sent was recorded
-    assert b"".join(robot.sent).startswith(rx)  # and nothing else, in order
+    assert robot.drained
+    assert rx == b"".join(robot.sent)  # everything sent before the cable went
 
 
 @pytest.mark.parametrize("args,match", [
@@ -134,3 +152,54 @@ def test_missing_port_leaves_no_log(capsys, tmp_path):
     rc = cli.main(["record", str(tmp_path / "ttyNOPE"), "-o", str(out)])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_recording_process_killed_at_random_moments_keeps_a_readable_prefix(tmp_path):
+    """SIGKILL ``irmap record`` while a robot streams into its pty: the log holds
+    exactly the start of what was sent, and at most its last line is torn."""
+    import random
+    import select
+    import signal
+    import subprocess
+    import sys
+
+    rng = random.Random(7)
+    frames = []
+    for k in range(3000):
+        frames.append(P.encode_odometry(160 * k, 3300 + k, -3300, 0))
+        frames.append(P.encode_scan(k, 160 * k, [1000 + k % 2000] * N))
+    for trial in range(3):
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        path = os.ttyname(slave)
+        log = tmp_path / f"kill{trial}.irlog"
+        proc = subprocess.Popen([sys.executable, "-m", "irmap_gui.cli", "record", path,
+                                 "-o", str(log), "--quiet"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            host = b""
+            while b"START" not in host:  # the recorder is ready once it asks to stream
+                ready, _, _ = select.select([master], [], [], 60)
+                assert ready, "the recorder never sent START"
+                host += os.read(master, 256)
+            k = rng.randrange(200, len(frames))
+            for f in frames[:k]:  # blocks when the pty is full: the recorder paces us
+                os.write(master, f)
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            proc.stderr.close()
+            os.close(master)
+            os.close(slave)
+        assert proc.returncode == -signal.SIGKILL
+        got = read_log(log)
+        assert len(got.problems) <= 1
+        assert all("cut off" in p.message for p in got.problems)
+        rx = b"".join(r.data for r in got.records if r.kind == "RX")
+        sent = b"".join(frames[:k])
+        assert sent.startswith(rx)
+        # everything but what the pty and the pipe still held was recorded
+        assert len(rx) > len(sent) - 256 * 1024
