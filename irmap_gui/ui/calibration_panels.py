@@ -22,7 +22,8 @@ from irmap_gui.core.calibration import Calibration, CalibrationTable, error_stat
 from irmap_gui.core.corrector import PAPER_CORRECTOR
 from irmap_gui.core.spec import SIGMA_PAPER, sigma_cm
 from irmap_gui.ui.calibration_plots import (
-    CorrectionPlot, DistributionPlot, MeanReadingPlot, SigmaPlot, fill_table, table_widget,
+    CorrectionPlot, DistributionPlot, MeanReadingPlot, SigmaPlot, fill_table, format_coefficient,
+    table_widget,
 )
 
 #: The paper shows the distribution at 200 cm (Fig. 3(b)).
@@ -150,8 +151,8 @@ class CharacteristicsPanel(QWidget):
         self.fig3c.set_data(self._means[used], self._stds[used], coeffs)
         rows = []
         for name, i in (("a (1/cm)", 0), ("b", 1), ("c (cm)", 2)):
-            fitted = "—" if coeffs is None else f"{coeffs[i]:.4g}"
-            rows.append([name, fitted, f"{SIGMA_PAPER[i]:.4g}"])
+            fitted = "—" if coeffs is None else format_coefficient(coeffs[i])
+            rows.append([name, fitted, format_coefficient(SIGMA_PAPER[i])])
         if coeffs is not None:
             for d in (10.0, 100.0, 200.0, 300.0):
                 rows.append([f"σ at {d:g} cm", f"{float(sigma_cm(d, coeffs)):.2f} cm",

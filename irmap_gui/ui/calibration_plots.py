@@ -122,6 +122,7 @@ class DistributionPlot(pg.PlotWidget):
             self.gauss.opts["name"] = f"Gaussian fit: mean {mean_cm:.2f} cm, std {std_cm:.2f} cm"
         else:
             self.gauss.setData([], [])
+            self.gauss.opts["name"] = "Gaussian fit"
         _refresh_legend(self)
         if true_cm is not None:
             self.true_line.setValue(float(true_cm))
@@ -258,17 +259,21 @@ class LossCurvePlot(pg.PlotWidget):
 
 
 def histogram_edges(r: np.ndarray, max_bins: int = 40) -> np.ndarray:
-    """Bin edges for readings: at most ``max_bins``, never finer than 0.1 cm.
+    """Bin edges for readings in cm: at most ``max_bins`` bins of whole millimetres.
 
-    The simulated and the real sensor both report whole millimetres, so a bin
-    narrower than that would show empty bins between every reading.
+    The scanner reports whole millimetres, so every bin is a whole number of
+    millimetres wide and centred on them: a bin never holds one more
+    millimetre value than its neighbour, which would draw a comb.
+
+    >>> histogram_edges(np.array([10.0, 10.3]))
+    array([ 9.95, 10.05, 10.15, 10.25, 10.35])
     """
-    lo, hi = float(np.min(r)), float(np.max(r))
-    width = max((hi - lo) / max_bins, 0.1)
-    # align bins on whole millimetres so each reading falls in a bin's middle
-    lo = math.floor(lo * 10.0) / 10.0 - 0.05
-    n = max(int(math.ceil((hi - lo) / width)) + 1, 1)
-    return lo + width * np.arange(n + 1)
+    lo_mm = int(math.floor(float(np.min(r)) * 10.0 + 1e-6))
+    hi_mm = int(math.ceil(float(np.max(r)) * 10.0 - 1e-6))
+    span = hi_mm - lo_mm + 1
+    width_mm = max(int(math.ceil(span / max_bins)), 1)
+    n = int(math.ceil(span / width_mm))
+    return (lo_mm - 0.5 + width_mm * np.arange(n + 1)) / 10.0
 
 
 def _style(w: pg.PlotWidget, title: str, x_label: str, y_label: str) -> None:
@@ -299,11 +304,30 @@ def _refresh_legend(w: pg.PlotWidget) -> None:
             label.setText(name)
 
 
+def format_coefficient(v: float) -> str:
+    """A coefficient of eq. 1 in the paper's fixed-point style, with a true minus.
+
+    Four decimals, as the paper prints them, unless that would lose more
+    than 1 % of a small coefficient.
+
+    >>> [format_coefficient(v) for v in (8.368e-05, 0.0001, -0.0017, 0.7544)]
+    ['0.000084', '0.0001', '−0.0017', '0.7544']
+    """
+    text = f"{v:.4f}"
+    if v != 0 and abs(float(text) - v) > 0.01 * abs(v):
+        text = f"{v:.6f}"
+    return text.replace("-", "−")
+
+
 def table_widget(headers, rows) -> QtWidgets.QTableWidget:
     """A read-only table of strings, sized to its contents."""
     t = QtWidgets.QTableWidget(len(rows), len(headers))
     t.setHorizontalHeaderLabels(list(headers))
     t.verticalHeader().setVisible(False)
+    t.verticalHeader().setDefaultSectionSize(t.fontMetrics().height() + 8)
+    t.setSizeAdjustPolicy(QtWidgets.QAbstractScrollArea.SizeAdjustPolicy.AdjustToContents)
+    t.setVerticalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+    t.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
     t.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
     t.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.NoSelection)
     t.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
@@ -326,5 +350,5 @@ def fill_table(t: QtWidgets.QTableWidget, rows) -> None:
 
 __all__ = [
     "MeanReadingPlot", "DistributionPlot", "SigmaPlot", "CorrectionPlot", "LossCurvePlot",
-    "histogram_edges", "table_widget", "fill_table",
+    "histogram_edges", "table_widget", "fill_table", "format_coefficient",
 ]

@@ -41,7 +41,7 @@ from irmap_gui.errors import UserError
 from irmap_gui.ui.calibration_panels import (
     CalibrationViewer, CharacteristicsPanel, CorrectionPanel, box_style, message_box, show_message,
 )
-from irmap_gui.ui.calibration_plots import DistributionPlot, LossCurvePlot
+from irmap_gui.ui.calibration_plots import DistributionPlot, LossCurvePlot, format_coefficient
 from irmap_gui.ui.calibration_sources import (
     CalibrationSource, VirtualRigSource, format_duration, plan_duration_s,
 )
@@ -326,16 +326,19 @@ class PlanPage(QWizardPage):
         else:
             self.central.setChecked(True)
             self.half_width.setValue(max(1, (len(plan.beams) - 1) // 2))
-        beam_note = QLabel("Averaging neighbouring beams lowers the noise of each reading, but a "
-                           "beam that misses a narrow plate at close range reads the room "
-                           "behind it; beams with no return are left out of the mean.")
-        beam_note.setWordWrap(True)
+        self.beam_note = QLabel()
+        self.beam_note.setObjectName("beam_note")
+        self.beam_note.setWordWrap(True)
+        beam_note = self.beam_note
         self.summary = QLabel()
         self.summary.setObjectName("plan_summary")
         self.summary.setWordWrap(True)
         self.error = message_box("error")
 
+        for w in (self.first, self.last, self.step, self.scans):
+            w.setMinimumWidth(140)
         form = QFormLayout()
+        form.setFieldGrowthPolicy(QFormLayout.FieldGrowthPolicy.FieldsStayAtSizeHint)
         form.addRow("First station:", self.first)
         form.addRow("Last station:", self.last)
         form.addRow("Every:", self.step)
@@ -374,9 +377,26 @@ class PlanPage(QWizardPage):
     def plan(self) -> CalibrationPlan | None:
         return self._plan
 
+    def _update_beam_note(self, farthest_cm: float) -> None:
+        spec = self.wiz.spec
+        if self.centre.isChecked():
+            self.beam_note.setText(
+                "The plate only needs to cover the centre beam: the paper's procedure.")
+            return
+        h = self.half_width.value()
+        # the outermost beam's edge is (h + 1/2) steps off the heading
+        half_angle = np.deg2rad((h + 0.5) * spec.angular_step_deg)
+        width = 2.0 * farthest_cm * np.tan(half_angle)
+        self.beam_note.setText(
+            f"Averaging {2 * h + 1} beams lowers the noise of each reading, but only while every "
+            f"one of them hits the plate: at {farthest_cm:g} cm the plate must be at least "
+            f"<b>{width:.0f} cm wide</b>. A beam that misses it reads the room behind and biases "
+            "the mean; beams with no return are left out of the mean.")
+
     def _update(self, *_):
         first, last, step = self.first.value(), self.last.value(), self.step.value()
         self.half_width.setEnabled(self.central.isChecked())
+        self._update_beam_note(last)
         problems = []
         stations = ()
         if last < first:
@@ -476,8 +496,10 @@ class CollectPage(QWizardPage):
         self.stations.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.stations.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
         self.stations.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
-        self.stations.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
-        self.stations.horizontalHeader().setStretchLastSection(True)
+        self.stations.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
+        header = self.stations.horizontalHeader()
+        header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        header.setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
         self.retake_selected = QPushButton("Collect the selected station again")
         self.retake_selected.setObjectName("retake_selected")
         self.overall = QLabel()
@@ -612,8 +634,7 @@ class CollectPage(QWizardPage):
                             beams=run.plan.beams), n_beams=self.wiz.spec.n_beams)
         self.progress.setRange(0, run.plan.scans_per_station)
         self.progress.setValue(0)
-        self.histogram.set_readings([], true_cm=true_cm)
-        self.stats.setText("")
+        # the histogram and statistics of the station just finished stay until Collect
         number = self._current + 1
         total = len(run.plan.stations_cm)
         if run.source.moves_plate:
@@ -658,6 +679,10 @@ class CollectPage(QWizardPage):
         ev = self._collector.begin()
         true_cm = ev["true_cm"]
         self._take += 1
+        self.histogram.getPlotItem().setTitle(f"Readings at {true_cm:g} cm", color="#202020",
+                                              size="11pt")
+        self.histogram.set_readings([], true_cm=true_cm)
+        self.stats.setText("")
         run.source.station_begin(self._current, true_cm, run.plan.scans_per_station)
         self._state = "collecting"
         number, total = self._current + 1, len(run.plan.stations_cm)
@@ -694,6 +719,13 @@ class CollectPage(QWizardPage):
     def _accepted(self, ev: dict) -> None:
         readings = self._collector.accepted[0]
         self.run.accepted[self._current] = readings
+        true_cm = self.run.plan.stations_cm[self._current]
+        mean, std, n = station_stats(readings)
+        self.histogram.getPlotItem().setTitle(f"Readings at {true_cm:g} cm (accepted)",
+                                              color="#202020", size="11pt")
+        self.stats.setText(f"Station {true_cm:g} cm accepted: mean <b>{mean:.2f} cm</b> · "
+                           f"standard deviation <b>{std:.2f} cm</b> · {n} of {readings.size} "
+                           "readings valid")
         self.run.skipped.discard(self._current)
         self.run.source.station_end(self._current, True)
         self._mark_row(self._current, "done ✓", readings)
@@ -1104,12 +1136,12 @@ class TrainingPage(QWizardPage):
         if result.converged:
             self.result_box.setStyleSheet(box_style("ok"))
             show_message(self.result_box, f"<b>Training converged</b> in {result.seconds:.1f} s: "
-                         f"{_sentence(result.message)}<br>{summary}")
+                         f"{_sentence(_strip_verdict(result.message))}<br>{summary}")
             self.use_anyway.setVisible(False)
         else:
             self.result_box.setStyleSheet(box_style("warning"))
             show_message(self.result_box, f"<b>Training did not converge.</b> "
-                         f"{_sentence(result.message)}<br>{summary}<br>Press <b>Train again</b> "
+                         f"{_sentence(_strip_verdict(result.message))}<br>{summary}<br>Press <b>Train again</b> "
                          f"(the seed is now {self.seed.value() + 1}; more restarts or a higher "
                          "iteration limit help too), go <b>Back</b> to check the stations, or "
                          "use this corrector anyway.")
@@ -1202,7 +1234,8 @@ class FinishPage(QWizardPage):
         conv = "converged" if res.converged else "<b>did not reach the goal</b>"
         self.summary.setText(
             f"<p><b>{len(t)} stations</b> from {t.distances_cm[0]:g} to {t.distances_cm[-1]:g} cm."
-            f"</p><p>Random error, eq. (1): σ(d) = {a:.4g} d² {_signed(b)} d {_signed(c)} cm "
+            f"</p><p>Random error, eq. (1): σ(d) = {format_coefficient(a)} d² {_signed(b)} d "
+            f"{_signed(c)} cm "
             f"(paper: 0.0001 d² − 0.0017 d + 0.7544).</p>"
             f"<p>Corrector: training {conv}; error at the stations {st['raw_rms_cm']:.2f} cm RMS "
             f"before, {st['corrected_rms_cm']:.2f} cm after (maximum {st['raw_max_cm']:.2f} → "
@@ -1240,7 +1273,15 @@ class FinishPage(QWizardPage):
 
 
 def _signed(v: float) -> str:
-    return f"− {abs(v):.4g}" if v < 0 else f"+ {v:.4g}"
+    return ("− " if v < 0 else "+ ") + format_coefficient(abs(v))
+
+
+def _strip_verdict(text: str) -> str:
+    """The core's training message without its leading verdict (the page says it in bold)."""
+    for verdict in ("converged: ", "did not converge: "):
+        if text.startswith(verdict):
+            return text[len(verdict):]
+    return text
 
 
 def _sentence(text: str) -> str:
@@ -1403,10 +1444,14 @@ class CalibrationWizard(QWizard):
 
     # -- closing ---------------------------------------------------------------------
     def done(self, result: int) -> None:
-        self.training_page.shutdown()
-        self.collect_page._timer.stop()
-        accepted = result == QWizard.DialogCode.Accepted
-        if accepted and self.saved_path is not None:
+        if result == QWizard.DialogCode.Accepted:
+            # QWizard.done validates the Finish page first, which saves the file;
+            # if saving failed the wizard stays open on that page
+            super().done(result)
+            if self.saved_path is None or self.isVisible():
+                return
+            self.training_page.shutdown()
+            self.collect_page._timer.stop()
             cal = self.training_page.calibration
             self.calibration_saved.emit(str(self.saved_path))
             if self.finish_page.remember.isChecked():
@@ -1415,8 +1460,10 @@ class CalibrationWizard(QWizard):
             if self.finish_page.apply.isChecked():
                 self.calibration_applied.emit(cal)
             self._end_run(None)
-        else:
-            self._end_run("calibration cancelled; the previous calibration stays in force")
+            return
+        self.training_page.shutdown()
+        self.collect_page._timer.stop()
+        self._end_run("calibration cancelled; the previous calibration stays in force")
         super().done(result)
 
     @property

@@ -170,8 +170,10 @@ def test_whole_wizard_on_the_virtual_rig(qtbot, tmp_path, settings):
     assert wiz.currentPage() is wiz.finish_page
     save_path = tmp_path / "calibrations" / "mine.json"
     wiz.finish_page.path.setText(str(save_path))
+    finish = wiz.button(QWizard.WizardButton.FinishButton)
+    assert finish.isVisible() and finish.isEnabled()
     with qtbot.waitSignal(wiz.calibration_saved, timeout=WAIT_MS):
-        wiz.button(QWizard.WizardButton.FinishButton).click()
+        finish.click()
     assert wiz.result() == QWizard.DialogCode.Accepted
     rig_finished(wiz)
 
