@@ -32,7 +32,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QObject, QThread, QTimer, Signal, Slot
+import shiboken6
+from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer, Signal, Slot
 
 from irmap_gui.core.replay_mapper import CheckpointedMapper, ScanList
 from irmap_gui.core.scan import Pose, Scan
@@ -255,7 +256,7 @@ class Recorder:
     """
 
     def __init__(self, path: Path, port: str = ""):
-        from irmap_gui.store.irlog import LogWriter
+        from irmap_gui.store.irlog import LineRecorder, LogWriter
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -266,14 +267,25 @@ class Recorder:
             "port": port,
         }), encoding="utf-8")
         self._lock = threading.Lock()
-        self._writer = LogWriter(self.path, meta={"port": port, "app": "irmap-gui"})
+        try:
+            self._writer = LogWriter(self.path, meta={"port": port, "app": "irmap-gui"})
+        except BaseException:
+            self.marker.unlink(missing_ok=True)
+            raise
+        self._lines = LineRecorder(self._writer)
         self.lines = 0
 
     def rx(self, data: bytes, host_t: float) -> None:
         with self._lock:
             if self._writer is not None:
-                self._writer.write_rx(data, host_t)
+                self._lines.feed(data, host_t)
                 self.lines += data.count(b"\n")
+
+    def end_of_reception(self, host_t: float | None = None) -> None:
+        """Write a partial last line (the link went away mid-line)."""
+        with self._lock:
+            if self._writer is not None:
+                self._lines.flush(time.time() if host_t is None else host_t)
 
     def tx(self, line: bytes, host_t: float) -> None:
         with self._lock:
@@ -283,11 +295,13 @@ class Recorder:
     def event(self, name: str, host_t: float | None = None, **fields) -> None:
         with self._lock:
             if self._writer is not None:
-                self._writer.write_event(name, fields, time.time() if host_t is None else host_t)
+                self._writer.write_event(name, host_t, **fields)
 
     def close(self) -> None:
         with self._lock:
             w, self._writer = self._writer, None
+            if w is not None:
+                self._lines.flush(time.time())
         if w is not None:
             w.close()
             self.marker.unlink(missing_ok=True)
@@ -297,21 +311,38 @@ class Recorder:
 # scan sources
 # --------------------------------------------------------------------------
 class ReplaySource:
-    """A recorded log as a :class:`~irmap_gui.core.replay_mapper.ScanSource`."""
+    """A recorded log as a :class:`~irmap_gui.core.replay_mapper.ScanSource`.
+
+    Sequential reads (the common case: playing, re-mapping) continue one open
+    iterator instead of seeking the file for every scan.
+    """
 
     def __init__(self, replay):
         self.replay = replay
         self.path = Path(getattr(replay, "path", ""))
-        times = getattr(replay, "scan_host_times", None)
-        if times is None:
-            times = [replay.scan(i).host_t_s for i in range(replay.n_scans)]
-        self.host_times = np.asarray(times, dtype=float)
+        self.host_times = np.asarray(replay.scan_host_times, dtype=float)
+        self._iter = None
+        self._next = None
 
     def __len__(self) -> int:
         return int(self.replay.n_scans)
 
     def scan(self, i: int) -> Scan:
-        return self.replay.scan(i)
+        if self._iter is None or i != self._next:
+            self.close()
+            self._iter = self.replay.iter_scans(i)
+        try:
+            s = next(self._iter)
+        except StopIteration:
+            self._iter = None
+            raise IndexError(f"scan {i} could not be read from {self.path}") from None
+        self._next = i + 1
+        return s
+
+    def close(self) -> None:
+        it, self._iter = self._iter, None
+        if it is not None:
+            it.close()
 
 
 def _play_clock(host_times: np.ndarray, max_gap_s: float = 1.0) -> np.ndarray:
@@ -358,6 +389,8 @@ class WorkerCommands(QObject):
     drive = Signal(float, float)      # v cm/s, omega rad/s
     halt = Signal()
     list_ports = Signal()
+    save_session = Signal(object, object)  # Path, calibration file path ("" = paper's)
+    open_session = Signal(object)     # Path
     shutdown = Signal()
 
 
@@ -375,7 +408,7 @@ class MappingWorker(QObject):
         Where recordings go (:func:`default_recordings_dir` when None).
     start_virtual : callable (world, seed, speed) -> handle, or None
         Starts a virtual robot on a pseudo-terminal; the handle has ``.path``
-        and ``.stop()``. Defaults to :func:`irmap_gui.device.simulator.start_pty`.
+        and ``.stop()``. Defaults to :func:`irmap_gui.device.virtual_port.start_pty`.
     virtual_speed : float
         Time factor of the virtual robots (1.0 = real time).
     port_lister : callable () -> list, or None
@@ -444,6 +477,8 @@ class MappingWorker(QObject):
     error_occurred = Signal(str)
     message_logged = Signal(str, str)
     drive_state_changed = Signal(bool)
+    session_saved = Signal(str)
+    session_loaded = Signal(dict)
     finished = Signal()
 
     def __init__(self, settings=None, corrector=None, spec: SensorSpec = PB9_01, *,
@@ -469,6 +504,7 @@ class MappingWorker(QObject):
         self._reconnect_interval_s = float(reconnect_interval_s)
 
         self.stop_event = threading.Event()
+        self._shut_down = False
         self._inbox: collections.deque = collections.deque()
         self._timer: QTimer | None = None
 
@@ -496,7 +532,7 @@ class MappingWorker(QObject):
         self._seek_gen = None
         self._seek_target = None
         self._job = None             # (kind, total) of the running long job
-        self._traj = np.full((0, 2), np.nan)
+        self._traj = np.full((0, 4), np.nan)  # t_s, x_cm, y_cm, theta_rad per scan
 
         # replay
         self._playing = False
@@ -538,7 +574,7 @@ class MappingWorker(QObject):
         for name in ("open_port", "close_port", "set_auto_reconnect", "set_record_on_connect",
                      "start_recording", "stop_recording", "set_recordings_dir", "open_log",
                      "play", "step", "seek", "set_speed", "set_loop", "apply_settings",
-                     "drive", "halt", "list_ports", "shutdown"):
+                     "drive", "halt", "list_ports", "save_session", "open_session", "shutdown"):
             getattr(commands, name).connect(getattr(self, "do_" + name))
 
     def request_stop(self) -> None:
@@ -551,15 +587,24 @@ class MappingWorker(QObject):
         self._shutdown_now()
 
     def _shutdown_now(self) -> None:
-        if self._timer is not None:
-            self._timer.stop()
+        if self._shut_down:
+            return
+        self._shut_down = True
+        timer, self._timer = self._timer, None
+        if timer is not None:
+            timer.stop()
+            shiboken6.delete(timer)  # here, in its own thread
         self._close_link("application closed", user=True)
         self._stop_recording()
-        self.finished.emit()
+        self._close_source()
         thread = QThread.currentThread()
-        if thread is not self.thread() or thread is None:
-            return
-        thread.quit()
+        app = QCoreApplication.instance()
+        if app is not None and thread is self.thread() and thread is not app.thread():
+            # hand the object back so that it can be deleted from the GUI thread
+            self.moveToThread(app.thread())
+        self.finished.emit()
+        if thread is not None and app is not None and thread is not app.thread():
+            thread.quit()
 
     # -- mapper ----------------------------------------------------------
     def _make_mapper(self):
@@ -614,7 +659,7 @@ class MappingWorker(QObject):
             if isinstance(frame, IdentityFrame):
                 self.identity = _frame_dict(frame)
                 self.identity_received.emit(dict(self.identity))
-            for scan in self._assembler.push(frame):
+            for scan in self._assembler.push(frame, host_t):
                 if not math.isfinite(scan.host_t_s):
                     scan = replace(scan, host_t_s=host_t)
                 self._arrivals.append((scan.t_s, scan.host_t_s, scan.seq))
@@ -669,10 +714,10 @@ class MappingWorker(QObject):
         if scan is not None and scan.pose is not None:
             i = cm.position - 1
             if i >= len(self._traj):
-                grown = np.full((max(2 * len(self._traj), i + 1, 256), 2), np.nan)
+                grown = np.full((max(2 * len(self._traj), i + 1, 256), 4), np.nan)
                 grown[: len(self._traj)] = self._traj
                 self._traj = grown
-            self._traj[i] = (scan.pose.x_cm, scan.pose.y_cm)
+            self._traj[i] = (scan.t_s, scan.pose.x_cm, scan.pose.y_cm, scan.pose.theta_rad)
         g = cm.mapper.grid
         sig = (g.log_odds.shape, float(g.x0_cm), float(g.y0_cm), float(g.cell_cm))
         if sig != self._grid_sig:
@@ -720,7 +765,7 @@ class MappingWorker(QObject):
             corrected = self._corrected(raw)
             points = self._scan_points(pose, corrected) if pose is not None else None
         n = min(self._cm.position, len(self._traj))
-        traj = self._traj[:n]
+        traj = self._traj[:n, 1:3]
         traj = traj[np.isfinite(traj[:, 0])] if n else np.zeros((0, 2))
         local_region, local = _local_map(self._cm.mapper)
         patch = MapPatch(
@@ -822,7 +867,7 @@ class MappingWorker(QObject):
                 world = port_spec.get("world", "lecture_room")
                 start = self._start_virtual
                 if start is None:
-                    from irmap_gui.device.simulator import start_pty as start
+                    from irmap_gui.device.virtual_port import start_pty as start
                 self._virtual = start(world, seed=int(port_spec.get("seed", 0)),
                                       speed=float(port_spec.get("speed", self._virtual_speed)))
                 self._port_spec["port"] = str(self._virtual.path)
@@ -832,8 +877,9 @@ class MappingWorker(QObject):
             self._port_spec = None
             self.disconnected.emit(str(exc))
             return
+        self._close_source()
         self._source = ScanList()
-        self._traj = np.full((0, 2), np.nan)
+        self._traj = np.full((0, 4), np.nan)
         self._cm = CheckpointedMapper(self._make_mapper, self._source,
                                       interval=self._checkpoint_interval)
         self._seek_gen = None
@@ -862,7 +908,7 @@ class MappingWorker(QObject):
         from irmap_gui.device.protocol import FrameDecoder
 
         self._decoder = FrameDecoder()
-        self._assembler = ScanAssembler()
+        self._assembler = ScanAssembler(self._spec)
         try:
             link = factory(spec["port"], on_bytes=self._on_bytes, on_event=self._on_event, **kw)
             opener = getattr(link, "open", None)
@@ -889,7 +935,10 @@ class MappingWorker(QObject):
             return
         self._link_up = False
         self._drop_link_object()
+        self._drain_inbox_rx()
+        self._flush_assembler()
         if self._recorder is not None:
+            self._recorder.end_of_reception()
             self._recorder.event("disconnected", reason=reason)
         self.drive_state_changed.emit(False)
         self.disconnected.emit(reason)
@@ -898,6 +947,25 @@ class MappingWorker(QObject):
             self._schedule_reconnect()
         else:
             self._end_live()
+
+    def _drain_inbox_rx(self) -> None:
+        """Decode what arrived before the link went (events wait their turn)."""
+        keep = []
+        while self._inbox:
+            item = self._inbox.popleft()
+            if item[0] == "rx":
+                self._feed(item[1], item[2])
+            else:
+                keep.append(item)
+        self._inbox.extendleft(reversed(keep))
+
+    def _flush_assembler(self) -> None:
+        if self._assembler is None:
+            return
+        for scan in self._assembler.flush_scans():
+            if self._mode == "live":
+                self._source.append(scan)
+                self._target = len(self._source)
 
     def _schedule_reconnect(self) -> None:
         self._next_reconnect = time.monotonic() + self._reconnect_interval_s
@@ -928,7 +996,7 @@ class MappingWorker(QObject):
             self._next_reconnect = time.monotonic() + self._reconnect_interval_s
             return
         self._decoder = FrameDecoder()
-        self._assembler = ScanAssembler()
+        self._assembler = ScanAssembler(self._spec)
         self._link = link
         self._link_up = True
         label = spec.get("label") or spec["port"]
@@ -1008,8 +1076,13 @@ class MappingWorker(QObject):
                 from irmap_gui.device.link import list_ports as lister
             ports = [_port_dict(p) for p in lister()]
         except Exception as exc:
-            self.error_occurred.emit(f"could not list serial ports: {exc}")
+            msg = f"could not list serial ports: {exc}"
+            if msg != getattr(self, "_list_error", None):  # once, not every rescan
+                self.error_occurred.emit(msg)
+            self._list_error = msg
             ports = []
+        else:
+            self._list_error = None
         self.ports_listed.emit([p for p in ports if p is not None])
 
     # -- driving ---------------------------------------------------------
@@ -1078,6 +1151,7 @@ class MappingWorker(QObject):
             rec.close()
         except OSError as exc:
             self.error_occurred.emit(f"closing the recording {rec.path} failed: {exc}")
+        self._last_recording = rec.path
         self.recording_changed.emit(False, str(rec.path))
         self.message_logged.emit("info", f"recording saved: {rec.path}")
 
@@ -1094,7 +1168,7 @@ class MappingWorker(QObject):
         self._close_link("opened a log", user=True)
         self._stop_recording()
         try:
-            replay = Replay(path)
+            replay = Replay(path, self._spec)
             source = ReplaySource(replay)
         except Exception as exc:
             self.error_occurred.emit(f"could not open {path}: {exc}")
@@ -1104,8 +1178,9 @@ class MappingWorker(QObject):
             self.message_logged.emit("warning", p)
         if len(source) == 0:
             self.error_occurred.emit(f"{path}: the log holds no scans")
+        self._close_source()
         self._source = source
-        self._traj = np.full((0, 2), np.nan)
+        self._traj = np.full((0, 4), np.nan)
         self._cm = CheckpointedMapper(self._make_mapper, source, interval=self._checkpoint_interval)
         self._seek_gen = None
         self._target = 0
@@ -1118,6 +1193,11 @@ class MappingWorker(QObject):
                               "problems": problems, "live": False})
         self.replay_position_changed.emit(0, 0.0)
         self.playing_changed.emit(False)
+
+    def _close_source(self) -> None:
+        close = getattr(self._source, "close", None)
+        if close is not None:
+            close()
 
     def _leave_replay(self) -> None:
         if self._playing:
@@ -1189,6 +1269,72 @@ class MappingWorker(QObject):
     @Slot(bool)
     def do_set_loop(self, on: bool) -> None:
         self._loop = bool(on)
+
+    # -- sessions --------------------------------------------------------
+    def _log_path(self) -> Path | None:
+        if self._recorder is not None:
+            return self._recorder.path
+        if isinstance(self._source, ReplaySource):
+            return self._source.path
+        return getattr(self, "_last_recording", None)
+
+    def trajectory(self) -> np.ndarray:
+        """(N, 4) t_s, x_cm, y_cm, theta_rad of the mapped scans that had a pose."""
+        t = self._traj[: min(self._cm.position, len(self._traj))]
+        return t[np.isfinite(t[:, 1])].copy()
+
+    @Slot(object, object)
+    def do_save_session(self, path, calibration_path) -> None:
+        from irmap_gui.store.session import save_session, session_from_run
+
+        log = self._log_path()
+        if log is None or not Path(log).exists():
+            self.error_occurred.emit("nothing to save: the map has no log behind it "
+                                     "(record while connected, or open a log)")
+            return
+        try:
+            cal = None
+            if calibration_path:
+                from irmap_gui.core.calibration import Calibration
+
+                cal = Calibration.load(calibration_path)
+            session = session_from_run(Path(log), self._cm.mapper, self.trajectory(),
+                                       settings=self._settings, calibration=cal,
+                                       scan_index=self._cm.position)
+            out = save_session(Path(path), session)
+        except Exception as exc:  # the store's messages name the file and the member
+            self.error_occurred.emit(f"could not save the session {path}: {exc}")
+            return
+        self.session_saved.emit(str(out))
+
+    @Slot(object)
+    def do_open_session(self, path) -> None:
+        from irmap_gui.core.mapper import MapperSettings
+        from irmap_gui.store.session import calibration_from_dict, load_session
+
+        path = Path(path)
+        try:
+            session = load_session(path)
+            settings = MapperSettings.from_dict(session.settings) if session.settings else MapperSettings()
+            cal = calibration_from_dict(session.calibration, path) if session.calibration else None
+            log_path = self._recordings_dir / f"{path.stem}.session.irlog"
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            if not log_path.exists() or log_path.read_bytes() != session.log_bytes:
+                log_path.write_bytes(session.log_bytes)
+        except Exception as exc:
+            self.error_occurred.emit(f"could not open the session {path}: {exc}")
+            return
+        self._settings = settings
+        if cal is not None:
+            self._corrector = cal.corrector
+            self._spec = replace(self._spec, sigma_coeffs=tuple(cal.sigma_coeffs))
+        self.do_open_log(log_path)
+        if self._mode != "replay":
+            return
+        self._target = min(int(session.scan_index), len(self._source))
+        self._job = ("seek", self._target)
+        self.session_loaded.emit({"path": str(path), "settings": settings, "calibration": cal,
+                                  "scan_index": int(session.scan_index)})
 
     # -- settings --------------------------------------------------------
     @Slot(object, object, object)
@@ -1277,11 +1423,10 @@ def _decoder_stats(decoder) -> dict:
 
 def _assembler_stats(assembler) -> dict:
     if assembler is None:
-        return {"dropped_scans": 0, "out_of_order_scans": 0}
-    s = getattr(assembler, "stats", None)
-    get = (lambda k: s.get(k, 0)) if isinstance(s, dict) else (lambda k: getattr(s, k, 0))
-    return {"dropped_scans": int(get("dropped") or get("dropped_scans") or 0),
-            "out_of_order_scans": int(get("out_of_order") or get("out_of_order_scans") or 0)}
+        return {"dropped_scans": 0, "out_of_order_scans": 0, "scans_without_pose": 0}
+    st = assembler.stats
+    return {"dropped_scans": int(st.dropped), "out_of_order_scans": int(st.out_of_order),
+            "scans_without_pose": int(st.without_pose)}
 
 
 def _period_stats(arrivals, nominal_s: float) -> dict:
@@ -1302,18 +1447,14 @@ def _period_stats(arrivals, nominal_s: float) -> dict:
 
 
 def _local_map(mapper):
-    """The mapper's last local map (evidence of the newest scan), if it keeps one."""
-    for name in ("last_local", "local_map", "last_local_map"):
-        lm = getattr(mapper, name, None)
-        if lm is None:
-            continue
-        region = getattr(lm, "region", None)
-        values = getattr(lm, "log_odds", None)
-        if region is not None and values is not None:
-            return _region_tuple(region), np.array(values, dtype=float)
-        if isinstance(lm, tuple) and len(lm) == 2:
-            return _region_tuple(lm[0]), np.array(lm[1], dtype=float)
-    return None, None
+    """The mapper's last local map (evidence of the newest scan): (region, values)."""
+    try:
+        region, values = mapper.local_map()
+    except (AttributeError, TypeError, ValueError):
+        return None, None
+    if region is None or values is None:
+        return None, None
+    return _region_tuple(region), np.asarray(values, dtype=float)
 
 
 def _halt_line() -> bytes:

@@ -1,0 +1,277 @@
+"""The connection panel: ports, framing, connect/disconnect, identity, options."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (
+    QCheckBox, QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
+    QStyle, QToolButton, QVBoxLayout, QWidget,
+)
+
+from irmap_gui.ui.worker import VIRTUAL_ROBOTS
+
+BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+#: framing label -> (bytesize, parity, stopbits)
+FRAMINGS = {
+    "8N1": (8, "N", 1.0),
+    "8E1": (8, "E", 1.0),
+    "8O1": (8, "O", 1.0),
+    "8N2": (8, "N", 2.0),
+    "7E1": (7, "E", 1.0),
+    "7O1": (7, "O", 1.0),
+}
+
+_STATE_STYLE = {
+    "disconnected": ("Not connected", "palette(mid)"),
+    "connecting": ("Connecting…", "#b07d00"),
+    "connected": ("Connected", "#2e7d32"),
+    "reconnecting": ("Cable lost — reconnecting…", "#c62828"),
+    "lost": ("Disconnected", "#c62828"),
+}
+
+
+class ConnectionPanel(QWidget):
+    """Choose a port (or a virtual robot), its framing, and connect.
+
+    Signals
+    -------
+    connect_requested(dict)
+        ``kind`` ("serial" or "virtual"), ``port`` or ``world``, ``baud``,
+        ``bytesize``, ``parity``, ``stopbits``.
+    disconnect_requested()
+    rescan_requested()
+    auto_reconnect_toggled(bool)
+    record_on_connect_toggled(bool)
+    ports_changed(list, list)
+        Ports that appeared and ports that went, after a rescan.
+    """
+
+    connect_requested = Signal(dict)
+    disconnect_requested = Signal()
+    rescan_requested = Signal()
+    auto_reconnect_toggled = Signal(bool)
+    record_on_connect_toggled = Signal(bool)
+    ports_changed = Signal(list, list)
+
+    def __init__(self, parent=None, *, virtual_robots: dict | None = None):
+        super().__init__(parent)
+        self._virtual = dict(VIRTUAL_ROBOTS if virtual_robots is None else virtual_robots)
+        self._system_ports: list[dict] = []
+        self._state = "disconnected"
+        style = self.style()
+
+        self.port_combo = QComboBox()
+        self.port_combo.setEditable(True)
+        self.port_combo.setInsertPolicy(QComboBox.InsertPolicy.NoInsert)
+        self.port_combo.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+        self.port_combo.setMinimumContentsLength(14)
+        self.port_combo.setToolTip("Serial port (a device path or a pyserial URL such as "
+                                   "socket://host:port), or a built-in virtual robot")
+        self.port_combo.lineEdit().setPlaceholderText("/dev/ttyUSB0")
+        self.rescan_button = QToolButton()
+        self.rescan_button.setIcon(style.standardIcon(QStyle.StandardPixmap.SP_BrowserReload))
+        self.rescan_button.setToolTip("Scan for serial ports again")
+        self.rescan_button.clicked.connect(self.rescan_requested)
+
+        self.baud_combo = QComboBox()
+        for b in BAUD_RATES:
+            self.baud_combo.addItem(str(b), b)
+        self.baud_combo.setCurrentText("115200")
+        self.baud_combo.setToolTip("Baud rate (the PB9-01 robot uses 115200)")
+        self.framing_combo = QComboBox()
+        self.framing_combo.addItems(list(FRAMINGS))
+        self.framing_combo.setToolTip("Data bits, parity, stop bits")
+
+        self.connect_button = QPushButton("Connect")
+        self.connect_button.setIcon(style.standardIcon(QStyle.StandardPixmap.SP_MediaPlay))
+        self.connect_button.setToolTip("Open the port and start mapping (Ctrl+K)")
+        self.connect_button.clicked.connect(self._on_connect_clicked)
+
+        self.state_label = QLabel()
+        self.state_label.setTextFormat(Qt.TextFormat.RichText)
+        self.identity_label = QLabel("—")
+        self.identity_label.setWordWrap(True)
+        self.identity_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.identity_label.setToolTip("What the device reported in its $ID frame")
+
+        self.auto_reconnect_box = QCheckBox("Reconnect automatically")
+        self.auto_reconnect_box.setToolTip("When the cable is pulled, keep trying to reopen the "
+                                           "port and keep recording into the same log")
+        self.auto_reconnect_box.setChecked(True)
+        self.auto_reconnect_box.toggled.connect(self.auto_reconnect_toggled)
+        self.record_box = QCheckBox("Record when connected")
+        self.record_box.setToolTip("Write everything received to a new .irlog as it arrives")
+        self.record_box.setChecked(True)
+        self.record_box.toggled.connect(self.record_on_connect_toggled)
+
+        port_row = QHBoxLayout()
+        port_row.setContentsMargins(0, 0, 0, 0)
+        port_row.addWidget(self.port_combo, 1)
+        port_row.addWidget(self.rescan_button)
+        framing_row = QHBoxLayout()
+        framing_row.setContentsMargins(0, 0, 0, 0)
+        framing_row.addWidget(self.baud_combo, 1)
+        framing_row.addWidget(self.framing_combo)
+
+        form = QFormLayout()
+        form.setFieldGrowthPolicy(QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
+        form.addRow("Port", port_row)
+        form.addRow("Baud", framing_row)
+        form.addRow("State", self.state_label)
+        form.addRow("Device", self.identity_label)
+
+        lay = QVBoxLayout(self)
+        lay.addLayout(form)
+        lay.addWidget(self.connect_button)
+        lay.addWidget(self.auto_reconnect_box)
+        lay.addWidget(self.record_box)
+        lay.addStretch(1)
+        self.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Maximum)
+        self._fill_ports()
+        self.port_combo.currentIndexChanged.connect(self._on_port_selected)
+        self.set_state("disconnected")
+
+    # -- ports -----------------------------------------------------------
+    def _fill_ports(self, keep: str | None = None) -> None:
+        keep = self.current_port_key() if keep is None else keep
+        combo = self.port_combo
+        combo.blockSignals(True)
+        combo.clear()
+        robot_icon = self.style().standardIcon(QStyle.StandardPixmap.SP_ComputerIcon)
+        port_icon = self.style().standardIcon(QStyle.StandardPixmap.SP_DriveNetIcon)
+        for world, label in self._virtual.items():
+            combo.addItem(robot_icon, label, {"kind": "virtual", "world": world})
+            combo.setItemData(combo.count() - 1,
+                              "Starts the virtual robot on a pseudo-terminal and connects "
+                              "through the same serial path as hardware",
+                              Qt.ItemDataRole.ToolTipRole)
+        for p in self._system_ports:
+            text = p["port"] if not p.get("description") or p["description"] in ("n/a", p["port"]) \
+                else f"{p['port']} — {p['description']}"
+            combo.addItem(port_icon, text, {"kind": "serial", "port": p["port"]})
+        idx = self._index_of(keep)
+        if idx >= 0:
+            combo.setCurrentIndex(idx)
+        elif keep and not keep.startswith("virtual:"):
+            combo.setEditText(keep.split(":", 1)[1] if ":" in keep else keep)
+        combo.blockSignals(False)
+
+    def _index_of(self, key: str | None) -> int:
+        if not key:
+            return -1
+        for i in range(self.port_combo.count()):
+            if _key(self.port_combo.itemData(i)) == key:
+                return i
+        return -1
+
+    def set_ports(self, ports: list[dict]) -> None:
+        """Show the system ports found by a scan (virtual robots stay first)."""
+        ports = [p for p in ports if not p.get("virtual") and p.get("kind") != "virtual"
+                 and p.get("port")]
+        old = {p["port"] for p in self._system_ports}
+        new = {p["port"] for p in ports}
+        self._system_ports = sorted(ports, key=lambda p: p["port"])
+        if old != new:
+            self._fill_ports()
+            self.ports_changed.emit(sorted(new - old), sorted(old - new))
+
+    def system_ports(self) -> list[str]:
+        return [p["port"] for p in self._system_ports]
+
+    def current_port_key(self) -> str:
+        data = self.port_combo.currentData()
+        text = self.port_combo.currentText().strip()
+        if data is not None and self.port_combo.itemText(self.port_combo.currentIndex()) == text:
+            return _key(data)
+        return f"serial:{text}" if text else ""
+
+    def select_port(self, key: str) -> None:
+        """Select ``virtual:<world>`` or ``serial:<path>`` (typing it if unknown)."""
+        idx = self._index_of(key)
+        if idx >= 0:
+            self.port_combo.setCurrentIndex(idx)
+        elif key.startswith("serial:"):
+            self.port_combo.setEditText(key[len("serial:"):])
+
+    def _on_port_selected(self, _i: int) -> None:
+        is_virtual = (self.port_combo.currentData() or {}).get("kind") == "virtual"
+        self.baud_combo.setEnabled(not is_virtual)
+        self.framing_combo.setEnabled(not is_virtual)
+
+    # -- connect ---------------------------------------------------------
+    def port_spec(self) -> dict | None:
+        """What Connect would open, or None when no port is given."""
+        key = self.current_port_key()
+        if not key:
+            return None
+        bytesize, parity, stopbits = FRAMINGS[self.framing_combo.currentText()]
+        spec = {"baud": int(self.baud_combo.currentData()), "bytesize": bytesize,
+                "parity": parity, "stopbits": stopbits, "key": key}
+        kind, _, value = key.partition(":")
+        if kind == "virtual":
+            spec.update(kind="virtual", world=value)
+            for k in ("baud", "bytesize", "parity", "stopbits"):
+                spec.pop(k)
+        else:
+            spec.update(kind="serial", port=value)
+        return spec
+
+    def _on_connect_clicked(self) -> None:
+        if self._state in ("connected", "connecting", "reconnecting"):
+            self.disconnect_requested.emit()
+            return
+        spec = self.port_spec()
+        if spec is None:
+            self.state_label.setText("<span style='color:#c62828'>Choose a port first</span>")
+            return
+        self.set_state("connecting")
+        self.connect_requested.emit(spec)
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    def set_state(self, state: str, detail: str = "") -> None:
+        """``disconnected``, ``connecting``, ``connected``, ``reconnecting`` or ``lost``."""
+        self._state = state
+        text, colour = _STATE_STYLE[state]
+        if detail:
+            text = f"{text}: {detail}"
+        self.state_label.setText(f"<b style='color:{colour}'>●</b> {_html(text)}")
+        self.state_label.setToolTip(text)
+        live = state in ("connected", "connecting", "reconnecting")
+        style = self.style()
+        self.connect_button.setText("Disconnect" if live else "Connect")
+        self.connect_button.setIcon(style.standardIcon(
+            QStyle.StandardPixmap.SP_MediaStop if live else QStyle.StandardPixmap.SP_MediaPlay))
+        for w in (self.port_combo, self.rescan_button):
+            w.setEnabled(not live)
+        is_virtual = (self.port_combo.currentData() or {}).get("kind") == "virtual"
+        for w in (self.baud_combo, self.framing_combo):
+            w.setEnabled(not live and not is_virtual)
+        if state in ("disconnected",):
+            self.set_identity(None)
+
+    def set_identity(self, identity: dict | None) -> None:
+        if not identity:
+            self.identity_label.setText("—")
+            return
+        model = identity.get("model", "?")
+        fw = identity.get("firmware", "?")
+        n = identity.get("n_beams", "?")
+        period = identity.get("scan_period_ms", "?")
+        proto = identity.get("protocol", "?")
+        self.identity_label.setText(f"{model}, firmware {fw}, protocol {proto}\n"
+                                    f"{n} beams, {period} ms per scan")
+
+
+def _key(data) -> str:
+    if not data:
+        return ""
+    if data.get("kind") == "virtual":
+        return f"virtual:{data['world']}"
+    return f"serial:{data['port']}"
+
+
+def _html(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")

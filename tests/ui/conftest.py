@@ -1,0 +1,112 @@
+"""Fixtures for the application-shell tests: a main window with its worker,
+a temporary settings file and recordings folder, and small logs."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from irmap_gui.core.mapper import Mapper, MapperSettings
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLE_LOG = REPO / "sample_logs" / "lecture_room.irlog"
+TIMEOUT_MS = 30000
+
+
+@pytest.fixture
+def recordings_dir(tmp_path):
+    d = tmp_path / "recordings"
+    d.mkdir()
+    return d
+
+
+@pytest.fixture
+def short_log(tmp_path_factory):
+    """A 120-scan log of the lecture room, recorded by the simulator faster than real time."""
+    from irmap_gui.device.simulator import VirtualRobot
+    from irmap_gui.device.world import World
+    from irmap_gui.store.irlog import LineRecorder, LogWriter
+
+    path = tmp_path_factory.mktemp("logs") / "short.irlog"
+    robot = VirtualRobot(World.load("lecture_room"), seed=3)
+    t = 1_700_000_000.0
+    with LogWriter(path, meta={"world": "lecture_room"}) as w:
+        rec = LineRecorder(w)
+        scans = 0
+        while scans < 120:
+            data = robot.advance(0.02)
+            t += 0.02
+            scans += data.count(b"$SCAN")
+            rec.feed(data, t)
+        rec.flush(t)
+    return path
+
+
+class Dialogs:
+    """File dialogs that answer from a queue instead of asking."""
+
+    def __init__(self):
+        self.answers: list[str] = []
+
+    def open_file(self, caption, folder, filt):
+        return self.answers.pop(0) if self.answers else ""
+
+    def save_file(self, caption, default, filt):
+        return self.answers.pop(0) if self.answers else ""
+
+
+@pytest.fixture
+def make_window(qtbot, tmp_path, recordings_dir):
+    """Build MainWindows with a real worker thread; shut down at the end."""
+    from irmap_gui.ui.main_window import MainWindow
+    from irmap_gui.ui.settings_store import SettingsStore
+    from irmap_gui.ui.worker import MappingWorker
+
+    made = []
+
+    def make(*, confirm=None, dialogs=None, worker_kw=None, **kw):
+        worker_kw = dict(worker_kw or {})
+        worker_kw.setdefault("virtual_speed", 4.0)
+
+        def factory(settings, corrector, spec, rec_dir):
+            w = MappingWorker(settings, corrector, spec, recordings_dir=rec_dir, **worker_kw)
+            made_workers.append(w)
+            return w
+
+        store = SettingsStore(tmp_path / f"settings-{len(made)}.ini")
+        kw.setdefault("check_recovery", False)
+        win = MainWindow(factory, settings_store=store, recordings_dir=recordings_dir,
+                         confirm=confirm or (lambda title, text: True),
+                         file_dialogs=dialogs or Dialogs(), **kw)
+        qtbot.addWidget(win)
+        made.append(win)
+        return win
+
+    made_workers: list = []
+    yield make
+    for win in made:
+        win.shutdown()
+
+
+def straight_map(log_path, n_scans=None, settings=None):
+    """The map of the first ``n_scans`` scans, mapped in one straight run (independent path)."""
+    from irmap_gui.store.replay import Replay
+
+    replay = Replay(log_path)
+    mapper = Mapper(settings or MapperSettings())
+    stop = replay.n_scans if n_scans is None else n_scans
+    for scan in replay.iter_scans(0, stop):
+        if scan.pose is not None:
+            mapper.step(scan.pose, scan.ranges_cm)
+    return mapper.grid
+
+
+def wait_scans(qtbot, win, n, timeout=TIMEOUT_MS):
+    qtbot.waitUntil(lambda: win.snapshot is not None and win.snapshot.scan_index >= n, timeout=timeout)
+
+
+def non_daemon_threads():
+    return {t for t in threading.enumerate() if t is not threading.main_thread()}
