@@ -53,8 +53,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--calibration", metavar="FILE",
                    help="a calibration file: its corrector and eq. 1 coefficients replace the paper's")
     p.add_argument("--alpha", type=float, help="eq. 10's alpha (default: the mapper's)")
-    p.add_argument("--r-max", type=float, dest="r_max", metavar="CM", help="R_max of eq. 9 in cm (default 300)")
-    p.add_argument("--cell", type=float, metavar="CM", help="cell size in cm (default 5)")
+    p.add_argument("--r-max-cm", "--r-max", type=float, dest="r_max", metavar="CM",
+                   help="R_max of eq. 9 in cm (default 300)")
+    p.add_argument("--cell-cm", "--cell", type=float, dest="cell", metavar="CM", help="cell size in cm (default 5)")
     p.add_argument("--tolerance", type=int, default=1, metavar="CELLS",
                    help="occupied-cell tolerance in cells (default 1: the 8-neighbourhood)")
     p.add_argument("--json", action="store_true", help="print the scores as one JSON object")
