@@ -311,8 +311,13 @@ class SerialLink:
                 ser.flush()
             except (serial.SerialException, OSError) as exc:
                 raise UserError(f"could not send {name} to {self.port_name}: {exc}") from None
-            if self._recorder is not None:
-                self._recorder.write_tx(line, now)
+            if self._recorder is not None and self._lines is not None:
+                try:
+                    self._recorder.write_tx(line, now)
+                except (OSError, ValueError) as exc:
+                    self._lines = None  # stop recording, as for received lines
+                    self._emit(LinkEvent("error", now, self.port_name,
+                                         f"recording stopped: cannot write the log: {exc}"))
         if name == "START":
             self._streaming = True
             self._last_frame_mono = time.monotonic()
@@ -323,7 +328,10 @@ class SerialLink:
     # -- the reader thread -------------------------------------------------
     def _emit(self, event: LinkEvent) -> None:
         if self.on_event is not None:
-            self.on_event(event)
+            try:
+                self.on_event(event)
+            except Exception:  # noqa: BLE001 - the reader thread must survive its consumers
+                pass
 
     def _reader(self, ser) -> None:
         reason = None
@@ -354,13 +362,29 @@ class SerialLink:
             if mine:
                 self._finish(ser, reason)
 
+    def _callback_failed(self, what: str, exc: Exception) -> None:
+        """A consumer's callback raised: report it, keep the link (and the log) running."""
+        if what == "on_event":
+            return  # reporting through on_event again would fail the same way
+        self._emit(LinkEvent("error", time.time(), self.port_name,
+                             f"{what} failed: {type(exc).__name__}: {exc}"))
+
     def _received(self, data: bytes) -> None:
         now = time.time()
         self.bytes_received += len(data)
         if self._lines is not None:
-            self._lines.feed(data, now)  # to disk before anything else may fail
+            try:
+                self._lines.feed(data, now)  # to disk before anything else may fail
+            except (OSError, ValueError) as exc:
+                # a full disk must not cost the live session: stop recording, say so
+                self._lines = None
+                self._emit(LinkEvent("error", now, self.port_name,
+                                     f"recording stopped: cannot write the log: {exc}"))
         if self.on_bytes is not None:
-            self.on_bytes(data, now)
+            try:
+                self.on_bytes(data, now)
+            except Exception as exc:  # noqa: BLE001 - a consumer's bug must not stop the reader
+                self._callback_failed("on_bytes", exc)
         frames = self.decoder.feed(data)
         if frames:
             self._last_frame_mono = time.monotonic()
@@ -374,7 +398,10 @@ class SerialLink:
                 self._silent = False
                 self._emit(LinkEvent("alive", now, self.port_name, "valid frames again"))
             if self.on_frames is not None:
-                self.on_frames(frames, now)
+                try:
+                    self.on_frames(frames, now)
+                except Exception as exc:  # noqa: BLE001
+                    self._callback_failed("on_frames", exc)
 
     def _watchdog(self) -> None:
         if not self._streaming or self._silent:
@@ -392,10 +419,12 @@ class SerialLink:
         now = time.time()
         self.disconnect_reason = reason
         self._streaming = False
-        if self._lines is not None:
-            self._lines.flush(now)
-        if self._recorder is not None and not self._recorder.closed:
-            self._recorder.write_event("disconnected", now, reason=reason)
+        if self._lines is not None and self._recorder is not None and not self._recorder.closed:
+            try:
+                self._lines.flush(now)
+                self._recorder.write_event("disconnected", now, reason=reason)
+            except (OSError, ValueError):
+                pass  # the log is unwritable; the disconnect still has to be reported
         self.decoder.end_of_stream()
         try:
             ser.close()

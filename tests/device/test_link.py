@@ -257,3 +257,30 @@ def test_send_on_a_closed_link_is_a_clear_error(pty):
     link.close()
     with pytest.raises(UserError, match="not connected"):
         link.send_command("STOP")
+
+
+def test_a_failing_consumer_or_a_full_disk_does_not_stop_the_reader(pty, tmp_path):
+    col = Collector()
+
+    class FullDisk(LogWriter):
+        def write_rx(self, data, host_t_s=None):
+            raise OSError(28, "No space left on device")
+
+    def broken_on_bytes(data, t):
+        raise RuntimeError("consumer bug")
+
+    log = FullDisk(tmp_path / "full.irlog")
+    link = L.SerialLink(pty.path, on_event=col.on_event, on_frames=col.on_frames,
+                        on_bytes=broken_on_bytes, recorder=log)
+    try:
+        col.next_event("connected")
+        pty.send(P.encode_scan(0, 0, [1] * 91))
+        errors = {col.next_event("error").reason for _ in range(2)}
+        assert any("No space left" in e for e in errors)
+        assert any("consumer bug" in e for e in errors)
+        assert col.take_frames(1)[0].seq == 0
+        pty.send(P.encode_scan(1, 160, [1] * 91))  # still reading, no more recording
+        assert col.take_frames(1)[0].seq == 1 and link.is_open
+    finally:
+        link.close()
+        log.close()
