@@ -264,10 +264,10 @@ def _print_text(r: dict, train_run: LoggedRun, check_run) -> None:
     print(f"corrector: {t['message']} ({t['seconds']:.2f} s)")
 
     def row(label, e):
-        return (f"  {label:<30}{e['raw_rms_cm']:>9.2f}{e['raw_max_cm']:>7.2f}"
+        return (f"  {label:<36}{e['raw_rms_cm']:>9.2f}{e['raw_max_cm']:>7.2f}"
                 f"{e['corrected_rms_cm']:>9.2f}{e['corrected_max_cm']:>7.2f}")
 
-    print(f"{'error against the true distance, cm':<32}{'raw RMS':>9}{'max':>7}{'NN RMS':>9}{'max':>7}")
+    print(f"{'error against the true distance, cm':<38}{'raw RMS':>9}{'max':>7}{'NN RMS':>9}{'max':>7}")
     e = r["errors_training"]
     print(row(f"training stations ({e['n_stations']})", e))
     if "check" in r:
