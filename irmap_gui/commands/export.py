@@ -36,6 +36,9 @@ def add_parser(subparsers) -> None:
                    help="file stem of the ROS map when --ros is a folder (default: map)")
     p.add_argument("--mcap", metavar="FILE",
                    help="an MCAP file for Foxglove / Lichtblick (map, scans, transforms, path)")
+    p.add_argument("--mcap-map-every", type=int, default=0, metavar="N",
+                   help="with --mcap: also write the map as it grew, every N scans, so that "
+                        "scrubbing shows it being built (default 0: the final map only)")
     p.add_argument("--csv", metavar="DIR", help="trajectory.csv and scans.csv in this folder")
     p.add_argument("--recover-log", metavar="FILE",
                    help="write the raw log recovered from the session (works on damaged files)")
@@ -57,7 +60,8 @@ def _recover(args) -> int:
 
 def run(args) -> int:
     job = ExportJob(png=args.png, png_gray=args.png_gray, ros=args.ros, ros_mode=args.ros_mode,
-                    ros_name=args.ros_name, mcap=args.mcap, csv=args.csv)
+                    ros_name=args.ros_name, mcap=args.mcap,
+                    mcap_map_every=args.mcap_map_every, csv=args.csv)
     if job.empty and not args.recover_log:
         raise UserError("nothing to export: give at least one of --png, --png-gray, --ros, "
                         "--mcap, --csv, --recover-log")

@@ -36,6 +36,8 @@ class ExportJob:
     ros_name : str
     mcap : Path or None
         MCAP file for Foxglove / Lichtblick.
+    mcap_map_every : int
+        Also write the map as it grew every this many scans (0: final only).
     csv : Path or None
         Folder for ``trajectory.csv`` and ``scans.csv``.
     """
@@ -46,6 +48,7 @@ class ExportJob:
     ros_mode: str = "trinary"
     ros_name: str = "map"
     mcap: Path | None = None
+    mcap_map_every: int = 0
     csv: Path | None = None
 
     def __post_init__(self):
@@ -65,6 +68,9 @@ class ExportJob:
         if self.ros_mode not in ROS_MODES:
             raise ValueError(f"ROS map mode must be one of {', '.join(ROS_MODES)}, "
                              f"got {self.ros_mode!r}")
+        if not isinstance(self.mcap_map_every, int) or self.mcap_map_every < 0:
+            raise ValueError(f"the MCAP map interval must be a whole number of scans >= 0, "
+                             f"got {self.mcap_map_every!r}")
         files = [p for p in (self.png, self.png_gray, self.mcap) if p is not None]
         if len({p.resolve() for p in files}) != len(files):
             raise ValueError("two exports would write the same file")
@@ -141,6 +147,7 @@ def run_export(session, job: ExportJob, *,
                     progress(min(base + round(d / max(t, 1) * weight), total), total, label)
 
             written.append(export_mcap.export_mcap(job.mcap, session, scans=scans,
+                                                   map_every=job.mcap_map_every,
                                                    progress=mcap_progress))
 
     for name, weight in steps:

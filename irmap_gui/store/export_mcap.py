@@ -178,7 +178,7 @@ def _created_epoch(created: str) -> float:
 
 
 def export_mcap(path, session, *, scans: Sequence | None = None, corrector=None,
-                spec: SensorSpec = PB9_01,
+                spec: SensorSpec = PB9_01, map_every: int = 0,
                 progress: Callable[[int, int], object] | None = None) -> Path:
     """Write a session as an MCAP file, atomically.
 
@@ -197,6 +197,11 @@ def export_mcap(path, session, *, scans: Sequence | None = None, corrector=None,
         corrected topic is left out.
     spec : SensorSpec
         Beam layout and the default mount pose.
+    map_every : int
+        Also publish the map as it grew, every this many mapped scans, by
+        re-running the session's mapper (:meth:`Session.make_mapper`) over the
+        scans, so that scrubbing in Foxglove shows the map being built.
+        0 (default): only the session's final map.
     progress : callable(done, total), optional
         Called once per scan (from the calling thread).
 
@@ -227,6 +232,9 @@ def export_mcap(path, session, *, scans: Sequence | None = None, corrector=None,
     stamps, logs = scan_times_ns(scans, created_s)
     t_end = logs[-1] if logs else time_ns(created_s)
     total = len(scans) + 1
+    if map_every < 0:
+        raise ValueError(f"map_every must be >= 0, got {map_every}")
+    replay_mapper = session.make_mapper(spec) if map_every else None
 
     def write(f):
         ctx = fg.Context()
@@ -257,8 +265,16 @@ def export_mcap(path, session, *, scans: Sequence | None = None, corrector=None,
             tf_ch.log(transform_message(FRAME_ROBOT, FRAME_LASER, mount_x, mount_y, mount_th,
                                         stamps[0] if stamps else t0), log_time=t0)
             path_rows = []
+            n_mapped = 0
             for i, scan in enumerate(scans):
                 st, lt = stamps[i], logs[i]
+                if scan.pose is not None and replay_mapper is not None:
+                    replay_mapper.step(scan.pose, scan.ranges_cm)
+                    n_mapped += 1
+                    if n_mapped % map_every == 0:
+                        g = replay_mapper.grid
+                        map_ch.log(grid_message(g.probability(), g.cell_cm, g.x0_cm, g.y0_cm,
+                                                st), log_time=lt)
                 if scan.pose is not None:
                     p = scan.pose
                     tf_ch.log(transform_message(FRAME_MAP, FRAME_ROBOT, p.x_cm, p.y_cm,

@@ -260,6 +260,25 @@ class Session:
         """
         return settings_from_dict(self.settings, path="<session>")
 
+    def make_mapper(self, spec=None):
+        """A fresh ``core.mapper.Mapper`` with this session's settings and calibration.
+
+        The calibration supplies the corrector and the eq. 1 coefficients (as
+        ``irmap evaluate --calibration`` and the app use them); without one the
+        mapper takes the paper's. Stepping it through :meth:`scans` (those
+        with a pose) re-makes the session's map.
+        """
+        from irmap_gui.core.mapper import Mapper
+        from irmap_gui.core.spec import PB9_01
+
+        spec = PB9_01 if spec is None else spec
+        cal = self.calibration_object()
+        corrector = None
+        if cal is not None:
+            corrector = cal.corrector
+            spec = dataclasses.replace(spec, sigma_coeffs=tuple(cal.sigma_coeffs))
+        return Mapper(self.mapper_settings(), corrector, spec=spec)
+
     def calibration_object(self):
         """The calibration rebuilt as ``core.calibration.Calibration``, or None."""
         if self.calibration is None:

@@ -32,6 +32,7 @@ from PySide6.QtWidgets import (
     QProgressBar,
     QPushButton,
     QRadioButton,
+    QSpinBox,
     QVBoxLayout,
     QWidget,
 )
@@ -256,6 +257,27 @@ class ExportDialog(QDialog):
                 r.check.toggled.connect(mode_box.setEnabled)
                 mode_box.setEnabled(r.check.isChecked())
                 row += 1
+            if key == "mcap":
+                grow_box = QWidget()
+                h = QHBoxLayout(grow_box)
+                h.setContentsMargins(24, 0, 0, 0)
+                h.addWidget(QLabel("Map as it grew:"))
+                self.mcap_map_every = QSpinBox()
+                self.mcap_map_every.setObjectName("mcap_map_every")
+                self.mcap_map_every.setRange(0, 100000)
+                self.mcap_map_every.setSingleStep(10)
+                self.mcap_map_every.setSpecialValueText("off (final map only)")
+                self.mcap_map_every.setPrefix("every ")
+                self.mcap_map_every.setSuffix(" scans")
+                self.mcap_map_every.setToolTip(
+                    "Re-runs the mapper over the log and writes the map every N scans, "
+                    "so that scrubbing in Foxglove shows it being built")
+                h.addWidget(self.mcap_map_every)
+                h.addStretch(1)
+                grid.addWidget(grow_box, row, 0, 1, 3)
+                r.check.toggled.connect(grow_box.setEnabled)
+                grow_box.setEnabled(r.check.isChecked())
+                row += 1
         self.rows["png"].check.setChecked(True)
         layout.addWidget(box)
         self._formats_box = box
@@ -288,7 +310,8 @@ class ExportDialog(QDialog):
         p = {k: r.path() for k, r in self.rows.items()}
         return ExportJob(png=p["png"], png_gray=p["png_gray"], ros=p["ros"],
                          ros_mode="scale" if self.ros_scale.isChecked() else "trinary",
-                         mcap=p["mcap"], csv=p["csv"])
+                         mcap=p["mcap"], mcap_map_every=int(self.mcap_map_every.value()),
+                         csv=p["csv"])
 
     def _problem(self) -> str | None:
         for key, r in self.rows.items():

@@ -156,3 +156,20 @@ def test_export_failure_keeps_old_file(tmp_path):
         X.export_mcap(path, s, scans=scans, progress=lambda d, t: 1 / 0)
     assert path.read_bytes() == b"old"
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != ".irlog") == ["keep.mcap"]
+
+
+def test_map_as_it_grew_ends_in_the_sessions_map(tmp_path):
+    s, scans = make_real_session(tmp_path, n_scans=24)
+    path = tmp_path / "grow.mcap"
+    X.export_mcap(path, s, scans=scans, map_every=12)
+    with open(path, "rb") as f:
+        grids = [(m.log_time, d) for _, c, m, d in make_reader(
+            f, decoder_factories=[DecoderFactory()]).iter_decoded_messages() if c.topic == "/map"]
+    assert len(grids) == 3  # after 12 and 24 scans, and the final map
+    data = [np.frombuffer(g.data, "<f4") for _, g in grids]
+    assert not np.array_equal(data[0], data[1])  # the map grew between them
+    # re-mapping the session's log gives its map bit for bit
+    np.testing.assert_array_equal(data[1], data[2])
+    assert [t for t, _ in grids] == sorted(t for t, _ in grids)
+    with pytest.raises(ValueError, match="map_every"):
+        X.export_mcap(tmp_path / "bad.mcap", s, scans=scans, map_every=-1)

@@ -282,7 +282,6 @@ def test_first_version_session_still_loads():
 
 
 def test_real_run_reloads_and_remaps_bit_for_bit(tmp_path):
-    from irmap_gui.core.mapper import Mapper
     from session_helpers import make_real_session
 
     s, scans = make_real_session(tmp_path, n_scans=25)
@@ -291,7 +290,7 @@ def test_real_run_reloads_and_remaps_bit_for_bit(tmp_path):
     back = S.load_session(path)
     assert_sessions_equal(back, s)
     # re-running the mapper on the session's own log gives its map, bit for bit
-    mapper = Mapper(back.mapper_settings(), corrector=None)
+    mapper = back.make_mapper()
     n = 0
     for scan in back.scans():
         if scan.pose is not None:

@@ -42,6 +42,8 @@ def test_export_png_and_ros_in_the_background(qtbot, session, tmp_path):
     d.rows["ros"].check.setChecked(True)
     d.ros_scale.setChecked(True)
     d.rows["mcap"].check.setChecked(True)
+    d.mcap_map_every.setValue(10)
+    assert d.job().mcap_map_every == 10
     seen = []
     d.progress.valueChanged.connect(seen.append)
     with qtbot.waitSignal(d.export_finished, timeout=TIMEOUT_MS) as blocker:
