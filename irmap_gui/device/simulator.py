@@ -226,6 +226,7 @@ class VirtualRobot:
         self.plate_cm = self.world.plate.distance_cm if self.world.plate else None
 
         self._path = np.array([[sp.x_cm, sp.y_cm]] + [[w.x_cm, w.y_cm] for w in self.world.path])
+        self._path_xy = [(float(x), float(y)) for x, y in self._path]
         self._path_speed = [w.speed_cm_s for w in self.world.path]
         self._seg = 0  # index of the path segment being followed
         self.mode = "path" if (follow_path and len(self.world.path)) else "idle"
@@ -418,41 +419,43 @@ class VirtualRobot:
 
     def _pursue(self) -> tuple[float, float]:
         """Pure pursuit of the world's path with a look-ahead point."""
-        P = self._path
+        P = self._path_xy  # plain floats: this runs every 10 ms step
         d = self._d
-        pos = np.array([d.x, d.y])
+        px, py = d.x, d.y
+        last = len(P) - 2
         # advance to the segment nearest the robot (never backwards)
-        while self._seg < len(P) - 2:
-            a, b = P[self._seg], P[self._seg + 1]
-            ab = b - a
-            u = float(np.dot(pos - a, ab) / np.dot(ab, ab))
+        while self._seg < last:
+            (ax, ay), (bx, by) = P[self._seg], P[self._seg + 1]
+            u = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / ((bx - ax) ** 2 + (by - ay) ** 2)
             if u < 1.0:
                 break
             self._seg += 1
-        a, b = P[self._seg], P[self._seg + 1]
-        ab = b - a
-        seg_len = float(np.hypot(*ab))
-        u = min(max(float(np.dot(pos - a, ab) / (seg_len * seg_len)), 0.0), 1.0)
+        (ax, ay), (bx, by) = P[self._seg], P[self._seg + 1]
+        seg_len = math.hypot(bx - ax, by - ay)
+        u = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / (seg_len * seg_len)
+        u = min(max(u, 0.0), 1.0)
         # the carrot: look-ahead distance along the path from the projection
         remaining = self.lookahead
         k, s = self._seg, u * seg_len
-        carrot = P[-1]
+        cx, cy = P[-1]
         while k < len(P) - 1:
-            L = float(np.hypot(*(P[k + 1] - P[k])))
+            (kx, ky), (lx, ly) = P[k], P[k + 1]
+            L = math.hypot(lx - kx, ly - ky)
             if s + remaining <= L:
-                carrot = P[k] + (P[k + 1] - P[k]) * ((s + remaining) / L)
+                f = (s + remaining) / L
+                cx, cy = kx + (lx - kx) * f, ky + (ly - ky) * f
                 break
             remaining -= L - s
             s = 0.0
             k += 1
-        to_end = float(np.hypot(*(P[-1] - pos)))
-        if self._seg == len(P) - 2 and (to_end < 1.0 or u >= 1.0):
+        to_end = math.hypot(P[-1][0] - px, P[-1][1] - py)
+        if self._seg == last and (to_end < 1.0 or u >= 1.0):
             self.mode = "done"
             return 0.0, 0.0
         speed = min(self._path_speed[self._seg], self.max_speed)
-        if self._seg == len(P) - 2:
+        if self._seg == last:
             speed = min(speed, max(2.0, 1.5 * to_end))  # slow down onto the last waypoint
-        dx, dy = carrot - pos
+        dx, dy = cx - px, cy - py
         alpha = math.atan2(dy, dx) - d.th
         alpha = (alpha + math.pi) % (2.0 * math.pi) - math.pi
         if abs(alpha) > math.radians(60.0):
