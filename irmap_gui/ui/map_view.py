@@ -54,6 +54,8 @@ _ROBOT_MIN_PX = 14.0
 _UNDERLAY_OPACITY = 0.35
 
 _TRAJECTORY_PEN = dict(color=(231, 41, 138), width=2)  # magenta: apart from every layer's colours
+#: Above this many points on screen the trajectory is drawn without antialiasing.
+_TRAJECTORY_ANTIALIAS_MAX = 4000
 _SCAN_BRUSH = (228, 26, 28, 230)
 _ROBOT_FILL = (255, 140, 0, 170)
 
@@ -100,6 +102,56 @@ def _points(a) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != 2:
         return np.zeros((0, 2))
     return a
+
+
+def thin_polyline(points: np.ndarray, rect: QtCore.QRectF | None, step_cm: float) -> np.ndarray:
+    """The part of a polyline worth drawing at the current zoom.
+
+    Drops points far outside ``rect`` (a segment with an end inside is kept
+    whole; a NaN row breaks the line where the rest was dropped) and points
+    that fall in the same ``step_cm`` square as the point before them, so a
+    long trajectory costs what its on-screen pixels cost. The last point is
+    always kept, so the line reaches the robot.
+
+    Parameters
+    ----------
+    points : (N, 2) ndarray of float
+        x, y in cm; NaN rows break the line.
+    rect : QRectF or None
+        The visible world rectangle (None: keep everything in view).
+    step_cm : float
+        About one pixel, in cm (<= 0: no thinning).
+
+    Returns
+    -------
+    (M, 2) ndarray of float, M <= N + number of breaks
+    """
+    p = np.asarray(points, dtype=float)
+    n = len(p)
+    if n < 3:
+        return p
+    finite = np.all(np.isfinite(p), axis=1)
+    keep = finite.copy()
+    if rect is not None:
+        m = 0.1 * max(rect.width(), rect.height())
+        inside = finite & (p[:, 0] >= rect.left() - m) & (p[:, 0] <= rect.right() + m) \
+            & (p[:, 1] >= rect.top() - m) & (p[:, 1] <= rect.bottom() + m)
+        near = inside.copy()
+        near[1:] |= inside[:-1]
+        near[:-1] |= inside[1:]
+        keep &= near
+    if step_cm > 0:
+        q = np.floor(np.where(finite[:, None], p, 0.0) / step_cm)
+        same = np.zeros(n, dtype=bool)
+        same[1:] = np.all(q[1:] == q[:-1], axis=1) & finite[1:] & finite[:-1] & keep[:-1]
+        keep &= ~same
+    keep[-1] = finite[-1]
+    # a dropped stretch becomes one NaN (a break), not a straight jump
+    out = np.where(keep[:, None], p, np.nan)
+    gap = ~keep
+    first_of_gap = gap.copy()
+    first_of_gap[1:] &= ~gap[:-1]
+    return out[keep | first_of_gap]
 
 
 def _is_frozen(a: np.ndarray) -> bool:
@@ -249,6 +301,7 @@ class MapView(QtWidgets.QWidget):
         self._layer = "global"
         self._follow = False
         self._hover_world: tuple[float, float] | None = None
+        self._trajectory_key = None
         self._global_packed: np.ndarray | None = None  # (H, W) uint32
         self._counts_packed: np.ndarray | None = None  # (H, W) uint32, or None = stale
         self._counts_top = 1
@@ -719,11 +772,7 @@ class MapView(QtWidgets.QWidget):
     # -- overlays ------------------------------------------------------------
 
     def _update_overlays(self, snap: MapSnapshot) -> None:
-        traj = _points(snap.trajectory)
-        if len(traj) > 0:
-            self.trajectory_curve.setData(traj[:, 0], traj[:, 1])
-        else:
-            self.trajectory_curve.setData([], [])
+        self._draw_trajectory()
         pts = _points(snap.scan_points)
         if len(pts) > 0:
             self.scan_scatter.setData(pos=pts[np.all(np.isfinite(pts), axis=1)])
@@ -736,6 +785,25 @@ class MapView(QtWidgets.QWidget):
         else:
             self.robot.setVisible(False)
         self._update_robot_marker()
+
+    def _draw_trajectory(self) -> None:
+        traj = _points(self._snap.trajectory) if self._snap is not None else np.zeros((0, 2))
+        if len(traj) == 0:
+            self._trajectory_key = None
+            self.trajectory_curve.setData([], [])
+            return
+        px = self._pixels_per_cm()
+        rect = self.view_box.viewRect() if px else None
+        # the key holds the array itself, so its identity cannot be reused
+        key = (traj, None if rect is None else rect.getRect())
+        if self._trajectory_key is not None and self._trajectory_key[0] is traj \
+                and self._trajectory_key[1] == key[1]:
+            return  # drawn already for this trajectory and view
+        self._trajectory_key = key
+        shown = thin_polyline(traj, rect, 1.0 / px if px else 0.0)
+        # antialiased strokes cost ~5x more: smooth lines only while they are cheap
+        self.trajectory_curve.opts["antialias"] = len(shown) <= _TRAJECTORY_ANTIALIAS_MAX
+        self.trajectory_curve.setData(shown[:, 0], shown[:, 1])
 
     def _update_robot_marker(self) -> None:
         pose = self._snap.pose if self._snap is not None else None
@@ -794,6 +862,7 @@ class MapView(QtWidgets.QWidget):
 
     def _on_range_changed(self, *_args) -> None:
         self._update_robot_marker()
+        self._draw_trajectory()  # its thinning depends on the zoom
 
     # -- hover read-out ------------------------------------------------------
 

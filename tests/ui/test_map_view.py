@@ -482,3 +482,29 @@ def test_pg_setup_picks_pyside6_and_row_major_images():
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["PySide6", "row-major"]
+
+
+def test_thin_polyline_keeps_what_shows_and_drops_what_does_not():
+    from irmap_gui.ui.map_view import thin_polyline
+
+    rng = np.random.default_rng(8)
+    walk = np.cumsum(rng.normal(0.0, 3.0, (5000, 2)), axis=0)
+    walk[1234] = np.nan                                  # a break in the record
+    rect = QtCore.QRectF(-100.0, -100.0, 200.0, 200.0)
+    step = 5.0
+    out = thin_polyline(walk, rect, step)
+    assert len(out) < len(walk)
+    np.testing.assert_array_equal(out[-1], walk[-1])     # reaches the robot
+    finite_out = out[np.all(np.isfinite(out), axis=1)]
+    # kept points are original points, in their order
+    idx = [int(np.flatnonzero(np.all(walk == p, axis=1))[0]) for p in finite_out]
+    assert idx == sorted(idx)
+    # every original point in view is within one step (diagonal) of a kept point
+    inside = (np.abs(walk[:, 0]) <= 100) & (np.abs(walk[:, 1]) <= 100)
+    for p in walk[inside]:
+        assert np.min(np.hypot(*(finite_out - p).T)) <= step * math.sqrt(2) + 1e-9
+    # no zero-length jumps across dropped stretches: each gap is a single NaN
+    nan_rows = np.flatnonzero(~np.all(np.isfinite(out), axis=1))
+    assert np.all(np.diff(nan_rows) > 1)
+    # without a view or a step, everything finite stays
+    np.testing.assert_array_equal(thin_polyline(walk, None, 0.0), walk)
