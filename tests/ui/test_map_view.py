@@ -508,3 +508,15 @@ def test_thin_polyline_keeps_what_shows_and_drops_what_does_not():
     assert np.all(np.diff(nan_rows) > 1)
     # without a view or a step, everything finite stays
     np.testing.assert_array_equal(thin_polyline(walk, None, 0.0), walk)
+
+
+def test_the_read_out_hides_when_the_mouse_leaves(view, qtbot):
+    view.set_snapshot(make_snapshot(np.zeros((30, 30))))
+    settle(qtbot, view)
+    vp = view.graphics.viewport()
+    pos = vp.mapFrom(view, view.world_to_widget(50.0, -50.0))
+    with qtbot.waitSignal(view.hovered, timeout=3000):
+        qtbot.mouseMove(vp, pos)
+    assert view.readout.isVisible()
+    QtCore.QCoreApplication.sendEvent(vp, QtCore.QEvent(QtCore.QEvent.Type.Leave))
+    assert not view.readout.isVisible()

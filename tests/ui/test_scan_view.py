@@ -128,3 +128,18 @@ def test_bad_input_is_refused_with_a_message(view, kwargs, message):
     args.update(kwargs)
     with pytest.raises(ValueError, match=message.replace("(", r"\(")):
         view.set_scan(**args)
+
+
+def test_colours_follow_a_dark_palette(view):
+    from PySide6 import QtGui
+
+    light = view.raw_scatter.opts["brush"].color().getRgb()[:3]
+    pal = view.palette()
+    pal.setColor(QtGui.QPalette.ColorRole.Base, QtGui.QColor(25, 25, 28))
+    pal.setColor(QtGui.QPalette.ColorRole.WindowText, QtGui.QColor(235, 235, 235))
+    view.setPalette(pal)
+    dark = view.raw_scatter.opts["brush"].color().getRgb()[:3]
+    assert dark != light
+    # the dark set is the lighter one: readable on a dark background
+    assert sum(dark) > sum(light)
+    assert view.polar_widget.backgroundBrush().color().lightnessF() < 0.2
