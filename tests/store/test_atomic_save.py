@@ -114,3 +114,35 @@ def test_no_permission_is_an_oserror_and_keeps_old(tmp_path):
     finally:
         folder.chmod(0o700)
     assert path.read_bytes() == b"old"
+
+
+def test_permission_error_names_the_target(tmp_path, monkeypatch):
+    # root ignores folder permissions, so the refusal is simulated where the OS would raise it
+    import tempfile
+
+    path = tmp_path / "f.bin"
+    atomic_write_bytes(path, b"old")
+
+    def refuse(*a, **k):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    with pytest.raises(PermissionError, match=f"cannot write {path}: Permission denied"):
+        atomic_write_bytes(path, b"new")
+    assert path.read_bytes() == b"old"
+
+
+def test_disk_full_during_session_save_keeps_the_old_session(tmp_path):
+    from session_helpers import make_session
+
+    path = tmp_path / "run.irmap"
+    S.save_session(path, make_session(seed=1).with_notes("old"))
+
+    def full(done, total):
+        if done > total // 3:
+            raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError, match="No space left"):
+        S.save_session(path, make_session(seed=2).with_notes("new"), progress=full)
+    assert S.load_session(path).notes == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["run.irmap"]
