@@ -597,7 +597,7 @@ class CollectPage(QWizardPage):
     def cleanupPage(self):
         # Back while a station is being collected: its readings are discarded,
         # so a station never mixes scans from before and after the detour
-        if self._state in ("collecting", "problem"):
+        if self.run is not None and self._state in ("collecting", "problem"):
             self.retake_station()
         self.unattended.setChecked(False)
 
@@ -708,6 +708,8 @@ class CollectPage(QWizardPage):
         except CalibrationError as exc:
             self._state = "problem"
             self._problem_text = str(exc)
+            # an unattended run stops here: the user decides, not the loop
+            self.unattended.setChecked(False)
             show_message(self.problem, _sentence(str(exc)) + "<br>Check the plate and press "
                          "<b>Retake station</b>, <b>Skip station</b> to go on without it, or "
                          "<b>Keep it anyway</b> if you are sure the plate was right.")
@@ -759,8 +761,7 @@ class CollectPage(QWizardPage):
         self._mark_row(self._current, "next")
         self._update_buttons()
         if self.run.source.moves_plate and self.unattended.isChecked():
-            # unattended runs stop at a problem: the user decides, not the loop
-            self.unattended.setChecked(False)
+            self.start_collecting()
 
     @Slot()
     def skip_station(self) -> None:
@@ -1463,8 +1464,10 @@ class CalibrationWizard(QWizard):
             return
         self.training_page.shutdown()
         self.collect_page._timer.stop()
-        self._end_run("calibration cancelled; the previous calibration stays in force")
+        # QWizard.done cleans the visited pages up first: a station being
+        # collected is ended (not accepted) before the run's end is recorded
         super().done(result)
+        self._end_run("calibration cancelled; the previous calibration stays in force")
 
     @property
     def calibration(self) -> Calibration | None:

@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 import pytest
-from PySide6.QtCore import Qt
+from PySide6.QtCore import SIGNAL, QObject, Qt, Signal
 from PySide6.QtWidgets import QWizard
 
 from irmap_gui.core.calibration import (
@@ -225,3 +225,312 @@ def test_cancel_keeps_the_previous_calibration(qtbot, tmp_path, settings):
     events = [r.data for r in contents.records if r.kind == "EV"]
     assert events[-1] == {"event": "calibration_end"}
     assert "cancelled" in events[-2]["text"]
+
+
+# --------------------------------------------------------------------------
+# the live link: the user places the plate and presses Collect (or Enter)
+
+
+class FakeMappingWorker(QObject):
+    """Stands in for the main window's worker: a scan signal and a recording."""
+
+    scan_received = Signal(object)
+
+    def __init__(self):
+        super().__init__()
+        self.events: list = []
+        self.seq = 0
+
+    def record_event(self, name, fields):
+        self.events.append((name, dict(fields)))
+
+    def emit_readings(self, readings_cm):
+        for r in readings_cm:
+            ranges = np.full(PB9_01.n_beams, np.nan)
+            ranges[PB9_01.centre_beam] = r
+            self.scan_received.emit(Scan(self.seq, self.seq * 0.16, ranges))
+            self.seq += 1
+
+
+def plate_readings(true_cm, n, seed):
+    """Readings the paper's sensor would give: inverse of eq. 2, noise of eq. 1, whole mm."""
+    rng = np.random.default_rng(seed)
+    mean = PAPER_CORRECTOR.inverse_m(true_cm / 100.0) * 100.0
+    return np.round(mean + rng.normal(0.0, float(PB9_01.sigma_cm(mean)), n), 1)
+
+
+def test_live_link_station_with_too_few_valid_readings(qtbot, tmp_path, settings):
+    worker = FakeMappingWorker()
+    link = LinkSource(worker.scan_received, worker.record_event, port="/dev/ttyUSB0")
+    stations = (30.0, 60.0, 90.0, 120.0, 150.0)
+    wiz = make_wizard(qtbot, tmp_path, settings, link=link,
+                      plan=CalibrationPlan(stations_cm=stations, scans_per_station=16))
+    wiz.next()
+    assert wiz.link_page.live.isChecked() and "/dev/ttyUSB0" in wiz.link_page.live.text()
+    wiz.next()
+    wiz.next()
+    page = wiz.collect_page
+    assert page.state == "ready"
+    assert "place the plate at <b>30 cm</b>" in page.headline.text()
+    assert not page.unattended.isVisible()  # only the virtual rig moves the plate itself
+
+    # scans before Collect do not count (the user is still placing the plate)
+    worker.emit_readings(plate_readings(50.0, 5, 0))
+    assert page._collector.progress()[0] == 0
+
+    for i, d in enumerate(stations):
+        qtbot.waitUntil(lambda: page.state == "ready", timeout=WAIT_MS)
+        qtbot.keyClick(page.collect, Qt.Key.Key_Return)
+        assert page.state == "collecting"
+        if d == 60.0:
+            # the plate wobbled out of the beam: 9 returns in 16 scans
+            bad = plate_readings(d, 16, i)
+            bad[9:] = np.nan
+            worker.emit_readings(bad)
+            assert page.state == "problem"
+            text = page.problem.text()
+            assert "Station 60 cm: too few valid readings (9, at least 10 needed)" in text
+            assert "Retake station" in text and "Skip station" in text
+            assert page.keep.isVisible()
+            page.keep.click()  # not even "keep anyway" can save it
+            assert page.state == "problem"
+            assert "cannot be kept" in page.problem.text()
+            page.retake.click()
+            assert page.state == "ready"
+            assert not page.problem.isVisible()
+            qtbot.keyClick(page.collect, Qt.Key.Key_Return)
+        worker.emit_readings(plate_readings(d, 16, 100 + i))
+    qtbot.waitUntil(lambda: page.state == "done", timeout=WAIT_MS)
+    assert sorted(wiz.run.accepted) == [0, 1, 2, 3, 4]
+    assert np.isfinite(wiz.run.accepted[1]).all()
+
+    # the true distances went into the main recording, the retake marked as rejected
+    names = [(n, f.get("index"), f.get("accepted")) for n, f in worker.events]
+    assert names[0] == ("calibration_begin", None, None)
+    assert worker.events[0][1]["plan"]["stations_cm"] == list(stations)
+    assert names[3:6] == [("station_begin", 1, None), ("station_end", 1, False),
+                          ("station_begin", 1, None)]
+    assert ("station_begin", {"index": 3, "true_cm": 120.0}) in worker.events
+    wiz.reject()
+    assert worker.events[-1] == ("calibration_end", {})
+    # the link is left connected to the main window, but no longer to the wizard
+    assert worker.receivers(SIGNAL("scan_received(PyObject)")) == 0
+
+
+# --------------------------------------------------------------------------
+# bad input on the virtual rig: each gives its message and a way on
+
+
+def test_no_plate_seen_is_caught_and_the_station_can_be_skipped(qtbot, tmp_path, settings):
+    # the plate of the 80 cm station ends up out of the scanner's reach
+    wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=misplaced_rig({80.0: 450.0}))
+    go_to_collect(qtbot, wiz)
+    page = wiz.collect_page
+    qtbot.waitUntil(lambda: page.state in ("problem", "done"), timeout=WAIT_MS)
+    assert page.state == "problem"
+    assert page._current == STATIONS.index(80.0)
+    text = page.problem.text()
+    assert "Station 80 cm: no plate seen: 40 of 40 scans had no return" in text
+    assert not page.unattended.isChecked()  # the unattended run stops for the user
+    page.skip.click()
+    assert page.stations.item(STATIONS.index(80.0), 1).text() == "skipped"
+    page.unattended.setChecked(True)
+    collect_all(qtbot, wiz)
+    assert STATIONS.index(80.0) not in wiz.run.accepted
+    assert len(wiz.run.accepted) == len(STATIONS) - 1
+    wiz.next()
+    assert wiz.results_page.isComplete()
+    assert 80.0 not in wiz.results_page.table.distances_cm
+    wiz.reject()
+    rig_finished(wiz)
+    # the recording says the station was not accepted, so an offline redo leaves it out too
+    contents, items = recorded_items(wiz.rig_sources[0].log_path)
+    ends = [r.data for r in contents.records if r.kind == "EV" and r.data["event"] == "station_end"]
+    assert {"event": "station_end", "index": STATIONS.index(80.0), "accepted": False} in ends
+    assert 80.0 not in stations_from_stream(items).table.distances_cm
+
+
+def test_readings_not_monotonic_then_retaken(qtbot, tmp_path, settings):
+    stations = tuple(float(d) for d in range(60, 160, 10))
+    # the first time, the 120 cm plate stands at 104 cm: it passes the station
+    # check (it reads within 20 % of 120 cm) but reads less than the 110 cm station
+    class OnceMisplaced(PlateMisplacedRobot):
+        def _command(self, cmd):
+            super()._command(cmd)
+            if cmd.name == "PLATE" and cmd.args[0] == 1200:
+                self.moves.pop(120.0, None)
+
+    def factory(path, seed):
+        return VirtualRigSource(path, seed=seed, robot_factory=lambda world, s: OnceMisplaced(
+            world, seed=s, follow_path=False, moves={120.0: 104.0}))
+
+    wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory,
+                      plan=CalibrationPlan(stations_cm=stations, scans_per_station=30))
+    go_to_collect(qtbot, wiz)
+    collect_all(qtbot, wiz)
+    wiz.next()
+    res = wiz.results_page
+    assert not res.isComplete()
+    text = res.error.text()
+    assert "Readings are not monotonic in distance" in text
+    assert "110 cm" in text and "120 cm" in text
+    assert "Leave this station out of the fit" in text
+    assert not wiz.button(QWizard.WizardButton.NextButton).isEnabled()
+
+    # way on 1: leave the station out
+    res.panel.choose_station(120.0)
+    res.panel.leave_out.setChecked(True)
+    assert res.isComplete(), res.error.text()
+    assert 120.0 not in res.table.distances_cm
+    res.panel.leave_out.setChecked(False)
+    assert not res.isComplete()
+
+    # way on 2: go back and collect it again (the plate now stands right)
+    wiz.back()
+    page = wiz.collect_page
+    assert wiz.currentPage() is page and page.state == "done"
+    page.stations.selectRow(stations.index(120.0))
+    assert page.retake_selected.isEnabled()
+    page.retake_selected.click()
+    collect_all(qtbot, wiz)
+    wiz.next()
+    assert res.isComplete(), res.error.text()
+    i = stations.index(120.0)
+    assert res.table.means_cm[i] > res.table.means_cm[i - 1]
+    wiz.reject()
+    rig_finished(wiz)
+    # the log holds both takes of station 120; the later, accepted one wins offline
+    _, items = recorded_items(wiz.rig_sources[0].log_path)
+    np.testing.assert_allclose(stations_from_stream(items).table.means_cm, res.table.means_cm)
+
+
+def test_too_few_stations(qtbot, tmp_path, settings):
+    wiz = make_wizard(qtbot, tmp_path, settings,
+                      plan=CalibrationPlan(stations_cm=(50.0, 100.0, 150.0, 200.0, 250.0, 300.0),
+                                           scans_per_station=20), unattended=False)
+    wiz.next()
+    wiz.next()
+    plan = wiz.plan_page
+    # a plan of 4 stations cannot be fitted: said on the page, Next is off
+    plan.last.setValue(200.0)
+    plan.first.setValue(50.0)
+    plan.step.setValue(50.0)
+    assert not plan.isComplete()
+    assert "4 station(s) are too few" in plan.error.text()
+    assert not wiz.button(QWizard.WizardButton.NextButton).isEnabled()
+    plan.last.setValue(300.0)
+    assert plan.isComplete() and not plan.error.isVisible()
+    wiz.next()
+    page = wiz.collect_page
+    # collect two stations, skip the others but one: 3 accepted is too few
+    for action in ("collect", "skip", "collect", "skip", "skip", "collect"):
+        qtbot.waitUntil(lambda: page.state == "ready", timeout=WAIT_MS)
+        if action == "skip":
+            page.skip.click()
+        else:
+            page.collect.click()
+            qtbot.waitUntil(lambda: page.state != "collecting", timeout=WAIT_MS)
+    assert page.state == "done"
+    assert "Too few stations for the fit" in page.instructions.text()
+    wiz.next()
+    res = wiz.results_page
+    assert not res.isComplete()
+    assert "too few stations for the fit: 3 accepted, at least 5 needed" in res.error.text().lower()
+    assert "select skipped stations in the list and collect them" in res.error.text()
+    wiz.back()
+    for row in (1, 3):
+        page.stations.selectRow(row)
+        page.retake_selected.click()
+        qtbot.waitUntil(lambda: page.state == "ready", timeout=WAIT_MS)
+        page.collect.click()
+        qtbot.waitUntil(lambda: page.state == "done", timeout=WAIT_MS)
+    assert len(wiz.run.accepted) == 5
+    wiz.next()
+    assert res.isComplete(), res.error.text()
+    wiz.reject()
+    rig_finished(wiz)
+
+
+def test_training_that_does_not_converge_and_a_cancelled_run(qtbot, tmp_path, settings):
+    wiz = make_wizard(qtbot, tmp_path, settings, train_max_iter=2, train_restarts=1)
+    go_to_collect(qtbot, wiz)
+    collect_all(qtbot, wiz)
+    wiz.next()
+    wiz.next()
+    page = wiz.training_page
+    qtbot.waitUntil(lambda: not page.running, timeout=WAIT_MS)
+    assert page.result is not None and not page.result.converged
+    text = page.result_box.text()
+    assert "Training did not converge." in text
+    assert "reached the goal MSE" in text
+    assert "Train again" in text
+    assert page.seed.value() == 1  # the next try starts from another seed
+    assert not page.isComplete()
+    assert page.use_anyway.isVisible()
+    page.use_anyway.setChecked(True)
+    assert page.isComplete()
+
+    # a long run, stopped: nothing is produced, the way on is to train again
+    page.max_iter.setValue(5000)
+    page.restarts.setValue(100)
+    page.train.click()
+    assert page.running and not page.isComplete()
+    qtbot.waitUntil(lambda: len(page._points) > 0, timeout=WAIT_MS)
+    page.stop.click()
+    qtbot.waitUntil(lambda: not page.running, timeout=WAIT_MS)
+    assert page.calibration is None
+    assert "training cancelled; the previous corrector stays in force" in page.result_box.text().lower()
+    assert not page.isComplete()
+
+    page.restarts.setValue(4)
+    page.max_iter.setValue(2000)
+    page.train.click()
+    qtbot.waitUntil(lambda: not page.running, timeout=WAIT_MS)
+    assert page.result.converged, page.result_box.text()
+    assert page.isComplete()
+    wiz.reject()
+    rig_finished(wiz)
+
+
+def test_a_rig_that_fails_says_so(qtbot, tmp_path, settings):
+    # a world without a calibration plate refuses PLATE
+    def factory(path, seed):
+        return VirtualRigSource(path, seed=seed, robot_factory=lambda world, s: VirtualRobot(
+            "lecture_room", seed=s, follow_path=False))
+
+    wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory)
+    go_to_collect(qtbot, wiz)
+    page = wiz.collect_page
+    qtbot.waitUntil(lambda: page.state == "failed", timeout=WAIT_MS)
+    text = page.source_error.text()
+    assert "The virtual rig refused PLATE: world lecture_room has no calibration plate" in text
+    assert "Back" in text
+    assert not page.isComplete()
+    wiz.reject()
+    rig_finished(wiz)
+
+
+def test_unwritable_save_location_keeps_the_wizard_open(qtbot, tmp_path, settings):
+    wiz = make_wizard(qtbot, tmp_path, settings)
+    go_to_collect(qtbot, wiz)
+    collect_all(qtbot, wiz)
+    wiz.next()
+    wiz.next()
+    qtbot.waitUntil(lambda: not wiz.training_page.running, timeout=WAIT_MS)
+    wiz.next()
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    wiz.finish_page.path.setText(str(blocker / "cal.json"))
+    saved = []
+    wiz.calibration_saved.connect(saved.append)
+    wiz.button(QWizard.WizardButton.FinishButton).click()
+    assert wiz.isVisible() and wiz.currentPage() is wiz.finish_page
+    assert f"Cannot save the calibration to {blocker / 'cal.json'}" in wiz.finish_page.error.text()
+    assert saved == [] and settings.calibration_path() == ""
+    # choosing another place works
+    wiz.finish_page.path.setText(str(tmp_path / "ok"))
+    with qtbot.waitSignal(wiz.calibration_saved, timeout=WAIT_MS) as sig:
+        wiz.button(QWizard.WizardButton.FinishButton).click()
+    assert sig.args == [str(tmp_path / "ok.json")]
+    Calibration.load(tmp_path / "ok.json")
+    rig_finished(wiz)
