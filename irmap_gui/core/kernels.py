@@ -43,7 +43,85 @@ MODE_INVERSE = 2
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, out):
+def _safe_log(x):
+    if x > 0.0:
+        if x < math.inf:
+            return math.log(x)
+        return LOG_RATIO_LIMIT
+    if x == 0.0:
+        return -LOG_RATIO_LIMIT
+    return 0.0  # NaN: no evidence
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _fold_ratio(li, ratio, product, local):
+    """``product[li] *= ratio``, keeping the product in [1e-280, 1e280]: what
+    would leave that range (and ratios of 0 or inf) goes into ``local[li]``
+    as a log, so the scan's evidence of a cell is ``local + log(product)``
+    with one ``log`` per cell instead of one per beam."""
+    v = product[li] * ratio
+    if v > 1e-280 and v < 1e280:
+        product[li] = v
+    else:
+        local[li] += _safe_log(product[li]) + _safe_log(ratio)
+        product[li] = 1.0
+
+
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e+00
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def exp_array(x, n, out, scale_bits):
+    """``out[:n] = exp(x[:n])`` for ``x <= 0``, to within 1 ulp of ``math.exp``.
+
+    Cody-Waite reduction ``x = k ln2 + r`` (|r| <= ln2 / 2, ln2 in two parts)
+    and the degree-13 Taylor polynomial of ``e^r`` (truncation below 1e-17),
+    scaled by ``2^k`` built from its bits. Unlike a call to libm this loop
+    vectorises, which makes the Gaussians of eq. 8 about 3x cheaper. Below
+    -708 (subnormal results) ``math.exp`` is used, and below -745.2 the
+    result is exactly 0.0, as ``math.exp`` gives.
+
+    Parameters
+    ----------
+    x : (>= n,) float64
+    n : int
+    out : (>= n,) float64
+    scale_bits : (>= n,) int64
+        Scratch.
+    """
+    for i in range(n):
+        xi = max(x[i], -708.0)
+        k = math.floor(xi * _INV_LN2 + 0.5)
+        r = (xi - k * _LN2_HI) - k * _LN2_LO
+        p = 1.0 / 6227020800.0
+        p = p * r + 1.0 / 479001600.0
+        p = p * r + 1.0 / 39916800.0
+        p = p * r + 1.0 / 3628800.0
+        p = p * r + 1.0 / 362880.0
+        p = p * r + 1.0 / 40320.0
+        p = p * r + 1.0 / 5040.0
+        p = p * r + 1.0 / 720.0
+        p = p * r + 1.0 / 120.0
+        p = p * r + 1.0 / 24.0
+        p = p * r + 1.0 / 6.0
+        p = p * r + 0.5
+        p = p * r + 1.0
+        p = p * r + 1.0
+        out[i] = p
+        scale_bits[i] = (np.int64(k) + 1023) << 52
+    scale = scale_bits.view(np.float64)
+    for i in range(n):
+        out[i] *= scale[i]
+    for i in range(n):
+        if x[i] < -708.0:
+            out[i] = math.exp(x[i]) if x[i] > EXP_UNDERFLOW else 0.0
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
+                accumulate, lis, product, local):
     """Likelihood ratios p(z|o_j)/p(z|not o_j) of one beam, O(n), no division
     in the recursion.
 
@@ -59,11 +137,15 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, out):
         Reading (cm) and its standard deviation (cm), sigma > 0.
     alpha, r_max : float
         Eq. 10's weight and the maximum range (cm).
-    g, h, pdet, q, a : (>= n,) float64
+    g, h, pdet, q, a, e : (>= n,) float64, bits : (>= n,) int64
         Scratch.
     out : (>= n,) float64
         Receives the ratios. 0/0 (the reading is impossible under both
         hypotheses in double precision) gives 1.0: no evidence.
+    accumulate : bool
+        The mapper's use: instead of writing ``out``, multiply each ratio
+        into ``product[lis[j]]`` (see :func:`_fold_ratio`); ``local`` takes
+        what would leave the product's range.
 
     Notes
     -----
@@ -74,22 +156,21 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, out):
     is common to every term of both and cancels in the ratio, so it is left out.
     """
     inv_sigma = 1.0 / sigma
+    for k in range(n):
+        d = (r[k] - z) * inv_sigma
+        e[k] = -0.5 * d * d
+        rr = r[k] / r_max
+        pd = 1.0 - rr * rr
+        pdet[k] = pd
+        h[k] = p[k] * pd + (1.0 - p[k]) * (alpha * pd)
+    exp_array(e, n, g, bits)
     qk = 1.0
     acc = 0.0
     for k in range(n):
-        d = (r[k] - z) * inv_sigma
-        e = -0.5 * d * d
-        gk = math.exp(e) if e > EXP_UNDERFLOW else 0.0
-        rr = r[k] / r_max
-        pd = 1.0 - rr * rr
-        pk = p[k]
-        hk = pk * pd + (1.0 - pk) * (alpha * pd)
-        g[k] = gk
-        h[k] = hk
-        pdet[k] = pd
+        hk = h[k]
         q[k] = qk
         a[k] = acc
-        acc += gk * hk * qk
+        acc += g[k] * hk * qk
         qk *= 1.0 - hk
     u = 0.0
     for j in range(n - 1, -1, -1):
@@ -99,11 +180,15 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, out):
         num = a[j] + q[j] * (gj * pd + (1.0 - pd) * u)
         den = a[j] + q[j] * (gj * pf + (1.0 - pf) * u)
         if den > 0.0:
-            out[j] = num / den
+            ratio = num / den
         elif num > 0.0:
-            out[j] = math.inf
+            ratio = math.inf
         else:
-            out[j] = 1.0
+            ratio = 1.0
+        if accumulate:
+            _fold_ratio(lis[j], ratio, product, local)
+        else:
+            out[j] = ratio
         u = gj * h[j] + (1.0 - h[j]) * u
 
 
@@ -130,17 +215,6 @@ def no_return_ratios(r, p, n, alpha, r_max, out):
             out[j] = 1.0
         else:
             out[j] = (1.0 - pd) / (1.0 - alpha * pd)
-
-
-@njit(cache=True, fastmath=False, nogil=True)
-def _safe_log(x):
-    if x > 0.0:
-        if x < math.inf:
-            return math.log(x)
-        return LOG_RATIO_LIMIT
-    if x == 0.0:
-        return -LOG_RATIO_LIMIT
-    return 0.0  # NaN: no evidence
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -257,12 +331,68 @@ def nn_correct_cm(raw_cm, w1, b1, w2, b2, w3, b3, out):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
+def classify_readings(raw, use_nn, table, w1, b1, w2, b2, w3, b3, r_max, corrected, kind):
+    """Correct raw readings (cm) and class each beam.
+
+    A reading is corrected by the eq. 2 network (``use_nn``) or taken as is.
+    Readings that are whole millimetres (all readings from the wire) are
+    looked up in ``table`` (``table[k]`` = the network at ``k / 10`` cm,
+    computed by :func:`nn_correct_cm`, so the lookup gives the same bits).
+
+    Parameters
+    ----------
+    raw : (m,) float64
+        Raw readings (cm); NaN = no return.
+    use_nn : bool
+    table : (t,) float64
+    w1, b1, w2, b2, w3, b3 :
+        Network weights (see :func:`nn_correct_cm`).
+    r_max : float
+    corrected : (m,) float64
+        Out: corrected reading, NaN for NaN or invalid readings.
+    kind : (m,) int8
+        Out: BEAM_RETURN (0 < corrected < r_max), BEAM_NO_RETURN (NaN, or
+        corrected >= r_max) or BEAM_SKIP (invalid: <= 0, inf, > 2 r_max, or a
+        correction that is not a positive number).
+    """
+    one = np.empty(1)
+    res = np.empty(1)
+    nt = table.shape[0]
+    for i in range(raw.shape[0]):
+        x = raw[i]
+        if math.isnan(x):
+            corrected[i] = math.nan
+            kind[i] = BEAM_NO_RETURN
+            continue
+        if not (x > 0.0 and x <= 2.0 * r_max):
+            corrected[i] = math.nan
+            kind[i] = BEAM_SKIP
+            continue
+        if use_nn:
+            k = int(math.floor(x * 10.0 + 0.5))
+            if k < nt and k / 10.0 == x:
+                y = table[k]
+            else:
+                one[0] = x
+                nn_correct_cm(one, w1, b1, w2, b2, w3, b3, res)
+                y = res[0]
+        else:
+            y = x
+        if math.isfinite(y) and y > 0.0:
+            corrected[i] = y
+            kind[i] = BEAM_RETURN if y < r_max else BEAM_NO_RETURN
+        else:
+            corrected[i] = math.nan
+            kind[i] = BEAM_SKIP
+
+
+@njit(cache=True, fastmath=False, nogil=True)
 def map_scans(log_odds, counts, cell, x0, y0,
               sensor_x, sensor_y, sensor_cos, sensor_sin, active,
               beam_cos, beam_sin, z_cm, kind,
               sig_a, sig_b, sig_c, alpha, r_max, lo, hi, half, mode,
               hit_lo, miss_lo,
-              local, touched, touched_list, state, region_out):
+              local, touched, touched_list, p_cache, product, state, region_out):
     """Map scans into the grid (in place): the whole mapping step.
 
     Parameters
@@ -295,18 +425,21 @@ def map_scans(log_odds, counts, cell, x0, y0,
     hit_lo, miss_lo : float
         Log-odds of a hit and a miss (MODE_INVERSE).
     local : ((2 half + 1)^2,) float64, touched : same shape, uint8
-        Scratch for the local map; all zero / unset on entry. On return they
-        hold the local map of the last mapped scan (``touched`` flags set).
+        The local map, window-indexed; all zero where ``touched`` is unset.
+        On return they hold the last mapped scan's local map: its evidence
+        in log-odds (MODE_BAYES), or 1 = miss / 2 = hit.
     touched_list : ((2 half + 1)^2,) int64
         Indices of the touched window cells of the last scan.
+    p_cache, product : ((2 half + 1)^2,) float64
+        Scratch: p(o) of each touched cell before the scan, and the running
+        product of its beams' ratios (folded into ``local`` before it could
+        leave [1e-280, 1e280]), so there is one ``log`` per cell, not per beam.
     state : (8,) int64
-        In/out: [0] number of touched cells of the last scan (cleared on
-        entry), [1], [2] window origin (row, col) of the last scan.
-        Out: [3] returns mapped, [4] no-returns mapped, [5] beams skipped,
-        [6] scans mapped.
+        In/out: [0] number of touched cells of the last scan, [1], [2] window
+        origin (row, col) of the last scan. Out: [6] scans mapped.
     region_out : (4,) int64
         Out: bounding box (row0, row1, col0, col1), half-open, of the cells
-        changed by all the scans; empty (0, 0, 0, 0) when none.
+        changed by all the scans; (0, 0, 0, 0) when none.
     """
     nrows, ncols = log_odds.shape
     wsize = 2 * half + 1
@@ -314,6 +447,10 @@ def map_scans(log_odds, counts, cell, x0, y0,
     m = int(2.0 * r_max / cell) + 8
     rows = np.empty(m, np.int64)
     cols = np.empty(m, np.int64)
+    lis = np.empty(m, np.int64)
+    touched_row = np.empty(wsize * wsize, np.int64)
+    touched_col = np.empty(wsize * wsize, np.int64)
+    bits = np.empty(m, np.int64)
     rs = np.empty(m, np.float64)
     ps = np.empty(m, np.float64)
     g = np.empty(m, np.float64)
@@ -321,6 +458,7 @@ def map_scans(log_odds, counts, cell, x0, y0,
     pdet = np.empty(m, np.float64)
     q = np.empty(m, np.float64)
     a = np.empty(m, np.float64)
+    e = np.empty(m, np.float64)
     ratio = np.empty(m, np.float64)
     p_lo = 1.0 / (1.0 + math.exp(-lo))
     p_hi = 1.0 / (1.0 + math.exp(-hi))
@@ -329,10 +467,8 @@ def map_scans(log_odds, counts, cell, x0, y0,
     rr1 = -1
     cc0 = ncols
     cc1 = -1
-    n_ret = 0
-    n_nor = 0
-    n_skip = 0
     n_scans = 0
+    bayes = mode == MODE_BAYES
     for s in range(nscan):
         if not active[s]:
             continue
@@ -354,7 +490,6 @@ def map_scans(log_odds, counts, cell, x0, y0,
         for b in range(nbeam):
             kb = kind[s, b]
             if kb == BEAM_SKIP or (kb == BEAM_NO_RETURN and mode == MODE_DIRECT):
-                n_skip += 1
                 continue
             # world direction = sensor heading rotated by the beam angle
             wx = cs * beam_cos[b] - sn * beam_sin[b]
@@ -362,67 +497,78 @@ def map_scans(log_odds, counts, cell, x0, y0,
             z = z_cm[s, b]
             if kb == BEAM_RETURN:
                 sigma = (sig_a * z + sig_b) * z + sig_c
-                if mode == MODE_BAYES:
-                    t_end = z + 2.0 * sigma
-                else:
-                    t_end = z
+                t_end = z + 2.0 * sigma if bayes else z
                 if t_end > r_max:
                     t_end = r_max
-                n_ret += 1
             else:
                 sigma = 1.0
                 t_end = r_max
-                n_nor += 1
             n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, nrows, ncols, rows, cols, rs)
             if n == 0:
                 continue
-            end_row = -1
-            end_col = -1
-            if kb == BEAM_RETURN and mode != MODE_BAYES:
-                # the cell containing the reading's end point (a hit)
-                end_col = int(math.floor(u0 + wx * z * inv_cell))
-                end_row = int(math.floor(v0 - wy * z * inv_cell))
-            if mode == MODE_BAYES:
+            if bayes:
                 _sort_by_distance(rows, cols, rs, n)
-                for k in range(n):
-                    lk = log_odds[rows[k], cols[k]]
-                    if lk == 0.0:
-                        ps[k] = 0.5
-                    elif lk == lo:
-                        ps[k] = p_lo
-                    elif lk == hi:
-                        ps[k] = p_hi
-                    else:
-                        ps[k] = 1.0 / (1.0 + math.exp(-lk))
-                if kb == BEAM_RETURN:
-                    eq12_ratios(rs, ps, n, z, sigma, alpha, r_max, g, h, pdet, q, a, ratio)
-                else:
-                    no_return_ratios(rs, ps, n, alpha, r_max, ratio)
+            # window index of each cell; p(o) from the map before the scan,
+            # computed once per cell and scan
             for k in range(n):
-                li = (rows[k] - wr0) * wsize + (cols[k] - wc0)
+                i = rows[k]
+                j = cols[k]
+                li = (i - wr0) * wsize + (j - wc0)
+                lis[k] = li
                 if touched[li] == 0:
                     touched[li] = 1
                     touched_list[nt] = li
+                    touched_row[nt] = i
+                    touched_col[nt] = j
                     nt += 1
-                if mode == MODE_BAYES:
-                    local[li] += _safe_log(ratio[k])
+                    if bayes:
+                        lk = log_odds[i, j]
+                        if lk == 0.0:
+                            pk = 0.5
+                        elif lk == lo:
+                            pk = p_lo
+                        elif lk == hi:
+                            pk = p_hi
+                        else:
+                            pk = 1.0 / (1.0 + math.exp(-lk))
+                        p_cache[li] = pk
+                        product[li] = 1.0
+                ps[k] = p_cache[li]
+                c = counts[i, j]
+                if c < 4294967295:
+                    counts[i, j] = c + 1
+            if bayes:
+                if kb == BEAM_RETURN:
+                    eq12_ratios(rs, ps, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, ratio,
+                                True, lis, product, local)
                 else:
+                    no_return_ratios(rs, ps, n, alpha, r_max, ratio)
+                    for k in range(n):
+                        _fold_ratio(lis[k], ratio[k], product, local)
+            else:
+                end_row = -1
+                end_col = -1
+                if kb == BEAM_RETURN:
+                    # the cell containing the reading's end point (a hit)
+                    end_col = int(math.floor(u0 + wx * z * inv_cell))
+                    end_row = int(math.floor(v0 - wy * z * inv_cell))
+                for k in range(n):
+                    li = lis[k]
                     # 1 = free, 2 = occupied; occupied wins within a scan
                     v = 1.0
                     if k == n - 1 and end_row == rows[k] and end_col == cols[k]:
                         v = 2.0
                     if v > local[li]:
                         local[li] = v
-                c = counts[rows[k], cols[k]]
-                if c < 4294967295:
-                    counts[rows[k], cols[k]] = c + 1
         # eq. 7: add the local map to the global one, clamp
         for t in range(nt):
             li = touched_list[t]
-            i = wr0 + li // wsize
-            j = wc0 + li % wsize
-            if mode == MODE_BAYES:
-                x = log_odds[i, j] + local[li]
+            i = touched_row[t]
+            j = touched_col[t]
+            if bayes:
+                ev = local[li] + math.log(product[li])
+                local[li] = ev
+                x = log_odds[i, j] + ev
             elif mode == MODE_INVERSE:
                 if local[li] == 2.0:
                     x = log_odds[i, j] + hit_lo
@@ -448,9 +594,6 @@ def map_scans(log_odds, counts, cell, x0, y0,
                 cc1 = j
         state[0] = nt
         n_scans += 1
-    state[3] = n_ret
-    state[4] = n_nor
-    state[5] = n_skip
     state[6] = n_scans
     if rr1 >= rr0:
         region_out[0] = rr0

@@ -361,14 +361,26 @@ class Mapper:
         self._local = np.zeros(w * w, dtype=np.float64)
         self._touched = np.zeros(w * w, dtype=np.uint8)
         self._touched_list = np.zeros(w * w, dtype=np.int64)
+        self._p_cache = np.zeros(w * w, dtype=np.float64)
+        self._product = np.ones(w * w, dtype=np.float64)
         self._kstate = np.zeros(8, dtype=np.int64)
         self._region_buf = np.zeros(4, dtype=np.int64)
+        # eq. 2 compiled, with a table of every whole-millimetre reading up
+        # to 2 R_max (readings from the wire are whole millimetres)
         self._nn = None
+        w0 = np.zeros(6)
+        self._nn_args = (False, np.zeros(1), w0, w0, np.zeros((2, 6)), np.zeros(2), np.zeros(2), 0.0)
         if s.correction == "nn" and isinstance(self.corrector, Corrector):
             cr = self.corrector
             self._nn = (np.ascontiguousarray(cr.W1, dtype=float), np.ascontiguousarray(cr.b1, dtype=float),
                         np.ascontiguousarray(cr.W2, dtype=float), np.ascontiguousarray(cr.b2, dtype=float),
                         np.ascontiguousarray(cr.W3, dtype=float), float(cr.b3))
+            mm = np.arange(int(20 * s.r_max_cm) + 1) / 10.0
+            table = np.empty_like(mm)
+            kernels.nn_correct_cm(mm, *self._nn, table)
+            self._nn_args = (True, table) + self._nn
+        elif s.correction == "nn" and not callable(getattr(self.corrector, "correct_cm", None)):
+            raise ValueError(f"corrector {self.corrector!r} has no correct_cm(reading_cm) method")
         self.reset()
 
     # -- state -----------------------------------------------------------------
@@ -460,28 +472,28 @@ class Mapper:
         if raw.shape[-1:] != (self.n_beams,) or raw.ndim not in (1, 2):
             raise ValueError(f"a scan must have {self.n_beams} ranges, got an array of shape {raw.shape}")
         r_max = self.settings.r_max_cm
-        with np.errstate(invalid="ignore"):
-            no_ret = np.isnan(raw)
-            ok = (raw > 0.0) & (raw <= 2.0 * r_max)  # False for NaN and inf
-        corrected = np.full(raw.shape, np.nan)
-        if self.settings.correction == "raw":
-            corrected[ok] = raw[ok]
-        elif ok.any():
-            vals = np.ascontiguousarray(raw[ok])
-            if self._nn is not None:
-                out = np.empty_like(vals)
-                kernels.nn_correct_cm(vals, *self._nn, out)
-            else:
+        flat = np.ascontiguousarray(raw.reshape(-1))
+        corrected = np.empty(flat.shape)
+        kind = np.empty(flat.shape, dtype=np.int8)
+        if self.settings.correction == "raw" or self._nn is not None:
+            kernels.classify_readings(flat, *self._nn_args, r_max, corrected, kind)
+        else:
+            # a corrector of another kind: class the raw readings, then
+            # correct the valid ones in numpy and class them again
+            kernels.classify_readings(flat, *self._nn_args, r_max, corrected, kind)
+            ok = (kind != kernels.BEAM_SKIP) & ~np.isnan(flat)
+            if ok.any():
+                vals = corrected[ok]
                 out = np.asarray(self.corrector.correct_cm(vals), dtype=np.float64)
                 if out.shape != vals.shape:
                     raise ValueError(f"corrector returned shape {out.shape} for {vals.shape} readings")
-            corrected[ok] = out
-        kind = np.full(raw.shape, kernels.BEAM_SKIP, dtype=np.int8)
-        with np.errstate(invalid="ignore"):
-            good = ok & (corrected > 0.0) & np.isfinite(corrected)
-        beyond = good & (corrected >= r_max)
-        kind[good & ~beyond] = kernels.BEAM_RETURN
-        kind[no_ret | beyond] = kernels.BEAM_NO_RETURN
+                with np.errstate(invalid="ignore"):
+                    good = np.isfinite(out) & (out > 0.0)
+                corrected[ok] = np.where(good, out, np.nan)
+                kind[ok] = np.where(good, np.where(out < r_max, kernels.BEAM_RETURN,
+                                                   kernels.BEAM_NO_RETURN), kernels.BEAM_SKIP)
+        corrected = corrected.reshape(raw.shape)
+        kind = kind.reshape(raw.shape)
         return corrected, kind
 
     def sensor_pose(self, pose) -> tuple[float, float, float]:
@@ -631,7 +643,7 @@ class Mapper:
                           float(s.alpha), float(s.r_max_cm), self._lo, self._hi, self._half,
                           self._mode, self._hit, self._miss,
                           self._local, self._touched, self._touched_list,
-                          self._kstate, self._region_buf)
+                          self._p_cache, self._product, self._kstate, self._region_buf)
         st = self.stats
         act = kind[active]
         st.scans += int(self._kstate[6])

@@ -117,9 +117,11 @@ def ray_likelihood_ratios(r_cm, z_cm, p_occ, alpha, r_max_cm,
     if not (math.isfinite(sigma) and sigma > 0.0):
         raise ValueError(f"sigma_coeffs {tuple(sigma_coeffs)} give sigma({z:g} cm) = {sigma:g}, not > 0")
     n = r.size
-    scratch = np.empty((5, n))
-    kernels.eq12_ratios(r, p, n, z, sigma, alpha, r_max_cm,
-                        scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], out)
+    scratch = np.empty((6, n))
+    bits = np.empty(n, dtype=np.int64)
+    kernels.eq12_ratios(r, p, n, z, sigma, alpha, r_max_cm, scratch[0], scratch[1],
+                        scratch[2], scratch[3], scratch[4], scratch[5], bits, out,
+                        False, bits, scratch[0], scratch[1])
     return out
 
 
