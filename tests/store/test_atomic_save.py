@@ -23,9 +23,9 @@ CHILD = textwrap.dedent("""
     target = sys.argv[1]
     a = make_session(seed=1, shape=(200, 300)).with_notes("A")
     b = make_session(seed=2, shape=(200, 300)).with_notes("B")
-    # a log of a few MB: every save reports progress several times
-    a.log_bytes = a.log_bytes * 40000
-    b.log_bytes = b.log_bytes * 40000
+    # a log of about 3 MB: every save reports progress a few times (1 MiB chunks)
+    a.log_bytes = a.log_bytes * 5000
+    b.log_bytes = b.log_bytes * 5000
     def tick(done, total):
         sys.stdout.write("t\\n"); sys.stdout.flush()
     i = 0
@@ -52,7 +52,7 @@ def test_sigkill_during_save_leaves_a_loadable_file(tmp_path):
                 if line.strip() == "saved":
                     break
             # then kill after a random number of progress ticks: mid-save or between saves
-            for _ in range(int(rng.integers(1, 25))):
+            for _ in range(int(rng.integers(1, 12))):
                 if not proc.stdout.readline():
                     break
             proc.send_signal(signal.SIGKILL)
