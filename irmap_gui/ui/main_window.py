@@ -222,7 +222,7 @@ class MainWindow(QMainWindow):
 
     def _size_docks(self):
         H, V = Qt.Orientation.Horizontal, Qt.Orientation.Vertical
-        self.resizeDocks([self.docks["connection"], self.docks["scan"]], [270, 330], H)
+        self.resizeDocks([self.docks["connection"], self.docks["scan"]], [260, 300], H)
         self.resizeDocks([self.docks["connection"], self.docks["drive"]], [250, 400], V)
         self.resizeDocks([self.docks["messages"]], [120], V)
 
@@ -566,15 +566,14 @@ class MainWindow(QMainWindow):
         self.report("info", f"Connected to {label}")
         self._update_mode("live")
 
-    def _on_disconnected(self, reason: str) -> None:
+    def _on_disconnected(self, reason: str, by_user: bool) -> None:
         was = self._link_state
         self._link_state = "disconnected"
-        lost = "user" not in reason and "opened a log" not in reason and "application" not in reason \
-            and "switching" not in reason
+        lost = not by_user
         self.connection_panel.set_state("lost" if lost else "disconnected", reason if lost else "")
         self._set_link_label("lost" if lost else "disconnected", reason)
         if lost and was == "connected":
-            self.statusBar().showMessage(f"Disconnected: {reason}", 10000)
+            self.report("warning", f"Disconnected: {reason}")
         self._update_mode(self._mode)
 
     def _on_reconnecting(self, label: str) -> None:
@@ -936,7 +935,7 @@ class MainWindow(QMainWindow):
     def eventFilter(self, obj, event) -> bool:
         et = event.type()
         if et in (QEvent.Type.KeyPress, QEvent.Type.KeyRelease) and self.drive_pad.active \
-                and self.isActiveWindow() and isinstance(obj, QWidget) and obj.window() is self:
+                and isinstance(obj, QWidget) and obj.window() is self:
             focus = QApplication.focusWidget()
             typing = isinstance(focus, (QLineEdit, QAbstractSpinBox, QPlainTextEdit, QTextEdit)) or \
                 (isinstance(focus, QComboBox) and focus.isEditable())

@@ -426,8 +426,9 @@ class MappingWorker(QObject):
     -------
     connected(str)
         The link is open; the argument names the port.
-    disconnected(str)
-        The link closed or was lost; the argument is the reason.
+    disconnected(str, bool)
+        The link closed or was lost: the reason, and whether the user asked
+        for it (False: a pulled cable, a failed open).
     reconnecting(str)
         A lost link is being re-opened (auto-reconnect).
     identity_received(dict)
@@ -462,7 +463,7 @@ class MappingWorker(QObject):
     """
 
     connected = Signal(str)
-    disconnected = Signal(str)
+    disconnected = Signal(str, bool)
     reconnecting = Signal(str)
     identity_received = Signal(dict)
     scan_mapped = Signal(int)
@@ -643,18 +644,17 @@ class MappingWorker(QObject):
     def _drain_inbox(self) -> None:
         while self._inbox:
             item = self._inbox.popleft()
-            if item[0] == "rx":
+            if item[0] == "frames":
                 self._feed(item[1], item[2])
             elif item[0] == "ev":
                 self._on_link_event_worker(item[1])
 
-    def _feed(self, data: bytes, host_t: float) -> None:
+    def _feed(self, frames: list, host_t: float) -> None:
         from irmap_gui.device.protocol import IdentityFrame
 
-        if self._decoder is None:
+        if self._assembler is None:
             return
-        self._rx_bytes += len(data)
-        for frame in self._decoder.feed(data):
+        for frame in frames:
             self._frames += 1
             if isinstance(frame, IdentityFrame):
                 self.identity = _frame_dict(frame)
@@ -819,7 +819,7 @@ class MappingWorker(QObject):
             "checkpoints": len(self._cm.checkpoint_positions),
             "checkpoint_mb": self._cm.checkpoint_bytes / 2**20,
         }
-        stats.update(_decoder_stats(self._decoder))
+        stats.update(_decoder_stats(getattr(self._link, "decoder", None)))
         stats.update(_assembler_stats(self._assembler))
         stats.update(_period_stats(self._arrivals, self._spec.scan_period_s))
         self._stats_window = (now, self._frames, self._steps, self._rx_bytes)
@@ -828,15 +828,19 @@ class MappingWorker(QObject):
 
     # -- link ------------------------------------------------------------
     def _on_bytes(self, data: bytes, host_t: float | None = None) -> None:
-        """Link reader thread: bytes to disk at once, then to the worker."""
+        """Link reader thread: the bytes go to disk at once, before framing."""
         host_t = time.time() if host_t is None else host_t
+        self._rx_bytes += len(data)
         rec = self._recorder
         if rec is not None:
             try:
                 rec.rx(bytes(data), host_t)
-            except OSError as exc:
+            except (OSError, ValueError) as exc:
                 self._inbox.append(("ev", {"kind": "record_error", "reason": str(exc)}))
-        self._inbox.append(("rx", bytes(data), host_t))
+
+    def _on_frames(self, frames: list, host_t: float) -> None:
+        """Link reader thread: decoded frames go to the worker's thread."""
+        self._inbox.append(("frames", list(frames), host_t))
 
     def _on_event(self, event) -> None:
         """Link reader thread: events go to the worker's thread."""
@@ -875,7 +879,7 @@ class MappingWorker(QObject):
         except Exception as exc:  # the simulator failed to start: say so, keep running
             self.error_occurred.emit(f"could not start the virtual robot: {exc}")
             self._port_spec = None
-            self.disconnected.emit(str(exc))
+            self.disconnected.emit(str(exc), False)
             return
         self._close_source()
         self._source = ScanList()
@@ -890,70 +894,78 @@ class MappingWorker(QObject):
             self._start_recording(None)
         if not self._open_link():
             if self._auto_reconnect and self._virtual is None:
-                self._schedule_reconnect()
+                self._schedule_reconnect()  # the device may be plugged in soon
             else:
-                self._mode = "idle" if len(self._source) == 0 else self._mode
+                self._close_link("could not open the port", user=False)
                 self._stop_recording()
-                self._stop_virtual()
+                self._mode = "idle"
 
-    def _open_link(self) -> bool:
-        spec = self._port_spec
-        if spec is None:
-            return False
+    def _new_link(self, spec: dict):
+        """Open the port of ``spec`` (raises the link's clear error when it cannot)."""
         factory = self._link_factory
         if factory is None:
             from irmap_gui.device.link import SerialLink as factory
         kw = {k: spec[k] for k in ("baud", "bytesize", "parity", "stopbits") if k in spec}
-        from irmap_gui.device.assembler import ScanAssembler
-        from irmap_gui.device.protocol import FrameDecoder
+        return factory(spec["port"], on_bytes=self._on_bytes, on_event=self._on_event,
+                       on_frames=self._on_frames, scan_period_s=self._spec.scan_period_s, **kw)
 
-        self._decoder = FrameDecoder()
+    def _open_link(self) -> bool:
+        from irmap_gui.device.assembler import ScanAssembler
+
+        spec = self._port_spec
+        if spec is None:
+            return False
         self._assembler = ScanAssembler(self._spec)
         try:
-            link = factory(spec["port"], on_bytes=self._on_bytes, on_event=self._on_event, **kw)
-            opener = getattr(link, "open", None)
-            if callable(opener) and not getattr(link, "is_open", False):
-                opener()
-        except Exception as exc:
+            link = self._new_link(spec)
+        except Exception as exc:  # UserError from the link names the port and the fix
             self._link = None
             self._link_up = False
-            self.error_occurred.emit(f"could not open {spec['port']}: {exc}")
+            text = str(exc)
+            self.error_occurred.emit(text if spec["port"] in text else f"could not open {spec['port']}: {text}")
             return False
         self._link = link
+        self._up(spec, reconnect=False)
+        return True
+
+    def _up(self, spec: dict, reconnect: bool) -> None:
         self._link_up = True
         self._next_reconnect = None
         label = spec.get("label") or spec["port"]
         if self._recorder is not None:
-            self._recorder.event("connected", port=spec["port"])
+            self._recorder.event("connected", port=spec["port"], reconnect=reconnect)
         self.connected.emit(label)
         self.drive_state_changed.emit(True)
-        self.message_logged.emit("info", f"connected to {label}")
-        return True
+        try:
+            # ask who it is (a device that was already streaming sent $ID before
+            # we listened) and make sure it streams
+            self._send(_command_line("IDENT"))
+            self._send(_command_line("START"))
+        except Exception as exc:
+            self.error_occurred.emit(f"could not send to {spec['port']}: {exc}")
 
     def _lost_link(self, reason: str) -> None:
         if not self._link_up:
             return
         self._link_up = False
-        self._drop_link_object()
-        self._drain_inbox_rx()
+        self._drain_inbox_frames()
         self._flush_assembler()
         if self._recorder is not None:
             self._recorder.end_of_reception()
             self._recorder.event("disconnected", reason=reason)
         self.drive_state_changed.emit(False)
-        self.disconnected.emit(reason)
-        self.message_logged.emit("warning", f"disconnected: {reason}")
+        self.disconnected.emit(reason, False)
         if self._auto_reconnect and self._port_spec is not None:
             self._schedule_reconnect()
         else:
             self._end_live()
 
-    def _drain_inbox_rx(self) -> None:
-        """Decode what arrived before the link went (events wait their turn)."""
+    def _drain_inbox_frames(self) -> None:
+        """Take the frames that arrived before the link went (events wait their turn)."""
         keep = []
         while self._inbox:
             item = self._inbox.popleft()
-            if item[0] == "rx":
+            if item[0] == "frames":
                 self._feed(item[1], item[2])
             else:
                 keep.append(item)
@@ -972,39 +984,26 @@ class MappingWorker(QObject):
         self.reconnecting.emit(self._port_spec.get("label") or self._port_spec["port"])
 
     def _try_reconnect(self) -> None:
+        from irmap_gui.device.assembler import ScanAssembler
+
         self._next_reconnect = None
         spec = self._port_spec
         if spec is None:
             return
-        if not os.path.exists(spec["port"]) and "://" not in spec["port"]:
+        if "://" not in spec["port"] and not os.path.exists(spec["port"]):
             self._next_reconnect = time.monotonic() + self._reconnect_interval_s
             return
-        # errors while retrying are expected (the cable is still out): stay quiet
-        factory = self._link_factory
+        # failures while retrying are expected (the cable is still out): stay quiet
         try:
-            if factory is None:
-                from irmap_gui.device.link import SerialLink as factory
-            from irmap_gui.device.assembler import ScanAssembler
-            from irmap_gui.device.protocol import FrameDecoder
-
-            kw = {k: spec[k] for k in ("baud", "bytesize", "parity", "stopbits") if k in spec}
-            link = factory(spec["port"], on_bytes=self._on_bytes, on_event=self._on_event, **kw)
-            opener = getattr(link, "open", None)
-            if callable(opener) and not getattr(link, "is_open", False):
-                opener()
+            if self._link is not None and hasattr(self._link, "reconnect"):
+                self._link.reconnect()
+            else:
+                self._link = self._new_link(spec)
         except Exception:
             self._next_reconnect = time.monotonic() + self._reconnect_interval_s
             return
-        self._decoder = FrameDecoder()
         self._assembler = ScanAssembler(self._spec)
-        self._link = link
-        self._link_up = True
-        label = spec.get("label") or spec["port"]
-        if self._recorder is not None:
-            self._recorder.event("connected", port=spec["port"], reconnect=True)
-        self.connected.emit(label)
-        self.drive_state_changed.emit(True)
-        self.message_logged.emit("info", f"reconnected to {label}")
+        self._up(spec, reconnect=True)
 
     def _drop_link_object(self) -> None:
         link, self._link = self._link, None
@@ -1038,12 +1037,14 @@ class MappingWorker(QObject):
             if self._recorder is not None:
                 self._recorder.event("disconnected", reason=reason)
             self.drive_state_changed.emit(False)
-            self.disconnected.emit(reason)
+            self.disconnected.emit(reason, user)
             self._end_live()
 
     def _end_live(self) -> None:
         """The live session is over: its scans stay browsable like a replay."""
-        if self._mode == "live":
+        if self._mode == "live" and len(self._source) == 0:
+            self._mode = "idle"
+        elif self._mode == "live":
             self._mode = "replay"
             self._playing = False
             self._clock = _play_clock(np.array([s.host_t_s for s in self._source._scans]))
@@ -1455,6 +1456,12 @@ def _local_map(mapper):
     if region is None or values is None:
         return None, None
     return _region_tuple(region), np.asarray(values, dtype=float)
+
+
+def _command_line(name: str, *args: int) -> bytes:
+    from irmap_gui.device import protocol
+
+    return protocol.encode_command(name, *args)
 
 
 def _halt_line() -> bytes:
