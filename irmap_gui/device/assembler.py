@@ -13,6 +13,8 @@ import collections
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from irmap_gui.core.scan import Pose, Scan
 from irmap_gui.core.spec import PB9_01, SensorSpec
 from irmap_gui.device.protocol import (
@@ -194,6 +196,16 @@ class ScanAssembler:
         if frame.n_beams != self.spec.n_beams:
             self.problems.append(f"the device reports {frame.n_beams} beams; the configured "
                                  f"sensor {self.spec.model} has {self.spec.n_beams}")
+        else:
+            # the mapper places beams by the spec: the device's angles must agree
+            ours = np.rad2deg(self.spec.beam_angles_rad)
+            theirs = np.rad2deg(frame.beam_angles_rad)
+            worst = float(np.max(np.abs(ours - theirs)))
+            if worst > 0.05:
+                self.problems.append(
+                    f"the device's beams (from {theirs[0]:.2f} deg in {frame.step_mdeg / 1000:.3f} "
+                    f"deg steps) differ from the sensor spec (from {ours[0]:.2f} deg in "
+                    f"{self.spec.angular_step_deg:.3f} deg steps) by up to {worst:.2f} deg")
         return out
 
     def _odometry(self, frame: OdometryFrame) -> list:

@@ -16,6 +16,7 @@ opens the same path again.
 from __future__ import annotations
 
 import errno
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -112,8 +113,8 @@ def open_port(port: str, baud: int = DEFAULT_BAUD, *, timeout: float = 0.05,
                         "and open the path it prints")
     kwargs = dict(baudrate=int(baud), bytesize=bytesize, parity=parity, stopbits=stopbits,
                   timeout=timeout, write_timeout=1.0)
-    if not _is_url(port):
-        kwargs["exclusive"] = True  # a second program on the port garbles both
+    if not _is_url(port) and os.name == "posix":
+        kwargs["exclusive"] = True  # a second program on the port garbles both (flock)
     try:
         return serial.serial_for_url(port, **kwargs)
     except (serial.SerialException, OSError, ValueError) as exc:

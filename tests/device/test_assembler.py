@@ -61,7 +61,8 @@ def test_interpolation_matches_an_independent_reference(steps, fracs):
     # headings with steps under 170 deg, so the unwrapped series is the shortest-arc path
     th = np.cumsum([s[3] for s in steps])
     scan_t = sorted({int(round(t[0] + f * (t[-1] - t[0]))) for f in fracs})
-    a = ScanAssembler()
+    # many scans between two odometry frames: let them all wait (the default bound is 8)
+    a = ScanAssembler(max_pending=64, max_wait_ms=10**6)
     out = []
     frames = [(int(ti), odo(int(ti), int(xi), int(yi), int(hi))) for ti, xi, yi, hi in zip(t, x, y, th)]
     frames += [(st_ + 0.5, scan(k, st_)) for k, st_ in enumerate(scan_t)]  # scans after same-time odo
@@ -158,3 +159,38 @@ def test_no_return_becomes_nan():
     a = ScanAssembler()
     (s,) = a.push(ScanFrame(0, 0, (0,) + (1500,) * 90))
     assert np.isnan(s.ranges_cm[0]) and s.ranges_cm[1] == 150.0
+
+
+def test_a_beam_layout_that_disagrees_with_the_spec_is_noted():
+    a = ScanAssembler()
+    a.push(IdentityFrame("PB9-01", "1.0", 1, 91, -80100, 1780, 160))
+    assert a.problems == []
+    a.push(IdentityFrame("PB9-01", "1.0", 1, 91, -90000, 2000, 160))
+    (p,) = a.problems
+    assert "-90.00 deg" in p and "2.000 deg steps" in p
+
+
+frame_st = st.one_of(
+    st.builds(lambda s, t, n: ScanFrame(s, t, (500,) * n), st.integers(0, 40),
+              st.integers(0, 5000), st.sampled_from([91, 91, 91, 90])),
+    st.builds(lambda t, x, h: OdometryFrame(t, x, 0, h, 0, 0), st.integers(0, 5000),
+              st.integers(-10**6, 10**6), st.integers(-10**7, 10**7)),
+    st.just(IdentityFrame("PB9-01", "1.0", 1, 91, -80100, 1780, 160)),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(frame_st, max_size=60))
+def test_every_scan_frame_is_emitted_once_or_counted(frames):
+    a = ScanAssembler()
+    out = []
+    for f in frames:
+        out += a.push(f)
+    out += a.flush_scans()
+    n_scan_frames = sum(isinstance(f, ScanFrame) for f in frames)
+    s = a.stats
+    assert len(out) == s.scans
+    assert s.scans + s.out_of_order + s.unusable["beam_mismatch"] == n_scan_frames
+    for scan in out:
+        assert scan.pose is None or (scan.pose.is_finite() and -math.pi < scan.pose.theta_rad <= math.pi)
+    assert len(a.get_state()["pending"]) == 0

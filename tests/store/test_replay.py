@@ -272,3 +272,30 @@ def test_speed_outside_the_range_is_refused(bad):
     with pytest.raises(ValueError, match="between 0.25 and 16"):
         check_speed(bad)
     assert check_speed(None) is None and check_speed(4) == 4.0
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FUZZ_LINES = robot_bytes(15)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), max_size=12),
+       st.integers(0, 10**6))
+def test_damaged_logs_never_crash_the_replay(tmp_path_factory, edits, cut):
+    path = tmp_path_factory.mktemp("fuzz") / "f.irlog"
+    write_log(path, _FUZZ_LINES)
+    data = bytearray(path.read_bytes())
+    header_end = data.index(b"\n") + 1
+    for pos, value in edits:
+        data[header_end + pos % (len(data) - header_end)] = value
+    data = data[:max(header_end, len(data) - cut % 400)]
+    path.write_bytes(bytes(data))
+    rp = Replay(path, checkpoint_every=3)
+    scans = list(rp.iter_scans())
+    assert len(scans) == rp.n_scans <= 15
+    if rp.n_scans:
+        assert same_scan(rp.scan(rp.n_scans - 1), scans[-1])
+    for p in rp.problems:
+        assert str(p).startswith(f"{path}:")
