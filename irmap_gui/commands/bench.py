@@ -1,0 +1,191 @@
+"""``irmap bench``: how fast the mapper maps (scans per second).
+
+The workload is the one the project's speed goal names: 91-beam scans with
+raw ranges uniform in 10-300 cm (whole millimetres, as every reading from the
+wire is), from poses along a random path over the grid, mapped by the full
+eq. 12 mapper (``bayes``, ``nn``) into a 351 x 351 grid and, to show that the
+cost of a scan does not depend on the grid's size, into a 3501 x 3501 grid.
+What is timed is :meth:`irmap_gui.core.mapper.Mapper.run`, the kernel that
+``Mapper.step`` and replay use.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from irmap_gui.commands.progress import Progress
+from irmap_gui.errors import UserError
+
+
+def random_path(n_scans: int, seed: int, lo_cm: float, hi_cm: float, step_cm: float = 3.0) -> np.ndarray:
+    """Poses along a random path inside the square ``[lo, hi] x [-hi, -lo]``.
+
+    The heading wanders (normal steps of 0.2 rad), the robot moves
+    ``step_cm`` per scan (about the paper's 18 cm/s at 160 ms), and it turns
+    back at the square's edges.
+
+    Returns
+    -------
+    (n_scans, 3) ndarray of float64
+        x_cm, y_cm, theta_rad.
+    """
+    rng = np.random.default_rng(seed)
+    turns = rng.normal(0.0, 0.2, n_scans)
+    poses = np.empty((n_scans, 3))
+    x, y, t = (lo_cm + hi_cm) / 2, -(lo_cm + hi_cm) / 2, 0.0
+    for i in range(n_scans):
+        t += turns[i]
+        x += step_cm * math.cos(t)
+        y += step_cm * math.sin(t)
+        if not lo_cm <= x <= hi_cm:
+            t = math.pi - t
+            x = min(max(x, lo_cm), hi_cm)
+        if not -hi_cm <= y <= -lo_cm:
+            t = -t
+            y = min(max(y, -hi_cm), -lo_cm)
+        poses[i] = x, y, t
+    return poses
+
+
+def workload(n_scans: int, seed: int, grid_cells: int, cell_cm: float = 5.0, n_beams: int = 91,
+             margin_cm: float = 320.0):
+    """Poses over the whole grid (kept ``margin_cm`` from its edges so that it
+    never grows) and raw ranges uniform in 10-300 cm, whole millimetres."""
+    size = (grid_cells - 1) * cell_cm
+    poses = random_path(n_scans, seed, margin_cm, size - margin_cm)
+    rng = np.random.default_rng(seed + 1)
+    ranges = np.round(rng.uniform(10.0, 300.0, (n_scans, n_beams)) * 10.0) / 10.0
+    return poses, ranges
+
+
+def _time_runs(settings, poses, ranges, repeats, progress=None, done=0):
+    from irmap_gui.core.mapper import Mapper
+
+    mapper = Mapper(settings)
+    mapper.run(poses[:8], ranges[:8])  # loads (or compiles) the kernels
+    rates = []
+    cpu_rates = []
+    for _ in range(repeats):
+        mapper.reset()
+        t0 = time.perf_counter()
+        c0 = time.process_time()
+        mapper.run(poses, ranges)
+        dt = time.perf_counter() - t0
+        dc = time.process_time() - c0
+        rates.append(len(poses) / dt)
+        cpu_rates.append(len(poses) / max(dc, 1e-9))
+        done += 1
+        if progress is not None:
+            progress.update(done)
+    if mapper.stats.grid_growths:
+        raise RuntimeError("benchmark path left the grid")
+    return rates, cpu_rates, mapper, done
+
+
+def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: bool = True) -> dict:
+    """Time the mapper; return the figures (see ``docs/mapping.md``).
+
+    Returns
+    -------
+    dict
+        ``scans_per_s`` (best of ``repeats``, 351 x 351), ``scans_per_s_median``,
+        ``scans_per_s_3501`` / ``..._median`` (3501 x 3501), ``ratio_3501``,
+        ``scans_per_s_step`` (one ``Mapper.step`` call per scan),
+        ``scans_per_s_cpu`` / ``scans_per_s_3501_cpu`` (by this process's CPU
+        time, which other processes on the machine do not inflate), ``beams``,
+        ``grid``, ``beam_cells_per_scan``, ``first_step_s`` and the workload.
+    """
+    from irmap_gui.core.mapper import Mapper, MapperSettings
+
+    if n_scans < 10:
+        raise UserError(f"--scans must be at least 10, got {n_scans}")
+    if repeats < 1:
+        raise UserError(f"--repeats must be at least 1, got {repeats}")
+    t0 = time.perf_counter()
+    first = Mapper()
+    first.step((330.0, -330.0, 0.0), np.full(first.n_beams, 150.0))
+    first_step_s = time.perf_counter() - t0
+
+    small = MapperSettings()
+    large = MapperSettings(size_cm=3500 * small.cell_cm)
+    progress = Progress(2 * repeats + 1, "bench", quiet=quiet)
+    poses, ranges = workload(n_scans, seed, small.grid_cells)
+    rates, cpu, mapper, done = _time_runs(small, poses, ranges, repeats, progress)
+    cells_per_scan = float(mapper.grid.counts.sum(dtype=np.float64)) / n_scans
+    poses_l, ranges_l = workload(n_scans, seed, large.grid_cells)
+    rates_l, cpu_l, _, done = _time_runs(large, poses_l, ranges_l, repeats, progress, done)
+
+    # one Python call per scan, as a live session maps
+    n_step = min(n_scans, 2000)
+    mapper.reset()
+    t1 = time.perf_counter()
+    for i in range(n_step):
+        mapper.step(poses[i], ranges[i])
+    step_rate = n_step / (time.perf_counter() - t1)
+    progress.update(done + 1)
+    progress.close()
+
+    best, best_l = max(rates), max(rates_l)
+    import numba
+
+    return {
+        "scans_per_s": round(best, 1),
+        "scans_per_s_median": round(statistics.median(rates), 1),
+        "scans_per_s_3501": round(best_l, 1),
+        "scans_per_s_3501_median": round(statistics.median(rates_l), 1),
+        "ratio_3501": round(best_l / best, 3),
+        "scans_per_s_step": round(step_rate, 1),
+        # CPU time of this process: the figure with other processes' share
+        # of the cores taken out (wall-clock figures above include it)
+        "scans_per_s_cpu": round(max(cpu), 1),
+        "scans_per_s_3501_cpu": round(max(cpu_l), 1),
+        "beams": int(mapper.n_beams),
+        "grid": [small.grid_cells, small.grid_cells],
+        "grid_3501": [large.grid_cells, large.grid_cells],
+        "beam_cells_per_scan": round(cells_per_scan, 1),
+        "scans": int(n_scans),
+        "repeats": int(repeats),
+        "seed": int(seed),
+        "mapping": small.mapping,
+        "correction": small.correction,
+        "ranges": "raw, uniform 10-300 cm, whole mm",
+        "first_step_s": round(first_step_s, 3),
+        "numba": numba.__version__,
+        "cpus": os.cpu_count(),
+    }
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "bench", help="time the mapper (scans per second)",
+        description="Time the full eq. 12 mapper on random 91-beam scans along a random path, "
+                    "into a 351x351 and a 3501x3501 grid. Run it a few times: the figure "
+                    "depends on what else the machine is doing.")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--scans", type=int, default=10000, help="scans per timed run (default 10000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the path and ranges (default 0)")
+    p.add_argument("--repeats", type=int, default=5, help="timed runs per grid; the best is reported")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    res = run_benchmark(args.scans, args.seed, args.repeats, quiet=args.quiet or args.json)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"mapper: {res['scans_per_s']:,.0f} scans/s on {res['grid'][0]}x{res['grid'][1]} "
+              f"(best of {res['repeats']}, median {res['scans_per_s_median']:,.0f}); "
+              f"{res['scans_per_s_3501']:,.0f} on 3501x3501 ({res['ratio_3501']:.2f}x); "
+              f"{res['beams']} beams, {res['beam_cells_per_scan']:.0f} beam-cells per scan; "
+              f"one step per call: {res['scans_per_s_step']:,.0f} scans/s; "
+              f"by CPU time: {res['scans_per_s_cpu']:,.0f} / {res['scans_per_s_3501_cpu']:,.0f}")
+    sys.stdout.flush()
+    return 0
