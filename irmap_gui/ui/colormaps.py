@@ -18,6 +18,8 @@ Packed colours are ``uint32`` views of RGBA bytes in memory order, so a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from irmap_gui.core.render import colormap_lut
@@ -30,9 +32,12 @@ LUT_SIZE = 256
 #: double precision there, and exp() would overflow further out.
 _LOG_ODDS_CLIP = 40.0
 
-#: Half-range of the evidence colour scale, in log-odds (nats): a cell whose
-#: evidence from one scan reaches +-3 has its odds multiplied by e^3 = 20.
-EVIDENCE_LIMIT = 3.0
+#: The evidence of one scan spans orders of magnitude: a typical hit adds
+#: +0.1 to +1.5 to a cell's log-odds, a beam passing close by the sensor
+#: takes off tens. So its colour scale is an asinh scale: linear within
+#: +-EVIDENCE_LINEAR, logarithmic beyond, saturated at +-EVIDENCE_LIMIT.
+EVIDENCE_LINEAR = 0.1
+EVIDENCE_LIMIT = 100.0
 
 #: Colour of never-observed cells in the counts layer: neutral grey, no hue,
 #: so it cannot be read as a count on the viridis scale.
@@ -160,16 +165,34 @@ EVIDENCE_RGBA.setflags(write=False)
 _EVIDENCE_PACKED = pack(EVIDENCE_RGBA)
 
 
-def evidence_packed(local_log_odds, limit: float = EVIDENCE_LIMIT) -> np.ndarray:
+def evidence_unit(evidence, linear: float = EVIDENCE_LINEAR, limit: float = EVIDENCE_LIMIT):
+    """Position of evidence values on the colour scale, in [-1, 1].
+
+    ``asinh(e / linear) / asinh(limit / linear)``, clipped: 0 maps to 0,
+    +-limit to +-1, and equal ratios beyond ``linear`` to equal steps.
+
+    >>> float(evidence_unit(0.0)), float(evidence_unit(100.0)), float(evidence_unit(-1e6))
+    (0.0, 1.0, -1.0)
+    """
+    e = np.asarray(evidence, dtype=float)
+    return np.clip(np.arcsinh(e / linear) / math.asinh(limit / linear), -1.0, 1.0)
+
+
+#: Colour-bar ticks of the evidence scale: (position in [-1, 1], label).
+EVIDENCE_TICKS = [(float(evidence_unit(v)), f"{v:+g}" if v else "0")
+                  for v in (-100.0, -10.0, -1.0, -0.1, 0.0, 0.1, 1.0, 10.0, 100.0)]
+
+
+def evidence_packed(local_log_odds) -> np.ndarray:
     """(h, w) uint32 packed RGBA of one scan's evidence (log-odds added).
 
     Negative evidence (the scan saw the cell empty) is blue, positive (a hit)
-    red, on a scale clipped at +-``limit``. Cells the scan did not touch
-    (evidence exactly 0) and NaN are fully transparent.
+    red, on the asinh scale of :func:`evidence_unit`. Cells the scan did not
+    touch (evidence exactly 0) and NaN are fully transparent.
     """
     e = np.asarray(local_log_odds, dtype=float)
     finite = np.isfinite(e)
-    v = np.clip(np.where(finite, e, 0.0) / float(limit), -1.0, 1.0)
+    v = evidence_unit(np.where(finite, e, 0.0))
     idx = np.rint((v + 1.0) * 0.5 * (LUT_SIZE - 1)).astype(np.intp)
     out = _EVIDENCE_PACKED[idx]
     out[~finite | (e == 0.0)] = 0
@@ -194,5 +217,5 @@ def counts_colormap() -> "pg.ColorMap":
 
 
 def evidence_colormap() -> "pg.ColorMap":
-    """The evidence map (CET-D1, blue-white-red) over [-1, 1] * limit."""
+    """The evidence map (CET-D1, blue-white-red) over [-1, 1] (see :func:`evidence_unit`)."""
     return _colormap_from_lut(EVIDENCE_RGBA, _EVIDENCE_CMAP_NAME)

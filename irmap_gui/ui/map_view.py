@@ -756,10 +756,9 @@ class MapView(QtWidgets.QWidget):
             axis.setTicks([[(float(k), f"{10 ** k:d}") for k in range(top + 1)], []])
             cb.getAxis("left").setLabel("observations (log scale)")
         elif self._layer == "local":
-            lim = colormaps.EVIDENCE_LIMIT
             cb.setColorMap(colormaps.evidence_colormap())
-            cb.setLevels((-lim, lim))
-            axis.setTicks(None)
+            cb.setLevels((-1.0, 1.0))
+            axis.setTicks([colormaps.EVIDENCE_TICKS, []])  # asinh scale: label real values
             cb.getAxis("left").setLabel("last scan's evidence (log-odds)")
         else:
             cb.setColorMap(colormaps.probability_colormap())
@@ -768,6 +767,13 @@ class MapView(QtWidgets.QWidget):
                            [(v, f"{v:g}") for v in (0.1, 0.2, 0.3, 0.4, 0.6, 0.7, 0.8, 0.9)]])
             cb.getAxis("left").setLabel("p(occupied)")
         self.image.setOpacity(_UNDERLAY_OPACITY if self._layer == "local" else 1.0)
+        if self._layer == "local":
+            # hollow, so the evidence of the hit cells shows through
+            self.scan_scatter.setPen(pg.mkPen(*_SCAN_BRUSH[:3], 255, width=1.2))
+            self.scan_scatter.setBrush(pg.mkBrush(None))
+        else:
+            self.scan_scatter.setPen(pg.mkPen(255, 255, 255, 160, width=0.8))
+            self.scan_scatter.setBrush(pg.mkBrush(*_SCAN_BRUSH))
 
     # -- overlays ------------------------------------------------------------
 
