@@ -139,3 +139,33 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="cell size"):
         R.export_ros(tmp_path, np.zeros((2, 2)), 0.0, 0, 0)
     assert list(tmp_path.iterdir()) == []
+
+
+from hypothesis import given, settings as hsettings, strategies as st  # noqa: E402
+
+
+@hsettings(max_examples=25, deadline=None)
+@given(h=st.integers(1, 25), w=st.integers(1, 25), cell=st.sampled_from([2.0, 5.0, 10.0]),
+       x0=st.floats(-3000, 3000, allow_nan=False), y0=st.floats(-3000, 3000, allow_nan=False),
+       seed=st.integers(0, 2**16), mode=st.sampled_from(["trinary", "scale"]))
+def test_any_grid_frame_places_every_pixel(tmp_path_factory, h, w, cell, x0, y0, seed, mode):
+    rng = np.random.default_rng(seed)
+    prob = rng.choice([0.02, 0.2, 0.5, 0.8, 0.98], size=(h, w))
+    counts = np.where(prob == 0.5, 0, 1).astype(np.uint32)
+    yml, _ = R.export_ros(tmp_path_factory.mktemp("ros") / "m.yaml", prob, cell, x0, y0,
+                          counts=counts, mode=mode)
+    grid_up, meta = nav2_load(yml)
+    assert grid_up.shape == (h, w)
+    got = grid_up[::-1]
+    if mode == "trinary":
+        assert ((got == OCC) == (prob >= 0.65)).all()
+        assert ((got == FREE) == (prob <= 0.35)).all()
+        assert ((got == UNKNOWN) == (prob == 0.5)).all()
+    else:  # nav2 grades what lies between its thresholds; alpha alone marks unknown
+        assert ((got == UNKNOWN) == (counts == 0)).all()
+        assert ((got == OCC) == (prob >= 0.8)).all()
+        assert ((got == FREE) == (prob <= 0.02)).all()
+    i, j = rng.integers(0, h), rng.integers(0, w)
+    xm, ym = nav2_cell_centre_m(meta, h - 1 - i, j)
+    assert xm * 100 == pytest.approx(x0 + j * cell, abs=1e-6)
+    assert ym * 100 == pytest.approx(y0 - i * cell, abs=1e-6)

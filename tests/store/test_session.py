@@ -302,3 +302,27 @@ def test_real_run_reloads_and_remaps_bit_for_bit(tmp_path):
     assert (mapper.grid.x0_cm, mapper.grid.y0_cm, mapper.grid.cell_cm) == (back.x0_cm, back.y0_cm,
                                                                            back.cell_cm)
     np.testing.assert_array_equal(back.trajectory[:, 0], [sc.t_s for sc in scans[:25]])
+
+
+from hypothesis import given, settings as hsettings, strategies as st  # noqa: E402
+
+
+@hsettings(max_examples=25, deadline=None)
+@given(h=st.integers(1, 30), w=st.integers(1, 30), n=st.integers(0, 15),
+       cell=st.sampled_from([1.0, 2.5, 5.0, 10.0]),
+       x0=st.floats(-5000, 5000, allow_nan=False), y0=st.floats(-5000, 5000, allow_nan=False),
+       notes=st.text(max_size=40), seed=st.integers(0, 2**16),
+       log=st.binary(max_size=300), with_cal=st.booleans())
+def test_round_trip_property(tmp_path_factory, h, w, n, cell, x0, y0, notes, seed, log, with_cal):
+    from session_helpers import paper_calibration
+
+    rng = np.random.default_rng(seed)
+    s = S.Session(log_bytes=log, log_odds=rng.normal(0, 3, (h, w)),
+                  counts=rng.integers(0, 2**32 - 1, (h, w), dtype=np.uint32), cell_cm=cell,
+                  x0_cm=x0, y0_cm=y0, trajectory=rng.normal(0, 100, (n, 4)), scan_index=n,
+                  settings={"alpha": float(rng.uniform(0, 0.9))},
+                  calibration=paper_calibration().to_dict() if with_cal else None,
+                  manifest=S.Manifest(notes=notes))
+    path = tmp_path_factory.mktemp("prop") / "p.irmap"
+    S.save_session(path, s)
+    assert_sessions_equal(S.load_session(path), s)
