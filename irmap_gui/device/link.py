@@ -30,7 +30,9 @@ from irmap_gui.device.protocol import (
     CommandFrame,
     FrameDecoder,
     IdentityFrame,
+    ProtocolError,
     ScanFrame,
+    parse_frame,
 )
 from irmap_gui.errors import UserError
 
@@ -295,13 +297,21 @@ class SerialLink:
         ``send_command("RATE", 160)``, ``send_command(protocol.cmd_start())``.
         The line is written to the log as a ``TX`` record.
         """
-        if isinstance(command, (bytes, bytearray)):
-            line = bytes(command)
-            name = line[5:].split(b",")[0].split(b"*")[0].decode("ascii", "replace")
-        elif isinstance(command, CommandFrame):
-            line, name = command.encode(), command.name
-        else:
-            line, name = CommandFrame(str(command), args).encode(), str(command)
+        try:
+            if isinstance(command, (bytes, bytearray)):
+                frame = parse_frame(bytes(command))  # refuse a malformed line before it goes out
+                if not isinstance(frame, CommandFrame):
+                    raise ProtocolError("unknown_type", f"{frame.TYPE} is not a host command")
+                line = bytes(command)
+            elif isinstance(command, CommandFrame):
+                frame = command
+                line = command.encode()
+            else:
+                frame = CommandFrame(str(command), args)
+                line = frame.encode()
+        except ProtocolError as exc:
+            raise UserError(f"not a valid command: {exc}") from None
+        name = frame.name
         ser = self._ser
         if ser is None:
             raise UserError(f"{self.port_name} is not connected: cannot send {name}")
@@ -324,6 +334,8 @@ class SerialLink:
             self._last_frame_mono = time.monotonic()
         elif name == "STOP":
             self._streaming = False
+        elif name == "RATE":
+            self.scan_period_s = frame.args[0] / 1000.0  # the watchdog follows the new period
         return line
 
     # -- the reader thread -------------------------------------------------

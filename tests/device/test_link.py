@@ -284,3 +284,18 @@ def test_a_failing_consumer_or_a_full_disk_does_not_stop_the_reader(pty, tmp_pat
     finally:
         link.close()
         log.close()
+
+
+def test_malformed_commands_are_refused_before_sending(pty):
+    link = L.SerialLink(pty.path)
+    try:
+        for bad in (b"$CMD,START*0000\r\n", P.encode_scan(0, 0, [1]), b"START\r\n"):
+            with pytest.raises(UserError, match="not a valid command"):
+                link.send_command(bad)
+        with pytest.raises(UserError, match="not a valid command"):
+            link.send_command("RATE", 1)
+        link.send_command("RATE", 500)
+        assert link.scan_period_s == 0.5
+        assert pty.read_from_host(len(P.cmd_rate(500))) == P.cmd_rate(500)
+    finally:
+        link.close()
