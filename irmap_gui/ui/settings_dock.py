@@ -106,9 +106,9 @@ class SettingsPanel(QWidget):
                            "stops the beam (a false return), relative to p_det; 0 ≤ α < 1")
         self.r_max = dspin(20.0, 1000.0, 10.0, 0, " cm", "R_max of eq. 9: p_det = 1 − (r/R_max)²; "
                            "readings at or beyond it count as no return")
-        self.clamp_lo = dspin(-100.0, -0.01, 0.1, 2, "", "Lowest log-odds a cell can reach (free); "
+        self.clamp_lo = dspin(-50.0, -0.01, 0.1, 2, "", "Lowest log-odds a cell can reach (free); "
                               "a bound keeps the map able to change its mind")
-        self.clamp_hi = dspin(0.01, 100.0, 0.1, 2, "", "Highest log-odds a cell can reach (occupied)")
+        self.clamp_hi = dspin(0.01, 50.0, 0.1, 2, "", "Highest log-odds a cell can reach (occupied)")
         self.cell = dspin(1.0, 50.0, 1.0, 1, " cm", "Cell size (the paper: 5 cm)")
         self.size = dspin(100.0, 20000.0, 50.0, 0, " cm", "Initial map size (the paper: 1750 cm; "
                           "the grid grows when scans reach its edge)")

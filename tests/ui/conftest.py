@@ -82,6 +82,7 @@ def make_window(qtbot, tmp_path, recordings_dir):
                          confirm=confirm or (lambda title, text: True),
                          file_dialogs=dialogs or Dialogs(), **kw)
         qtbot.addWidget(win)
+        win.show()
         made.append(win)
         return win
 
