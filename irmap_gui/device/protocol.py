@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import binascii
 import collections
-import math
 import re
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
@@ -653,7 +652,3 @@ def decode_all(data: bytes) -> tuple[list[Frame], DecoderStats]:
     frames = dec.feed(data)
     dec.end_of_stream()
     return frames, dec.stats
-
-
-def mdeg_to_rad(mdeg: float) -> float:
-    return math.radians(mdeg / 1000.0)

@@ -14,11 +14,10 @@ never reads the whole file again.
 from __future__ import annotations
 
 import bisect
-import math
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
