@@ -49,6 +49,8 @@ DRIVE_TIMEOUT_MS = 500
 FIRMWARE = "irmap-virtual-1"
 #: Shortest scan period the virtual scanner accepts with ``RATE`` (ms).
 MIN_SCAN_PERIOD_MS = 20
+#: How many scan poses :attr:`VirtualRobot.scan_poses` keeps (about 4 h at 160 ms).
+SCAN_POSES_KEPT = 100_000
 
 
 class ReadingModel:
@@ -239,8 +241,9 @@ class VirtualRobot:
         self._out += self._identity()
         self._emit_odometry()  # the pose at power-on
         self._next_odo_ms = ODOMETRY_PERIOD_MS
-        #: true poses at each scan, in order (for ground truth and tests)
-        self.scan_poses: list[Pose] = []
+        #: true poses of the scans, in order (for ground truth and tests); bounded
+        #: so that a robot left running for days does not grow without limit
+        self.scan_poses: collections.deque = collections.deque(maxlen=SCAN_POSES_KEPT)
         # recent true poses (t_ms, x, y, unwrapped theta), for the beams of a sweep
         self._history: collections.deque = collections.deque(maxlen=64)
         self._history.append((0, sp.x_cm, sp.y_cm, sp.theta_rad))

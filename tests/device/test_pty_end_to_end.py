@@ -45,6 +45,13 @@ class _Pipeline:
             self.done.set()
 
 
+def _at_most_a_torn_first_line(stats):
+    # Opening a port while the robot streams (and pyserial flushing what was
+    # queued) can cut the first line: its tail has no '$'. Nothing else may fail.
+    assert stats.bad_frames <= 1, stats.as_dict()
+    assert set(stats.rejected) <= {"no_start"}, stats.as_dict()
+
+
 def _check_map(pipe):
     world = World.load("lecture_room")
     g = pipe.mapper.grid
@@ -70,7 +77,7 @@ def test_virtual_robot_to_serial_link_through_a_pty():
             link.close()
         assert robot.error is None
     assert any(a.command == "IDENT" and a.ok for a in pipe.acks)
-    assert link.decoder.stats.bad_frames == 0
+    _at_most_a_torn_first_line(link.decoder.stats)
     _check_map(pipe)
 
 
@@ -128,7 +135,7 @@ def test_simulate_pty_process_serves_frames_and_stops_on_sigterm(tmp_path):
             frames, dec = _read_frames(port, 60)
         types = {type(f).__name__ for f in frames}
         assert {"OdometryFrame", "ScanFrame", "AckFrame"} <= types
-        assert dec.stats.bad_frames == 0
+        _at_most_a_torn_first_line(dec.stats)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0
     finally:
@@ -150,3 +157,26 @@ def test_realtime_runner_drops_what_nobody_reads_and_keeps_running():
         assert t > 1.0
     assert robot.error is None
     assert np.isfinite(t)
+
+
+@pytest.mark.timeout(60)
+def test_simulate_tcp_process_prints_a_socket_url():
+    proc = subprocess.Popen([sys.executable, "-m", "irmap_gui.cli", "simulate", "--tcp", "0", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = proc.stdout.readline().strip()
+        assert url.startswith("socket://127.0.0.1:"), url
+        port = serial.serial_for_url(url, timeout=0.1)
+        try:
+            frames, dec = _read_frames(port, 20)
+        finally:
+            port.close()
+        assert any(isinstance(f, protocol.OdometryFrame) for f in frames)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        proc.stdout.close()
+        proc.stderr.close()
