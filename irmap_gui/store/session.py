@@ -461,6 +461,43 @@ def session_from_run(log, grid, trajectory, *, settings=None, calibration=None,
     return s
 
 
+def session_from_snapshot(snapshot, log=None, *, settings=None, calibration=None,
+                          notes: str = "", view: dict | None = None) -> Session:
+    """A :class:`Session` of the map a view shows, with the log behind it.
+
+    The trajectory is taken from the log: the scans with a pose among the
+    first ``snapshot.scan_index`` scans, which are the ones the map holds.
+    Reads and decodes the log: call it from a worker thread.
+
+    Parameters
+    ----------
+    snapshot : MapSnapshot
+        The map (log-odds, counts, grid frame) and ``scan_index``.
+    log : bytes or str or Path, optional
+        The raw log or its path; without one the session holds an empty log
+        (exports that need scans then have none).
+    settings, calibration, notes, view :
+        As for :func:`session_from_run`.
+    """
+    if log is None or log == "":
+        log_bytes = b"#irlog 1 {}\n"
+    elif isinstance(log, (bytes, bytearray, memoryview)):
+        log_bytes = bytes(log)
+    else:
+        log_bytes = Path(log).read_bytes()
+    if isinstance(calibration, (str, Path)) and str(calibration):
+        from irmap_gui.core.calibration import Calibration
+
+        calibration = Calibration.load(calibration)
+    elif isinstance(calibration, (str, Path)):
+        calibration = None
+    scans, _ = scans_from_log(log_bytes)
+    n = int(snapshot.scan_index)
+    mapped = [sc for sc in scans[:n] if sc.pose is not None]
+    return session_from_run(log_bytes, snapshot, mapped, settings=settings,
+                            calibration=calibration, scan_index=n, notes=notes, view=view)
+
+
 # -----------------------------------------------------------------------------
 # saving
 # -----------------------------------------------------------------------------

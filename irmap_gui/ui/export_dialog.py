@@ -133,6 +133,17 @@ class TaskRunner(QObject):
         self.stopped.emit()
 
 
+def _summary(session, snapshot, log_path) -> str:
+    src = session if session is not None else snapshot
+    if src is None:
+        return ""
+    h, w = src.log_odds.shape
+    what = f"{src.scan_index} scans mapped, {h} × {w} cells of {src.cell_cm:g} cm"
+    if log_path:
+        return f"{Path(log_path).name}: {what}"
+    return what[0].upper() + what[1:]
+
+
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip() or type(exc).__name__
     return " ".join(text.split())
@@ -172,19 +183,28 @@ class _PathRow:
 
 
 class ExportDialog(QDialog):
-    """Export the current session's map and data.
+    """Export the current map and data.
 
     Parameters
     ----------
-    session : Session, or callable() -> Session
-        What to export. A callable is called in the worker thread, so building
-        the session (reading its log) does not block the window.
+    parent : QWidget, optional
+    snapshot : MapSnapshot, optional
+        The map shown; the session is then built in the worker thread from it
+        and ``log_path`` (:func:`~irmap_gui.store.session.session_from_snapshot`).
+    session : Session, or callable() -> Session, optional
+        What to export, instead of ``snapshot``. A callable is called in the
+        worker thread, so building the session does not block the window.
+    log_path : str or Path, optional
+        The log behind ``snapshot``; without it MCAP and CSV (which need the
+        scans) are not offered.
+    settings : MapperSettings or dict, optional
+    calibration : Calibration, dict, or path of a calibration file, optional
     base_path : str or Path, optional
         Default paths are derived from it: ``<base>.png``, ``<base>-gray.png``,
-        ``<base>_ros/``, ``<base>.mcap``, ``<base>_csv/``.
+        ``<base>_ros/``, ``<base>.mcap``, ``<base>_csv/``; by default the
+        log's path without its suffix.
     summary : str, optional
-        One line describing what is exported (shown at the top).
-    parent : QWidget, optional
+        One line describing what is exported (default: made from the map).
 
     Signals
     -------
@@ -199,15 +219,34 @@ class ExportDialog(QDialog):
     export_failed = Signal(str)
     export_cancelled = Signal()
 
-    def __init__(self, session, base_path=None, *, summary: str = "",
-                 parent: QWidget | None = None):
+    def __init__(self, parent: QWidget | None = None, snapshot=None, *, session=None,
+                 log_path=None, settings=None, calibration=None, base_path=None,
+                 summary: str | None = None):
         super().__init__(parent)
         self.setWindowTitle("Export map and data")
         self.setObjectName("ExportDialog")
-        self._session = session
+        if session is None and snapshot is None:
+            raise TypeError("ExportDialog needs a session or a snapshot")
+        if session is not None:
+            self._session = session
+            has_log = True
+        else:
+            from irmap_gui.store.session import session_from_snapshot
+
+            log = Path(log_path) if log_path else None
+            self._session = lambda: session_from_snapshot(snapshot, log, settings=settings,
+                                                          calibration=calibration)
+            has_log = log is not None
         self._runner: TaskRunner | None = None
         self._close_when_done = False
-        base = Path(base_path) if base_path else Path.home() / "irmap-map"
+        if base_path:
+            base = Path(base_path)
+        elif log_path:
+            base = Path(log_path).with_suffix("")
+        else:
+            base = Path.home() / "irmap-map"
+        if summary is None:
+            summary = _summary(session if not callable(session) else None, snapshot, log_path)
 
         layout = QVBoxLayout(self)
         if summary:
@@ -279,6 +318,12 @@ class ExportDialog(QDialog):
                 grow_box.setEnabled(r.check.isChecked())
                 row += 1
         self.rows["png"].check.setChecked(True)
+        if not has_log:
+            for key in ("mcap", "csv"):
+                r = self.rows[key]
+                r.check.setChecked(False)
+                r.check.setEnabled(False)
+                r.check.setToolTip("Needs the run's log: record while connected, or open a log")
         layout.addWidget(box)
         self._formats_box = box
 

@@ -326,3 +326,22 @@ def test_round_trip_property(tmp_path_factory, h, w, n, cell, x0, y0, notes, see
     path = tmp_path_factory.mktemp("prop") / "p.irmap"
     S.save_session(path, s)
     assert_sessions_equal(S.load_session(path), s)
+
+
+def test_session_from_snapshot_takes_the_trajectory_from_the_log(tmp_path):
+    from irmap_gui.core.snapshot import MapSnapshot
+
+    fixture = S.load_session(DATA / "session_v1.irmap")
+    snap = MapSnapshot(version=1, scan_index=12, log_odds=fixture.log_odds,
+                       counts=fixture.counts, cell_cm=5.0, x0_cm=fixture.x0_cm,
+                       y0_cm=fixture.y0_cm)
+    log = tmp_path / "run.irlog"
+    log.write_bytes(fixture.log_bytes)
+    s = S.session_from_snapshot(snap, log, settings=fixture.settings, notes="from the view")
+    assert s.scan_index == 12 and s.log_bytes == fixture.log_bytes
+    np.testing.assert_array_equal(s.trajectory, fixture.trajectory[:12])
+    np.testing.assert_array_equal(s.log_odds, fixture.log_odds)
+    empty = S.session_from_snapshot(snap)
+    assert empty.trajectory.shape == (0, 4) and empty.scans() == []
+    S.save_session(tmp_path / "e.irmap", empty)
+    assert S.load_session(tmp_path / "e.irmap").scan_index == 12

@@ -3,6 +3,7 @@
 import threading
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from PIL import Image
@@ -20,7 +21,7 @@ def session():
 
 
 def _dialog(qtbot, session, tmp_path, **kw):
-    d = ExportDialog(session, tmp_path / "lab", summary="run.irmap: 20 scans, 351 × 351 cells of 5 cm", **kw)
+    d = ExportDialog(session=session, base_path=tmp_path / "lab", **kw)
     qtbot.addWidget(d)
     d.show()
     return d
@@ -143,3 +144,43 @@ def qtbot_button():
     from PySide6.QtCore import Qt
 
     return Qt.LeftButton
+
+
+def _snapshot_of(session):
+    from irmap_gui.core.snapshot import MapSnapshot
+
+    return MapSnapshot(version=3, scan_index=session.scan_index, log_odds=session.log_odds,
+                       counts=session.counts, cell_cm=session.cell_cm, x0_cm=session.x0_cm,
+                       y0_cm=session.y0_cm)
+
+
+def test_main_window_convention_snapshot_and_log(qtbot, session, tmp_path):
+    """ExportDialog(parent, snapshot=..., log_path=..., settings=...) as File → Export… calls it."""
+    import csv
+
+    from irmap_gui.core.mapper import MapperSettings
+    from irmap_gui.core.render import render_map_rgb
+
+    log = tmp_path / "run-1.irlog"
+    log.write_bytes(session.log_bytes)
+    d = ExportDialog(None, snapshot=_snapshot_of(session), log_path=log,
+                     settings=MapperSettings())
+    qtbot.addWidget(d)
+    assert Path(d.rows["png"].edit.text()) == tmp_path / "run-1.png"
+    assert "run-1.irlog: 20 scans mapped, 351 × 351 cells of 5 cm" in d.findChild(
+        type(d.status), "summary").text()
+    d.rows["csv"].check.setChecked(True)
+    with qtbot.waitSignal(d.export_finished, timeout=TIMEOUT_MS):
+        assert d.start_export()
+    with Image.open(tmp_path / "run-1.png") as im:
+        assert (np.asarray(im) == render_map_rgb(session.probability(), session.counts)).all()
+    with open(tmp_path / "run-1_csv" / "trajectory.csv", newline="") as f:
+        rows = list(csv.reader(f))[1:]
+    np.testing.assert_array_equal(np.array(rows, dtype=float), session.trajectory)
+
+
+def test_without_a_log_mcap_and_csv_are_not_offered(qtbot, session):
+    d = ExportDialog(None, _snapshot_of(session))
+    qtbot.addWidget(d)
+    assert not d.rows["mcap"].check.isEnabled() and not d.rows["csv"].check.isEnabled()
+    assert d.rows["png"].check.isChecked()
