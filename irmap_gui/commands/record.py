@@ -1,7 +1,7 @@
 """``irmap record PORT -o LOG``: record everything a robot sends into an ``.irlog``.
 
-Runs until Ctrl+C, until the device disconnects, or until ``--seconds`` /
-``--scans`` are reached, then prints a summary. Every line received, good or
+Runs until Ctrl+C (or SIGTERM), until the device disconnects, or until
+``--seconds`` / ``--scans`` are reached, then prints a summary. Every line received, good or
 bad, is in the log with its host time, and so are the commands sent.
 """
 
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
 import threading
 import time
@@ -95,6 +96,14 @@ def run(args) -> int:
         elif ev.kind in ("silent", "alive") and not args.quiet:
             print(f"\nirmap record: {ev.kind}: {ev.reason}", file=sys.stderr)
 
+    def on_sigterm(signum, frame):  # a service manager or `timeout` asks to stop: stop cleanly
+        state["reason"] = state["reason"] or "stopped by SIGTERM"
+        done.set()
+
+    old_sigterm = None
+    if threading.current_thread() is threading.main_thread():
+        old_sigterm = signal.signal(signal.SIGTERM, on_sigterm)
+
     meta = {"port": args.port, "baud": args.baud, "source": "irmap record"}
     if runner is not None:
         meta["world"] = args.port[len(VIRTUAL_PREFIX):]
@@ -154,6 +163,8 @@ def run(args) -> int:
             writer.close()
         if runner is not None:
             runner.stop()
+        if old_sigterm is not None:
+            signal.signal(signal.SIGTERM, old_sigterm)
 
     seconds = time.monotonic() - t0
     stats = link.decoder.stats

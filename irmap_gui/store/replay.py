@@ -35,6 +35,10 @@ MIN_SPEED, MAX_SPEED = 0.25, 16.0
 MAX_GAP_S = 2.0
 
 
+class ReplayCancelled(Exception):
+    """The indexing pass was cancelled by the ``cancel`` callback."""
+
+
 @dataclass(frozen=True)
 class ReplayEvent:
     """A host event of the log (``EV`` record).
@@ -111,6 +115,9 @@ class Replay:
         Scans between checkpoints (random access reads at most this many).
     progress : callable(done_bytes, total_bytes) or None
         Called during the indexing pass.
+    cancel : callable() -> bool, or None
+        Polled during the indexing pass; when it returns True the pass stops
+        with :class:`ReplayCancelled` (a long log opened by mistake).
 
     Attributes
     ----------
@@ -137,7 +144,8 @@ class Replay:
     """
 
     def __init__(self, path, spec: SensorSpec = PB9_01, *, checkpoint_every: int = 16,
-                 progress: Callable[[int, int], None] | None = None):
+                 progress: Callable[[int, int], None] | None = None,
+                 cancel: Callable[[], bool] | None = None):
         self.path = Path(path)
         self.spec = spec
         self.checkpoint_every = max(int(checkpoint_every), 1)
@@ -147,7 +155,7 @@ class Replay:
         self.identity: IdentityFrame | None = None
         self.device_problems: list[str] = []
         self._checkpoints: list[_Checkpoint] = []
-        self._index(progress)
+        self._index(progress, cancel)
 
     # -- the one pass ------------------------------------------------------
     def _new_pipeline(self) -> tuple[FrameDecoder, ScanAssembler]:
@@ -172,7 +180,7 @@ class Replay:
                 asm.restart()
         return out
 
-    def _index(self, progress) -> None:
+    def _index(self, progress, cancel) -> None:
         fh, self.version, self.meta, off, no = open_log(self.path)
         total = os.fstat(fh.fileno()).st_size
         dec, asm = self._new_pipeline()
@@ -207,8 +215,11 @@ class Replay:
                     seqs.append(scan.seq)
                     recidx.append(tag)
                 n += len(emitted)
-                if progress is not None and i % 512 == 0:
-                    progress(rec.offset, total)
+                if i % 512 == 0:
+                    if progress is not None:
+                        progress(rec.offset, total)
+                    if cancel is not None and cancel():
+                        raise ReplayCancelled(f"reading {self.path} was cancelled")
             dec.end_of_stream()
             for scan, tag in asm.flush():
                 host.append(scan.host_t_s)

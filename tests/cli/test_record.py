@@ -203,3 +203,43 @@ def test_a_recording_process_killed_at_random_moments_keeps_a_readable_prefix(tm
         assert sent.startswith(rx)
         # everything but what the pty and the pipe still held was recorded
         assert len(rx) > len(sent) - 256 * 1024
+
+
+def test_sigterm_stops_the_recording_cleanly(tmp_path):
+    import select
+    import signal
+    import subprocess
+    import sys
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    log = tmp_path / "term.irlog"
+    proc = subprocess.Popen([sys.executable, "-m", "irmap_gui.cli", "record", os.ttyname(slave),
+                             "-o", str(log), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        host = b""
+        while b"START" not in host:
+            ready, _, _ = select.select([master], [], [], 60)
+            assert ready, "the recorder never sent START"
+            host += os.read(master, 256)
+        frames = [P.encode_identity()] + [P.encode_scan(k, 160 * k, [900] * N) for k in range(5)]
+        os.write(master, b"".join(frames))
+        assert wait_until(lambda: escape_bytes(frames[-1]) in log.read_bytes())
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+        while b"STOP" not in host:  # the recorder said STOP on its way out
+            ready, _, _ = select.select([master], [], [], 10)
+            assert ready
+            host += os.read(master, 256)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 0, err
+    assert "stopped:    stopped by SIGTERM" in out and "scans:      5" in out
+    recs = read_log(log).records
+    assert recs[-1].data == {"event": "disconnected", "reason": "closed by the host"}
+    assert [r.data for r in recs if r.kind == "RX"] == frames

@@ -299,3 +299,20 @@ def test_damaged_logs_never_crash_the_replay(tmp_path_factory, edits, cut):
         assert same_scan(rp.scan(rp.n_scans - 1), scans[-1])
     for p in rp.problems:
         assert str(p).startswith(f"{path}:")
+
+
+def test_indexing_can_be_cancelled(tmp_path):
+    from irmap_gui.store.replay import ReplayCancelled
+
+    path = tmp_path / "long.irlog"
+    write_log(path, robot_bytes(600))
+    polls = []
+
+    def cancel():
+        polls.append(1)
+        return len(polls) >= 2
+
+    with pytest.raises(ReplayCancelled, match="cancelled"):
+        Replay(path, cancel=cancel)
+    assert len(polls) == 2
+    assert Replay(path, cancel=lambda: False).n_scans == 600
