@@ -364,3 +364,23 @@ def test_all_short_bursts_across_the_checksum_are_rejected():
                     continue
                 pytest.fail(f"burst at bit {start}, {length} bits accepted: {bad!r}")
     assert checked > 10000
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(st.binary(max_size=40), st.sampled_from(sample_frames()),
+                          st.sampled_from([b"$", b"\r", b"\n", b"\r\n", b"*", b"$" * 3,
+                                           b"x" * 1100, b"$" + b"1" * 1030])), max_size=25),
+       st.lists(st.integers(1, 300), min_size=1, max_size=10))
+def test_frames_and_counts_never_depend_on_the_chunking(parts, cuts):
+    stream = b"".join(parts)
+    whole, whole_stats = P.decode_all(stream)
+    dec = P.FrameDecoder()
+    got, pos, k = [], 0, 0
+    while pos < len(stream):
+        n = cuts[k % len(cuts)]
+        got += dec.feed(stream[pos:pos + n])
+        pos += n
+        k += 1
+    dec.end_of_stream()
+    assert got == whole and dec.stats == whole_stats
+    assert dec.stats.garbage_bytes <= len(stream)
