@@ -3,17 +3,14 @@
 The messages are the SDK's typed Foxglove schemas (``foxglove.messages``,
 protobuf-encoded), so any MCAP reader with the Foxglove schemas shows them:
 
-============  ==================  ========================================
-topic         schema              content
-============  ==================  ========================================
-``/map``      foxglove.Grid       p(occupied) per cell, one float32 field
-                                  ``occupancy``; frame ``map``
-``/scan``     foxglove.LaserScan  every scan, raw readings (m), frame ``laser``
-``/scan_corrected`` LaserScan     the same scans after the corrector (eq. 2)
-``/tf``       foxglove.FrameTransform  ``map`` -> ``base_link`` at every scan;
-                                  ``base_link`` -> ``laser`` (the mount) once
-``/path``     foxglove.PosesInFrame    the path so far, every 10 scans and at the end
-============  ==================  ========================================
+- ``/map`` (foxglove.Grid): p(occupied) per cell, one float32 field
+  ``occupancy``, frame ``map``; the final map, and with ``map_every`` the
+  map as it grew;
+- ``/scan`` (foxglove.LaserScan): every scan as read (metres), frame ``laser``;
+- ``/scan_corrected`` (foxglove.LaserScan): the same after the corrector (eq. 2);
+- ``/tf`` (foxglove.FrameTransform): ``map`` -> ``base_link`` at every scan,
+  ``base_link`` -> ``laser`` (the mounting pose) once;
+- ``/path`` (foxglove.PosesInFrame): the path so far, every 10 scans and at the end.
 
 Frames and units: metres and radians, REP 103 (x forward, y left). The grid
 message's row 0 lies at its pose's corner and rows grow along +y, while our
