@@ -181,7 +181,11 @@ class World:
         FileNotFoundError
             No such file or bundled world.
         """
-        path = world_path(str(path_or_name))
+        text_name = str(path_or_name)
+        looks_like_file = Path(text_name).suffix or "/" in text_name or "\\" in text_name
+        if looks_like_file and not Path(text_name).exists():
+            raise FileNotFoundError(f"{text_name}: no such world file")
+        path = world_path(text_name)
         try:
             text = Path(path).read_text(encoding="utf-8")
         except UnicodeDecodeError as exc:

@@ -200,3 +200,19 @@ def test_ground_truth_round_trip_and_bad_files(tmp_path):
     np.savez(other, occupied=np.zeros((2, 2), bool))
     with pytest.raises(FormatError, match="meta"):
         GroundTruth.load(other)
+
+
+def test_missing_world_file_is_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such world file"):
+        World.load(tmp_path / "gone.json")
+
+
+def test_the_example_in_docs_worlds_md_loads():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "worlds.md").read_text()
+    block = text.split("```json", 1)[1].split("```", 1)[0]
+    w = World.from_dict(json.loads(block), source="docs/worlds.md")
+    assert w.name == "my_lab" and w.scans == 635 and w.plate is not None
+    assert len(w.path) == 3 and w.path[1].speed_cm_s == 10.0 and w.path[0].speed_cm_s == 18.367
+    assert w.glossy.sum() == 5  # the glossy wall segment and the 4 edges of box B
