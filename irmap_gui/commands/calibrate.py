@@ -45,6 +45,8 @@ def add_parser(subparsers) -> None:
                    help="another calibration run to score the result on (never trained on)")
     p.add_argument("--report", metavar="DIR",
                    help="write the figures (Fig. 3(a), 3(b), 3(c), Fig. 6, training loss) as PNGs")
+    p.add_argument("--station", type=float, default=200.0, metavar="CM",
+                   help="with --report: the station shown in Fig. 3(b) (the nearest one; default 200)")
     p.add_argument("--seed", type=int, default=0, help="seed of the training restarts (default 0)")
     p.add_argument("--restarts", type=int, default=8, help="training restarts (default 8)")
     p.add_argument("--max-iter", type=int, default=2000, dest="max_iter", metavar="N",
@@ -164,7 +166,8 @@ def redraw(args) -> int:
     from irmap_gui.report.calibration_figures import write_calibration_figures
 
     cal = Calibration.load(args.log)
-    figures = [str(p) for p in write_calibration_figures(args.report, cal)]
+    figures = [str(p) for p in write_calibration_figures(args.report, cal,
+                                                         station_cm=args.station)]
     if args.json:
         print(json.dumps({"calibration": str(args.log), "figures": figures}))
     else:
@@ -236,7 +239,8 @@ def run(args) -> int:
         from irmap_gui.report.calibration_figures import write_calibration_figures
 
         figures = [str(p) for p in write_calibration_figures(
-            args.report, cal, holdout=None if check_run is None else check_run.table)]
+            args.report, cal, holdout=None if check_run is None else check_run.table,
+            station_cm=args.station)]
     report["figures"] = figures
 
     if args.json:

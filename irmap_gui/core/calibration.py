@@ -588,12 +588,16 @@ class Calibration:
         """Write the calibration as JSON, atomically (a crash leaves the old file)."""
         path = Path(path)
         text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(text + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
         return path
 
     @classmethod
@@ -664,6 +668,11 @@ class Calibration:
                          ("training", (dict, type(None)))):
             if key in meta and not isinstance(meta[key], typ):
                 fail(f"meta.{key}", f"has the wrong type ({type(meta[key]).__name__})")
+        history = (meta.get("training") or {}).get("history_mse_m2")
+        if history is not None:
+            if not isinstance(history, list):
+                fail("meta.training.history_mse_m2", "expected a list of numbers")
+            _check_numbers(history, "meta.training.history_mse_m2", fail)
         check = meta.get("check")
         if check is not None:
             if not isinstance(check, dict):
@@ -853,6 +862,12 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
     for item in items:
         if isinstance(item, Scan):
             if current is not None and plan is not None:
+                n = np.asarray(item.ranges_cm).size
+                if not isinstance(plan.beams, str) and max(plan.beams) >= n:
+                    raise CalibrationError(
+                        f"{source}: the calibration reads beam {max(plan.beams)}, "
+                        f"but the scans have {n} beams (beams 0..{n - 1})"
+                    )
                 current[2].append(scan_reading_cm(item.ranges_cm, plan.beams))
             continue
         if not isinstance(item, dict):
@@ -863,9 +878,13 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
             if runs > 1:
                 problems.append(f"{source}: a second calibration run starts; the last one is used")
                 kept.clear()
-            plan = CalibrationPlan.from_dict(item.get("plan", {}))
-            if beams is not None:
-                plan = CalibrationPlan(plan.stations_cm, plan.scans_per_station, beams)
+            try:
+                plan = CalibrationPlan.from_dict(item.get("plan", {}))
+                if beams is not None:
+                    plan = CalibrationPlan(plan.stations_cm, plan.scans_per_station, beams)
+                plan.validate(n_beams=10**6)  # the beam count is checked against the scans
+            except UserError as exc:
+                raise CalibrationError(f"{source}: calibration_begin: {exc}") from None
             current = None
         elif plan is None:
             continue
@@ -877,15 +896,25 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
             try:
                 idx = int(item["index"])
                 true_cm = float(item["true_cm"])
-            except (KeyError, TypeError, ValueError):
-                problems.append(f"{source}: a station_begin event lacks index/true_cm; left out")
+            except (KeyError, TypeError, ValueError, OverflowError):
+                true_cm = float("nan")
+            if not (math.isfinite(true_cm) and true_cm > 0):
+                got = {k: item.get(k) for k in ("index", "true_cm")}
+                problems.append(
+                    f"{source}: a station_begin event has no valid index/true_cm ({got}); left out"
+                )
                 current = None
                 continue
             current = (idx, true_cm, [])
         elif name == "station_end":
             if current is None:
                 continue
-            if item.get("accepted") is True and item.get("index", current[0]) == current[0]:
+            if item.get("index", current[0]) != current[0]:
+                problems.append(
+                    f"{source}: station_end of station {item.get('index')!r} closes station "
+                    f"{current[0]} ({current[1]:g} cm); left out"
+                )
+            elif item.get("accepted") is True:
                 kept[current[0]] = (current[1], np.array(current[2], dtype=float))
             current = None
         elif name == "calibration_end":

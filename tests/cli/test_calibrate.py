@@ -220,3 +220,32 @@ def test_calibration_file_arguments(tmp_path, small_log):
     assert code == 2 and "--report DIR" in stderr
     code, _, stderr = irmap("calibrate", small_log, "--quiet")
     assert code == 2 and "-o/--output" in stderr
+
+
+def test_station_option_picks_the_distribution(small_log, tmp_path):
+    out = tmp_path / "c.json"
+    code, _, stderr = irmap("calibrate", small_log, "-o", out, "--quiet", "--report",
+                            tmp_path / "a", "--station", "55")
+    assert code == 0, stderr
+    from irmap_gui.report.calibration_figures import distribution_station
+
+    cal = Calibration.load(out)
+    assert cal.table.distances_cm[distribution_station(cal.table, cal.readings_cm, 55.0)] == 50.0
+    assert (tmp_path / "a" / "fig3b_distribution.png").is_file()
+
+
+def test_figures_of_awkward_inputs(tmp_path):
+    """Degenerate data still gives a figure, not a traceback."""
+    from irmap_gui.core.calibration import CalibrationTable
+    from irmap_gui.core.corrector import PAPER_CORRECTOR
+    from irmap_gui.report import calibration_figures as cf
+
+    cf.plot_distribution(tmp_path / "nan.png", [np.nan] * 5, 100.0)
+    cf.plot_distribution(tmp_path / "const.png", [100.0] * 5, 100.0)  # std 0
+    cf.plot_training(tmp_path / "empty.png", [], goal_mse=2.5e-5)
+    t = CalibrationTable([10.0, 20.0, 30.0], [9.0, 21.0, 30.0], [0.7, 0.8, 0.8], [5, 5, 5])
+    cf.plot_correction(tmp_path / "fig6.png", t, PAPER_CORRECTOR)
+    cf.plot_sigma(tmp_path / "fig3c.png", t, (0.0, 0.005, 0.7), paper=None)
+    for name in ("nan", "const", "empty", "fig6", "fig3c"):
+        with Image.open(tmp_path / f"{name}.png") as im:
+            assert im.format == "PNG"

@@ -475,3 +475,86 @@ def test_stations_from_a_recorded_virtual_run(tmp_path):
     assert run.table.means_cm[4] - 180.0 > 5.0
     cal, result = fit_calibration(run.table, run.readings_cm, restarts=2)
     assert np.isfinite(cal.sigma_coeffs).all() and result.restarts_run == 2
+
+
+def test_malformed_events_are_named_and_left_out():
+    items = [
+        {"event": "calibration_begin", "plan": {"stations_cm": [10, 20, 30], "scans_per_station": 3}},
+        {"event": "station_begin", "index": 0, "true_cm": "ten"},
+        *[scan_with(10.0) for _ in range(12)],
+        {"event": "station_end", "index": 0, "accepted": True},
+        {"event": "station_begin", "index": 1, "true_cm": 20.0},
+        *[scan_with(20.0) for _ in range(12)],
+        {"event": "station_end", "index": 7, "accepted": True},  # closes another station
+        {"event": "station_begin", "index": 2, "true_cm": 30.0},
+        *[scan_with(30.0) for _ in range(12)],
+        {"event": "station_end", "index": 2, "accepted": True},
+    ]
+    run = stations_from_stream(items, source="odd.irlog")
+    np.testing.assert_array_equal(run.table.distances_cm, [30.0])
+    assert any("no valid index/true_cm" in p and "'ten'" in p for p in run.problems)
+    assert any("station_end of station 7 closes station 1 (20 cm)" in p for p in run.problems)
+
+
+@pytest.mark.parametrize("plan,match", [
+    ("centre", "must be an object"),
+    ({"stations_cm": [10, 20], "beams": "left"}, "'centre' or a list"),
+    ({"stations_cm": [10, 20], "scans_per_station": "many"}, "malformed"),
+])
+def test_a_bad_plan_names_the_log(plan, match):
+    with pytest.raises(CalibrationError, match=f"odd.irlog: calibration_begin: .*{match}"):
+        stations_from_stream([{"event": "calibration_begin", "plan": plan}], source="odd.irlog")
+
+
+def test_beams_beyond_the_scan_are_an_error():
+    items = [{"event": "calibration_begin", "plan": {"stations_cm": [10], "beams": [100]}},
+             {"event": "station_begin", "index": 0, "true_cm": 10.0}, scan_with(10.0)]
+    with pytest.raises(CalibrationError, match="reads beam 100, but the scans have 91 beams"):
+        stations_from_stream(items, source="odd.irlog")
+
+
+def test_beams_override_the_plan():
+    r = np.full(91, np.nan)
+    r[44], r[45], r[46] = 9.0, 10.0, 11.5
+    items = [{"event": "calibration_begin", "plan": {"stations_cm": [10], "beams": "centre"}},
+             {"event": "station_begin", "index": 0, "true_cm": 10.0},
+             *[Scan(i, 0.16 * i, r) for i in range(12)],
+             {"event": "station_end", "index": 0, "accepted": True}]
+    assert stations_from_stream(items).table.means_cm[0] == 10.0
+    run = stations_from_stream(items, beams=(44, 45, 46))
+    assert run.table.means_cm[0] == pytest.approx(30.5 / 3)
+    assert run.plan.beams == (44, 45, 46)
+
+
+def test_bad_training_history_in_a_file(tmp_path):
+    d = _valid_dict()
+    d["meta"]["training"] = {"history_mse_m2": [0.1, "low"]}
+    (tmp_path / "h.json").write_text(json.dumps(d))
+    with pytest.raises(FormatError, match=r"meta.training.history_mse_m2\[1\]"):
+        Calibration.load(tmp_path / "h.json")
+
+
+def test_bad_check_table_in_a_file(tmp_path):
+    d = _valid_dict()
+    d["meta"]["check"] = {"table": {"distances_cm": [20, 10], "means_cm": [1, 2],
+                                    "stds_cm": [1, 1], "counts": [5, 5]}}
+    (tmp_path / "c.json").write_text(json.dumps(d))
+    with pytest.raises(FormatError, match="meta.check.table.*strictly increasing"):
+        Calibration.load(tmp_path / "c.json")
+
+
+def test_a_failed_save_keeps_the_old_file(tmp_path, monkeypatch):
+    t = CalibrationTable([10.0, 20.0, 30.0], [9.0, 21.0, 30.0], [1, 1, 1], [5, 5, 5])
+    cal = Calibration(PAPER_CORRECTOR, SIGMA_PAPER, t, {})
+    path = cal.save(tmp_path / "c.json")
+    before = path.read_bytes()
+
+    def broken_replace(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr("irmap_gui.core.calibration.os.replace", broken_replace)
+    bad = Calibration(PAPER_CORRECTOR, (0.1, 0.2, 0.3), t, {})
+    with pytest.raises(OSError, match="disk full"):
+        bad.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.json"]
