@@ -815,7 +815,7 @@ class MainWindow(QMainWindow):
             if not path.endswith(".irmap"):
                 path += ".irmap"
         self.statusBar().showMessage(f"Saving {path}…")
-        self.commands.save_session.emit(Path(path), self.settings_panel.calibration_path)
+        self.commands.save_session.emit(Path(path), self.settings_panel.calibration)
 
     def _on_session_saved(self, path: str) -> None:
         self._session_path = path
@@ -852,39 +852,57 @@ class MainWindow(QMainWindow):
         if snap is None:
             self.report("warning", "Nothing to export yet: open a log or connect first")
             return
+        from irmap_gui.ui.export_dialog import ExportDialog
+
+        log = self._log_path or self._recording_path or None
         try:
-            from irmap_gui.ui import export_dialog
-        except ImportError:
-            self.report("warning", "Export is not available in this build")
+            dlg = ExportDialog(self, snapshot=snap, log_path=log, settings=self.worker.settings,
+                               calibration=self.settings_panel.calibration_path or None)
+        except (TypeError, ValueError) as exc:
+            self.report("error", f"could not prepare the export: {exc}")
             return
-        dlg_cls = getattr(export_dialog, "ExportDialog", None)
-        if dlg_cls is None:
-            self.report("warning", "Export is not available in this build")
-            return
-        try:
-            dlg = dlg_cls(self, snapshot=snap, log_path=self._log_path or self._recording_path,
-                          settings=self.worker.settings)
-        except TypeError:
-            dlg = dlg_cls(self, snap)
-        dlg.setModal(True)
-        dlg.show()
+        dlg.export_finished.connect(self._on_export_finished)
+        dlg.export_failed.connect(self._on_export_failed)
+        dlg.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        dlg.open()
+        self.export_window = dlg
+
+    def _on_export_finished(self, paths: list) -> None:
+        self.report("info", "Exported: " + ", ".join(paths))
+
+    def _on_export_failed(self, message: str) -> None:
+        self.report("error", f"Export failed: {message}")
 
     def open_calibration_wizard(self) -> None:
-        try:
-            from irmap_gui.ui.calibration_wizard import CalibrationWizard
-        except ImportError:
-            self.report("warning", "The calibration wizard is not available in this build")
-            return
-        try:
-            wiz = CalibrationWizard(self)
-        except TypeError as exc:
-            self.report("error", f"could not start the calibration wizard: {exc}")
-            return
-        done = getattr(wiz, "calibration_saved", None)
-        if done is not None:
-            done.connect(lambda path: self.settings_panel.load_calibration(path))
-        wiz.setModal(True)
-        wiz.show()
+        from irmap_gui.ui.calibration_sources import LinkSource
+        from irmap_gui.ui.calibration_wizard import CalibrationWizard
+
+        link = None
+        if self._link_state == "connected":
+            link = LinkSource(self.worker.scan_received, self._record_event,
+                              port=self.connection_panel.port_combo.currentText(),
+                              log_path=self._recording_path if self._recording else None)
+        wiz = CalibrationWizard(self, link=link, settings=self.store,
+                                previous=self.settings_panel.calibration,
+                                recordings_dir=self.recordings_dir, spec=self.settings_panel.spec())
+        wiz.calibration_saved.connect(self._on_calibration_saved)
+        wiz.calibration_applied.connect(self._on_calibration_applied)
+        wiz.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        wiz.open()
+        self.calibration_window = wiz
+
+    def _record_event(self, name: str, fields: dict) -> None:
+        self.commands.record_event.emit(name, dict(fields))
+
+    def _on_calibration_saved(self, path: str) -> None:
+        self._new_calibration_path = path
+        self.report("info", f"Calibration saved: {path}")
+
+    def _on_calibration_applied(self, calibration) -> None:
+        label = getattr(self, "_new_calibration_path", "") or "new calibration"
+        self.settings_panel.set_calibration(calibration, label)
+        self.settings_panel.apply_now()
+        self.report("info", "Mapping with the new calibration")
 
     # ------------------------------------------------------------------
     # view

@@ -193,6 +193,16 @@ class SettingsPanel(QWidget):
     def calibration_path(self) -> str:
         return self._calibration_path
 
+    @property
+    def calibration(self):
+        """The Calibration in use, or None for the paper's network."""
+        return self._calibration
+
+    def apply_now(self) -> None:
+        """Send the settings (and calibration) now, without waiting for edits to settle."""
+        self._debounce.stop()
+        self._emit_now()
+
     def spec(self):
         """The sensor spec with the calibration's σ coefficients and the mounting."""
         s = dataclasses.replace(PB9_01, mount=self._mount())
@@ -307,7 +317,8 @@ class SettingsPanel(QWidget):
 
         self._calibration = calibration
         self._corrector = PAPER_CORRECTOR if calibration is None else calibration.corrector
-        self._calibration_path = "" if calibration is None else label
+        self._calibration_path = label if calibration is not None and Path(label).is_file() else ""
+        self._calibration_label = label
         self._show_calibration()
 
     def load_calibration(self, path, emit: bool = True) -> bool:
@@ -346,6 +357,7 @@ class SettingsPanel(QWidget):
             self.calibration_label.setToolTip("")
         else:
             a, b, c = self._calibration.sigma_coeffs
-            self.calibration_label.setText(
-                f"{Path(self._calibration_path).name}\nσ(d) = {a:.2e} d² {b:+.2e} d {c:+.3f}")
+            name = Path(self._calibration_path).name if self._calibration_path \
+                else getattr(self, "_calibration_label", "") or "calibration"
+            self.calibration_label.setText(f"{name}\nσ(d) = {a:.2e} d² {b:+.2e} d {c:+.3f}")
             self.calibration_label.setToolTip(self._calibration_path)

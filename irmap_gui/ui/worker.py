@@ -389,7 +389,8 @@ class WorkerCommands(QObject):
     drive = Signal(float, float)      # v cm/s, omega rad/s
     halt = Signal()
     list_ports = Signal()
-    save_session = Signal(object, object)  # Path, calibration file path ("" = paper's)
+    save_session = Signal(object, object)  # Path, Calibration (or its file) or None
+    record_event = Signal(str, object)  # host event name, fields (into the recording)
     open_session = Signal(object)     # Path
     shutdown = Signal()
 
@@ -458,6 +459,10 @@ class MappingWorker(QObject):
         Level (``info``, ``warning``) and text for the message log.
     drive_state_changed(bool)
         Driving commands are possible (connected live) or not.
+    scan_received(object)
+        Every scan assembled from the live link (a ``core.scan.Scan``), for
+        the calibration wizard.
+    session_saved(str), session_loaded(dict)
     finished()
         The worker shut down; its thread may end.
     """
@@ -480,6 +485,7 @@ class MappingWorker(QObject):
     drive_state_changed = Signal(bool)
     session_saved = Signal(str)
     session_loaded = Signal(dict)
+    scan_received = Signal(object)
     finished = Signal()
 
     def __init__(self, settings=None, corrector=None, spec: SensorSpec = PB9_01, *,
@@ -575,7 +581,8 @@ class MappingWorker(QObject):
         for name in ("open_port", "close_port", "set_auto_reconnect", "set_record_on_connect",
                      "start_recording", "stop_recording", "set_recordings_dir", "open_log",
                      "play", "step", "seek", "set_speed", "set_loop", "apply_settings",
-                     "drive", "halt", "list_ports", "save_session", "open_session", "shutdown"):
+                     "drive", "halt", "list_ports", "save_session", "open_session", "record_event",
+                     "shutdown"):
             getattr(commands, name).connect(getattr(self, "do_" + name))
 
     def request_stop(self) -> None:
@@ -663,6 +670,7 @@ class MappingWorker(QObject):
                 if not math.isfinite(scan.host_t_s):
                     scan = replace(scan, host_t_s=host_t)
                 self._arrivals.append((scan.t_s, scan.host_t_s, scan.seq))
+                self.scan_received.emit(scan)
                 if self._mode == "live":
                     self._source.append(scan)
                     self._target = len(self._source)
@@ -1156,6 +1164,16 @@ class MappingWorker(QObject):
         self.recording_changed.emit(False, str(rec.path))
         self.message_logged.emit("info", f"recording saved: {rec.path}")
 
+    @Slot(str, object)
+    def do_record_event(self, name: str, fields) -> None:
+        """A host event (calibration stations, notes) into the recording."""
+        if self._recorder is None:
+            return
+        try:
+            self._recorder.event(str(name), **dict(fields or {}))
+        except (OSError, ValueError, TypeError) as exc:
+            self.error_occurred.emit(f"could not write the event {name} to the recording: {exc}")
+
     @Slot(object)
     def do_set_recordings_dir(self, path) -> None:
         self._recordings_dir = Path(path)
@@ -1294,8 +1312,8 @@ class MappingWorker(QObject):
                                      "(record while connected, or open a log)")
             return
         try:
-            cal = None
-            if calibration_path:
+            cal = calibration_path if not isinstance(calibration_path, (str, os.PathLike)) else None
+            if isinstance(calibration_path, (str, os.PathLike)) and str(calibration_path):
                 from irmap_gui.core.calibration import Calibration
 
                 cal = Calibration.load(calibration_path)

@@ -169,3 +169,43 @@ def test_closing_the_window_stops_every_thread(qtbot, make_window, short_log):
     for t in started:
         t.join(timeout=5)
     assert [t.name for t in started if t.is_alive()] == []
+
+
+def test_save_a_session_and_open_it_again(qtbot, make_window, short_log, tmp_path):
+    from conftest import Dialogs
+
+    dialogs = Dialogs()
+    out = tmp_path / "run.irmap"
+    dialogs.answers.append(str(out))
+    win = make_window(dialogs=dialogs)
+    _opened(qtbot, win, short_log)
+    win.settings_panel.alpha.setValue(0.25)
+    qtbot.waitUntil(lambda: win.worker.settings.alpha == 0.25, timeout=TIMEOUT_MS)
+    win.seek(50)
+    _at(qtbot, win, 50)
+    win.act_save.trigger()
+    qtbot.waitUntil(lambda: win._session_path == str(out), timeout=TIMEOUT_MS)
+    assert out.exists()
+
+    other = make_window()
+    other.open_session(out)
+    qtbot.waitUntil(lambda: other._session_path == str(out), timeout=TIMEOUT_MS)
+    _at(qtbot, other, 50)
+    assert other.worker.settings.alpha == 0.25 and other.settings_panel.alpha.value() == 0.25
+    want = straight_map(short_log, 50, MapperSettings(alpha=0.25))
+    np.testing.assert_array_equal(other.snapshot.log_odds, want.log_odds)
+
+
+def test_export_and_calibrate_open_their_dialogs(qtbot, make_window, short_log):
+    win = make_window()
+    win.act_export.trigger()  # nothing to export yet: said so, no dialog
+    assert any("Nothing to export" in t for _, t in win.message_log.messages())
+    _opened(qtbot, win, short_log)
+    win.seek(20)
+    _at(qtbot, win, 20)
+    win.act_export.trigger()
+    qtbot.waitUntil(lambda: win.export_window.isVisible(), timeout=TIMEOUT_MS)
+    win.export_window.reject()
+    win.act_calibrate.trigger()
+    qtbot.waitUntil(lambda: win.calibration_window.isVisible(), timeout=TIMEOUT_MS)
+    win.calibration_window.reject()

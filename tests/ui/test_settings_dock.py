@@ -1,0 +1,96 @@
+"""The mapper settings panel: values, validation, debounced changes, calibration files."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from irmap_gui.core.corrector import PAPER_CORRECTOR
+from irmap_gui.core.mapper import MapperSettings
+from irmap_gui.core.spec import MountPose
+from irmap_gui.ui.settings_dock import SettingsPanel, settings_from_dict, settings_to_dict
+
+
+@pytest.fixture
+def panel(qtbot):
+    p = SettingsPanel(debounce_ms=20)
+    qtbot.addWidget(p)
+    return p
+
+
+def test_untouched_panel_gives_back_the_exact_settings(panel):
+    # the default clamp (OctoMap's logit(0.12), logit(0.97)) is not a multiple of the spin step
+    s, err = panel.validated()
+    assert err is None and s == MapperSettings()
+
+
+def test_edits_arrive_once_after_they_settle(qtbot, panel):
+    got = []
+    panel.settings_changed.connect(lambda s, c, spec: got.append((s, c, spec)))
+    panel.alpha.setValue(0.2)
+    panel.r_max.setValue(250.0)
+    panel.mapping.setCurrentIndex(panel.mapping.findData("direct"))
+    panel.correction.setCurrentIndex(panel.correction.findData("raw"))
+    qtbot.waitUntil(lambda: len(got) == 1, timeout=5000)
+    s, corrector, spec = got[0]
+    assert (s.alpha, s.r_max_cm, s.mapping, s.correction) == (0.2, 250.0, "direct", "raw")
+    assert corrector is PAPER_CORRECTOR
+    assert s.clamp_logodds == MapperSettings().clamp_logodds  # untouched fields unchanged
+
+
+def test_mounting_pose_in_degrees(qtbot, panel):
+    got = []
+    panel.settings_changed.connect(lambda s, c, spec: got.append(s))
+    panel.mount_theta.setValue(90.0)
+    qtbot.waitUntil(lambda: len(got) > 0, timeout=5000)
+    assert got[-1].mount == MountPose(12.0, 0.0, math.radians(90.0))
+
+
+def test_an_invalid_value_is_named_and_not_sent(qtbot, panel):
+    got = []
+    panel.settings_changed.connect(lambda *a: got.append(a))
+    panel.mount_x.setValue(180.0)
+    panel.mount_y.setValue(-180.0)
+    assert "mount" in panel.status_label.text()
+    assert not panel._debounce.isActive()  # nothing is on its way
+    assert got == []
+
+
+def test_set_settings_round_trip(panel):
+    s = MapperSettings(cell_cm=10.0, size_cm=2000.0, alpha=0.05, r_max_cm=280.0,
+                       clamp_logodds=(-4.0, 4.0), mapping="inverse", correction="raw",
+                       mount=MountPose(5.0, 1.0, 0.1))
+    panel.set_settings(s)
+    got, err = panel.validated()
+    assert err is None and got == s
+    assert settings_from_dict(settings_to_dict(s)) == s
+    assert settings_from_dict({"alpha": "nonsense"}) == MapperSettings()  # bad saved values: defaults
+
+
+def test_load_a_calibration_file(qtbot, tmp_path, panel):
+    from irmap_gui.core.calibration import Calibration, CalibrationTable
+
+    import numpy as np
+
+    d = np.arange(10.0, 310.0, 10.0)
+    table = CalibrationTable(d, d + 1.0, 0.0001 * d * d + 0.5, np.full(d.shape, 200))
+    cal = Calibration(PAPER_CORRECTOR, (0.0002, -0.001, 0.6), table)
+    path = tmp_path / "cal.json"
+    cal.save(path)
+    got = []
+    panel.settings_changed.connect(lambda s, c, spec: got.append(spec))
+    assert panel.load_calibration(path)
+    qtbot.waitUntil(lambda: len(got) > 0, timeout=5000)
+    assert tuple(got[-1].sigma_coeffs) == (0.0002, -0.001, 0.6)
+    assert "cal.json" in panel.calibration_label.text()
+
+
+def test_a_bad_calibration_file_is_reported_and_changes_nothing(qtbot, tmp_path, panel):
+    bad = tmp_path / "broken.json"
+    bad.write_text('{"format": "irmap-calibration", "version": 1, "corrector": {"W1": [1, 2]}}')
+    errors = []
+    panel.error_occurred.connect(errors.append)
+    assert not panel.load_calibration(bad)
+    assert len(errors) == 1 and "broken.json" in errors[0]
+    assert panel.corrector is PAPER_CORRECTOR and panel.calibration is None
