@@ -89,8 +89,7 @@ def test_log_without_world_needs_world_option(tmp_path, capsys):
 
     path = tmp_path / "bare.irlog"
     src = Path(SAMPLE).read_bytes().split(b"\n", 1)[1]  # the records without the header
-    with LogWriter(path, {"port": "/dev/ttyUSB0"}) as w:
-        pass
+    LogWriter(path, {"port": "/dev/ttyUSB0"}).close()  # a header naming no world
     with open(path, "ab") as fh:
         fh.write(src[:200000].rsplit(b"\n", 1)[0] + b"\n")
     assert main(["evaluate", str(path), "--quiet"]) == 2
