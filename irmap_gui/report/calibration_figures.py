@@ -60,6 +60,7 @@ def plot_distance_measurement(path, table, *, title="Fig. 3(a) Distance measurem
     table : CalibrationTable
     """
     fig = _figure()
+    fig.set_size_inches(5.6, 5.4)  # square axes (equal aspect) without wide margins
     ax = fig.add_subplot()
     d = table.distances_cm
     hi = float(max(d.max(), table.means_cm.max())) * 1.04

@@ -558,3 +558,24 @@ def test_a_failed_save_keeps_the_old_file(tmp_path, monkeypatch):
         bad.save(path)
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.json"]
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.lists(st.one_of(st.floats(1.0, 400.0), st.just(float("nan"))),
+                         min_size=2, max_size=30).filter(lambda r: sum(v == v for v in r) >= 2),
+                min_size=3, max_size=8))
+def test_file_round_trip_of_any_table(tmp_path_factory, readings):
+    true_cm = [10.0 * (i + 1) for i in range(len(readings))]
+    table = CalibrationTable.from_readings(true_cm, readings)
+    cal = Calibration(PAPER_CORRECTOR, (0.0001, -0.0017, 0.7544), table, {"note": "x"}, readings)
+    path = tmp_path_factory.mktemp("rt") / "c.json"
+    back = Calibration.load(cal.save(path))
+    for name in ("distances_cm", "means_cm", "stds_cm", "counts"):
+        np.testing.assert_array_equal(getattr(back.table, name), getattr(table, name))
+    for a, b in zip(back.readings_cm, cal.readings_cm):
+        np.testing.assert_array_equal(a, b)
+    assert back.meta == {"note": "x"}
