@@ -410,7 +410,9 @@ class MapView(QtWidgets.QWidget):
         self.readout.setAttribute(QtCore.Qt.WidgetAttribute.WA_TransparentForMouseEvents)
         self.readout.hide()
 
-        self.graphics.scene().sigMouseMoved.connect(self._on_mouse_moved)
+        # every mouse move, from the viewport itself: the scene's sigMouseMoved
+        # drops moves that come fast, and the last one is where the mouse rests
+        self.graphics.viewport().setMouseTracking(True)
         self.graphics.viewport().installEventFilter(self)
         self.view_box.sigRangeChanged.connect(self._on_range_changed)
         self.view_box.sigResized.connect(self._place_readout)
@@ -911,6 +913,10 @@ class MapView(QtWidgets.QWidget):
         self.readout.move(top_left.x() + 6, top_left.y() + 6)
 
     def eventFilter(self, obj, event) -> bool:
-        if obj is self.graphics.viewport() and event.type() == QtCore.QEvent.Type.Leave:
-            self._clear_hover()
+        if obj is self.graphics.viewport():
+            kind = event.type()
+            if kind == QtCore.QEvent.Type.MouseMove:
+                self._on_mouse_moved(self.graphics.mapToScene(event.position().toPoint()))
+            elif kind == QtCore.QEvent.Type.Leave:
+                self._clear_hover()
         return super().eventFilter(obj, event)

@@ -170,6 +170,19 @@ class ScanView(QtWidgets.QWidget):
         self.range_widget.ci.layout.setRowStretchFactor(1, 1)
         self.tabs.addTab(self.range_widget, "Range vs angle")
 
+        # the beam under the mouse, in either tab
+        self.beam_label = QtWidgets.QLabel(self)
+        self.beam_label.setObjectName("beamReadout")
+        self.beam_label.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
+        # a fixed height: the plots must not jump when the first text appears
+        self.beam_label.setFixedHeight(self.beam_label.fontMetrics().height() + 4)
+        layout.addWidget(self.beam_label)
+        self._beams = None  # (angles, raw, corrected) of the scan shown
+        # every mouse move, from the viewports (the scenes' sigMouseMoved drops fast ones)
+        for w in (self.polar_widget, self.range_widget):
+            w.viewport().setMouseTracking(True)
+            w.viewport().installEventFilter(self)
+
     def _apply_palette(self) -> None:
         pal = self.palette()
         bg = pal.color(QtGui.QPalette.ColorRole.Base)
@@ -264,6 +277,7 @@ class ScanView(QtWidgets.QWidget):
             raise ValueError(f"need 0 <= min_cm < max_cm, got {min_cm} and {max_cm}")
 
         lost = ~np.isfinite(raw)
+        self._beams = (angles, raw, corrected)
         self.n_beams = n
         self.n_lost = int(lost.sum())
         self.n_beyond = 0 if corrected is None else int(np.sum(np.isfinite(corrected) & (corrected >= max_cm)))
@@ -315,8 +329,56 @@ class ScanView(QtWidgets.QWidget):
                      self.correction_curve):
             item.setData([], [])
         self.n_beams = self.n_lost = self.n_beyond = 0
+        self._beams = None
+        self.beam_label.setText("")
         self.status_text = ""
         self._show_status()
+
+    def beam_at_angle(self, angle_rad: float) -> int | None:
+        """Index of the beam of the shown scan nearest to an angle (None: no scan)."""
+        if self._beams is None or len(self._beams[0]) == 0:
+            return None
+        return int(np.argmin(np.abs(self._beams[0] - angle_rad)))
+
+    def beam_text(self, i: int) -> str:
+        """One line about beam ``i`` of the shown scan: angle, raw, corrected."""
+        angles, raw, corrected = self._beams
+        text = f"beam {i}  {math.degrees(angles[i]):+6.1f}°  "
+        if not np.isfinite(raw[i]):
+            return text + "no return"
+        text += f"raw {raw[i]:6.1f} cm"
+        if corrected is not None and np.isfinite(corrected[i]):
+            text += f"  corrected {corrected[i]:6.1f} cm  ({corrected[i] - raw[i]:+.1f})"
+        return text
+
+    def _show_beam(self, angle_rad: float) -> None:
+        i = self.beam_at_angle(angle_rad)
+        self.beam_label.setText("" if i is None else self.beam_text(i))
+
+    def eventFilter(self, obj, event) -> bool:
+        if event.type() == QtCore.QEvent.Type.MouseMove:
+            for w, handler in ((self.polar_widget, self._on_polar_mouse),
+                               (self.range_widget, self._on_range_mouse)):
+                if obj is w.viewport():
+                    handler(w.mapToScene(event.position().toPoint()))
+        return super().eventFilter(obj, event)
+
+    def _on_polar_mouse(self, scene_pos) -> None:
+        vb = self.polar.getViewBox()
+        if not vb.sceneBoundingRect().contains(scene_pos):
+            return
+        p = vb.mapSceneToView(scene_pos)
+        if p.y() <= 0 and abs(p.x()) < 1e-9:
+            return
+        # screen x = -r sin a, screen y = r cos a
+        self._show_beam(math.atan2(-p.x(), p.y()))
+
+    def _on_range_mouse(self, scene_pos) -> None:
+        for plot in (self.range_plot, self.correction_plot):
+            vb = plot.getViewBox()
+            if vb.sceneBoundingRect().contains(scene_pos):
+                self._show_beam(math.radians(vb.mapSceneToView(scene_pos).x()))
+                return
 
     # -- the fixed frame: grid, limits ----------------------------------------
 

@@ -520,3 +520,16 @@ def test_the_read_out_hides_when_the_mouse_leaves(view, qtbot):
     assert view.readout.isVisible()
     QtCore.QCoreApplication.sendEvent(vp, QtCore.QEvent(QtCore.QEvent.Type.Leave))
     assert not view.readout.isVisible()
+
+
+def test_the_read_out_follows_quick_moves_to_where_the_mouse_rests(view, qtbot):
+    view.set_snapshot(make_snapshot(np.zeros((40, 40))))
+    settle(qtbot, view)
+    vp = view.graphics.viewport()
+    seen = []
+    view.hovered.connect(seen.append)
+    for k in range(5):  # faster than the scene's 60 Hz move limit
+        qtbot.mouseMove(vp, vp.mapFrom(view, view.world_to_widget(20.0 + 20.0 * k, -50.0)))
+    assert len(seen) == 5
+    assert (seen[-1]["row"], seen[-1]["col"]) == (10, 20)
+    assert "row 10, col 20" in view.readout.text()

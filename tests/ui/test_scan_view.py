@@ -143,3 +143,30 @@ def test_colours_follow_a_dark_palette(view):
     # the dark set is the lighter one: readable on a dark background
     assert sum(dark) > sum(light)
     assert view.polar_widget.backgroundBrush().color().lightnessF() < 0.2
+
+
+def test_hovering_a_beam_reads_it_out(view, qtbot):
+    from PySide6 import QtCore
+
+    raw, corrected, angles = a_scan()
+    view.set_scan(raw, corrected, angles)
+    qtbot.waitUntil(lambda: view.polar.getViewBox().width() > 100, timeout=3000)
+    # the mouse over beam 60 (lost) and beam 20, in the top view
+    vb = view.polar.getViewBox()
+    for i in (20, 60):
+        QtCore.QCoreApplication.processEvents()  # pending layout first
+        a = angles[i]
+        scene = vb.mapViewToScene(pg_point(-150.0 * math.sin(a), 150.0 * math.cos(a)))
+        pos = view.polar_widget.mapFromScene(scene)
+        qtbot.mouseMove(view.polar_widget.viewport(), pos)
+        qtbot.waitUntil(lambda i=i: view.beam_label.text().startswith(f"beam {i} "), timeout=3000)
+    assert "no return" in view.beam_label.text()          # beam 60 was lost
+    assert view.beam_at_angle(angles[20] + 0.001) == 20
+    text = view.beam_text(20)
+    assert f"raw {raw[20]:6.1f} cm" in text and f"corrected {corrected[20]:6.1f} cm" in text
+
+
+def pg_point(x, y):
+    from PySide6 import QtCore
+
+    return QtCore.QPointF(x, y)
