@@ -218,7 +218,7 @@ def no_return_ratios(r, p, n, alpha, r_max, out):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def trace_beam(u0, v0, du, dv, t_end, cell, r_max, nrows, ncols, rows, cols, rs):
+def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_hi, rows, cols, rs):
     """Cells that the beam's line passes through from the sensor to ``t_end`` cm
     (Amanatides-Woo), keeping those whose centre lies closer than ``r_max``.
 
@@ -233,9 +233,10 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, nrows, ncols, rows, cols, rs)
         enters it at a distance <= t_end.
     cell, r_max : float
         Cell size (cm) and maximum range (cm).
-    nrows, ncols : int
-        Grid shape; cells outside are not reported (the caller makes sure
-        that every cell within ``r_max`` lies inside).
+    row_lo, row_hi, col_lo, col_hi : int
+        Half-open bounds of the grid in these coordinates; cells outside are
+        not reported (the caller makes sure that every cell within ``r_max``
+        lies inside).
     rows, cols : (m,) int64, rs : (m,) float64
         Receive the cells in traversal order with their centre distance (cm).
 
@@ -277,7 +278,7 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, nrows, ncols, rows, cols, rs)
         dx = col + 0.5 - u0
         dy = row + 0.5 - v0
         rc = math.sqrt(dx * dx + dy * dy) * cell
-        if rc < r_max and 0 <= row < nrows and 0 <= col < ncols and n < m:
+        if rc < r_max and row_lo <= row < row_hi and col_lo <= col < col_hi and n < m:
             rows[n] = row
             cols[n] = col
             rs[n] = rc
@@ -387,7 +388,7 @@ def classify_readings(raw, use_nn, table, w1, b1, w2, b2, w3, b3, r_max, correct
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def map_scans(log_odds, counts, cell, x0, y0,
+def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
               sensor_x, sensor_y, sensor_cos, sensor_sin, active,
               beam_cos, beam_sin, z_cm, kind,
               sig_a, sig_b, sig_c, alpha, r_max, lo, hi, half, mode,
@@ -399,8 +400,14 @@ def map_scans(log_odds, counts, cell, x0, y0,
     ----------
     log_odds : (H, W) float64, counts : (H, W) uint32
         The global grid, changed in place.
-    cell, x0, y0 : float
-        Grid frame (cell size, world position of the centre of cell (0, 0)).
+    cell, ref_x, ref_y : float
+        Cell size and the reference lattice: the world position of the centre
+        of the mapper's initial cell (0, 0). Beams are traced in this lattice,
+        whatever the grid's growth, so the map does not depend on when and
+        how the grid grew.
+    d_row, d_col : int
+        Grid index of the reference cell (0, 0): rows and columns added above
+        and to the left by growth.
     sensor_x, sensor_y, sensor_cos, sensor_sin : (N,) float64
         Sensor pose of each scan in the world (cm; cos and sin of its heading).
     active : (N,) bool
@@ -479,12 +486,12 @@ def map_scans(log_odds, counts, cell, x0, y0,
             local[li] = 0.0
             touched[li] = 0
         nt = 0
-        u0 = (sensor_x[s] - x0) * inv_cell + 0.5
-        v0 = (y0 - sensor_y[s]) * inv_cell + 0.5
+        u0 = (sensor_x[s] - ref_x) * inv_cell + 0.5
+        v0 = (ref_y - sensor_y[s]) * inv_cell + 0.5
         wr0 = int(math.floor(v0)) - half
         wc0 = int(math.floor(u0)) - half
-        state[1] = wr0
-        state[2] = wc0
+        state[1] = wr0 + d_row
+        state[2] = wc0 + d_col
         cs = sensor_cos[s]
         sn = sensor_sin[s]
         for b in range(nbeam):
@@ -503,7 +510,8 @@ def map_scans(log_odds, counts, cell, x0, y0,
             else:
                 sigma = 1.0
                 t_end = r_max
-            n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, nrows, ncols, rows, cols, rs)
+            n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
+                           -d_col, ncols - d_col, rows, cols, rs)
             if n == 0:
                 continue
             if bayes:
@@ -511,9 +519,9 @@ def map_scans(log_odds, counts, cell, x0, y0,
             # window index of each cell; p(o) from the map before the scan,
             # computed once per cell and scan
             for k in range(n):
-                i = rows[k]
-                j = cols[k]
-                li = (i - wr0) * wsize + (j - wc0)
+                li = (rows[k] - wr0) * wsize + (cols[k] - wc0)
+                i = rows[k] + d_row
+                j = cols[k] + d_col
                 lis[k] = li
                 if touched[li] == 0:
                     touched[li] = 1

@@ -356,6 +356,7 @@ class Mapper:
         self._hit = logit(s.inverse_hit)
         self._miss = logit(s.inverse_miss)
         self._half = s.window_half
+        self._ref = (float(s.origin_cm[0]), float(s.origin_cm[1]))
         self._max_cells = int(math.floor(s.max_size_cm / s.cell_cm + 1e-9)) + 1
         w = s.window_cells
         self._local = np.zeros(w * w, dtype=np.float64)
@@ -431,6 +432,10 @@ class Mapper:
             raise ValueError(f"mapper state has cells of {cell:g} cm, the settings {self.settings.cell_cm:g} cm")
         if not np.all(np.isfinite(lo)) or not (math.isfinite(x0) and math.isfinite(y0)):
             raise ValueError("mapper state holds non-finite values")
+        for name, off in (("x0_cm", (self._ref[0] - x0) / cell), ("y0_cm", (y0 - self._ref[1]) / cell)):
+            if abs(off - round(off)) > 1e-6:
+                raise ValueError(f"mapper state: {name} is not on this mapper's cell lattice "
+                                 f"(origin {self._ref}, cells of {cell:g} cm)")
         if co.dtype != np.uint32:
             if co.size and (co.min() < 0 or co.max() > np.iinfo(np.uint32).max):
                 raise ValueError("mapper state: counts out of range")
@@ -503,11 +508,25 @@ class Mapper:
         c, s = math.cos(t), math.sin(t)
         return x + c * m.x_cm - s * m.y_cm, y + s * m.x_cm + c * m.y_cm, t
 
+    def _shift(self) -> tuple[int, int]:
+        """Grid index of the reference cell (the initial grid's cell (0, 0))."""
+        g = self.grid
+        return (int(round((g.y0_cm - self._ref[1]) / g.cell_cm)),
+                int(round((self._ref[0] - g.x0_cm) / g.cell_cm)))
+
+    def _sensor_cells(self, sx, sy):
+        """Grid cells of sensor positions, with the kernel's arithmetic."""
+        inv = 1.0 / self.settings.cell_cm
+        d_row, d_col = self._shift()
+        col = np.floor((np.asarray(sx, dtype=float) - self._ref[0]) * inv + 0.5).astype(np.int64) + d_col
+        row = np.floor((self._ref[1] - np.asarray(sy, dtype=float)) * inv + 0.5).astype(np.int64) + d_row
+        return row, col
+
     def window(self, pose) -> Region:
         """The local map's block for a robot pose, in current grid indices
         (may reach outside the grid)."""
         sx, sy, _ = self.sensor_pose(pose)
-        r, c = self.grid.world_to_cell(sx, sy)
+        r, c = (int(v) for v in self._sensor_cells(sx, sy))
         h = self._half
         return Region(r - h, r + h + 1, c - h, c + h + 1)
 
@@ -562,9 +581,15 @@ class Mapper:
         Region
             Union of the cells changed, in the grid's indices at the end.
         """
-        if len(poses) and isinstance(poses[0], Pose):
-            poses = [(p.x_cm, p.y_cm, p.theta_rad) for p in poses]
-        P = np.array(poses, dtype=np.float64).reshape(-1, 3)
+        if isinstance(poses, np.ndarray):
+            P = np.asarray(poses, dtype=np.float64)
+        else:
+            P = np.array([_as_pose(p) for p in poses], dtype=np.float64)
+        if P.ndim != 2 or P.shape[1:] != (3,):
+            if P.size == 0:
+                P = P.reshape(0, 3)
+            else:
+                raise ValueError(f"poses must be (N, 3): x_cm, y_cm, theta_rad; got shape {P.shape}")
         raw = np.asarray(ranges_cm, dtype=np.float64)
         if raw.ndim != 2 or raw.shape[0] != P.shape[0]:
             raise ValueError(f"run needs one scan of ranges per pose: {P.shape[0]} poses, "
@@ -580,7 +605,7 @@ class Mapper:
             m = self.mount
             sx = P[:, 0] + c * m.x_cm - s * m.y_cm
             sy = P[:, 1] + s * m.x_cm + c * m.y_cm
-            rows, cols = self.grid.world_to_cell(sx[active], sy[active])
+            rows, cols = self._sensor_cells(sx[active], sy[active])
             h = self._half
             grew_before = self.grid_generation
             if not self._make_room(int(rows.min()) - h, int(rows.max()) + h + 1,
@@ -624,7 +649,10 @@ class Mapper:
         n = P.shape[0]
         if active is None:
             active = np.ones(n, dtype=np.bool_)
-        self.stats.beams_invalid += int(np.count_nonzero(kind[active] == kernels.BEAM_SKIP))
+        act = kind[active]
+        self.stats.beams_invalid += int(np.count_nonzero(act == kernels.BEAM_SKIP))
+        self.stats.beams_returned += int(np.count_nonzero(act == kernels.BEAM_RETURN))
+        self.stats.beams_no_return += int(np.count_nonzero(act == kernels.BEAM_NO_RETURN))
         if s.no_return == "skip":
             kind = np.where(kind == kernels.BEAM_NO_RETURN, kernels.BEAM_SKIP, kind).astype(np.int8)
         m = self.mount
@@ -635,7 +663,8 @@ class Mapper:
         z = np.ascontiguousarray(np.where(kind == kernels.BEAM_RETURN, corrected, 0.0))
         kind = np.ascontiguousarray(kind)
         g = self.grid
-        kernels.map_scans(g.log_odds, g.counts, g.cell_cm, g.x0_cm, g.y0_cm,
+        d_row, d_col = self._shift()
+        kernels.map_scans(g.log_odds, g.counts, g.cell_cm, self._ref[0], self._ref[1], d_row, d_col,
                           sx, sy, np.ascontiguousarray(c), np.ascontiguousarray(sn),
                           np.ascontiguousarray(active),
                           self._beam_cos, self._beam_sin, z, kind,
@@ -644,12 +673,7 @@ class Mapper:
                           self._mode, self._hit, self._miss,
                           self._local, self._touched, self._touched_list,
                           self._p_cache, self._product, self._kstate, self._region_buf)
-        st = self.stats
-        act = kind[active]
-        st.scans += int(self._kstate[6])
-        st.beams_returned += int(np.count_nonzero(act == kernels.BEAM_RETURN))
-        raw_nr = np.count_nonzero(act == kernels.BEAM_NO_RETURN)
-        st.beams_no_return += int(raw_nr)
+        self.stats.scans += int(self._kstate[6])
         self._has_local = self._kstate[6] > 0
         r = self._region_buf
         region = Region(int(r[0]), int(r[1]), int(r[2]), int(r[3]))
@@ -702,8 +726,10 @@ class Mapper:
         s = self.settings
         sx, sy, t = self.sensor_pose(pose)
         g = self.grid
-        u0 = (sx - g.x0_cm) / g.cell_cm + 0.5
-        v0 = (g.y0_cm - sy) / g.cell_cm + 0.5
+        inv = 1.0 / g.cell_cm
+        u0 = (sx - self._ref[0]) * inv + 0.5
+        v0 = (self._ref[1] - sy) * inv + 0.5
+        d_row, d_col = self._shift()
         c, sn = math.cos(t), math.sin(t)
         wx = c * self._beam_cos[beam] - sn * self._beam_sin[beam]
         wy = sn * self._beam_cos[beam] + c * self._beam_sin[beam]
@@ -718,10 +744,10 @@ class Mapper:
         cols = np.empty(m, np.int64)
         rs = np.empty(m, np.float64)
         n = kernels.trace_beam(u0, v0, wx, -wy, t_end, g.cell_cm, s.r_max_cm,
-                               g.shape[0], g.shape[1], rows, cols, rs)
+                               -d_row, g.shape[0] - d_row, -d_col, g.shape[1] - d_col, rows, cols, rs)
         if self._mode == kernels.MODE_BAYES:
             kernels._sort_by_distance(rows, cols, rs, n)
-        return rows[:n].copy(), cols[:n].copy(), rs[:n].copy()
+        return rows[:n] + d_row, cols[:n] + d_col, rs[:n].copy()
 
 
 def settings_with(settings: MapperSettings, **changes) -> MapperSettings:

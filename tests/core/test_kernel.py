@@ -55,7 +55,7 @@ def test_traversal_matches_brute_force(u0, v0, phi, t_end):
     m = 200
     rows, cols = np.empty(m, np.int64), np.empty(m, np.int64)
     rs = np.empty(m)
-    n = kernels.trace_beam(u0, v0, du, dv, t_end, cell, r_max, 400, 400, rows, cols, rs)
+    n = kernels.trace_beam(u0, v0, du, dv, t_end, cell, r_max, 0, 400, 0, 400, rows, cols, rs)
     got = list(zip(rows[:n].tolist(), cols[:n].tolist()))
     assert len(set(got)) == len(got), "a cell is visited twice"
     closed = brute_force_cells(u0, v0, du, dv, t_end / cell, r_max / cell, 61)
@@ -72,7 +72,7 @@ def test_axis_parallel_beams_are_traversed():
     rows, cols = np.empty(m, np.int64), np.empty(m, np.int64)
     rs = np.empty(m)
     for du, dv in ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)):
-        n = kernels.trace_beam(100.3, 100.6, du, dv, 52.0, 5.0, 300.0, 400, 400, rows, cols, rs)
+        n = kernels.trace_beam(100.3, 100.6, du, dv, 52.0, 5.0, 300.0, 0, 400, 0, 400, rows, cols, rs)
         # 52 cm = 10.4 cells from inside the first cell: 11 or 12 cells
         want = brute_force_cells(100.3, 100.6, du, dv, 52.0 / 5.0, 60.0, 61)
         assert set(zip(rows[:n].tolist(), cols[:n].tolist())) == want
