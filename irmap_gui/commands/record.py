@@ -1,7 +1,8 @@
 """``irmap record PORT -o LOG``: record everything a robot sends into an ``.irlog``.
 
-Runs until Ctrl+C (or SIGTERM), until the device disconnects, or until
-``--seconds`` / ``--scans`` are reached, then prints a summary. Every line received, good or
+Runs until Ctrl+C (or SIGTERM), until the device disconnects (with
+``--reconnect``: waits for it to come back and goes on), or until ``--seconds``
+/ ``--scans`` are reached, then prints a summary. Every line received, good or
 bad, is in the log with its host time, and so are the commands sent.
 """
 
@@ -39,6 +40,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--rate", type=int, metavar="MS", help="ask for this scan period first (RATE)")
     p.add_argument("--no-start", action="store_true",
                    help="do not send IDENT and START (the device streams by itself)")
+    p.add_argument("--reconnect", action="store_true",
+                   help="after a disconnect, wait for the device to come back at PORT and "
+                        "go on recording into the same log")
     p.add_argument("--overwrite", action="store_true", help="replace LOG if it exists")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -78,31 +82,41 @@ def run(args) -> int:
             raise UserError(f"could not start the virtual robot {world!r}: {exc}") from None
         port = str(runner.path)
 
-    done = threading.Event()
-    state = {"scans": 0, "reason": None}
+    wake = threading.Event()  # set whenever the main loop has something to look at
+    state = {"scans": 0, "stop": None, "lost": None, "reconnects": 0}
+
+    def stop(reason: str) -> None:
+        state["stop"] = state["stop"] or reason
+        wake.set()
 
     def on_frames(frames, host_t):
         n = sum(1 for f in frames if isinstance(f, protocol.ScanFrame))
         if n:
             state["scans"] += n
             if args.scans is not None and state["scans"] >= args.scans:
-                state["reason"] = state["reason"] or f"{args.scans} scans recorded"
-                done.set()
+                stop(f"{args.scans} scans recorded")
 
     def on_event(ev):
         if ev.kind == "disconnected":
-            state["reason"] = state["reason"] or ev.reason
-            done.set()
-        elif ev.kind in ("silent", "alive") and not args.quiet:
+            state["lost"] = ev.reason
+            wake.set()
+        elif ev.kind in ("silent", "alive", "error") and not args.quiet:
             print(f"\nirmap record: {ev.kind}: {ev.reason}", file=sys.stderr)
 
     def on_sigterm(signum, frame):  # a service manager or `timeout` asks to stop: stop cleanly
-        state["reason"] = state["reason"] or "stopped by SIGTERM"
-        done.set()
+        stop("stopped by SIGTERM")
 
     old_sigterm = None
     if threading.current_thread() is threading.main_thread():
         old_sigterm = signal.signal(signal.SIGTERM, on_sigterm)
+
+    def start_streaming(link) -> None:
+        if not args.no_start:
+            link.send_command("IDENT")
+        if args.rate is not None:
+            link.send_command("RATE", args.rate)
+        if not args.no_start:
+            link.send_command("START")
 
     meta = {"port": args.port, "baud": args.baud, "source": "irmap record"}
     if runner is not None:
@@ -111,6 +125,7 @@ def run(args) -> int:
     link = None
     interrupted = False
     t0 = time.monotonic()
+    deadline = None if args.seconds is None else t0 + args.seconds
     try:
         writer = LogWriter(out, meta=meta, overwrite=args.overwrite, fsync_every=200)
         try:
@@ -121,36 +136,34 @@ def run(args) -> int:
             out.unlink(missing_ok=True)  # nothing was recorded: leave no empty log behind
             writer = None
             raise
-        if not args.no_start:
-            link.send_command("IDENT")
-            if args.rate is not None:
-                link.send_command("RATE", args.rate)
-            link.send_command("START")
-        elif args.rate is not None:
-            link.send_command("RATE", args.rate)
-        total = args.scans if args.scans is not None else None
-        bar = None
-        if not args.quiet:
-            if total is not None:
-                bar = Progress(total, "recording scans")
-            elif args.seconds is not None:
-                bar = Progress(int(math.ceil(args.seconds * 10)), "recording (0.1 s)")
-        deadline = None if args.seconds is None else t0 + args.seconds
+        start_streaming(link)
+        status = _Status(args, t0)
         try:
-            while not done.is_set():
-                wait = 0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic()))
-                done.wait(wait)
-                if bar is not None:
-                    bar.update(state["scans"] if total is not None
-                               else int((time.monotonic() - t0) * 10))
-                if deadline is not None and time.monotonic() >= deadline and not done.is_set():
-                    state["reason"] = f"{args.seconds:g} s recorded"
+            while state["stop"] is None:
+                now = time.monotonic()
+                if deadline is not None and now >= deadline:
+                    stop(f"{args.seconds:g} s recorded")
                     break
+                wake.wait(0.2 if deadline is None else max(0.0, min(0.2, deadline - now)))
+                wake.clear()
+                status.show(state, link)
+                if state["lost"] is not None and state["stop"] is None:
+                    if not args.reconnect:
+                        stop(state["lost"])
+                        break
+                    try:  # the device may come back at the same path: keep trying
+                        link.reconnect()
+                    except UserError:
+                        continue  # not back yet; try again on the next turn
+                    state["lost"] = None
+                    state["reconnects"] += 1
+                    if not args.quiet:
+                        print(f"\nirmap record: reconnected to {args.port}", file=sys.stderr)
+                    start_streaming(link)
         except KeyboardInterrupt:
             interrupted = True
-            state["reason"] = "stopped by Ctrl+C"
-        if bar is not None:
-            bar.close()
+            stop("stopped by Ctrl+C")
+        status.close()
     finally:
         if link is not None:
             if link.is_open and not args.no_start:
@@ -178,8 +191,9 @@ def run(args) -> int:
         "bytes": link.bytes_received,
         "records": writer.records,
         "seconds": seconds,
-        "stopped": state["reason"] or "stopped",
+        "stopped": state["stop"] or "stopped",
         "interrupted": interrupted,
+        "reconnects": state["reconnects"],
     }
     if args.json:
         print(json.dumps(summary, sort_keys=True))
@@ -190,3 +204,40 @@ def run(args) -> int:
         print(f"bad frames: {summary['bad_frames']}" + (f" ({reasons})" if reasons else ""))
         print(f"stopped:    {summary['stopped']}")
     return 0
+
+
+class _Status:
+    """Progress on stderr: a bar for --scans / --seconds, else a status line."""
+
+    def __init__(self, args, t0: float):
+        self.args = args
+        self.t0 = t0
+        self.bar = None
+        self.last = 0.0
+        if args.quiet:
+            return
+        if args.scans is not None:
+            self.bar = Progress(args.scans, "recording scans")
+        elif args.seconds is not None:
+            self.bar = Progress(int(math.ceil(args.seconds * 10)), "recording (0.1 s)")
+
+    def show(self, state: dict, link) -> None:
+        if self.args.quiet:
+            return
+        elapsed = time.monotonic() - self.t0
+        if self.bar is not None:
+            self.bar.update(state["scans"] if self.args.scans is not None else int(elapsed * 10))
+            return
+        if elapsed - self.last < 0.5:
+            return
+        self.last = elapsed
+        where = "waiting for the device" if state["lost"] else "recording"
+        sys.stderr.write(f"\r{where}: {state['scans']} scans, {link.decoder.stats.bad_frames} bad "
+                         f"frames, {elapsed:.0f} s (Ctrl+C to stop)  ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        elif not self.args.quiet and self.last:
+            sys.stderr.write("\n")

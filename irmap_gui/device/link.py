@@ -140,6 +140,18 @@ def _open_error(port: str, exc: Exception) -> UserError:
     return UserError(f"could not open {port}: {text}")
 
 
+def disconnect_reason(exc: Exception) -> str:
+    """A user's explanation of a failed read (pyserial's own words are cryptic)."""
+    text = str(exc)
+    if "readiness to read but returned no data" in text:
+        why = "the port closed: cable pulled, device switched off, or another program took it"
+    elif getattr(exc, "errno", None) == errno.EIO or "Input/output error" in text:
+        why = "input/output error: cable pulled or device switched off"
+    else:
+        why = text or type(exc).__name__
+    return f"device disconnected ({why})"
+
+
 class SerialLink:
     """A serial port with a reader thread, recording, a watchdog and events.
 
@@ -355,7 +367,7 @@ class SerialLink:
             except (serial.SerialException, OSError) as exc:
                 if self._stop.is_set():
                     break  # closing: cancel_read or close made the read fail
-                reason = f"device disconnected ({exc})"
+                reason = disconnect_reason(exc)
                 break
             except (TypeError, AttributeError) as exc:
                 # pyserial raises these when the port is closed under it

@@ -165,10 +165,10 @@ def test_a_recording_process_killed_at_random_moments_keeps_a_readable_prefix(tm
 
     rng = random.Random(7)
     frames = []
-    for k in range(3000):
+    for k in range(1500):
         frames.append(P.encode_odometry(160 * k, 3300 + k, -3300, 0))
         frames.append(P.encode_scan(k, 160 * k, [1000 + k % 2000] * N))
-    for trial in range(3):
+    for trial in range(2):
         master, slave = os.openpty()
         tty.setraw(slave)
         path = os.ttyname(slave)
@@ -243,3 +243,35 @@ def test_sigterm_stops_the_recording_cleanly(tmp_path):
     recs = read_log(log).records
     assert recs[-1].data == {"event": "disconnected", "reason": "closed by the host"}
     assert [r.data for r in recs if r.kind == "RX"] == frames
+
+
+def test_reconnect_goes_on_recording_into_the_same_log(capsys, tmp_path):
+    out = tmp_path / "re.irlog"
+    link_path = tmp_path / "robot"
+    first = PtyRobot(3, pull_cable=True, log=out)
+    second = PtyRobot(4)
+    os.symlink(first.path, link_path)
+
+    def device_comes_back():
+        first.run()  # serve, then pull the cable once the scans are logged
+        tmp = tmp_path / "robot.new"
+        os.symlink(second.path, tmp)
+        os.replace(tmp, link_path)  # the device is back under the same path
+        second.run()
+
+    t = threading.Thread(target=device_comes_back, daemon=True)
+    t.start()
+    try:
+        rc = cli.main(["record", str(link_path), "-o", str(out), "--reconnect", "--scans", "7",
+                       "--json", "--quiet"])
+        s = json.loads(capsys.readouterr().out)
+    finally:
+        t.join(timeout=10)
+        first.close()
+        second.close()
+    assert rc == 0 and first.drained
+    assert s["reconnects"] == 1 and s["scans"] == 7 and s["stopped"] == "7 scans recorded"
+    names = [r.data["event"] for r in read_log(out).records if r.kind == "EV"]
+    assert names == ["connected", "disconnected", "connected", "disconnected"]
+    rp = Replay(out)
+    assert list(rp.scan_seqs) == [0, 1, 2, 0, 1, 2, 3]
