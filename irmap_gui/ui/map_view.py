@@ -56,6 +56,8 @@ _UNDERLAY_OPACITY = 0.35
 _TRAJECTORY_PEN = dict(color=(231, 41, 138), width=2)  # magenta: apart from every layer's colours
 #: Above this many points on screen the trajectory is drawn without antialiasing.
 _TRAJECTORY_ANTIALIAS_MAX = 4000
+#: Tint of truly occupied cells: green, apart from the map's greys and blues.
+_TRUTH_RGBA = (0, 200, 70, 150)
 _SCAN_BRUSH = (228, 26, 28, 230)
 _ROBOT_FILL = (255, 140, 0, 170)
 
@@ -342,6 +344,11 @@ class MapView(QtWidgets.QWidget):
         bar.addWidget(self.follow_box)
         bar.addWidget(QtWidgets.QLabel("Layer:", self._toolbar))
         bar.addWidget(self.layer_combo)
+        self.truth_box = QtWidgets.QCheckBox("Ground truth", self._toolbar)
+        self.truth_box.setToolTip("Tint the truly occupied cells (when a ground truth is known)")
+        self.truth_box.setEnabled(False)
+        self.truth_box.toggled.connect(self.show_truth)
+        bar.addWidget(self.truth_box)
         bar.addStretch(1)
         layout.addWidget(self._toolbar)
         self._toolbar.setVisible(toolbar)
@@ -379,6 +386,12 @@ class MapView(QtWidgets.QWidget):
         self.local_outline = QtWidgets.QGraphicsRectItem()
         self.local_outline.setPen(pg.mkPen((90, 90, 90), width=1, style=QtCore.Qt.PenStyle.DashLine))
         self.local_outline.setZValue(5)
+        # the ground truth's occupied cells, tinted over any layer
+        self.truth_image = pg.ImageItem(axisOrder="row-major")
+        self.truth_image.setZValue(6)
+        self.truth_image.setVisible(False)
+        self.view_box.addItem(self.truth_image)
+        self._truth_set = False
         self.view_box.addItem(self.local_outline)
 
         # connect="finite": a NaN pose breaks the line instead of spoiling it
@@ -510,6 +523,56 @@ class MapView(QtWidgets.QWidget):
             self._centre_on_robot()
         if self._hover_world is not None:
             self._emit_readout(*self._hover_world)
+
+    def set_truth(self, occupied, cell_cm: float | None = None, x0_cm: float | None = None,
+                  y0_cm: float | None = None) -> None:
+        """Give the ground truth to compare the map with (None to forget it).
+
+        Parameters
+        ----------
+        occupied : (H, W) array_like of bool, or an object with ``occupied``,
+            ``cell_cm``, ``x0_cm``, ``y0_cm`` (a ground truth as saved beside
+            the sample logs), or None
+            Truly occupied cells, row 0 on top, in the truth's own grid frame
+            (it need not be the map's).
+        cell_cm, x0_cm, y0_cm : float
+            The truth grid's frame, when ``occupied`` is an array.
+
+        Raises
+        ------
+        ValueError
+            For a mask that is not 2-D or a missing or non-positive cell size.
+        """
+        if occupied is None:
+            self._truth_set = False
+            self.truth_image.clear()
+            self.truth_image.setVisible(False)
+            with QtCore.QSignalBlocker(self.truth_box):
+                self.truth_box.setChecked(False)
+            self.truth_box.setEnabled(False)
+            return
+        if hasattr(occupied, "occupied"):
+            cell_cm, x0_cm, y0_cm = occupied.cell_cm, occupied.x0_cm, occupied.y0_cm
+            occupied = occupied.occupied
+        mask = np.asarray(occupied, dtype=bool)
+        if mask.ndim != 2 or 0 in mask.shape:
+            raise ValueError(f"a ground truth must be a non-empty 2-D mask, got shape {mask.shape}")
+        if cell_cm is None or x0_cm is None or y0_cm is None or not float(cell_cm) > 0:
+            raise ValueError("a ground truth needs its grid frame: cell_cm > 0, x0_cm and y0_cm")
+        rgba = np.zeros(mask.shape + (4,), dtype=np.uint8)
+        rgba[mask] = _TRUTH_RGBA
+        self.truth_image.setImage(rgba, autoLevels=False)
+        self.truth_image.setRect(_grid_rect(mask.shape, float(cell_cm), float(x0_cm), float(y0_cm)))
+        self._truth_set = True
+        self.truth_box.setEnabled(True)
+        self.truth_image.setVisible(self.truth_box.isChecked())
+
+    def show_truth(self, on: bool) -> None:
+        """Tint the truly occupied cells (if a ground truth was given)."""
+        on = bool(on) and self._truth_set
+        with QtCore.QSignalBlocker(self.truth_box):
+            self.truth_box.setChecked(on)
+        self.truth_image.setVisible(on)
 
     def clear(self) -> None:
         """Forget the map (the view shows nothing until the next snapshot)."""

@@ -533,3 +533,38 @@ def test_the_read_out_follows_quick_moves_to_where_the_mouse_rests(view, qtbot):
     assert len(seen) == 5
     assert (seen[-1]["row"], seen[-1]["col"]) == (10, 20)
     assert "row 10, col 20" in view.readout.text()
+
+
+def test_ground_truth_overlay(view, qtbot):
+    view.set_snapshot(make_snapshot(np.full((40, 40), -3.0)))
+    settle(qtbot, view)
+    assert not view.truth_box.isEnabled()
+    view.show_truth(True)                     # nothing to show yet
+    assert not view.truth_image.isVisible()
+    # a truth grid in its own frame: 10 x 10 cells of 5 cm from (50, -50)
+    truth = np.zeros((10, 10), bool)
+    truth[2, 3] = True                        # its centre: x = 50 + 15, y = -50 - 10
+    view.set_truth(truth, 5.0, 50.0, -50.0)
+    assert view.truth_box.isEnabled() and not view.truth_image.isVisible()
+    view.truth_box.setChecked(True)
+    assert view.truth_image.isVisible()
+    view.view_box.setRange(xRange=(40.0, 90.0), yRange=(-80.0, -30.0), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    rgb = grab_array(view).astype(int)
+    at = view.world_to_widget(65.0, -60.0)
+    beside = view.world_to_widget(75.0, -60.0)
+    green_tint = rgb[at.y(), at.x()]
+    assert green_tint[1] > green_tint[0] + 40 and green_tint[1] > green_tint[2] + 40
+    plain = rgb[beside.y(), beside.x()]
+    assert abs(plain[0] - plain[1]) < 15     # the map's near-white, untinted
+
+    class Truth:                              # the shape of a saved ground truth
+        occupied, cell_cm, x0_cm, y0_cm = truth, 5.0, 50.0, -50.0
+    view.set_truth(Truth())
+    assert view.truth_image.isVisible()
+    view.set_truth(None)
+    assert not view.truth_image.isVisible() and not view.truth_box.isEnabled()
+    with pytest.raises(ValueError, match="grid frame"):
+        view.set_truth(truth)
+    with pytest.raises(ValueError, match="2-D"):
+        view.set_truth(np.zeros(5, bool), 5.0, 0.0, 0.0)
