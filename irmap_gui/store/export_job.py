@@ -40,6 +40,9 @@ class ExportJob:
         Also write the map as it grew every this many scans (0: final only).
     csv : Path or None
         Folder for ``trajectory.csv`` and ``scans.csv``.
+    crop_margin : int or None
+        Cut the pictures and the ROS map to the observed cells plus this many
+        cells on each side (their frame moves with the cut); None: whole grid.
     """
 
     png: Path | None = None
@@ -50,6 +53,7 @@ class ExportJob:
     mcap: Path | None = None
     mcap_map_every: int = 0
     csv: Path | None = None
+    crop_margin: int | None = None
 
     def __post_init__(self):
         for name in ("png", "png_gray", "ros", "mcap", "csv"):
@@ -71,6 +75,10 @@ class ExportJob:
         if not isinstance(self.mcap_map_every, int) or self.mcap_map_every < 0:
             raise ValueError(f"the MCAP map interval must be a whole number of scans >= 0, "
                              f"got {self.mcap_map_every!r}")
+        if self.crop_margin is not None and (not isinstance(self.crop_margin, int)
+                                             or self.crop_margin < 0):
+            raise ValueError(f"the crop margin must be a whole number of cells >= 0, "
+                             f"got {self.crop_margin!r}")
         files = [p for p in (self.png, self.png_gray, self.mcap) if p is not None]
         if len({p.resolve() for p in files}) != len(files):
             raise ValueError("two exports would write the same file")
@@ -122,17 +130,20 @@ def run_export(session, job: ExportJob, *,
         scans = session.scans()
         done += 2
 
+    # pictures and the ROS map may be cut to what was observed
+    map_session = session if job.crop_margin is None else session.cropped(job.crop_margin)
+
     def write_one(name, weight):
         if name == "png":
             report(f"writing {job.png.name}")
-            written.append(export_png.export_png(job.png, session))
+            written.append(export_png.export_png(job.png, map_session))
         elif name == "png_gray":
             report(f"writing {job.png_gray.name}")
-            written.append(export_png.export_png_gray(job.png_gray, session))
+            written.append(export_png.export_png_gray(job.png_gray, map_session))
         elif name == "ros":
             report("writing the ROS map")
-            written.extend(export_ros.export_session_ros(job.ros, session, mode=job.ros_mode,
-                                                         name=job.ros_name))
+            written.extend(export_ros.export_session_ros(job.ros, map_session,
+                                                         mode=job.ros_mode, name=job.ros_name))
         elif name == "csv":
             report("writing the CSV files")
             written.extend(export_csv.export_csv(job.csv, session, scans=scans))

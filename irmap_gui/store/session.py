@@ -197,6 +197,33 @@ class Session:
         """(H, W) p(occupied) = 1 / (1 + exp(-L)), row 0 on top."""
         return 1.0 / (1.0 + np.exp(-np.asarray(self.log_odds, dtype=float)))
 
+    def observed_bounds(self, margin_cells: int = 0) -> tuple[int, int, int, int]:
+        """(row0, row1, col0, col1), half-open: the observed cells plus a margin, clipped.
+
+        The whole grid when no cell was observed.
+        """
+        h, w = self.shape
+        rows = np.flatnonzero(np.asarray(self.counts).any(axis=1))
+        cols = np.flatnonzero(np.asarray(self.counts).any(axis=0))
+        if rows.size == 0:
+            return 0, h, 0, w
+        m = max(int(margin_cells), 0)
+        return (max(int(rows[0]) - m, 0), min(int(rows[-1]) + 1 + m, h),
+                max(int(cols[0]) - m, 0), min(int(cols[-1]) + 1 + m, w))
+
+    def cropped(self, margin_cells: int = 10) -> "Session":
+        """A copy whose map is cut to the observed cells plus a margin.
+
+        The grid frame moves with the cut (cell (0, 0) of the copy is centred
+        where cell (row0, col0) was), so every cell keeps its world position;
+        the log, trajectory and the rest are shared, not copied.
+        """
+        r0, r1, c0, c1 = self.observed_bounds(margin_cells)
+        return dataclasses.replace(
+            self, log_odds=np.ascontiguousarray(self.log_odds[r0:r1, c0:c1]),
+            counts=np.ascontiguousarray(self.counts[r0:r1, c0:c1]),
+            x0_cm=self.x0_cm + c0 * self.cell_cm, y0_cm=self.y0_cm - r0 * self.cell_cm)
+
     def with_notes(self, notes: str) -> "Session":
         """A copy with other notes (the arrays are shared, not copied)."""
         return dataclasses.replace(self, manifest=dataclasses.replace(self.manifest, notes=notes))

@@ -317,6 +317,11 @@ class ExportDialog(QDialog):
                 r.check.toggled.connect(grow_box.setEnabled)
                 grow_box.setEnabled(r.check.isChecked())
                 row += 1
+        self.crop = QCheckBox("Cut pictures and ROS map to the observed area (10-cell margin)")
+        self.crop.setObjectName("crop")
+        self.crop.setToolTip("The ROS origin moves with the cut, so every cell keeps its place")
+        grid.addWidget(self.crop, row, 0, 1, 3)
+        row += 1
         self.rows["png"].check.setChecked(True)
         if not has_log:
             for key in ("mcap", "csv"):
@@ -356,7 +361,7 @@ class ExportDialog(QDialog):
         return ExportJob(png=p["png"], png_gray=p["png_gray"], ros=p["ros"],
                          ros_mode="scale" if self.ros_scale.isChecked() else "trinary",
                          mcap=p["mcap"], mcap_map_every=int(self.mcap_map_every.value()),
-                         csv=p["csv"])
+                         csv=p["csv"], crop_margin=10 if self.crop.isChecked() else None)
 
     def _problem(self) -> str | None:
         for key, r in self.rows.items():

@@ -68,3 +68,16 @@ def test_recover_log_from_truncated_session(tmp_path, capsys):
     assert rc == 0 and "up to the damage" in out and "cut short" in err
     got = (tmp_path / "saved.irlog").read_bytes()
     assert got and s.log_bytes.startswith(got) and got.endswith(b"\n")
+
+
+def test_crop_moves_the_ros_origin(tmp_path, capsys):
+    s = load_session(FIXTURE)
+    assert cli.main(["export", str(FIXTURE), "--ros", str(tmp_path / "ros"), "--crop", "0",
+                     "--png", str(tmp_path / "m.png"), "--quiet"]) == 0
+    r0, r1, c0, c1 = s.observed_bounds(0)
+    meta = yaml.safe_load((tmp_path / "ros" / "map.yaml").read_text())
+    assert meta["origin"][0] == pytest.approx((s.x0_cm + c0 * s.cell_cm - s.cell_cm / 2) / 100)
+    assert meta["origin"][1] == pytest.approx(
+        (s.y0_cm - (r1 - 1) * s.cell_cm - s.cell_cm / 2) / 100)
+    with Image.open(tmp_path / "m.png") as im:
+        assert im.size == (c1 - c0, r1 - r0)

@@ -86,6 +86,20 @@ def test_ros_map_of_the_paper_run_matches_the_room(paper_session, tmp_path):
     assert _near(truth.occupied, *_truth_cells(truth, x_cm * 1.1, y_cm * 1.1)).mean() < 0.5
 
 
+def test_cropped_ros_map_keeps_every_cell_in_place(paper_session, tmp_path):
+    truth = GroundTruth.load(TRUTH)
+    cropped = paper_session.cropped(10)
+    assert cropped.shape[0] < paper_session.shape[0] and cropped.shape[1] < paper_session.shape[1]
+    yml, _ = export_ros.export_session_ros(tmp_path / "ros", cropped)
+    x_cm, y_cm = _occupied_world_points(yml)
+    assert _near(truth.occupied, *_truth_cells(truth, x_cm, y_cm)).mean() > 0.9
+    # the same occupied world points as the whole map's export
+    yml_full, _ = export_ros.export_session_ros(tmp_path / "full", paper_session)
+    xf, yf = _occupied_world_points(yml_full)
+    key = lambda x, y: set(zip(np.rint(x * 10).astype(int), np.rint(y * 10).astype(int)))
+    assert key(x_cm, y_cm) == key(xf, yf)
+
+
 def test_paper_run_box_a_and_start_pose_in_ros_pixels(paper_session, tmp_path):
     """Hand-checkable points: box A centred at (870, -580) cm, the start pose (330, -330)."""
     yml, img = export_ros.export_session_ros(tmp_path / "ros", paper_session)

@@ -345,3 +345,18 @@ def test_session_from_snapshot_takes_the_trajectory_from_the_log(tmp_path):
     assert empty.trajectory.shape == (0, 4) and empty.scans() == []
     S.save_session(tmp_path / "e.irmap", empty)
     assert S.load_session(tmp_path / "e.irmap").scan_index == 12
+
+
+def test_cropped_keeps_world_positions():
+    s = make_session(seed=2, shape=(30, 40))
+    s.counts[:] = 0
+    s.counts[10:15, 20:22] = 3
+    c = s.cropped(2)
+    assert c.shape == (5 + 4, 2 + 4)
+    np.testing.assert_array_equal(c.log_odds, s.log_odds[8:17, 18:24])
+    # cell (0, 0) of the crop is where cell (8, 18) was
+    assert (c.x0_cm, c.y0_cm) == (s.x0_cm + 18 * s.cell_cm, s.y0_cm - 8 * s.cell_cm)
+    assert s.observed_bounds(100) == (0, 30, 0, 40)  # clipped to the grid
+    s.counts[:] = 0
+    assert s.cropped(3).shape == s.shape  # nothing observed: the whole grid
+    c.validate()
