@@ -56,6 +56,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--r-max-cm", "--r-max", type=float, dest="r_max", metavar="CM",
                    help="R_max of eq. 9 in cm (default 300)")
     p.add_argument("--cell-cm", "--cell", type=float, dest="cell", metavar="CM", help="cell size in cm (default 5)")
+    p.add_argument("--no-return", dest="no_return", choices=("pass", "skip"),
+                   help="what a beam without a return does: 'pass' = evidence that it passed every "
+                        "cell up to R_max, 'skip' = nothing (default: the mapper's)")
     p.add_argument("--tolerance", type=int, default=1, metavar="CELLS",
                    help="occupied-cell tolerance in cells (default 1: the 8-neighbourhood)")
     p.add_argument("--json", action="store_true", help="print the scores as one JSON object")
@@ -73,6 +76,8 @@ def _settings(args, mapping: str, correction: str):
         changes["r_max_cm"] = args.r_max
     if args.cell is not None:
         changes["cell_cm"] = args.cell
+    if getattr(args, "no_return", None) is not None:
+        changes["no_return"] = args.no_return
     try:
         return MapperSettings(**changes).validate()
     except ValueError as exc:
@@ -210,8 +215,9 @@ def _print_table(report: dict) -> None:
         print(f"{r['mapping']:<8} {r['correction']:<4} " + " ".join(f"{r[k]:>13.3f}" for k in _SCORES))
     names = sorted({n for r in report["results"] for n in r["regions"]})
     if names:
-        print("F1 by region: " + ", ".join(names))
+        print("by region, F1 / free accuracy: " + ", ".join(names))
         for r in report["results"]:
-            cells = ", ".join(f"{n} {r['regions'][n]['f1']:.3f}" for n in names if n in r["regions"])
+            cells = ", ".join(f"{n} {r['regions'][n]['f1']:.3f} / {r['regions'][n]['free_accuracy']:.3f}"
+                              for n in names if n in r["regions"])
             print(f"{r['mapping']:<8} {r['correction']:<4} {cells}")
     sys.stdout.flush()

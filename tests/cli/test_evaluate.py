@@ -47,7 +47,7 @@ def test_json_report_fields_and_consistency(short_log, capsys):
 def test_text_table(short_log, capsys):
     assert main(["evaluate", str(short_log), "--quiet", "--mapping", "inverse", "--correction", "raw"]) == 0
     out = capsys.readouterr().out
-    assert "precision" in out and "inverse  raw" in out and "F1 by region" in out
+    assert "precision" in out and "inverse  raw" in out and "by region, F1 / free accuracy" in out
 
 
 def test_sample_run_reproduces_the_papers_claims(capsys):
@@ -64,6 +64,15 @@ def test_sample_run_reproduces_the_papers_claims(capsys):
     assert res[("bayes", "nn")]["free_accuracy"] > res[("direct", "nn")]["free_accuracy"]
     # claim 3: cabinet B (specular) is still mapped
     assert res[("bayes", "nn")]["regions"]["B"]["f1"] > 0.8
+
+
+def test_no_return_option_reaches_the_mapper(short_log, capsys):
+    rep = {}
+    for rule in ("pass", "skip"):
+        rep[rule] = _json(capsys, ["evaluate", str(short_log), "--json", "--quiet", "--no-return", rule])
+        assert rep[rule]["results"][0]["settings"]["no_return"] == rule
+    # without no-return evidence fewer cells are classed free
+    assert rep["skip"]["results"][0]["n_classed_free"] < rep["pass"]["results"][0]["n_classed_free"]
 
 
 @pytest.mark.parametrize("argv, needle", [
