@@ -10,9 +10,11 @@ Only the changed part of a map is recoloured: the view keeps packed RGBA
 display buffers of the whole grid and, for each snapshot, recolours the
 snapshot's ``changed`` region (or, if it missed snapshots, the region that
 differs from the last one it drew) before handing the same buffer back to
-the image item, which wraps it without a copy. A grid that grows or is
-rebuilt is recoloured in full; the view range stays where it was in world
-coordinates, so what was under the view centre stays there.
+the image item, which wraps it without a copy. A grid that grows keeps its
+old colours in the new buffer and has its margins coloured; any other new
+grid is recoloured in full. Either way the view range stays where it was in
+world coordinates, so what was under the view centre stays there.
+The rules, and what they cost, are in ``docs/views.md``.
 """
 
 from __future__ import annotations
