@@ -208,6 +208,8 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     # core may not import store/, so the PNG writer carries its own small copy
     # of store.atomic's recipe: temp file beside the target, fsync, os.replace.
     folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise IsADirectoryError(f"cannot write {path}: it is a folder")
     if not folder.is_dir():
         raise FileNotFoundError(f"cannot write {path}: the folder {folder} does not exist")
     try:

@@ -89,6 +89,8 @@ def export_csv(folder, session, *, scans: Sequence | None = None) -> tuple[Path,
     (trajectory_path, scans_path)
     """
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise NotADirectoryError(f"{folder} is a file: the CSV export needs a folder")
     folder.mkdir(parents=True, exist_ok=True)
     if scans is None:
         scans = session.scans()

@@ -181,6 +181,9 @@ def export_ros(target, prob, cell_cm: float, x0_cm: float, y0_cm: float, *,
         yaml_path = target
     else:
         folder, stem = target, name
+        if folder.exists() and not folder.is_dir():
+            raise NotADirectoryError(f"{folder} is a file: give a folder or a .yaml path "
+                                     "for the ROS map")
         folder.mkdir(parents=True, exist_ok=True)
         yaml_path = folder / f"{stem}.yaml"
     origin = ros_origin_m(p.shape, cell_cm, x0_cm, y0_cm)

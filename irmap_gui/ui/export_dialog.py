@@ -378,6 +378,11 @@ class ExportDialog(QDialog):
                 return f"{self.rows[key].check.text()}: the folder {path.parent} does not exist."
             if path is not None and path.is_dir():
                 return f"{self.rows[key].check.text()}: {path} is a folder; give a file name."
+        for key in ("ros", "csv"):
+            path = getattr(job, key)
+            if (path is not None and path.exists() and not path.is_dir()
+                    and not (key == "ros" and path.suffix.lower() in (".yaml", ".yml"))):
+                return f"{self.rows[key].check.text()}: {path} is a file; give a folder."
         return None
 
     @property

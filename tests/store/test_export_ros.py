@@ -169,3 +169,11 @@ def test_any_grid_frame_places_every_pixel(tmp_path_factory, h, w, cell, x0, y0,
     xm, ym = nav2_cell_centre_m(meta, h - 1 - i, j)
     assert xm * 100 == pytest.approx(x0 + j * cell, abs=1e-6)
     assert ym * 100 == pytest.approx(y0 - i * cell, abs=1e-6)
+
+
+def test_target_that_is_a_file_is_refused(tmp_path):
+    f = tmp_path / "taken"
+    f.write_text("x")
+    with pytest.raises(NotADirectoryError, match="taken is a file"):
+        R.export_ros(f, np.zeros((2, 2)), 5.0, 0, 0)
+    assert f.read_text() == "x"
