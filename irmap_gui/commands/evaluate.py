@@ -166,6 +166,10 @@ def run(args) -> int:
         world = World.load(_world_name(args, replay))
     except FileNotFoundError as exc:
         raise UserError(str(exc).strip("'\"")) from None
+    recorded_in = replay.meta.get("world") if isinstance(replay.meta, dict) else None
+    if recorded_in and recorded_in != world.name:
+        print(f"irmap evaluate: warning: {args.log} was recorded in world {recorded_in!r}, "
+              f"scoring it against {world.name!r}", file=sys.stderr)
     poses = [s.pose for s in scans]
     bar = Progress(len(scans) * len(combos), "mapping", quiet=args.quiet)
     results = []
@@ -187,6 +191,8 @@ def run(args) -> int:
         "log": str(args.log),
         "world": world.name,
         "scans": len(scans),
+        "bad_frames": int(replay.bad_frames),
+        "log_problems": len(replay.problems),
         "calibration": str(args.calibration) if args.calibration else None,
         "grid": {"rows": int(g.log_odds.shape[0]), "cols": int(g.log_odds.shape[1]),
                  "cell_cm": g.cell_cm, "x0_cm": g.x0_cm, "y0_cm": g.y0_cm},

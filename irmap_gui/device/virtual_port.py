@@ -166,16 +166,21 @@ class PtyRunner(_Runner):
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
         self.link = None
-        if link is not None:
-            self.link = str(link)
-            tmp = f"{self.link}.{os.getpid()}.tmp"
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            os.symlink(self.path, tmp)
-            os.replace(tmp, self.link)
-        super().__init__(robot, speed)
+        try:
+            if link is not None:
+                tmp = f"{link}.{os.getpid()}.tmp"
+                try:
+                    os.unlink(tmp)
+                except FileNotFoundError:
+                    pass
+                os.symlink(self.path, tmp)
+                os.replace(tmp, str(link))
+                self.link = str(link)
+            super().__init__(robot, speed)
+        except BaseException:
+            os.close(self._master)
+            os.close(self._slave)
+            raise
 
     def _thread_name(self) -> str:
         return "irmap-virtual-robot-pty"
