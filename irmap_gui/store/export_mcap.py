@@ -207,7 +207,7 @@ def export_mcap(path, session, *, scans: Sequence | None = None, corrector=None,
     Path
     """
     fg = _fg()
-    ch, m = fg.channels, fg.messages
+    ch = fg.channels
     path = Path(path)
     if scans is None:
         scans = session.scans(spec=spec)

@@ -124,8 +124,12 @@ def test_slow_session_does_not_block_the_window_and_cancel_works(qtbot, session,
 
 def test_task_runner_reports_result_and_errors(qtbot):
     ok = TaskRunner(lambda progress, cancel: (progress(1, 2, "half"), 42)[1])
-    with qtbot.waitSignals([ok.succeeded, ok.stopped], timeout=TIMEOUT_MS) as b:
+    results, reports = [], []
+    ok.succeeded.connect(results.append)
+    ok.progressed.connect(lambda *a: reports.append(a))
+    with qtbot.waitSignal(ok.stopped, timeout=TIMEOUT_MS):
         ok.start()
+    assert results == [42] and reports == [(1, 2, "half")] and not ok.running
     bad = TaskRunner(lambda progress, cancel: open("/nonexistent/dir/file"))
     with qtbot.waitSignal(bad.failed, timeout=TIMEOUT_MS) as b2:
         bad.start()
