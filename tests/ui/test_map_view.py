@@ -437,7 +437,7 @@ def test_a_mirror_updated_in_place_with_skipped_versions_is_recoloured(view):
 
 
 def test_a_tiny_robot_also_gets_a_fixed_size_marker(view, qtbot):
-    view.set_snapshot(_robot_snapshot(1, 1000.0, -1000.0, theta=1.0, shape=(2001, 2001),
+    view.set_snapshot(_robot_snapshot(1, 1000.0, -1000.0, theta=1.0, shape=(50, 50),
                                       grid_changed=True))
     settle(qtbot, view)
     view.view_box.setRange(xRange=(0, 10000), yRange=(-10000, 0), padding=0)
