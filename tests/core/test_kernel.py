@@ -232,3 +232,33 @@ def test_side_mounted_sensor_window_is_centred_on_the_sensor():
     assert cols.min() >= w.col0 and cols.max() < w.col1
     # the sensor looks to the robot's left (+y): all cells above the sensor row
     assert rows.max() <= i
+
+
+def test_vectorised_exp_is_within_one_ulp_of_libm():
+    rng = np.random.default_rng(7)
+    x = np.concatenate([-rng.uniform(0.0, 760.0, 20000), -rng.uniform(700.0, 746.0, 5000),
+                        [0.0, -0.0, -1e-300, -708.0, -708.39, -709.0, -745.1, -745.2, -745.3, -800.0]])
+    out = np.empty_like(x)
+    kernels.exp_array(x, x.size, out, np.empty(x.size, np.int64))
+    want = np.array([math.exp(v) for v in x])
+    normal = want >= np.finfo(float).tiny
+    ulps = np.abs(out[normal] - want[normal]) / np.spacing(want[normal])
+    assert ulps.max() <= 1.0
+    # subnormal results and underflow: exactly what math.exp gives
+    np.testing.assert_array_equal(out[~normal], want[~normal])
+    assert out[-1] == 0.0 and np.all(out[x == 0.0] == 1.0)
+
+
+def test_bench_json_has_the_figures(capsys):
+    import json
+
+    from irmap_gui.cli import main
+
+    assert main(["bench", "--json", "--scans", "40", "--repeats", "1"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    for key in ("scans_per_s", "scans_per_s_3501", "scans_per_s_step", "scans_per_s_cpu"):
+        assert res[key] > 0
+    assert res["beams"] == 91 and res["grid"] == [351, 351] and res["grid_3501"] == [3501, 3501]
+    assert 1000 < res["beam_cells_per_scan"] < 10000
+    assert main(["bench", "--scans", "3"]) == 2  # too few: a one-line error
+    assert "at least 10" in capsys.readouterr().err
