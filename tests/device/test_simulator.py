@@ -290,3 +290,25 @@ def test_sweep_makes_beams_of_a_turning_robot_come_from_different_poses():
     # beam 0 is taken a sweep (160 ms) before the last beam: 9.6 deg of turn
     assert math.degrees(bp[-1, 2] - bp[0, 2]) == pytest.approx(60.0 * 0.16, abs=0.5)
     assert bp[-1, 2] == pytest.approx(robot.pose.theta_rad)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_HOST = (protocol.cmd_rate(320) + b"\x00garbage\r\n" + protocol.cmd_drive(150, 20000)
+         + protocol.cmd_identify() + protocol.cmd_once())
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.lists(st.integers(1, len(_HOST) - 1), max_size=8))
+def test_host_bytes_in_any_chunks_give_the_same_device_bytes(cuts):
+    def run(chunks):
+        robot = VirtualRobot("lecture_room", seed=2, follow_path=False)
+        out = robot.advance(0.3)
+        for c in chunks:
+            robot.handle(c)
+        return out + robot.advance(1.0)
+
+    bounds = [0, *sorted(set(cuts)), len(_HOST)]
+    chunks = [_HOST[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    assert run(chunks) == run([_HOST])
