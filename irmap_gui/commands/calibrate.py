@@ -21,7 +21,9 @@ from irmap_gui.core.calibration import (
     MIN_VALID_READINGS, Calibration, LoggedRun, error_stats, fit_calibration,
     stations_from_replay,
 )
+from irmap_gui.core.corrector import PAPER_CORRECTOR
 from irmap_gui.core.spec import SIGMA_PAPER, sigma_cm
+from irmap_gui.core.training import GOAL_MSE_M2
 from irmap_gui.errors import UserError
 
 #: ``--beams central``: the centre beam and its two neighbours (±1.78°), averaged per scan.
@@ -51,6 +53,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--restarts", type=int, default=8, help="training restarts (default 8)")
     p.add_argument("--max-iter", type=int, default=2000, dest="max_iter", metavar="N",
                    help="iteration cap per restart (default 2000)")
+    p.add_argument("--goal", type=float, default=GOAL_MSE_M2, metavar="M2",
+                   help="training goal, mean squared error in m^2 (default 2.5e-5, the paper's)")
     p.add_argument("--beams", default=None, metavar="centre|central|I,J,...",
                    help="beams read per scan: the centre beam, the three central beams averaged, "
                         "or a list of beam indices (default: those of the run's plan)")
@@ -189,6 +193,8 @@ def run(args) -> int:
         raise UserError(f"--restarts must be at least 1, got {args.restarts}")
     if args.max_iter < 1:
         raise UserError(f"--max-iter must be at least 1, got {args.max_iter}")
+    if not (args.goal >= 0 and np.isfinite(args.goal)):
+        raise UserError(f"--goal must be a mean squared error >= 0 in m^2, got {args.goal}")
     beams = parse_beams(args.beams)
     quiet = args.quiet or args.json
 
@@ -207,7 +213,7 @@ def run(args) -> int:
         print("training the corrector ...", file=sys.stderr, flush=True)
     cal, result = fit_calibration(
         train_run.table, train_run.readings_cm, seed=args.seed, restarts=args.restarts,
-        max_iter=args.max_iter, meta=meta, solver=args.solver,
+        max_iter=args.max_iter, meta=meta, solver=args.solver, goal_mse=args.goal,
     )
     report = {
         "log": str(args.log),
@@ -219,6 +225,8 @@ def run(args) -> int:
         "sigma_max_diff_cm": sigma_agreement(cal.sigma_coeffs),
         "training": result.summary(),
         "errors_training": error_stats(cal.corrector, train_run.table),
+        # the factory default, for comparison: is this calibration better than eq. 2?
+        "paper_corrector_training": error_stats(PAPER_CORRECTOR, train_run.table),
     }
     report["training"].pop("history_mse_m2", None)
     if check_run is not None:
@@ -226,6 +234,7 @@ def run(args) -> int:
         sig_resid = check_run.table.stds_cm - cal.sigma_cm(check_run.table.means_cm)
         held["sigma_rms_cm"] = float(np.sqrt(np.mean(sig_resid**2)))
         report["check"] = {"log": str(args.check), "stations": _summary(check_run), **held}
+        report["paper_corrector_check"] = error_stats(PAPER_CORRECTOR, check_run.table)
         cal.meta["check"] = {"log": str(args.check), **held,
                              "table": check_run.table.to_dict()}
 
@@ -278,6 +287,12 @@ def _print_text(r: dict, train_run: LoggedRun, check_run) -> None:
         h = r["check"]
         print(row(f"held-out run ({h['n_stations']})", h))
         print(f"  held-out stds against the fitted eq. 1: RMS {h['sigma_rms_cm']:.3f} cm")
+    pt = r["paper_corrector_training"]
+    line = f"  the published network (eq. 2) instead: NN RMS {pt['corrected_rms_cm']:.2f} cm"
+    if "paper_corrector_check" in r:
+        line += f" on the training stations, {r['paper_corrector_check']['corrected_rms_cm']:.2f} held-out"
+    print(line)
+    if "check" in r:
         for p in check_run.problems:
             print(f"  warning: {p}")
     print(f"wrote {r['output']}")

@@ -734,6 +734,7 @@ def fit_calibration(
     cancel=None,
     meta: dict | None = None,
     solver: str = "lm",
+    goal_mse: float | None = None,
 ):
     """Check the table, fit eq. 1 and train the corrector.
 
@@ -742,7 +743,7 @@ def fit_calibration(
     table : CalibrationTable
     readings_cm : sequence of (K_i,) ndarray, optional
         The stations' raw readings (kept in the calibration for the figures).
-    seed, restarts, max_iter, progress, cancel, solver
+    seed, restarts, max_iter, progress, cancel, solver, goal_mse
         Passed to :func:`~irmap_gui.core.training.train_corrector`.
     meta : dict, optional
         Extra metadata (e.g. ``source_log``, ``beams``).
@@ -760,14 +761,14 @@ def fit_calibration(
         ``cancel`` fired; nothing is returned, so the previous calibration
         stays in force.
     """
-    from irmap_gui.core.training import train_corrector
+    from irmap_gui.core.training import GOAL_MSE_M2, train_corrector
 
     check_table(table)
     coeffs = fit_sigma(table)
     result = train_corrector(
         table.means_cm / 100.0, table.distances_cm / 100.0,
         seed=seed, restarts=restarts, max_iter=max_iter, progress=progress, cancel=cancel,
-        solver=solver,
+        solver=solver, goal_mse=GOAL_MSE_M2 if goal_mse is None else goal_mse,
     )
     info = {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

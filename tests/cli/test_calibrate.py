@@ -249,3 +249,15 @@ def test_figures_of_awkward_inputs(tmp_path):
     for name in ("nan", "const", "empty", "fig6", "fig3c"):
         with Image.open(tmp_path / f"{name}.png") as im:
             assert im.format == "PNG"
+
+
+def test_goal_option(small_log, tmp_path):
+    out = tmp_path / "c.json"
+    code, stdout, stderr = irmap("calibrate", small_log, "-o", out, "--goal", "1e-4", "--json")
+    assert code == 0, stderr
+    r = json.loads(stdout)
+    assert r["training"]["goal_mse_m2"] == 1e-4
+    assert r["training"]["mse_m2"] <= 1e-4
+    assert Calibration.load(out).meta["training"]["goal_mse_m2"] == 1e-4
+    code, _, stderr = irmap("calibrate", small_log, "-o", tmp_path / "d.json", "--goal", "nan")
+    assert code == 2 and "--goal" in stderr
