@@ -157,10 +157,11 @@ def _unpack(p):
 
 
 # The products below are written as broadcasts and short sums rather than
-# matrix products: BLAS kernels may round differently depending on how an
-# array happens to be aligned in memory, and Levenberg–Marquardt amplifies a
-# last-bit difference into a different network. Training must be the same,
-# bit for bit, for a seed.
+# BLAS matrix products, whose rounding may depend on memory alignment and
+# thread count: Levenberg–Marquardt amplifies a last-bit difference into a
+# different network, and training must be the same, bit for bit, for a seed.
+# (The one LAPACK call, the 29 x 29 solve, is repeatable: the test suite
+# compares a training in a fresh interpreter with one in the test process.)
 
 
 def _forward(p, xn):
@@ -247,9 +248,7 @@ def _levenberg_marquardt(p, xn, yn, on_iteration, *, mu=MU_INITIAL):
     Each iteration solves ``(JᵀJ + μI) Δ = Jᵀe`` and takes ``p − Δ`` if it
     lowers the squared error, dividing μ by 10; otherwise μ is multiplied
     by 10 and the step retried (Marquardt 1963; the rule of MATLAB's
-    ``trainlm``, the trainer of networks like the paper's). Products are
-    written as broadcasts and sums rather than BLAS calls so that the
-    result is the same bit for bit on every run.
+    ``trainlm``, the trainer of networks like the paper's).
 
     Parameters
     ----------
