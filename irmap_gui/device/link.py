@@ -158,8 +158,8 @@ class SerialLink:
     Parameters
     ----------
     port : str or serial.SerialBase
-        A device path (``/dev/ttyUSB0``, ``COM3``), a pyserial URL, or an
-        already-open port (then :meth:`reconnect` is not possible).
+        A device path (``/dev/ttyUSB0``, ``COM3``), a pyserial URL, or a
+        port object (opened here if it is not open yet).
     baud : int
         115200 by default (8N1).
     on_bytes : callable(data: bytes, host_t_s: float) or None
@@ -284,15 +284,15 @@ class SerialLink:
             self._finish(ser, "closed by the host")
 
     def reconnect(self) -> None:
-        """Close (if needed) and open the same path again.
+        """Close (if needed) and open the same path again (a port passed in is re-opened).
+
+        The decoder's counts go on; a ``connected`` event follows.
 
         Raises
         ------
         UserError
-            The port is still not there, or the link was given an open port.
+            The port is still not there (or cannot be opened: the message says why).
         """
-        if self._given is not None and not hasattr(self._given, "open"):
-            raise UserError("this link was given an open port; it cannot reopen it by path")
         self.close()
         self.open()
 
