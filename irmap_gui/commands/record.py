@@ -31,8 +31,11 @@ def add_parser(subparsers) -> None:
                     "and record every line received into a new .irlog file. Stops on Ctrl+C, "
                     "when the device disconnects, or after --seconds / --scans.",
     )
-    p.add_argument("port", metavar="PORT", help="serial port, pyserial URL, or virtual:lecture_room")
-    p.add_argument("-o", "--output", required=True, metavar="LOG", help="the new .irlog file")
+    p.add_argument("port", metavar="PORT", nargs="?",
+                   help="serial port, pyserial URL, or virtual:lecture_room")
+    p.add_argument("-o", "--output", metavar="LOG", help="the new .irlog file (required)")
+    p.add_argument("--list-ports", action="store_true",
+                   help="list the serial ports and virtual robots, then exit")
     p.add_argument("--baud", type=int, default=protocol.DEFAULT_BAUD,
                    help=f"baud rate (default {protocol.DEFAULT_BAUD}, 8N1)")
     p.add_argument("--seconds", type=float, metavar="S", help="stop after S seconds")
@@ -49,7 +52,19 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _list_ports() -> int:
+    from irmap_gui.device.link import list_ports
+
+    for p in list_ports():
+        print(f"{p.port:<28} {p.description}")
+    return 0
+
+
 def _validate(args) -> Path:
+    if not args.port:
+        raise UserError("PORT is missing (irmap record --list-ports shows the ports)")
+    if not args.output:
+        raise UserError("-o LOG is missing: name the new .irlog file")
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise UserError(f"--seconds must be a positive number, got {args.seconds}")
     if args.scans is not None and args.scans <= 0:
@@ -69,6 +84,8 @@ def _validate(args) -> Path:
 def run(args) -> int:
     from irmap_gui.store.irlog import LogWriter
 
+    if args.list_ports:
+        return _list_ports()
     out = _validate(args)
     runner = None
     port = args.port

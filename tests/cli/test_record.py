@@ -275,3 +275,18 @@ def test_reconnect_goes_on_recording_into_the_same_log(capsys, tmp_path):
     assert names == ["connected", "disconnected", "connected", "disconnected"]
     rp = Replay(out)
     assert list(rp.scan_seqs) == [0, 1, 2, 0, 1, 2, 3]
+
+
+def test_list_ports_shows_the_virtual_robots(capsys):
+    assert cli.main(["record", "--list-ports"]) == 0
+    out = capsys.readouterr().out
+    assert "virtual:lecture_room" in out and "virtual:calibration_rig" in out
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["record", "-o", "x.irlog"], "PORT is missing"),
+    (["record", "/dev/null"], "-o LOG is missing"),
+])
+def test_missing_arguments_are_named(capsys, argv, match):
+    assert cli.main(argv) == 2
+    assert match in capsys.readouterr().err
