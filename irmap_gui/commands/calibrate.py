@@ -110,10 +110,14 @@ def read_calibration_run(path, *, beams=None, quiet: bool = True,
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{path}: no such log file")
-    bar = Progress(max(p.stat().st_size, 1), f"reading {p.name}", quiet=quiet)
+    bar = Progress(max(p.stat().st_size, 1), f"indexing {p.name}", quiet=quiet)
     replay = Replay(p, progress=lambda done, total: bar.update(done))
     bar.close()
-    return stations_from_replay(replay, source=str(path), beams=beams, min_valid=min_valid)
+    bar = Progress(max(replay.n_scans, 1), f"collecting stations of {p.name}", quiet=quiet)
+    run_ = stations_from_replay(replay, source=str(path), beams=beams, min_valid=min_valid,
+                                progress=lambda done, total: bar.update(done))
+    bar.close()
+    return run_
 
 
 def calibration_from_log(path, *, beams=None):

@@ -958,7 +958,8 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
 
 
 def stations_from_replay(replay, *, source: str | None = None,
-                         min_valid: int = MIN_VALID_READINGS, beams=None) -> LoggedRun:
+                         min_valid: int = MIN_VALID_READINGS, beams=None,
+                         progress=None) -> LoggedRun:
     """Rebuild a calibration run from a decoded log.
 
     Parameters
@@ -972,6 +973,9 @@ def stations_from_replay(replay, *, source: str | None = None,
         Named in messages; the replay's ``path`` by default.
     min_valid, beams
         As for :func:`stations_from_stream`.
+    progress : callable(done, total), optional
+        Called every 256 scans with the scans read and the replay's
+        ``n_scans`` (when it has one).
 
     Returns
     -------
@@ -982,15 +986,21 @@ def stations_from_replay(replay, *, source: str | None = None,
     source = source or str(getattr(replay, "path", "log"))
     events = [(int(e.scans_before), {"event": e.name, **e.fields}) for e in replay.events]
 
+    total = int(getattr(replay, "n_scans", 0) or 0)
+
     def stream():
         k = 0
         for i, scan in enumerate(replay.iter_scans()):
             while k < len(events) and events[k][0] <= i:
                 yield events[k][1]
                 k += 1
+            if progress is not None and i % 256 == 0:
+                progress(i, total)
             yield scan
         for _, ev in events[k:]:
             yield ev
+        if progress is not None:
+            progress(total, total)
 
     run = stations_from_stream(stream(), source=source, min_valid=min_valid, beams=beams)
     notes = [str(p) for p in getattr(replay, "problems", [])[:5]]
