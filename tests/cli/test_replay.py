@@ -186,3 +186,17 @@ def test_no_traceback_from_the_real_command(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and proc.stderr.strip().endswith("no such log file")
+
+
+def test_a_device_of_another_kind_is_reported(capsys, tmp_path):
+    lines = [P.IdentityFrame("PB9-02", "9.0", 2, 181, -90000, 1000, 100).encode()]
+    lines += [P.encode_scan(k, 100 * k, [1000] * 181) for k in range(5)]
+    path = tmp_path / "other.irlog"
+    with LogWriter(path) as w:
+        for k, line in enumerate(lines):
+            w.write_rx(line, 10.0 + k)
+    rc, out, err = run_cli(capsys, path, "--quiet", "--json")
+    assert rc == 0
+    assert "protocol version 2" in err and "181 beams" in err
+    s = json.loads(out)
+    assert s["scans"] == 0 and s["unusable_frames"] == {"beam_mismatch": 5}
