@@ -61,6 +61,10 @@ def add_parser(subparsers) -> None:
                         "cell up to R_max, 'skip' = nothing (default: the mapper's)")
     p.add_argument("--tolerance", type=int, default=1, metavar="CELLS",
                    help="occupied-cell tolerance in cells (default 1: the 8-neighbourhood)")
+    p.add_argument("--error-png", metavar="FILE",
+                   help="write where the map is right and wrong as a PNG (one cell per pixel; with "
+                        "several mappings FILE gets -MAPPING-CORRECTION before its suffix); "
+                        "colours in docs/evaluation.md")
     p.add_argument("--json", action="store_true", help="print the scores as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=run)
@@ -115,8 +119,7 @@ def _world_name(args, replay) -> str:
     return str(name)
 
 
-def score_map(grid, world, poses, spec=PB9_01, tolerance_cells: int = 1, truth_cache=None) -> dict:
-    """Scores of a mapped grid (``Mapper.grid``) against a world, overall and per region."""
+def _truth_for(grid, world, poses, spec, truth_cache):
     from irmap_gui.device.world import ground_truth
 
     H, W = grid.log_odds.shape
@@ -126,6 +129,12 @@ def score_map(grid, world, poses, spec=PB9_01, tolerance_cells: int = 1, truth_c
         truth = ground_truth(world, poses, H, W, grid.cell_cm, grid.x0_cm, grid.y0_cm, spec)
         if truth_cache is not None:
             truth_cache[key] = truth
+    return truth
+
+
+def score_map(grid, world, poses, spec=PB9_01, tolerance_cells: int = 1, truth_cache=None) -> dict:
+    """Scores of a mapped grid (``Mapper.grid``) against a world, overall and per region."""
+    truth = _truth_for(grid, world, poses, spec, truth_cache)
     prob = grid.probability()
     result = evaluate_map(prob, truth.occupied, truth.observable, free_truth=truth.free,
                           known=truth.visible, tolerance_cells=tolerance_cells)
@@ -183,6 +192,9 @@ def run(args) -> int:
                 bar.update(done + i)
         done += len(scans)
         scores = score_map(mapper.grid, world, poses, spec, args.tolerance, cache)
+        if args.error_png:
+            _write_error_png(args.error_png, combo, len(combos) > 1, mapper.grid,
+                             _truth_for(mapper.grid, world, poses, spec, cache), args.tolerance)
         results.append({"mapping": combo[0], "correction": combo[1],
                         "settings": settings[combo].to_dict(), **scores})
     bar.close()
@@ -203,6 +215,20 @@ def run(args) -> int:
     else:
         _print_table(report)
     return 0
+
+
+def _write_error_png(path, combo, several: bool, grid, truth, tolerance: int) -> None:
+    from irmap_gui.core.evaluate import error_map_rgb
+    from irmap_gui.core.render import save_png
+
+    p = Path(path)
+    if several:
+        p = p.with_name(f"{p.stem}-{combo[0]}-{combo[1]}{p.suffix or '.png'}")
+    rgb = error_map_rgb(grid.probability(), truth.occupied, truth.observable, truth.free, tolerance)
+    try:
+        save_png(p, rgb)
+    except OSError as exc:
+        raise UserError(f"cannot write {p}: {exc.strerror or exc}") from None
 
 
 def _jsonable(o):

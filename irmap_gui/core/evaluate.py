@@ -132,3 +132,47 @@ def evaluate_map(prob, truth_occupied, observable, free_truth=None, known=None,
         "p_occupied": float(p_occupied),
         "p_free": float(p_free),
     }
+
+
+#: Colours of :func:`error_map_rgb` (RGB).
+ERROR_COLOURS = {
+    "unknown": (150, 150, 150),
+    "free_correct": (255, 255, 255),
+    "free_wrong": (255, 150, 0),
+    "occupied_correct": (20, 20, 20),
+    "occupied_wrong": (220, 30, 30),
+    "missed": (40, 110, 255),
+}
+
+
+def error_map_rgb(prob, truth_occupied, observable, free_truth=None, tolerance_cells: int = 1,
+                  p_occupied: float = P_OCCUPIED, p_free: float = P_FREE) -> np.ndarray:
+    """A picture of where a map is right and wrong, by the measures of :func:`evaluate_map`.
+
+    Colours (:data:`ERROR_COLOURS`): classed-occupied cells near the truth
+    black, far from it red; observable cells without a classed-occupied cell
+    near them blue; classed-free cells truly free white, not truly free
+    orange; everything else grey.
+
+    Returns
+    -------
+    (H, W, 3) ndarray of uint8
+        Row 0 on top, as the grid.
+    """
+    p = np.asarray(prob, dtype=float)
+    truth = np.asarray(truth_occupied, dtype=bool)
+    obs = np.asarray(observable, dtype=bool)
+    free_t = ~truth if free_truth is None else np.asarray(free_truth, dtype=bool)
+    finite = np.isfinite(p)
+    occ = finite & (p >= p_occupied)
+    free = finite & (p <= p_free)
+    near_truth = dilate(truth, tolerance_cells)
+    missed = obs & ~dilate(occ, tolerance_cells)
+    rgb = np.empty(p.shape + (3,), dtype=np.uint8)
+    rgb[:] = ERROR_COLOURS["unknown"]
+    rgb[free & free_t] = ERROR_COLOURS["free_correct"]
+    rgb[free & ~free_t] = ERROR_COLOURS["free_wrong"]
+    rgb[missed] = ERROR_COLOURS["missed"]
+    rgb[occ & near_truth] = ERROR_COLOURS["occupied_correct"]
+    rgb[occ & ~near_truth] = ERROR_COLOURS["occupied_wrong"]
+    return rgb

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from irmap_gui.cli import main
@@ -103,3 +104,22 @@ def test_log_without_world_needs_world_option(tmp_path, capsys):
         fh.write(src[:200000].rsplit(b"\n", 1)[0] + b"\n")
     assert main(["evaluate", str(path), "--quiet"]) == 2
     assert "--world" in capsys.readouterr().err
+
+
+def test_error_png_per_mapping(short_log, tmp_path, capsys):
+    from PIL import Image
+
+    from irmap_gui.core.evaluate import ERROR_COLOURS
+
+    out = tmp_path / "err.png"
+    assert main(["evaluate", str(short_log), "--quiet", "--mapping", "bayes,direct", "--error-png", str(out)]) == 0
+    capsys.readouterr()
+    for name in ("err-bayes-nn.png", "err-direct-nn.png"):
+        img = Image.open(tmp_path / name)
+        a = np.asarray(img.convert("RGB"))
+        assert a.shape == (351, 351, 3)
+        colours = {tuple(int(v) for v in c) for c in a.reshape(-1, 3)}
+        assert colours <= set(ERROR_COLOURS.values())
+        assert ERROR_COLOURS["occupied_correct"] in colours and ERROR_COLOURS["free_correct"] in colours
+    assert main(["evaluate", str(short_log), "--quiet", "--error-png", str(tmp_path / "no" / "x.png")]) == 2
+    assert "cannot write" in capsys.readouterr().err

@@ -133,3 +133,21 @@ def test_dilate_is_chebyshev():
     assert d.sum() == 25 and ii.min() == 1 and ii.max() == 5 and jj.min() == 1 and jj.max() == 5
     assert not m[0, 0]  # input not mutated
     assert dilate(m, 0).sum() == 1
+
+
+def test_error_map_colours_follow_the_hand_worked_classes():
+    from irmap_gui.core.evaluate import ERROR_COLOURS, error_map_rgb
+
+    prob, truth, observable = _hand_grid()
+    rgb = error_map_rgb(prob, truth, observable)
+    assert rgb.shape == (5, 5, 3) and rgb.dtype == np.uint8
+
+    def colour(i, j):
+        return next(k for k, v in ERROR_COLOURS.items() if tuple(rgb[i, j]) == v)
+
+    assert colour(1, 1) == colour(2, 2) == "occupied_correct"
+    assert colour(4, 4) == "occupied_wrong"
+    assert colour(4, 0) == "missed"  # the post no classed-occupied cell is near
+    assert colour(3, 0) == colour(0, 0) == "free_correct"
+    assert colour(1, 3) == "free_wrong"
+    assert colour(0, 4) == "unknown"
