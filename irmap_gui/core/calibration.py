@@ -587,7 +587,10 @@ class Calibration:
     def save(self, path) -> Path:
         """Write the calibration as JSON, atomically (a crash leaves the old file)."""
         path = Path(path)
-        text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
+        try:
+            text = json.dumps(self.to_dict(), indent=1, allow_nan=False, default=_json_default)
+        except ValueError as exc:
+            raise ValueError(f"{path}: calibration holds a value JSON cannot store ({exc})") from None
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
             with open(tmp, "w", encoding="utf-8") as f:
@@ -702,6 +705,17 @@ class Calibration:
                              for r in readings)
         return cls(corrector=corrector, sigma_coeffs=tuple(sc), table=table,
                    meta=meta, readings_cm=readings)
+
+
+def _json_default(obj):
+    """numpy values in ``meta`` (a count, an array) are written as plain JSON."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (tuple, set, frozenset)):
+        return list(obj)
+    raise TypeError(f"meta value of type {type(obj).__name__} cannot be stored in a calibration file")
 
 
 def _reject_constant(name):

@@ -579,3 +579,15 @@ def test_file_round_trip_of_any_table(tmp_path_factory, readings):
     for a, b in zip(back.readings_cm, cal.readings_cm):
         np.testing.assert_array_equal(a, b)
     assert back.meta == {"note": "x"}
+
+
+def test_numpy_values_in_meta_are_stored_plainly(tmp_path):
+    t = CalibrationTable([10.0, 20.0, 30.0], [9.0, 21.0, 30.0], [1, 1, 1], [5, 5, 5])
+    meta = {"n": np.int64(3), "x": np.float32(0.5), "arr": np.arange(3), "beams": (44, 45)}
+    back = Calibration.load(Calibration(PAPER_CORRECTOR, SIGMA_PAPER, t, meta).save(tmp_path / "m.json"))
+    assert back.meta == {"n": 3, "x": 0.5, "arr": [0, 1, 2], "beams": [44, 45]}
+    with pytest.raises(TypeError, match="cannot be stored"):
+        Calibration(PAPER_CORRECTOR, SIGMA_PAPER, t, {"f": object()}).save(tmp_path / "o.json")
+    with pytest.raises(ValueError, match="JSON cannot store"):
+        Calibration(PAPER_CORRECTOR, SIGMA_PAPER, t, {"f": float("nan")}).save(tmp_path / "n.json")
+    assert not (tmp_path / "o.json").exists() and not (tmp_path / "n.json").exists()
