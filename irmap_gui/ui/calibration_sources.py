@@ -33,6 +33,10 @@ from irmap_gui.core.scan import Scan
 from irmap_gui.device import protocol
 
 
+#: Scan period an unpaced virtual rig asks for (the virtual scanner's shortest).
+FAST_SCAN_PERIOD_MS = 20
+
+
 class CalibrationSource(QObject):
     """A scanner in front of a calibration plate (base class).
 
@@ -115,6 +119,12 @@ class VirtualRigSource(CalibrationSource):
         The rig's world (``calibration_rig``).
     time_factor : float or None
         None runs as fast as the computer allows; 1.0 is real time.
+    scan_period_ms : int or None
+        Scan period the rig asks for (``$CMD,RATE``). None keeps the
+        device's own 160 ms. By default an unpaced rig asks for the virtual
+        scanner's shortest period, 20 ms: the readings are the same, and the
+        simulation does an eighth of the physics steps and odometry frames
+        per scan, so a full 30 x 200 run takes seconds, not tens of seconds.
     robot_factory : callable ``(world, seed) -> VirtualRobot``, optional
         Builds the device (tests pass a robot with another nonlinearity).
     """
@@ -122,12 +132,16 @@ class VirtualRigSource(CalibrationSource):
     moves_plate = True
 
     def __init__(self, log_path, *, seed: int = 0, world="calibration_rig",
-                 time_factor: float | None = None, robot_factory=None, parent=None):
+                 time_factor: float | None = None, scan_period_ms: int | None = -1,
+                 robot_factory=None, parent=None):
         super().__init__(parent)
         self._log_path = Path(log_path)
         self.seed = int(seed)
         self.world = world
         self.time_factor = time_factor
+        if scan_period_ms == -1:
+            scan_period_ms = None if time_factor else FAST_SCAN_PERIOD_MS
+        self.scan_period_ms = scan_period_ms
         self._robot_factory = robot_factory
         self.description = (f"virtual calibration rig (seed {self.seed}); "
                             f"recording to {self._log_path}")
@@ -229,6 +243,9 @@ class _RigLoop:
         # The robot streams from power-on; the rig only scans during stations.
         self.send(protocol.cmd_stop())
         self.expect_ack("STOP")
+        if src.scan_period_ms is not None:
+            self.send(protocol.cmd_rate(int(src.scan_period_ms)))
+            self.expect_ack("RATE")
         while not src._stop.is_set():
             try:
                 cmd = src._commands.get(timeout=0.2)
@@ -302,8 +319,8 @@ class _RigLoop:
         src = self.src
         self.send(protocol.cmd_start())
         sent = 0
-        # a scan period is 0.16 s: n scans need n / 0.16 s of device time;
-        # give up well after that (the device stopped scanning)
+        # a scan period is at most 0.16 s: n scans need at most 0.16 n s of
+        # device time; give up well after that (the device stopped scanning)
         budget_s = (n_scans + 10) * 0.16 * 3 + 1.0
         t = 0.0
         while sent < n_scans and not src._stop.is_set() and src._ended_take < take:

@@ -49,8 +49,12 @@ from irmap_gui.ui.calibration_sources import (
 __all__ = ["CalibrationWizard", "CalibrationViewer", "TrainingWorker", "default_calibrations_dir",
            "remembered_calibration"]
 
-#: Redraw rate of the live histogram and loss curve (pulled by a timer).
+#: Redraw rate of the progress, statistics and loss curve (pulled by a timer).
 REDRAW_HZ = 30.0
+#: Redraw rate of the live histogram: a pyqtgraph repaint costs milliseconds
+#: of the GIL that the virtual rig's thread needs, and the eye gains nothing
+#: above ~10 Hz on a histogram.
+HISTOGRAM_HZ = 10.0
 
 
 def default_calibrations_dir() -> Path:
@@ -553,6 +557,7 @@ class CollectPage(QWizardPage):
         self._take = 0
         self._problem_text = ""
         self._source: CalibrationSource | None = None
+        self._histogram_t = 0.0
 
     # -- run lifecycle -----------------------------------------------------------
     @property
@@ -899,8 +904,11 @@ class CollectPage(QWizardPage):
                                f"<b>{std_txt}</b> · {n} of {r.size} readings valid")
         else:
             self.stats.setText(f"No valid reading yet ({r.size} scans without a return)")
-        true_cm = self._collector.plan.stations_cm[0]
-        self.histogram.set_readings(r, true_cm=true_cm)
+        now = time.monotonic()
+        if force or now - self._histogram_t >= 1.0 / HISTOGRAM_HZ:
+            self._histogram_t = now
+            true_cm = self._collector.plan.stations_cm[0]
+            self.histogram.set_readings(r, true_cm=true_cm)
         w = self._collector.warning() if self._state == "collecting" else None
         show_message(self.warning, _sentence(w) if w else None)
 

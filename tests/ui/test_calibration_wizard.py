@@ -534,3 +534,101 @@ def test_unwritable_save_location_keeps_the_wizard_open(qtbot, tmp_path, setting
     assert sig.args == [str(tmp_path / "ok.json")]
     Calibration.load(tmp_path / "ok.json")
     rig_finished(wiz)
+
+
+# --------------------------------------------------------------------------
+# a saved calibration shows its figures again; start-up remembers it
+
+
+def _synthetic_calibration(tmp_path):
+    """A calibration fitted by the core alone from readings of the paper's sensor."""
+    from irmap_gui.core.calibration import CalibrationTable, fit_calibration
+
+    true = np.arange(10.0, 301.0, 10.0)
+    readings = [plate_readings(d, 60, i) for i, d in enumerate(true)]
+    table = CalibrationTable.from_readings(true, readings)
+    cal, _ = fit_calibration(table, readings, restarts=2)
+    path = cal.save(tmp_path / "cal.json")
+    return cal, readings, path
+
+
+def test_viewer_shows_a_saved_calibration_again(qtbot, tmp_path):
+    cal, readings, path = _synthetic_calibration(tmp_path)
+    viewer = CalibrationViewer.from_file(path)
+    qtbot.addWidget(viewer)
+    viewer.show()
+    t = cal.table
+    panel = viewer.characteristics
+    x, y = panel.fig3a.means.getData()
+    np.testing.assert_allclose(x, t.distances_cm)
+    np.testing.assert_allclose(y, t.means_cm)
+    # 3(b) at the paper's 200 cm, the histogram of that station's stored readings
+    assert panel.station_box.currentData() == 200.0
+    _, counts = panel.fig3b.bars.getData()
+    assert counts.sum() == np.isfinite(readings[19]).sum() == 60
+    gx, gy = panel.fig3b.gauss.getData()
+    mean, std, n = station_stats(readings[19])
+    assert gx[np.argmax(gy)] == pytest.approx(mean, abs=std / 10)
+    # 3(c): the fitted polynomial, and the coefficients beside the paper's
+    sx, sy = panel.fig3c.fit.getData()
+    a, b, c = cal.sigma_coeffs
+    np.testing.assert_allclose(sy, a * sx**2 + b * sx + c)
+    assert panel.coeff_table.item(2, 2).text() == "0.7544"
+    assert panel.coeff_table.item(1, 2).text() == "−0.0017"
+    # Fig. 6 and its error table
+    _, cy = viewer.correction.fig6.corrected.getData()
+    np.testing.assert_allclose(cy, cal.corrector.correct_cm(t.means_cm))
+    stats = error_stats(cal.corrector, t)
+    assert viewer.correction.errors.item(1, 2).text() == f"{stats['corrected_max_cm']:.2f} cm"
+    assert "cal.json" in viewer.windowTitle()
+    assert "30 stations" in viewer.details.text()
+
+
+def test_viewer_refuses_a_damaged_file_naming_it(qtbot, tmp_path):
+    from irmap_gui.errors import FormatError
+
+    _, _, path = _synthetic_calibration(tmp_path)
+    text = path.read_text()
+    path.write_text(text[: len(text) // 2])
+    with pytest.raises(FormatError, match=str(path)):
+        CalibrationViewer.from_file(path)
+
+
+def test_remembered_calibration(tmp_path, settings):
+    from irmap_gui.ui.calibration_wizard import remembered_calibration
+
+    assert remembered_calibration(settings) == (None, None)
+    cal, _, path = _synthetic_calibration(tmp_path)
+    settings.set_calibration_path(str(path))
+    loaded, problem = remembered_calibration(settings)
+    assert problem is None and loaded.corrector == cal.corrector
+    path.unlink()
+    loaded, problem = remembered_calibration(settings)
+    assert loaded is None and str(path) in problem and "gone" in problem
+    path.write_text("{}")
+    loaded, problem = remembered_calibration(settings)
+    assert loaded is None and "format" in problem and str(path) in problem
+
+
+def test_the_paper_plan_in_full(qtbot, tmp_path, settings):
+    """The default plan: 30 stations x 200 readings, unattended, trained, saved."""
+    wiz = make_wizard(qtbot, tmp_path, settings, plan=CalibrationPlan())
+    go_to_collect(qtbot, wiz)
+    collect_all(qtbot, wiz)
+    assert len(wiz.run.accepted) == 30
+    assert all(r.size == 200 for r in wiz.run.accepted.values())
+    wiz.next()
+    res = wiz.results_page
+    assert res.isComplete()
+    # with 200 readings per station the fit of eq. 1 is close to the paper's
+    # (the virtual scanner's noise follows eq. 1)
+    d = np.array([50.0, 150.0, 250.0])
+    a, b, c = res.coeffs
+    np.testing.assert_allclose(a * d**2 + b * d + c, PB9_01.sigma_cm(d), rtol=0.15)
+    wiz.next()
+    qtbot.waitUntil(lambda: not wiz.training_page.running, timeout=60000)
+    assert wiz.training_page.result.converged
+    wiz.next()
+    with qtbot.waitSignal(wiz.calibration_saved, timeout=WAIT_MS):
+        wiz.button(QWizard.WizardButton.FinishButton).click()
+    rig_finished(wiz)
