@@ -650,33 +650,37 @@ def _limit_for(name: str) -> int:
     return MAX_JSON_BYTES
 
 
-def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path) -> bytes:
+def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path) -> bytearray:
+    """The member's bytes, read through its size cap, CRC checked.
+
+    A bytearray, so that arrays read from it are writable without a copy.
+    """
     limit = _limit_for(info.filename)
-    if info.file_size > limit:
-        raise SessionError(path, f"member says it holds {info.file_size} bytes, more than the "
+    size = info.file_size
+    if size > limit:
+        raise SessionError(path, f"member says it holds {size} bytes, more than the "
                            f"limit of {limit}", info.filename)
+    # zipfile never returns more than the declared size (a lying, smaller size
+    # fails the CRC), and that size is capped above: no decompression bomb
+    buf = bytearray(size)
+    view = memoryview(buf)
+    got = 0
     try:
         with zf.open(info) as f:
-            # read through a cap: the declared size may lie (decompression bomb)
-            chunks, n = [], 0
-            while True:
-                b = f.read(min(_CHUNK, limit + 1 - n))
-                if not b:
+            while got < size:
+                n = f.readinto(view[got:got + _CHUNK])
+                if not n:
                     break
-                chunks.append(b)
-                n += len(b)
-                if n > limit:
-                    raise SessionError(path, f"member expands beyond the limit of {limit} bytes",
-                                       info.filename)
-    except SessionError:
-        raise
+                got += n
+            trailing = f.read(1)
     except _READ_ERRORS as exc:
         raise SessionError(path, f"damaged ({_describe(exc)})", info.filename) from None
-    data = b"".join(chunks)
-    if len(data) != info.file_size:
-        raise SessionError(path, f"holds {len(data)} bytes, the archive says {info.file_size}",
-                           info.filename)
-    return data
+    finally:
+        view.release()
+    if got != size or trailing:
+        raise SessionError(path, f"holds {'more than ' if trailing else ''}{got} bytes, the "
+                           f"archive says {size}", info.filename)
+    return buf
 
 
 def _describe(exc: BaseException) -> str:
@@ -739,11 +743,14 @@ def _read_npy(data: bytes, path, member: str, dtype, ndim: int) -> np.ndarray:
     if n * dt.itemsize != len(data) - bio.tell():
         raise SessionError(path, f"shape {shape} needs {n * dt.itemsize} bytes of data, the "
                            f"member holds {len(data) - bio.tell()}", member)
-    try:
-        a = np.load(io.BytesIO(data), allow_pickle=False)
-    except _READ_ERRORS as exc:
-        raise SessionError(path, f"not a valid .npy array ({_describe(exc)})", member) from None
-    return np.ascontiguousarray(a.astype(want, copy=False))
+    # the header is checked (plain dtype, exact size), so the array is the
+    # bytes after it: no np.load round trip through a file object (slow), and
+    # never anything that could unpickle
+    a = np.frombuffer(data, dtype=dt, count=n, offset=bio.tell())
+    a = a.reshape(shape, order="F" if fortran else "C")
+    if a.dtype != want or not a.flags.c_contiguous or not a.flags.writeable:
+        a = np.array(a, dtype=want, order="C")  # native byte order, C order, writable
+    return a
 
 
 def _check_grid_shape(shape, path, member) -> None:
@@ -899,7 +906,7 @@ def _load_v1(zf, by_name, manifest, scan_index, path) -> Session:
             raise SessionError(path, "must be a JSON object", name)
         return v
 
-    log_bytes = raw(M_LOG)
+    log_bytes = bytes(raw(M_LOG))
     settings = obj(M_SETTINGS)
     calibration = obj(M_CALIBRATION) if M_CALIBRATION in by_name else None
     grid = obj(M_GRID)
@@ -1090,7 +1097,7 @@ def recover_session(path) -> tuple[RecoveredSession, list[str]]:
     if M_LOG in pieces:
         data, intact = pieces[M_LOG]
         if intact:
-            out.log_bytes, out.log_complete = data, True
+            out.log_bytes, out.log_complete = bytes(data), True
         else:
             # a damaged log: keep it only up to its last complete line
             cut = data.rfind(b"\n")
