@@ -290,6 +290,8 @@ class MapperStats:
 
 
 def _as_pose(pose) -> tuple[float, float, float]:
+    if pose is None:  # no odometry yet: the scan is skipped (counted)
+        return math.nan, math.nan, math.nan
     if isinstance(pose, Pose):
         return pose.x_cm, pose.y_cm, pose.theta_rad
     try:
@@ -536,8 +538,9 @@ class Mapper:
 
         Parameters
         ----------
-        pose : Pose or (x_cm, y_cm, theta_rad)
-            Robot pose (odometry, taken as exact).
+        pose : Pose or (x_cm, y_cm, theta_rad) or None
+            Robot pose (odometry, taken as exact). None or a non-finite pose
+            skips the scan (counted in ``stats.scans_skipped``).
         ranges_cm : (n_beams,) array_like
             Raw readings in cm, beam 0 rightmost; NaN = no return.
 

@@ -133,7 +133,7 @@ def test_bad_scan_shape_is_an_error():
         Mapper().step("here", np.full(N, 100.0))
 
 
-@pytest.mark.parametrize("pose", [(np.nan, 0.0, 0.0), (0.0, np.inf, 0.0), (300.0, -300.0, np.nan),
+@pytest.mark.parametrize("pose", [None, (np.nan, 0.0, 0.0), (0.0, np.inf, 0.0), (300.0, -300.0, np.nan),
                                   (1e8, -1e8, 0.0), (1e300, 0.0, 0.0)])
 def test_bad_poses_skip_the_scan(pose):
     m = Mapper()
