@@ -577,7 +577,8 @@ class Calibration:
             "corrector": self.corrector.to_dict(),
             "sigma_coeffs": list(self.sigma_coeffs),
             "table": self.table.to_dict(),
-            "meta": self.meta,
+            # plain JSON types only, so any JSON writer can store the dict
+            "meta": json.loads(json.dumps(self.meta, default=_json_default)),
         }
         if self.readings_cm is not None:
             d["readings_cm"] = [[None if not math.isfinite(v) else float(v) for v in r]
