@@ -195,7 +195,9 @@ class Session:
 
     def probability(self) -> np.ndarray:
         """(H, W) p(occupied) = 1 / (1 + exp(-L)), row 0 on top."""
-        return 1.0 / (1.0 + np.exp(-np.asarray(self.log_odds, dtype=float)))
+        # beyond |L| = 40, p is 0 or 1 to double precision; clipping spares exp() overflow
+        lo = np.clip(np.asarray(self.log_odds, dtype=float), -40.0, 40.0)
+        return 1.0 / (1.0 + np.exp(-lo))
 
     def observed_bounds(self, margin_cells: int = 0) -> tuple[int, int, int, int]:
         """(row0, row1, col0, col1), half-open: the observed cells plus a margin, clipped.

@@ -360,3 +360,15 @@ def test_cropped_keeps_world_positions():
     s.counts[:] = 0
     assert s.cropped(3).shape == s.shape  # nothing observed: the whole grid
     c.validate()
+
+
+def test_probability_of_extreme_log_odds_without_warnings():
+    import warnings
+
+    s = make_session(shape=(2, 3))
+    s.log_odds = np.array([[-1e6, -40.0, 0.0], [5.0, 800.0, 1e300]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        p = s.probability()
+    assert p[0, 0] < 1e-17 and p[0, 2] == 0.5 and p[1, 2] == 1.0
+    assert p[1, 0] == pytest.approx(1 / (1 + np.exp(-5.0)))
