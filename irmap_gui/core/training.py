@@ -109,6 +109,11 @@ class TrainingResult:
         Why each restart stopped: ``"goal"``, ``"iteration cap"``,
         ``"stalled"`` (no step lowers the error any more) or, for
         ``solver="scipy"``, ``"optimiser tolerance"``.
+    restart_increasing : list of bool
+        Whether each restart's network is strictly increasing over the
+        training readings.
+    restart_roughness_m : list of float
+        Each restart's roughness (see module notes), m.
     roughness_m : float
         Largest midpoint gap of the chosen network (see module notes), m;
         NaN with fewer than two pairs.
@@ -129,6 +134,8 @@ class TrainingResult:
     roughness_m: float = float("nan")
     goal_mse: float = GOAL_MSE_M2
     stop_reasons: list = field(default_factory=list)
+    restart_increasing: list = field(default_factory=list)
+    restart_roughness_m: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """JSON-able summary (for calibration files and ``--json``)."""
@@ -561,6 +568,8 @@ def train_corrector(
         restart_mse=[r[1] for r in runs],
         restart_histories=[list(r[2]) for r in runs],
         stop_reasons=[r[3] for r in runs],
+        restart_increasing=[c[3] for c in candidates],
+        restart_roughness_m=[c[5] for c in candidates],
         method=method,
         roughness_m=best[5],
         goal_mse=float(goal_mse),

@@ -103,10 +103,20 @@ def test_result_fields(trained):
 def test_the_smoothest_converged_restart_is_kept(trained, data):
     means, _ = data
     x, y = means / 100, TRAIN_CM / 100
-    # rebuild every restart's network is not possible from the result, but the
-    # kept one's roughness is reported and no converged restart can be smoother
     assert trained.roughness_m == pytest.approx(training.roughness_m(trained.corrector, x, y))
+    eligible = [i for i in range(trained.restarts_run)
+                if trained.restart_increasing[i] and trained.restart_mse[i] <= GOAL_MSE_M2]
+    assert len(eligible) >= 2  # a real choice was made
+    assert trained.best_restart == min(eligible, key=lambda i: trained.restart_roughness_m[i])
     assert trained.roughness_m < 0.02
+
+
+def test_roughness_by_hand():
+    # a straight corrector through the pairs has no roughness; a bump shows up
+    x = np.array([0.1, 0.2, 0.3])
+    assert training.roughness_m(lambda v: v, x, x) == 0.0
+    bump = training.roughness_m(lambda v: v + 0.01 * (np.abs(v - 0.15) < 1e-9), x, x)
+    assert bump == pytest.approx(0.01)
 
 
 def test_deterministic_for_a_seed(data):
