@@ -42,6 +42,42 @@ def truth_png(truth, path: Path) -> None:
     Image.fromarray(rgb, "RGB").save(path, optimize=True)
 
 
+def world_figure(world: World, path: Path, poses=None) -> None:
+    """The floorplan as the paper's Fig. 9 would show it: surfaces, regions, the run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    matplotlib.rcParams["svg.hashsalt"] = "irmap"  # reproducible output
+    fig, ax = plt.subplots(figsize=(8, 6.2), dpi=100)
+    for poly in world.solids:
+        ax.add_patch(Polygon(poly, closed=True, facecolor="0.25", edgecolor="none"))
+    for (x1, y1, x2, y2), g in zip(world.segments, world.glossy):
+        ax.plot([x1, x2], [y1, y2], color="#1f77b4" if g else "black", lw=2.5 if g else 1.0)
+    for name, poly in world.regions.items():
+        if name in ("interior", "room"):
+            continue
+        ax.add_patch(Polygon(poly, closed=True, fill=False, edgecolor="#d62728", ls="--", lw=1.2))
+        cx, cy = poly[:, 0].mean(), poly[:, 1].max()
+        ax.text(cx, cy + 8, name, color="#d62728", ha="center", va="bottom", fontsize=13, weight="bold")
+    if poses:
+        xy = np.array([(p.x_cm, p.y_cm) for p in poses])
+        ax.plot(xy[:, 0], xy[:, 1], color="#2ca02c", lw=1.5, label=f"path of the {len(xy)} scans")
+        ax.plot(*xy[0], "o", color="#2ca02c", ms=7, label="start and end at C (330, -330)")
+    ax.plot([], [], color="#1f77b4", lw=2.5, label="glossy surface (cabinet B)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (cm)")
+    ax.set_ylabel("y (cm)")
+    ax.set_title(f"world {world.name}")
+    ax.legend(loc="lower left", fontsize=9)
+    ax.grid(True, color="0.9", lw=0.5)
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+
+
 def make_truth(world: World, log: Path, out: Path, quiet: bool) -> None:
     settings = MapperSettings()  # the default grid: 351 x 351 cells of 5 cm, cell (0, 0) at (0, 0)
     n = settings.grid_cells
@@ -49,6 +85,8 @@ def make_truth(world: World, log: Path, out: Path, quiet: bool) -> None:
     poses = [s.pose for s in load_scans(log, quiet=quiet)[0]]
     truth = ground_truth(world, poses, n, n, settings.cell_cm, ox, oy)
     truth.save(out / f"{world.name}.truth.npz")
+    if world.path:
+        world_figure(world, out / f"{world.name}.world.png", poses)
     truth_png(truth, out / f"{world.name}.truth.png")
     if not quiet:
         print(f"{world.name}: {int(truth.occupied.sum())} occupied cells, "
