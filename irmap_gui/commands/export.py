@@ -40,9 +40,11 @@ def add_parser(subparsers) -> None:
                    help="with --mcap: also write the map as it grew, every N scans, so that "
                         "scrubbing shows it being built (default 0: the final map only)")
     p.add_argument("--csv", metavar="DIR", help="trajectory.csv and scans.csv in this folder")
-    p.add_argument("--crop", nargs="?", type=int, const=10, default=None, metavar="MARGIN",
-                   help="cut the PNGs and the ROS map to the observed cells plus MARGIN cells "
-                        "(default 10); the ROS origin moves with the cut")
+    p.add_argument("--crop", action="store_true",
+                   help="cut the PNGs and the ROS map to the observed cells plus a margin; "
+                        "the ROS origin moves with the cut")
+    p.add_argument("--crop-margin", type=int, default=10, metavar="CELLS",
+                   help="with --crop: cells kept around the observed ones (default 10)")
     p.add_argument("--recover-log", metavar="FILE",
                    help="write the raw log recovered from the session (works on damaged files)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -65,7 +67,7 @@ def run(args) -> int:
     job = ExportJob(png=args.png, png_gray=args.png_gray, ros=args.ros, ros_mode=args.ros_mode,
                     ros_name=args.ros_name, mcap=args.mcap,
                     mcap_map_every=args.mcap_map_every, csv=args.csv,
-                    crop_margin=args.crop)
+                    crop_margin=args.crop_margin if args.crop else None)
     if job.empty and not args.recover_log:
         raise UserError("nothing to export: give at least one of --png, --png-gray, --ros, "
                         "--mcap, --csv, --recover-log")

@@ -72,7 +72,7 @@ def test_recover_log_from_truncated_session(tmp_path, capsys):
 
 def test_crop_moves_the_ros_origin(tmp_path, capsys):
     s = load_session(FIXTURE)
-    assert cli.main(["export", str(FIXTURE), "--ros", str(tmp_path / "ros"), "--crop", "0",
+    assert cli.main(["export", str(FIXTURE), "--ros", str(tmp_path / "ros"), "--crop", "--crop-margin", "0",
                      "--png", str(tmp_path / "m.png"), "--quiet"]) == 0
     r0, r1, c0, c1 = s.observed_bounds(0)
     meta = yaml.safe_load((tmp_path / "ros" / "map.yaml").read_text())
