@@ -1,6 +1,7 @@
 """irmap simulate --log: deterministic recordings that replay as live data; clear errors."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -93,3 +94,24 @@ def test_bad_world_file_is_named(tmp_path, capsys):
     assert main(["simulate", "--world", str(world), "--log", str(tmp_path / "x.irlog")]) == 2
     err = capsys.readouterr().err
     assert str(world) in err and "walls[0].points" in err
+
+
+def test_committed_paper_run_is_what_the_simulator_makes_now(tmp_path):
+    """sample_logs/ must be regenerable: `python tools/make_sample_logs.py` rebuilds it."""
+    import numpy as np
+
+    from irmap_gui.commands.evaluate import load_scans
+    from irmap_gui.commands.simulate import record_path_run
+    from irmap_gui.device.world import GroundTruth, World, ground_truth
+
+    sample = Path(__file__).resolve().parents[2] / "sample_logs"
+    world = World.load("lecture_room")
+    fresh = tmp_path / "lecture_room.irlog"
+    record_path_run(fresh, world, 635, seed=1)
+    assert fresh.read_bytes() == (sample / "lecture_room.irlog").read_bytes(), \
+        "sample_logs/lecture_room.irlog is stale: run python tools/make_sample_logs.py"
+    committed = GroundTruth.load(sample / "lecture_room.truth.npz")
+    poses = [s.pose for s in load_scans(fresh)[0]]
+    now = ground_truth(world, poses, *committed.shape, committed.cell_cm, committed.x0_cm, committed.y0_cm)
+    for name in ("occupied", "observable", "visible", "free"):
+        assert np.array_equal(getattr(now, name), getattr(committed, name)), name
