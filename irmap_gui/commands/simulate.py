@@ -124,6 +124,8 @@ def run(args) -> int:
         return 0
     if args.scans is not None or args.calibration:
         raise UserError("--scans and --calibration go with --log")
+    if args.duration is not None and not (args.duration > 0):
+        raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     try:
         speed = parse_speed(args.speed if args.speed is not None else 1.0)
     except ValueError as exc:

@@ -19,7 +19,10 @@ The reading model (documented with its numbers in ``docs/simulator.md``):
   the mirrored path and reads that path's whole length (a spurious long
   return, when it is within range); otherwise it returns normally;
 * the reading is the inverse of the paper's corrector (eq. 2) at ``d``, plus
-  Gaussian noise of ``sigma(reading)`` (eq. 1).
+  Gaussian noise of ``sigma(reading)`` (eq. 1);
+* the beams are measured one after the other during the 160 ms sweep, each
+  from the pose the robot has at that moment; the scan's time stamp is the
+  end of the sweep.
 
 All randomness comes from one seed: the same world, seed and host commands
 give the same bytes.
