@@ -27,7 +27,8 @@ was given were identical bit for bit), and training must be repeatable.
 
 Which restart wins. A restart is *usable* when its network is strictly
 increasing over the training readings (a corrector that folds back cannot be
-right and cannot be inverted). Among usable restarts that reached the goal,
+right and cannot be inverted). Among usable restarts that reached the goal
+(preferring those that increase over the whole 0.05–3.2 m working range),
 the one with the smallest *roughness* wins: the largest gap, at the midpoint
 between neighbouring stations, between the network and the straight line
 joining the two stations' targets. On 10 cm stations the true curve is within
@@ -63,6 +64,8 @@ MU_INITIAL = 0.01
 MU_FACTOR = 10.0
 #: Damping beyond which no step lowers the error: the restart has stalled.
 MU_MAX = 1e10
+#: Readings (m) over which a corrector should increase (and can be inverted).
+WORKING_RANGE_M = (0.05, 3.2)
 
 
 class TrainingCancelled(UserError):
@@ -114,6 +117,9 @@ class TrainingResult:
         training readings.
     restart_roughness_m : list of float
         Each restart's roughness (see module notes), m.
+    restart_increasing_whole : list of bool
+        Whether each restart's network increases over the whole working
+        range :data:`WORKING_RANGE_M` as well.
     roughness_m : float
         Largest midpoint gap of the chosen network (see module notes), m;
         NaN with fewer than two pairs.
@@ -136,6 +142,7 @@ class TrainingResult:
     stop_reasons: list = field(default_factory=list)
     restart_increasing: list = field(default_factory=list)
     restart_roughness_m: list = field(default_factory=list)
+    restart_increasing_whole: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """JSON-able summary (for calibration files and ``--json``)."""
@@ -511,9 +518,14 @@ def train_corrector(
 
         increasing = _is_increasing(scaled_net, x.min(), x.max())
         reached = mse <= goal_mse * (1 + 1e-9)
-        candidates.append((i, net, mse, increasing, reached, roughness_m(scaled_net, x, y)))
+        whole = _is_increasing(scaled_net, min(WORKING_RANGE_M[0], x.min()),
+                               max(WORKING_RANGE_M[1], x.max()), n=800)
+        candidates.append((i, net, mse, increasing, reached, roughness_m(scaled_net, x, y), whole))
 
     good = [c for c in candidates if c[3] and c[4]]
+    # a network that also increases over the whole working range (where the
+    # corrector can be inverted) is preferred to one that folds outside the stations
+    good = [c for c in good if c[6]] or good
     usable = [c for c in candidates if c[3]]
     notes = []
     if method == "scipy-trf":
@@ -535,8 +547,15 @@ def train_corrector(
             f"converged: restart {best[0] + 1} of {len(runs)} reached MSE {best[2]:.3g} m² "
             f"(RMS {np.sqrt(best[2]) * 1000:.2f} mm, goal {goal_mse:.3g} m²) "
             f"in {len(runs[best[0]][2]) - 1} iterations; "
-            f"{len(good)} of {len(runs)} restarts reached the goal, the smoothest was kept"
+            f"{sum(c[3] and c[4] for c in candidates)} of {len(runs)} restarts reached the goal, "
+            "the smoothest was kept"
         ))
+        if not best[6]:
+            notes.append(
+                "the kept network does not increase over the whole "
+                f"{WORKING_RANGE_M[0]:g}-{WORKING_RANGE_M[1]:g} m range (only over the stations'): "
+                "readings outside the stations will be corrected poorly"
+            )
     elif usable:
         best = min(usable, key=lambda c: c[2])
         converged = False
@@ -570,6 +589,7 @@ def train_corrector(
         stop_reasons=[r[3] for r in runs],
         restart_increasing=[c[3] for c in candidates],
         restart_roughness_m=[c[5] for c in candidates],
+        restart_increasing_whole=[c[6] for c in candidates],
         method=method,
         roughness_m=best[5],
         goal_mse=float(goal_mse),

@@ -82,6 +82,9 @@ def test_trained_corrector_meets_the_quality_goals(trained, data):
     # it is a usable corrector: increasing over the range, metres in and out
     x = np.linspace(means.min(), means.max(), 1000) / 100
     assert np.all(np.diff(trained.corrector(x)) > 0)
+    # and over the whole working range, so it can be inverted
+    back = trained.corrector.inverse_m(trained.corrector(np.array([0.1, 1.5, 3.0])))
+    np.testing.assert_allclose(back, [0.1, 1.5, 3.0], atol=1e-9)
     assert trained.corrector(2.0) == pytest.approx(PAPER_CORRECTOR(2.0), abs=0.02)
 
 
@@ -106,6 +109,8 @@ def test_the_smoothest_converged_restart_is_kept(trained, data):
     assert trained.roughness_m == pytest.approx(training.roughness_m(trained.corrector, x, y))
     eligible = [i for i in range(trained.restarts_run)
                 if trained.restart_increasing[i] and trained.restart_mse[i] <= GOAL_MSE_M2]
+    whole = [i for i in eligible if trained.restart_increasing_whole[i]]
+    eligible = whole or eligible
     assert len(eligible) >= 2  # a real choice was made
     assert trained.best_restart == min(eligible, key=lambda i: trained.restart_roughness_m[i])
     assert trained.roughness_m < 0.02
