@@ -579,20 +579,29 @@ class FrameDecoder:
         self._reject("too_long", f"frame longer than {MAX_FRAME_BYTES} bytes", head)
 
     def _segment(self, seg: bytes) -> None:
-        """Bytes of one line (no '\\n') in arrival order."""
-        d = seg.rfind(b"$")
-        if d < 0:
+        """Bytes of one line (no '\\n') in arrival order.
+
+        Every '$' starts a new candidate and ends the one before it as noise;
+        each candidate is held to the length bound on its own, so the counts
+        do not depend on where the chunks were cut.
+        """
+        pos = 0
+        while True:
+            d = seg.find(b"$", pos)
+            part = seg[pos:] if d < 0 else seg[pos:d]
             if self._in_cand:
-                self._extend(seg)
-            else:  # noise, or the rest of an over-long candidate
-                self._add_noise(len(seg), seg == b"\r")
-            return
-        if self._in_cand:  # a new '$' ends the candidate: frames hold no '$'
-            self._add_noise(len(self._cand))
-            self._cand.clear()
-        self._add_noise(d, seg[:d] == b"\r")
-        self._in_cand = True
-        self._extend(seg[d:])
+                if part:
+                    self._extend(part)
+            elif part:  # noise, or the rest of an over-long candidate
+                self._add_noise(len(part), part == b"\r")
+            if d < 0:
+                return
+            if self._in_cand:  # a new '$' ends the candidate: frames hold no '$'
+                self._add_noise(len(self._cand))
+                self._cand.clear()
+            self._in_cand = True
+            self._cand += b"$"
+            pos = d + 1
 
     def _finish_line(self, out: list | None) -> None:
         if self._in_cand:

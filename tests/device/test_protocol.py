@@ -384,3 +384,13 @@ def test_frames_and_counts_never_depend_on_the_chunking(parts, cuts):
     dec.end_of_stream()
     assert got == whole and dec.stats == whole_stats
     assert dec.stats.garbage_bytes <= len(stream)
+
+
+def test_an_over_long_candidate_ended_by_a_new_dollar_counts_the_same_in_any_chunking():
+    stream = b"$" + b"1" * 1030 + P.encode_identity()
+    whole, whole_stats = P.decode_all(stream)
+    dec = P.FrameDecoder()
+    bytewise = [f for i in range(len(stream)) for f in dec.feed(stream[i:i + 1])]
+    dec.end_of_stream()
+    assert whole == bytewise == [P.decode_all(P.encode_identity())[0][0]]
+    assert whole_stats == dec.stats and whole_stats.rejected == {"too_long": 1}
