@@ -261,3 +261,14 @@ def test_goal_option(small_log, tmp_path):
     assert Calibration.load(out).meta["training"]["goal_mse_m2"] == 1e-4
     code, _, stderr = irmap("calibrate", small_log, "-o", tmp_path / "d.json", "--goal", "nan")
     assert code == 2 and "--goal" in stderr
+
+
+def test_same_log_and_seed_give_the_same_file(small_log, tmp_path):
+    for name in ("a.json", "b.json"):
+        code, _, stderr = irmap("calibrate", small_log, "-o", tmp_path / name, "--quiet", "--seed", "5")
+        assert code == 0, stderr
+    a, b = (json.loads((tmp_path / n).read_text()) for n in ("a.json", "b.json"))
+    for d in (a, b):
+        d["meta"].pop("created")
+        d["meta"]["training"].pop("seconds")
+    assert a == b
