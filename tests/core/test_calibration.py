@@ -7,6 +7,8 @@ import threading
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from irmap_gui.core.calibration import (
     FORMAT_VERSION, MIN_STATIONS, Calibration, CalibrationError, CalibrationPlan,
@@ -558,10 +560,6 @@ def test_a_failed_save_keeps_the_old_file(tmp_path, monkeypatch):
         bad.save(path)
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.json"]
-
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=25, deadline=None)
