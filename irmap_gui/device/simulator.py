@@ -230,11 +230,10 @@ class VirtualRobot:
         self._once = False
         self.plate_cm = self.world.plate.distance_cm if self.world.plate else None
 
-        self._path = np.array([[sp.x_cm, sp.y_cm]] + [[w.x_cm, w.y_cm] for w in self.world.path])
-        self._path_xy = [(float(x), float(y)) for x, y in self._path]
-        self._path_speed = [w.speed_cm_s for w in self.world.path]
+        self._path_xy, self._path_speed = _polyline(
+            [(sp.x_cm, sp.y_cm)], [(w.x_cm, w.y_cm, w.speed_cm_s) for w in self.world.path])
         self._seg = 0  # index of the path segment being followed
-        self.mode = "path" if (follow_path and len(self.world.path)) else "idle"
+        self.mode = "path" if (follow_path and len(self._path_xy) >= 2) else "idle"
         self._cmd_v = 0.0
         self._cmd_w = 0.0
         self._drive_until_ms = 0
@@ -456,6 +455,12 @@ class VirtualRobot:
             k += 1
         to_end = math.hypot(P[-1][0] - px, P[-1][1] - py)
         if self._seg == last and (to_end < 1.0 or u >= 1.0):
+            if self.world.path_loop and len(self.world.path) >= 2:
+                # again from the last waypoint to the first, and on along the path
+                wps = [(w.x_cm, w.y_cm, w.speed_cm_s) for w in self.world.path]
+                self._path_xy, self._path_speed = _polyline([wps[-1][:2]], wps)
+                self._seg = 0
+                return self._pursue()
             self.mode = "done"
             return 0.0, 0.0
         speed = min(self._path_speed[self._seg], self.max_speed)
@@ -491,6 +496,24 @@ class VirtualRobot:
         d.left_cm += dl
         d.right_cm += dr
         d.odo_x, d.odo_y, d.odo_th = _arc(d.odo_x, d.odo_y, d.odo_th, dl, dr, b)
+
+
+def _polyline(start, waypoints):
+    """Path points from ``start`` through ``(x, y, speed)`` waypoints, without zero-length segments.
+
+    Returns
+    -------
+    points : list of (x, y)
+    speeds : list of float
+        ``speeds[k]`` is the speed on the segment from ``points[k]`` to ``points[k + 1]``.
+    """
+    points = [(float(start[0][0]), float(start[0][1]))]
+    speeds: list[float] = []
+    for x, y, v in waypoints:
+        if math.hypot(x - points[-1][0], y - points[-1][1]) > 1e-9:
+            points.append((float(x), float(y)))
+            speeds.append(float(v))
+    return points, speeds
 
 
 def _arc(x: float, y: float, th: float, dl: float, dr: float, b: float):

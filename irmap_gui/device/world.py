@@ -146,6 +146,8 @@ class World:
         Named polygons (``A``, ``B``, ``C``, ``room``, ``interior``, ...).
     start_pose : Pose
     path : tuple of Waypoint
+    path_loop : bool
+        After the last waypoint, drive the path again from the first.
     scans : int or None
         Number of scans of a standard run in this world (635 in the lecture room).
     plate : Plate or None
@@ -162,6 +164,7 @@ class World:
     regions: dict = field(default_factory=dict)
     start_pose: Pose = Pose(0.0, 0.0, 0.0)
     path: tuple = ()
+    path_loop: bool = False
     scans: int | None = None
     plate: Plate | None = None
     sensor: dict = field(default_factory=lambda: dict(SENSOR_DEFAULTS))
@@ -302,8 +305,10 @@ class World:
             )
 
         path: list[Waypoint] = []
+        path_loop = False
         if "path" in data:
-            p = ctx.obj(data["path"], "path", {"speed_cm_s", "waypoints"})
+            p = ctx.obj(data["path"], "path", {"speed_cm_s", "waypoints", "loop"})
+            path_loop = ctx.boolean(p.get("loop", False), "path.loop")
             speed = ctx.number(p.get("speed_cm_s", 18.367), "path.speed_cm_s", positive=True, hi=200.0)
             wps = p.get("waypoints", [])
             if not isinstance(wps, list):
@@ -366,7 +371,7 @@ class World:
         seg_arr = np.array(segs, dtype=float).reshape(-1, 4)
         return cls(
             name=name, segments=seg_arr, glossy=np.array(gloss, dtype=bool), solids=solids,
-            regions=regions, start_pose=start, path=tuple(path), scans=scans, plate=plate,
+            regions=regions, start_pose=start, path=tuple(path), path_loop=path_loop, scans=scans, plate=plate,
             sensor=sensor, robot=robot, description=description, source=source,
         )
 

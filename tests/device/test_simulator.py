@@ -312,3 +312,22 @@ def test_host_bytes_in_any_chunks_give_the_same_device_bytes(cuts):
     bounds = [0, *sorted(set(cuts)), len(_HOST)]
     chunks = [_HOST[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
     assert run(chunks) == run([_HOST])
+
+
+def test_a_looping_path_goes_round_again_and_duplicates_are_harmless():
+    d = {"format": "irmap-world", "version": 1, "name": "loop",
+         "walls": [{"points": [[-500, -500], [500, -500], [500, 500], [-500, 500]], "closed": True}],
+         "start_pose": {"x_cm": 0, "y_cm": 0},
+         "path": {"speed_cm_s": 40, "loop": True,
+                  "waypoints": [[0, 0], [100, 0], [100, 0], [100, 100], [0, 100], [0, 0]]}}
+    robot = VirtualRobot(World.from_dict(d), seed=0)
+    xs = []
+    for _ in range(60):  # 60 s: a 400 cm square at 40 cm/s takes about 12 s a lap
+        robot.advance(1.0)
+        xs.append(robot.pose.x_cm)
+    assert robot.mode == "path"
+    assert max(xs[-15:]) > 80 and min(xs[-15:]) < 20  # still going round
+    d["path"]["loop"] = False
+    once = VirtualRobot(World.from_dict(d), seed=0)
+    once.advance(60.0)
+    assert once.path_done and math.hypot(once.pose.x_cm, once.pose.y_cm) < 3.0
