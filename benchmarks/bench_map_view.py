@@ -11,6 +11,8 @@ snapshot so the figure is snapshot handling *and* drawing):
   bounding box of three consecutive 121 x 121 local windows (what three scans
   between two 30 Hz pulls touch), follow mode on, trajectory and scan points
   updated;
+- ``zoomed-out``: the same with the whole grid in view, so the view draws a
+  pooled level (L = level) and keeps it current region by region;
 - ``spread``: three 121 x 121 windows far apart, so the one changed region
   is a large bounding box (a worst case for a single-rectangle region);
 - ``skipped``: every other version reaches the view, so it finds what
@@ -112,8 +114,12 @@ def _frames(n_cells: int, frames: int, case: str, rng):
             pose=Pose(x, y, 0.3), trajectory=np.array(traj), scan_points=pts)
 
 
-def _bench(view: MapView, app, snaps) -> tuple[list[float], MapSnapshot]:
-    view.set_snapshot(next(snaps))
+def _bench(view: MapView, app, snaps, whole: bool = False) -> tuple[list[float], MapSnapshot]:
+    first = next(snaps)
+    view.set_snapshot(first)
+    if whole:
+        h, w = first.shape
+        view.view_box.setRange(xRange=(0, w * CELL), yRange=(-h * CELL, 0), padding=0)
     view.set_follow(True)
     app.processEvents()
     times = []
@@ -177,7 +183,7 @@ def main(argv=None) -> int:
     print(f"{'grid':>11} {'case':>8} {'region':>11} {'median':>8} {'p95':>8} {'fps':>7}"
           f" {'snapshot':>9} {'paint':>7}")
     for n in (int(v) for v in args.grids.split(",")):
-        for case in ("small", "spread", "skipped", "grow", "rebuild"):
+        for case in ("small", "zoomed-out", "spread", "skipped", "grow", "rebuild"):
             frames = args.frames if case not in ("grow", "rebuild") else max(5, args.frames // 10)
             rng = np.random.default_rng(0)
             view = MapView()
@@ -189,7 +195,10 @@ def main(argv=None) -> int:
                 times = _bench_growth(view, app, n, frames, rng)
                 last = None
             else:
-                times, last = _bench(view, app, _frames(n, frames + 1, case, rng))
+                # "zoomed-out": the "small" changes with the whole grid in view,
+                # drawn from a pooled level
+                times, last = _bench(view, app, _frames(n, frames + 1, case, rng),
+                                     whole=case == "zoomed-out")
             total = [t[0] for t in times]
             med = statistics.median(total) * 1e3
             p95 = sorted(total)[int(0.95 * (len(total) - 1))] * 1e3
@@ -201,6 +210,9 @@ def main(argv=None) -> int:
                 region = "+64 rows/cols"
             elif case == "rebuild":
                 region = f"{n}x{n}"
+            elif case == "zoomed-out":
+                r = last.changed
+                region = f"{r[1] - r[0]}x{r[3] - r[2]} L{view.display_level}"
             else:
                 r = last.changed
                 region = f"{r[1] - r[0]}x{r[3] - r[2]}"

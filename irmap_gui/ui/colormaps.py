@@ -67,7 +67,8 @@ def unpack(packed: np.ndarray) -> np.ndarray:
 
 PROBABILITY_RGBA = _rgba(colormap_lut("irmap"))
 PROBABILITY_RGBA.setflags(write=False)
-_PROBABILITY_PACKED = pack(PROBABILITY_RGBA)
+PROBABILITY_PACKED = pack(PROBABILITY_RGBA)
+PROBABILITY_PACKED.setflags(write=False)
 _UNKNOWN_INDEX = int(np.rint(0.5 * (LUT_SIZE - 1)))
 
 #: RGBA of unknown cells (p = 0.5 or never observed), as in core.render.
@@ -87,12 +88,12 @@ def probability_index(log_odds, counts=None) -> np.ndarray:
 
     Returns
     -------
-    (h, w) ndarray of intp
+    (h, w) ndarray of uint8
     """
     L = np.clip(np.asarray(log_odds, dtype=float), -_LOG_ODDS_CLIP, _LOG_ODDS_CLIP)
     p = 1.0 / (1.0 + np.exp(-L))
     finite = np.isfinite(p)
-    idx = np.rint(np.where(finite, p, 0.5) * (LUT_SIZE - 1)).astype(np.intp)
+    idx = np.rint(np.where(finite, p, 0.5) * (LUT_SIZE - 1)).astype(np.uint8)
     if counts is not None:
         idx[np.asarray(counts) == 0] = _UNKNOWN_INDEX
     return idx
@@ -100,7 +101,7 @@ def probability_index(log_odds, counts=None) -> np.ndarray:
 
 def probability_packed(log_odds, counts=None) -> np.ndarray:
     """(h, w) uint32 packed RGBA of a log-odds region (see :func:`probability_index`)."""
-    return _PROBABILITY_PACKED[probability_index(log_odds, counts)]
+    return PROBABILITY_PACKED[probability_index(log_odds, counts)]
 
 
 # -- observation counts --------------------------------------------------------
@@ -125,29 +126,38 @@ def counts_top_decades(max_count: int) -> int:
 
 
 def _counts_lut() -> np.ndarray:
-    lut = pg.colormap.get(_COUNTS_CMAP_NAME).getLookupTable(nPts=LUT_SIZE, alpha=True)
-    return np.asarray(lut, dtype=np.uint8)
+    # index 0 = never observed; 1..255 = the viridis scale, 1 to 10**top observations
+    lut = np.empty((LUT_SIZE, 4), dtype=np.uint8)
+    lut[0] = COUNTS_UNSEEN_RGBA
+    lut[1:] = pg.colormap.get(_COUNTS_CMAP_NAME).getLookupTable(nPts=LUT_SIZE - 1, alpha=True)
+    return lut
 
 
+#: (256, 4) RGBA of the counts layer: [0] never observed, [1:] the log scale.
 COUNTS_RGBA = _counts_lut()
 COUNTS_RGBA.setflags(write=False)
-_COUNTS_PACKED = pack(COUNTS_RGBA)
-_COUNTS_UNSEEN_PACKED = pack(np.array(COUNTS_UNSEEN_RGBA, dtype=np.uint8))[()]
+COUNTS_PACKED = pack(COUNTS_RGBA)
+COUNTS_PACKED.setflags(write=False)
 
 
-def counts_packed(counts, top_decades: int) -> np.ndarray:
-    """(h, w) uint32 packed RGBA of observation counts on a log scale.
+def counts_index(counts, top_decades: int) -> np.ndarray:
+    """(h, w) uint8 colour index of observation counts on a log scale.
 
-    A count c >= 1 takes the colour at log10(c) / top_decades (1 at the
-    bottom of the scale, 10**top_decades at the top); 0 takes
-    :data:`COUNTS_UNSEEN_RGBA`.
+    0 for a cell never observed; a count c >= 1 is
+    ``1 + round(254 * log10(c) / top_decades)``, clipped at the top, so 1
+    observation is index 1 and 10**top_decades index 255. Larger indices
+    mean more observations (the map view pools blocks by their maximum).
     """
     c = np.asarray(counts)
     v = np.log10(np.maximum(c, 1).astype(float)) / float(top_decades)
-    idx = np.clip(np.rint(v * (LUT_SIZE - 1)), 0, LUT_SIZE - 1).astype(np.intp)
-    out = _COUNTS_PACKED[idx]
-    out[c == 0] = _COUNTS_UNSEEN_PACKED
-    return out
+    idx = 1 + np.clip(np.rint(v * (LUT_SIZE - 2)), 0, LUT_SIZE - 2).astype(np.uint8)
+    idx[c == 0] = 0
+    return idx
+
+
+def counts_packed(counts, top_decades: int) -> np.ndarray:
+    """(h, w) uint32 packed RGBA of observation counts (see :func:`counts_index`)."""
+    return COUNTS_PACKED[counts_index(counts, top_decades)]
 
 
 # -- evidence of one scan (the local map) -------------------------------------
@@ -213,7 +223,7 @@ def probability_colormap() -> "pg.ColorMap":
 
 def counts_colormap() -> "pg.ColorMap":
     """The counts map (viridis) over [0, 1] = [1, 10**top] observations."""
-    return _colormap_from_lut(COUNTS_RGBA, _COUNTS_CMAP_NAME)
+    return _colormap_from_lut(COUNTS_RGBA[1:], _COUNTS_CMAP_NAME)
 
 
 def evidence_colormap() -> "pg.ColorMap":

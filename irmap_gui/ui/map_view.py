@@ -26,6 +26,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from irmap_gui.core.snapshot import MapSnapshot
 from irmap_gui.ui import colormaps
+from irmap_gui.ui.map_levels import PooledImage
 from irmap_gui.ui.pg_setup import pg
 
 #: Layers the view can show.
@@ -306,8 +307,9 @@ class MapView(QtWidgets.QWidget):
         self._follow = False
         self._hover_world: tuple[float, float] | None = None
         self._trajectory_key = None
-        self._global_packed: np.ndarray | None = None  # (H, W) uint32
-        self._counts_packed: np.ndarray | None = None  # (H, W) uint32, or None = stale
+        self._global: PooledImage | None = None  # p(occupied) colours, with pooled levels
+        self._counts: PooledImage | None = None  # observation counts; None = stale
+        self._shown = None  # (packed array, level) on the image item
         self._counts_top = 1
         self._counts_max = 0
         #: what the last set_snapshot did, for tests and benchmarks:
@@ -466,12 +468,21 @@ class MapView(QtWidgets.QWidget):
         """Whether the view keeps the robot at its centre."""
         return self._follow
 
+    @property
+    def display_level(self) -> int:
+        """The pooled level on screen: 0 = one pixel per cell, k = 2**k x 2**k cells."""
+        return 0 if self._shown is None else self._shown[1]
+
     def display_rgba(self) -> np.ndarray | None:
-        """(H, W, 4) uint8 RGBA of the base layer as displayed (a read-only view)."""
-        packed = self._base_packed()
-        if packed is None:
+        """(H, W, 4) uint8 RGBA of the base layer at full resolution (a read-only view).
+
+        When zoomed out, the image item shows a pooled level of it instead
+        (see :mod:`irmap_gui.ui.map_levels`); :attr:`display_level` says which.
+        """
+        base = self._base()
+        if base is None:
             return None
-        v = colormaps.unpack(packed)
+        v = colormaps.unpack(base.packed(0))
         v = v.view()
         v.setflags(write=False)
         return v
@@ -493,7 +504,7 @@ class MapView(QtWidgets.QWidget):
             return
         key = (snapshot.shape, float(snapshot.cell_cm), float(snapshot.x0_cm), float(snapshot.y0_cm))
         h, w = snapshot.shape
-        if prev is None or self._global_packed is None:
+        if prev is None or self._global is None:
             self._rebuild(snapshot, key)
             self.last_update = ("rebuild", (0, h, 0, w))
             self._snap = snapshot
@@ -580,8 +591,9 @@ class MapView(QtWidgets.QWidget):
         """Forget the map (the view shows nothing until the next snapshot)."""
         self._snap = None
         self._grid_key = None
-        self._global_packed = None
-        self._counts_packed = None
+        self._global = None
+        self._counts = None
+        self._shown = None
         self.image.clear()
         self.local_image.clear()
         self.local_outline.setVisible(False)
@@ -637,7 +649,7 @@ class MapView(QtWidgets.QWidget):
         self._layer = name
         with QtCore.QSignalBlocker(self.layer_combo):
             self.layer_combo.setCurrentIndex(LAYERS.index(name))
-        if name == "counts" and self._snap is not None and self._counts_packed is None:
+        if name == "counts" and self._snap is not None and self._counts is None:
             self._rebuild_counts(self._snap)
         self._set_layer_visuals()
         self._show_base()
@@ -683,34 +695,54 @@ class MapView(QtWidgets.QWidget):
 
     # -- map colouring -------------------------------------------------------
 
-    def _base_packed(self) -> np.ndarray | None:
-        return self._counts_packed if self._layer == "counts" else self._global_packed
+    def _base(self) -> PooledImage | None:
+        return self._counts if self._layer == "counts" else self._global
 
     def _rebuild(self, snap: MapSnapshot, key) -> None:
         self._grid_key = key
-        self._global_packed = np.ascontiguousarray(
-            colormaps.probability_packed(snap.log_odds, snap.counts))
-        self._counts_packed = None
+        self._global = PooledImage(colormaps.probability_index(snap.log_odds, snap.counts),
+                                   colormaps.PROBABILITY_PACKED, "occupancy")
+        self._counts = None
         if self._layer == "counts":
             self._rebuild_counts(snap)
-        if 0 in snap.shape:
-            self.image.clear()  # an empty grid: nothing to place
-            return
-        self.image.setImage(colormaps.unpack(self._base_packed()), autoLevels=False)
-        self.image.setRect(_grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm))
+        self._show_base(force=True)
 
     def _rebuild_counts(self, snap: MapSnapshot) -> None:
         self._counts_max = int(snap.counts.max()) if snap.counts.size else 0
         self._counts_top = colormaps.counts_top_decades(self._counts_max)
-        self._counts_packed = np.ascontiguousarray(
-            colormaps.counts_packed(snap.counts, self._counts_top))
+        self._counts = PooledImage(colormaps.counts_index(snap.counts, self._counts_top),
+                                   colormaps.COUNTS_PACKED, "max")
         self._set_layer_visuals()
 
-    def _show_base(self) -> None:
-        packed = self._base_packed()
-        if packed is None:
+    def _display_level(self, base: PooledImage) -> int:
+        """The level to draw: the finest whose pixels are no smaller than the screen's.
+
+        Then no cell is skipped by the nearest-pixel sampling of the painter.
+        """
+        px = self._pixels_per_cm()
+        if px is None or self._grid_key is None:
+            return 0
+        cells_per_px = 1.0 / (px * self.devicePixelRatioF() * self._grid_key[1])
+        if cells_per_px <= 1.0:
+            return 0
+        return min(int(math.ceil(math.log2(cells_per_px) - 1e-9)), base.max_level())
+
+    def _show_base(self, force: bool = False) -> None:
+        """Hand the right level of the base layer to the image item (or repaint it)."""
+        base = self._base()
+        if base is None or 0 in base.shape:
+            self._shown = None
+            self.image.clear()
             return
+        level = self._display_level(base)
+        packed = base.packed(level)
+        if not force and self._shown is not None and self._shown[0] is packed:
+            self.image.updateImage()  # the same buffer, changed in place
+            return
+        self._shown = (packed, level)
         self.image.setImage(colormaps.unpack(packed), autoLevels=False)
+        f = 2 ** level  # a level-k pixel covers 2**k x 2**k cells from the grid's corner
+        self.image.setRect(_grid_rect((packed.shape[0] * f, packed.shape[1] * f), *self._grid_key[1:]))
 
     @staticmethod
     def _prev_is_on_screen(prev: MapSnapshot, snap: MapSnapshot) -> bool:
@@ -741,62 +773,63 @@ class MapView(QtWidgets.QWidget):
         return "diff", _diff_box(snap.log_odds, snap.counts, prev.log_odds, prev.counts)
 
     def _grow(self, prev: MapSnapshot, snap: MapSnapshot, key, shift) -> tuple | None:
-        """Take over the old buffers into a grown grid; recolour what is new.
+        """Take over the old colours into a grown grid; colour what is new.
 
         Returns the recoloured box inside the old grid's area (None if none).
         """
         d_row, d_col = shift
         ph, pw = prev.shape
         h, w = snap.shape
-        inner = (d_row, d_row + ph, d_col, d_col + pw)
-        box = _diff_box(snap.log_odds[d_row:d_row + ph, d_col:d_col + pw],
-                        snap.counts[d_row:d_row + ph, d_col:d_col + pw],
-                        prev.log_odds, prev.counts)
+        inner = np.s_[d_row:d_row + ph, d_col:d_col + pw]
+        box = _diff_box(snap.log_odds[inner], snap.counts[inner], prev.log_odds, prev.counts)
         margins = [(0, d_row, 0, w), (d_row + ph, h, 0, w),
                    (d_row, d_row + ph, 0, d_col), (d_row, d_row + ph, d_col + pw, w)]
         if box is not None:
             box = (box[0] + d_row, box[1] + d_row, box[2] + d_col, box[3] + d_col)
         redo = [m for m in margins + [box] if m is not None and m[0] < m[1] and m[2] < m[3]]
 
-        def grown(old: np.ndarray, colour) -> np.ndarray:
-            new = np.empty((h, w), dtype=np.uint32)
-            new[inner[0]:inner[1], inner[2]:inner[3]] = old
+        def grown(old: PooledImage, index_of) -> PooledImage:
+            idx = np.empty((h, w), dtype=np.uint8)
+            packed = np.empty((h, w), dtype=np.uint32)
+            idx[inner] = old.index
+            packed[inner] = old.packed(0)
             for r0, r1, c0, c1 in redo:
-                new[r0:r1, c0:c1] = colour(r0, r1, c0, c1)
-            return new
+                block = index_of(np.s_[r0:r1, c0:c1])
+                idx[r0:r1, c0:c1] = block
+                packed[r0:r1, c0:c1] = old.lut[block]
+            return PooledImage(idx, old.lut, old.rule, packed=packed)
 
         self._grid_key = key
-        self._global_packed = grown(self._global_packed, lambda r0, r1, c0, c1: colormaps.probability_packed(
-            snap.log_odds[r0:r1, c0:c1], snap.counts[r0:r1, c0:c1]))
-        if self._counts_packed is not None:
+        self._global = grown(self._global, lambda sl: colormaps.probability_index(
+            snap.log_odds[sl], snap.counts[sl]))
+        if self._counts is not None:
             top = self._counts_top
-            new_max = max([self._counts_max] + [int(snap.counts[r0:r1, c0:c1].max()) for r0, r1, c0, c1 in redo])
+            new_max = max([self._counts_max] + [int(snap.counts[r0:r1, c0:c1].max())
+                                                for r0, r1, c0, c1 in redo])
             if new_max > 10 ** top:
                 self._rebuild_counts(snap)
             else:
                 self._counts_max = new_max
-                self._counts_packed = grown(self._counts_packed, lambda r0, r1, c0, c1: colormaps.counts_packed(
-                    snap.counts[r0:r1, c0:c1], top))
-        self.image.setImage(colormaps.unpack(self._base_packed()), autoLevels=False)
-        self.image.setRect(_grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm))
+                self._counts = grown(self._counts, lambda sl: colormaps.counts_index(
+                    snap.counts[sl], top))
+        self._show_base(force=True)
         return box
 
     def _redraw_region(self, snap: MapSnapshot, region) -> None:
         r0, r1, c0, c1 = region
         L = snap.log_odds[r0:r1, c0:c1]
         n = snap.counts[r0:r1, c0:c1]
-        self._global_packed[r0:r1, c0:c1] = colormaps.probability_packed(L, n)
-        if self._counts_packed is not None:
+        self._global.set_region(region, colormaps.probability_index(L, n))
+        force = False
+        if self._counts is not None:
             region_max = int(n.max())
             if region_max > 10 ** self._counts_top:
                 self._rebuild_counts(snap)  # the log scale gains a decade
+                force = True
             else:
                 self._counts_max = max(self._counts_max, region_max)
-                self._counts_packed[r0:r1, c0:c1] = colormaps.counts_packed(n, self._counts_top)
-        if self._layer == "counts" and self._counts_packed is not None:
-            self.image.setImage(colormaps.unpack(self._counts_packed), autoLevels=False)
-        else:
-            self.image.updateImage()
+                self._counts.set_region(region, colormaps.counts_index(n, self._counts_top))
+        self._show_base(force=force)
 
     def _update_local(self, snap: MapSnapshot) -> None:
         show = (self._layer == "local" and snap.local_region is not None
@@ -936,6 +969,9 @@ class MapView(QtWidgets.QWidget):
     def _on_range_changed(self, *_args) -> None:
         self._update_robot_marker()
         self._draw_trajectory()  # its thinning depends on the zoom
+        base = self._base()
+        if base is not None and self._shown is not None and self._display_level(base) != self._shown[1]:
+            self._show_base()  # zoomed across a level: draw the pooled image that fits
 
     # -- hover read-out ------------------------------------------------------
 

@@ -56,7 +56,9 @@ def test_counts_colours_are_log_spaced():
     lut = colormaps.COUNTS_RGBA
     # 1, 10, 100, 1000 at 0, 1/3, 2/3, 1 of the scale; beyond the top: clipped
     for j, frac in zip(range(1, 6), (0.0, 1 / 3, 2 / 3, 1.0, 1.0)):
-        np.testing.assert_array_equal(rgba[0, j], lut[int(round(frac * 255))])
+        np.testing.assert_array_equal(rgba[0, j], lut[1 + int(round(frac * 254))])
+    # more observations, larger index (pooling by maximum relies on it)
+    assert np.all(np.diff(colormaps.counts_index(c, 3)[0].astype(int)) >= 0)
 
 
 def test_evidence_scale_is_asinh_and_symmetric():

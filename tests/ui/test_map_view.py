@@ -568,3 +568,25 @@ def test_ground_truth_overlay(view, qtbot):
         view.set_truth(truth)
     with pytest.raises(ValueError, match="2-D"):
         view.set_truth(np.zeros(5, bool), 5.0, 0.0, 0.0)
+
+
+def test_zoomed_out_thin_walls_stay_visible(view, qtbot):
+    """1-cell walls on a big grid seen from afar: every one shows on screen."""
+    n, step = 1200, 37
+    L = np.full((n, n), -3.0)
+    walls = list(range(10, n - 10, step))
+    L[:, walls] = 4.0                                # vertical walls, one cell thick
+    view.set_snapshot(make_snapshot(L))
+    settle(qtbot, view)
+    view.view_box.setRange(xRange=(0.0, n * 5.0), yRange=(-n * 5.0, 0.0), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    assert view.display_level >= 1                   # cells are smaller than pixels here
+    rgb = grab_array(view).astype(int)
+    top, bottom, left, right = viewbox_pixels(view)
+    y = view.world_to_widget(0.0, -n * 5.0 / 2).y()
+    x0 = view.world_to_widget(0.0, 0.0).x()
+    x1 = view.world_to_widget(n * 5.0, 0.0).x()
+    row = rgb[y, max(x0, left):min(x1, right)]
+    dark = row.sum(axis=1) < 3 * 128
+    runs = np.count_nonzero(dark[1:] & ~dark[:-1]) + int(dark[0])
+    assert runs == len(walls)
