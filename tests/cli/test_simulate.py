@@ -115,3 +115,27 @@ def test_committed_paper_run_is_what_the_simulator_makes_now(tmp_path):
     now = ground_truth(world, poses, *committed.shape, committed.cell_cm, committed.x0_cm, committed.y0_cm)
     for name in ("occupied", "observable", "visible", "free"):
         assert np.array_equal(getattr(now, name), getattr(committed, name)), name
+
+
+def test_odometry_noise_changes_odometry_only(tmp_path):
+    exact, noisy = tmp_path / "exact.irlog", tmp_path / "noisy.irlog"
+    assert main(["simulate", "--log", str(exact), "--scans", "30", "--quiet"]) == 0
+    assert main(["simulate", "--log", str(noisy), "--scans", "30", "--odometry-noise", "0.05", "--quiet"]) == 0
+
+    def frames(path):
+        dec = protocol.FrameDecoder()
+        out = []
+        for r in read_log(path).records:
+            if r.kind == "RX":
+                out += dec.feed(r.data)
+        return out
+
+    a, b = frames(exact), frames(noisy)
+    scans_a = [f for f in a if isinstance(f, protocol.ScanFrame)]
+    scans_b = [f for f in b if isinstance(f, protocol.ScanFrame)]
+    # the robot drives the same way and the scanner sees the same: only the encoders err
+    assert scans_a == scans_b and len(scans_a) == 30
+    odo_a = [f for f in a if isinstance(f, protocol.OdometryFrame)]
+    odo_b = [f for f in b if isinstance(f, protocol.OdometryFrame)]
+    assert len(odo_a) == len(odo_b) and odo_a != odo_b
+    assert main(["simulate", "--log", str(tmp_path / "x.irlog"), "--odometry-noise", "2"]) == 2
