@@ -277,6 +277,9 @@ def _print_text(r: dict, train_run: LoggedRun, check_run) -> None:
     print(f"  {'fitted':8}{a:>11.6f}{b:>11.5f}{c:>9.4f}")
     print(f"  {'paper':8}{pa:>11.6f}{pb:>11.5f}{pc:>9.4f}")
     print(f"  largest difference of the two curves over 10-300 cm: {r['sigma_max_diff_cm']:.3f} cm")
+    if not isinstance(r["beams"], str) and len(r["beams"]) > 1:
+        print(f"  note: {len(r['beams'])} beams averaged per scan: this sigma is that of their "
+              "average (about 1/sqrt(n) of one beam's); the mapper applies eq. 1 to single beams")
     t = r["training"]
     print(f"corrector: {t['message']} ({t['seconds']:.2f} s)")
 
