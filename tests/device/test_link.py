@@ -299,3 +299,25 @@ def test_malformed_commands_are_refused_before_sending(pty):
         assert pty.read_from_host(len(P.cmd_rate(500))) == P.cmd_rate(500)
     finally:
         link.close()
+
+
+def test_a_tcp_device_that_goes_away_gives_one_disconnect():
+    import socket
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    col = Collector()
+    link = make_link(f"socket://127.0.0.1:{port}", col)
+    conn, _ = server.accept()
+    try:
+        col.next_event("connected")
+        conn.sendall(P.encode_odometry(0, 0, 0, 0))
+        assert isinstance(col.take_frames(1)[0], P.OdometryFrame)
+        conn.close()  # the robot's TCP bridge went away
+        ev = col.next_event("disconnected")
+        assert ev.reason.startswith("device disconnected") and not link.is_open
+    finally:
+        link.close()
+        server.close()
