@@ -11,6 +11,7 @@ the newest map patch on a ~30 Hz timer.
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from pathlib import Path
@@ -90,6 +91,12 @@ class MainWindow(QMainWindow):
                  file_dialogs=None, map_view_factory=None, scan_view_factory=None,
                  redraw_hz: float = 30.0, check_recovery: bool = True):
         super().__init__()
+        # The worker thread runs Python most of the time; by default it would
+        # keep the interpreter lock for up to 5 ms each time the GUI thread
+        # asks for it, and a frame asks many times (PySide releases the lock
+        # around Qt calls). 1 ms keeps the GUI responsive.
+        if sys.getswitchinterval() > 0.001:
+            sys.setswitchinterval(0.001)
         self.setWindowTitle("irmap")
         self.setObjectName("irmap-main-window")
         self.setAcceptDrops(True)
@@ -108,6 +115,7 @@ class MainWindow(QMainWindow):
         self._closing = False
         self._shut_down = False
         self._last_scan_version = None
+        self._last_scan_drawn = 0.0
         self._frames = 0
         self._fps_t0 = time.perf_counter()
         self.display_fps = 0.0
@@ -461,8 +469,13 @@ class MainWindow(QMainWindow):
             snap = self.mirror.apply(patch)
             self.snapshot = snap
             self.map_view.set_snapshot(snap)
-            if snap.raw_ranges_cm is not None and snap.scan_index != self._last_scan_version:
+            now = time.perf_counter()
+            # the scan view at most 10 times a second: nobody reads 100 scans/s,
+            # and the map view needs the time when replaying fast
+            if snap.raw_ranges_cm is not None and snap.scan_index != self._last_scan_version \
+                    and now - self._last_scan_drawn >= 0.1:
                 self._last_scan_version = snap.scan_index
+                self._last_scan_drawn = now
                 r_max = float(getattr(self.worker.settings, "r_max_cm", PB9_01.max_range_cm))
                 self.scan_view.set_scan(snap.raw_ranges_cm, snap.corrected_ranges_cm,
                                         PB9_01.beam_angles_rad, PB9_01.min_range_cm, r_max)

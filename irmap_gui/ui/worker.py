@@ -422,6 +422,9 @@ class MappingWorker(QObject):
         Upper rate of map patches and position signals.
     slice_s : float
         Longest uninterrupted piece of work before commands are handled again.
+    rest_ms : int
+        Pause between slices of a long job, so the GUI thread gets the
+        interpreter lock without waiting.
 
     Signals
     -------
@@ -492,7 +495,7 @@ class MappingWorker(QObject):
                  recordings_dir: Path | None = None, start_virtual=None,
                  virtual_speed: float = 1.0, port_lister=None, link_factory=None,
                  checkpoint_interval: int = 200, publish_hz: float = 60.0,
-                 slice_s: float = 0.02, reconnect_interval_s: float = 0.5):
+                 slice_s: float = 0.016, rest_ms: int = 4, reconnect_interval_s: float = 0.5):
         super().__init__()
         from irmap_gui.core.corrector import PAPER_CORRECTOR
         from irmap_gui.core.mapper import MapperSettings
@@ -508,6 +511,7 @@ class MappingWorker(QObject):
         self._checkpoint_interval = int(checkpoint_interval)
         self._publish_period = 1.0 / float(publish_hz)
         self._slice_s = float(slice_s)
+        self._rest_ms = int(rest_ms)
         self._reconnect_interval_s = float(reconnect_interval_s)
 
         self.stop_event = threading.Event()
@@ -551,6 +555,9 @@ class MappingWorker(QObject):
         # publishing
         self._mail_lock = threading.Lock()
         self._mailbox: MapPatch | None = None
+        self._last_take = 0.0
+        self._last_position_signal = 0.0
+        self._last_job_signal = 0.0
         self._dirty = None
         self._dirty_full = True
         self._meta_dirty = True
@@ -646,7 +653,15 @@ class MappingWorker(QObject):
         if now - self._last_stats >= 0.5:
             self._emit_stats(now)
         if self._timer is not None:
-            self._timer.setInterval(0 if busy else 10)
+            # busy: come back almost at once, but leave the interpreter to the
+            # GUI thread for a moment between slices (the GIL is shared); and
+            # longer while the GUI is late taking patches, so that "as fast as
+            # possible" still leaves it time to draw (but a GUI that takes
+            # nothing at all does not hold mapping back)
+            rest = self._rest_ms
+            if busy and 0.045 < now - self._last_take < 0.25:
+                rest = max(rest, 12)  # the GUI's ~30 Hz take is late: it is starved
+            self._timer.setInterval(rest if busy else 10)
 
     def _drain_inbox(self) -> None:
         while self._inbox:
@@ -691,19 +706,25 @@ class MappingWorker(QObject):
         finished = True
         for done, total in self._seek_gen:
             self._after_step()
-            if time.monotonic() >= deadline or self.stop_event.is_set():
+            now = time.monotonic()
+            if now - self._last_publish >= self._publish_period:
+                self._publish()  # mid-slice: a patch is ready whenever the GUI looks
+            if now >= deadline or self.stop_event.is_set():
                 finished = False
                 break
         if self._cm.grid_replaced:
             self._after_step()
         if finished:
             self._seek_gen = None
+            if not self._playing:
+                self._publish(force=True)  # the map and the position where it stopped
         if self._job is not None:
             kind, jtotal = self._job
             if finished:
                 self._job = None
                 self.job_progress.emit(kind, jtotal, 0)
-            else:
+            elif time.monotonic() - self._last_job_signal >= 0.1:
+                self._last_job_signal = time.monotonic()
                 self.job_progress.emit(kind, self._cm.position, jtotal)
         return not finished or (self._mode == "replay" and self._playing and self._speed is None)
 
@@ -741,6 +762,7 @@ class MappingWorker(QObject):
         """
         with self._mail_lock:
             p, self._mailbox = self._mailbox, None
+        self._last_take = time.monotonic()
         return p
 
     def _publish(self, force: bool = False) -> None:
@@ -789,9 +811,12 @@ class MappingWorker(QObject):
         self._dirty_full = False
         self._meta_dirty = False
         self._last_publish = time.monotonic()
-        self.scan_mapped.emit(self._cm.position)
-        if self._mode == "replay":
-            self.replay_position_changed.emit(self._cm.position, self._time_of(self._cm.position))
+        # position signals at most ~15 a second: each is an event for the GUI
+        if self._last_publish - self._last_position_signal >= 0.066 or force:
+            self._last_position_signal = self._last_publish
+            self.scan_mapped.emit(self._cm.position)
+            if self._mode == "replay":
+                self.replay_position_changed.emit(self._cm.position, self._time_of(self._cm.position))
 
     def _corrected(self, raw_cm: np.ndarray) -> np.ndarray:
         if getattr(self._settings, "correction", "nn") == "raw":

@@ -1,0 +1,243 @@
+"""GUI benchmark: GUI-thread stalls, display frames/s, seek time, time to a visible window.
+
+    QT_QPA_PLATFORM=offscreen python benchmarks/bench_gui.py [--seconds S] [--skip-startup]
+
+Prints figures; asserts nothing (speed depends on the machine).
+
+- **Stall probe**: a 5 ms ``QTimer`` on the GUI thread records how late each
+  tick comes; p99 and max of the lateness while (a) streaming from the
+  virtual robot in real time, (b) replaying the sample log as fast as
+  possible, (c) saving a session while replaying. Goal: p99 <= 50 ms.
+- **Display frames/s** with a 2001 x 2001 map (100 m at 5 cm) while replaying
+  as fast as possible: map frames drawn per second. Goal: >= 30.
+- **Seek** in a 10,000-scan log with checkpoints: time from the seek command
+  to the map of that scan on screen. Goal: < 0.5 s.
+- **Time to a visible window** of ``irmap-gui`` in a fresh process (numba's
+  cache warm: the first run warms it). Goal: < 2 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+os.environ.setdefault("IRMAP_NO_USER_SETTINGS", "1")
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "sample_logs" / "lecture_room.irlog"
+
+
+class StallProbe:
+    """A 5 ms timer on the GUI thread; lateness of each tick, in ms."""
+
+    def __init__(self, period_ms: int = 5):
+        from PySide6.QtCore import Qt, QTimer
+
+        self.period = period_ms / 1000.0
+        self.late: list[float] = []
+        self._last = None
+        self.timer = QTimer()
+        self.timer.setTimerType(Qt.TimerType.PreciseTimer)
+        self.timer.setInterval(period_ms)
+        self.timer.timeout.connect(self._tick)
+
+    def _tick(self):
+        now = time.perf_counter()
+        if self._last is not None:
+            self.late.append(max(0.0, (now - self._last - self.period) * 1000.0))
+        self._last = now
+
+    def start(self):
+        self.late.clear()
+        self._last = None
+        self.timer.start()
+
+    def stop(self) -> dict:
+        self.timer.stop()
+        a = np.asarray(self.late) if self.late else np.zeros(1)
+        return {"ticks": len(self.late), "p50_ms": float(np.percentile(a, 50)),
+                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+def run_for(app, seconds: float, until=None):
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        app.processEvents()
+        if until is not None and until():
+            return True
+        time.sleep(0.001)
+    return until() if until is not None else True
+
+
+def make_window(tmp: Path, settings=None, **worker_kw):
+    from irmap_gui.ui.main_window import MainWindow
+    from irmap_gui.ui.settings_store import SettingsStore
+    from irmap_gui.ui.worker import MappingWorker
+
+    def factory(s, c, sp, rd):
+        return MappingWorker(settings if settings is not None else s, c, sp, recordings_dir=rd, **worker_kw)
+
+    win = MainWindow(factory, settings_store=SettingsStore(tmp / f"s{time.monotonic_ns()}.ini"),
+                     recordings_dir=tmp / "recordings", confirm=lambda *a: True, check_recovery=False)
+    win.resize(1280, 800)
+    win.show()
+    return win
+
+
+def fmt(d: dict) -> str:
+    return f"p50 {d['p50_ms']:6.1f} ms   p99 {d['p99_ms']:6.1f} ms   max {d['max_ms']:6.1f} ms   ({d['ticks']} ticks)"
+
+
+def bench_stalls(app, tmp: Path, log: Path, seconds: float) -> None:
+    probe = StallProbe()
+    print("GUI-thread stall probe (lateness of a 5 ms timer; goal p99 <= 50 ms)")
+
+    win = make_window(tmp)
+    win.connect_demo("lecture_room")
+    run_for(app, 30, lambda: win.snapshot is not None and win.snapshot.scan_index > 3)
+    probe.start()
+    run_for(app, seconds)
+    r = probe.stop()
+    print(f"  streaming (virtual robot, real time): {fmt(r)}   mapped {win.snapshot.scan_index} scans")
+    win.close()
+
+    win = make_window(tmp)
+    win.open_log(log)
+    run_for(app, 60, lambda: win.replay_controls.n_scans > 0)
+    win.replay_controls.set_speed(None)
+    win.replay_controls.loop_button.setChecked(True)
+    win.toggle_play()
+    probe.start()
+    run_for(app, seconds)
+    r = probe.stop()
+    print(f"  replay as fast as possible:           {fmt(r)}")
+
+    out = tmp / "bench.irmap"
+    probe.start()
+    t0 = time.perf_counter()
+    win.save_session_to = out
+    win.commands.save_session.emit(out, None)
+    saved = run_for(app, 60, lambda: win._session_path == str(out))
+    t_save = time.perf_counter() - t0
+    run_for(app, 0.3)
+    r = probe.stop()
+    print(f"  saving a session while replaying:     {fmt(r)}   (save took {t_save:.2f} s, "
+          f"{'ok' if saved else 'FAILED'})")
+    win.close()
+
+
+def bench_display(app, tmp: Path, log: Path, seconds: float) -> None:
+    from irmap_gui.core.mapper import MapperSettings
+
+    settings = MapperSettings(size_cm=10000.0, origin_cm=(-4000.0, 4000.0))
+    win = make_window(tmp, settings=settings)
+    win.open_log(log)
+    run_for(app, 60, lambda: win.replay_controls.n_scans > 0)
+    win.replay_controls.set_speed(None)
+    win.toggle_play()
+    run_for(app, 60, lambda: win.snapshot is not None and win.snapshot.shape == (2001, 2001)
+            and win.snapshot.scan_index > 50)
+    frames = []
+    win.snapshot_drawn.connect(lambda s: frames.append(time.perf_counter()))
+    probe = StallProbe()
+    probe.start()
+    t0 = time.perf_counter()
+    k0 = win.snapshot.scan_index
+    run_for(app, seconds, lambda: win.snapshot.scan_index >= win.replay_controls.n_scans)
+    dt = time.perf_counter() - t0
+    r = probe.stop()
+    k1 = win.snapshot.scan_index
+    print("Display with a 2001 x 2001 map (100 m at 5 cm), replaying as fast as possible "
+          "(goal >= 30 frames/s)")
+    print(f"  {len(frames) / dt:5.1f} map frames/s drawn while mapping {(k1 - k0) / dt:.0f} scans/s; "
+          f"stall probe {fmt(r)}")
+    win.close()
+
+
+def make_long_log(tmp: Path, n_scans: int = 10000) -> Path:
+    log = tmp / "long.irlog"
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "irmap_gui.cli", "simulate", "--log", str(log),
+                    "--scans", str(n_scans), "--quiet", "--overwrite"], check=True)
+    print(f"(a {n_scans}-scan log of the lecture room made in {time.perf_counter() - t0:.1f} s)")
+    return log
+
+
+def bench_seek(app, tmp: Path, log: Path, n_seeks: int = 8) -> None:
+    win = make_window(tmp)
+    win.open_log(log)
+    run_for(app, 120, lambda: win.replay_controls.n_scans > 0)
+    n = win.replay_controls.n_scans
+    t0 = time.perf_counter()
+    win.seek(n)  # the first pass maps every scan and lays the checkpoints
+    run_for(app, 600, lambda: win.snapshot is not None and win.snapshot.scan_index == n)
+    t_first = time.perf_counter() - t0
+    rng = random.Random(1)
+    times = []
+    probe = StallProbe()
+    probe.start()
+    for _ in range(n_seeks):
+        k = rng.randrange(0, n)
+        t0 = time.perf_counter()
+        win.seek(k)
+        run_for(app, 30, lambda: win.snapshot is not None and win.snapshot.scan_index == k)
+        times.append(time.perf_counter() - t0)
+    r = probe.stop()
+    cm = win.worker._cm
+    print(f"Seek in a {n}-scan log with checkpoints (goal < 0.5 s)")
+    print(f"  first pass (maps all, lays {len(cm.checkpoint_positions)} "
+          f"checkpoints every {cm.interval} scans, {cm.checkpoint_bytes / 2**20:.0f} MB) {t_first:.1f} s")
+    print(f"  random seeks: median {np.median(times) * 1000:.0f} ms, max {max(times) * 1000:.0f} ms "
+          f"over {len(times)}; stall probe {fmt(r)}")
+    win.close()
+
+
+def bench_startup(runs: int = 3) -> None:
+    env = dict(os.environ, IRMAP_GUI_TIMING="1")
+    print("Time to a visible window (fresh process; the first run warms numba's cache; goal < 2 s)")
+    for i in range(runs):
+        t0 = time.perf_counter()
+        out = subprocess.run([sys.executable, "-m", "irmap_gui.ui.app", "--quit-after", "0"],
+                             env=env, capture_output=True, text=True, timeout=120)
+        wall = time.perf_counter() - t0
+        line = [ln for ln in out.stderr.splitlines() if "window visible" in ln]
+        print(f"  run {i + 1}: {line[0].split(': ', 1)[1] if line else '?'} "
+              f"(process start to exit {wall:.2f} s)")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=8.0, help="length of each measured phase")
+    ap.add_argument("--skip-startup", action="store_true")
+    ap.add_argument("--skip-seek", action="store_true")
+    args = ap.parse_args()
+
+    from PySide6.QtWidgets import QApplication
+
+    from irmap_gui.ui import pg_setup  # noqa: F401
+
+    app = QApplication.instance() or QApplication([])
+    with tempfile.TemporaryDirectory(prefix="irmap-bench-") as d:
+        tmp = Path(d)
+        os.environ["IRMAP_RECORDINGS_DIR"] = str(tmp / "recordings")
+        log = make_long_log(tmp)
+        bench_stalls(app, tmp, log, args.seconds)
+        bench_display(app, tmp, log, args.seconds)
+        if not args.skip_seek:
+            bench_seek(app, tmp, log)
+    if not args.skip_startup:
+        bench_startup()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
