@@ -316,3 +316,22 @@ def test_indexing_can_be_cancelled(tmp_path):
         Replay(path, cancel=cancel)
     assert len(polls) == 2
     assert Replay(path, cancel=lambda: False).n_scans == 600
+
+
+def test_the_sample_log_replays_as_its_raw_bytes_decode(tmp_path):
+    """The bundled paper run: Replay's counts equal a plain decode of its RX bytes."""
+    from pathlib import Path
+
+    from irmap_gui.store.irlog import read_log
+
+    path = Path(__file__).resolve().parents[2] / "sample_logs" / "lecture_room.irlog"
+    log = read_log(path)
+    assert log.problems == []
+    frames, stats = P.decode_all(b"".join(r.data for r in log.records if r.kind == "RX"))
+    rp = Replay(path)
+    assert rp.n_scans == 635 == sum(isinstance(f, P.ScanFrame) for f in frames)
+    assert rp.decoder_stats.frames == stats.frames and rp.bad_frames == stats.bad_frames == 0
+    assert list(rp.scan_seqs) == [f.seq for f in frames if isinstance(f, P.ScanFrame)]
+    assert rp.identity is not None and rp.identity.n_beams == 91
+    assert all(rp.scan(i).pose is not None for i in (0, 317, 634))
+    assert 100.0 < rp.duration_s < 103.0  # 635 scans at 160 ms
