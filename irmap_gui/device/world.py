@@ -482,7 +482,8 @@ def cast_rays(origins, directions, segments, glossy=None, min_t: float = 1e-6) -
     denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # cross(d, e)
     wx = a[None, :, 0] - o[:, None, 0]
     wy = a[None, :, 1] - o[:, None, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # near-parallel pairs divide by ~0; they are masked out below
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t = (wx * e[None, :, 1] - wy * e[None, :, 0]) / denom
         u = (wx * d[:, None, 1] - wy * d[:, None, 0]) / denom
     ok = (np.abs(denom) > 1e-12) & (t > min_t) & (u >= 0.0) & (u <= 1.0)
@@ -606,7 +607,7 @@ def points_in_polygon(x, y, poly) -> np.ndarray:
         xi, yi = p[i]
         xj, yj = p[j]
         crosses = (yi > y) != (yj > y)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             xc = (xj - xi) * (y - yi) / (yj - yi) + xi
         inside ^= crosses & (x < xc)
         j = i
