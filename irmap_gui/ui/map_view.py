@@ -215,7 +215,9 @@ class _ScaleBar(pg.ScaleBar):
             return
         width_cm = view.viewRect().width()
         self.size = _nice_length_cm(self._fraction * width_cm)
-        self.text.setText(format_length_cm(self.size))
+        label = format_length_cm(self.size)
+        if label != self.text.toPlainText():  # setText re-lays out HTML: only on change
+            self.text.setText(label)
         super().updateBar()
 
 
@@ -261,12 +263,24 @@ class RobotItem(QtWidgets.QGraphicsPathItem):
 
 
 def _arrow_symbol(theta_rad: float) -> QtGui.QPainterPath:
-    """A unit-size arrow for ScatterPlotItem, pointing along theta on screen."""
-    path = _polygon_path([(0.5, 0.0), (-0.4, -0.35), (-0.2, 0.0), (-0.4, 0.35)])
-    tr = QtGui.QTransform()
-    # symbol space has y down: a counter-clockwise world angle is negative here
-    tr.rotate(-math.degrees(theta_rad))
-    return tr.map(path)
+    """A unit-size arrow for ScatterPlotItem, pointing along theta on screen.
+
+    Headings are rounded to 2 degrees and the paths kept: ScatterPlotItem
+    renders a symbol once per path object, so a new path every frame would
+    be rendered every frame.
+    """
+    step = int(round(math.degrees(theta_rad) / 2.0)) % 180
+    path = _ARROWS.get(step)
+    if path is None:
+        base = _polygon_path([(0.5, 0.0), (-0.4, -0.35), (-0.2, 0.0), (-0.4, 0.35)])
+        tr = QtGui.QTransform()
+        # symbol space has y down: a counter-clockwise world angle is negative here
+        tr.rotate(-2.0 * step)
+        path = _ARROWS[step] = tr.map(base)
+    return path
+
+
+_ARROWS: dict[int, QtGui.QPainterPath] = {}
 
 
 class MapView(QtWidgets.QWidget):
@@ -307,6 +321,7 @@ class MapView(QtWidgets.QWidget):
         self._follow = False
         self._hover_world: tuple[float, float] | None = None
         self._trajectory_key = None
+        self._marker_key = None
         self._global: PooledImage | None = None  # p(occupied) colours, with pooled levels
         self._counts: PooledImage | None = None  # observation counts; None = stale
         self._shown = None  # (packed array, level) on the image item
@@ -913,14 +928,17 @@ class MapView(QtWidgets.QWidget):
 
     def _update_robot_marker(self) -> None:
         pose = self._snap.pose if self._snap is not None else None
-        if pose is None or not pose.is_finite() or not self.robot.isVisible():
-            self.robot_marker.setData([])
-            return
         px_per_cm = self._pixels_per_cm()
-        if px_per_cm is not None and px_per_cm * self.robot.length_cm >= _ROBOT_MIN_PX:
+        show = (pose is not None and pose.is_finite() and self.robot.isVisible()
+                and (px_per_cm is None or px_per_cm * self.robot.length_cm < _ROBOT_MIN_PX))
+        key = (pose.x_cm, pose.y_cm, _arrow_symbol(pose.theta_rad)) if show else None
+        if key == self._marker_key:
+            return  # unchanged: setData would rebuild the item for nothing
+        self._marker_key = key
+        if key is None:
             self.robot_marker.setData([])
-            return
-        self.robot_marker.setData(pos=[(pose.x_cm, pose.y_cm)], symbol=_arrow_symbol(pose.theta_rad))
+        else:
+            self.robot_marker.setData(pos=[key[:2]], symbol=key[2])
 
     def _pixels_per_cm(self) -> float | None:
         vr = self.view_box.viewRect()
