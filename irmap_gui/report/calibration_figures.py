@@ -12,6 +12,8 @@ they can be made from a worker thread or a headless command.
   distance with the fitted second-order polynomial beside the paper's eq. 1;
 * :func:`plot_correction` — Fig. 6, corrected against true distance with RMS
   and maximum error before and after (and the held-out run, when given);
+* :func:`plot_corrector_curves` — the correction each network applies
+  against the raw reading (trained beside the published one);
 * :func:`plot_training` — the training loss of the chosen restart;
 * :func:`write_calibration_figures` — all of them into a folder.
 """
@@ -255,6 +257,41 @@ def plot_training(path, history, *, goal_mse=None, title="Corrector training (Le
     return _save(fig, path)
 
 
+def plot_corrector_curves(path, table, correctors: dict, *,
+                          title="The correction each network applies") -> Path:
+    """Correction (corrected − reading) against the reading, per network.
+
+    Parameters
+    ----------
+    path : str or Path
+    table : CalibrationTable
+        Its stations are drawn as points: true distance − mean reading.
+    correctors : dict of str -> Corrector
+        Label -> network (e.g. ``{"trained": ..., "published (eq. 2)": ...}``).
+    """
+    fig = _figure()
+    ax = fig.add_subplot()
+    lo = float(min(table.means_cm.min(), 5.0))
+    hi = float(max(table.means_cm.max(), 300.0))
+    x = np.linspace(lo, hi, 600)
+    ax.axhline(0, color="0.55", lw=1, ls="--")
+    styles = ["-", "--", ":", "-."]
+    for k, (label, net) in enumerate(correctors.items()):
+        ax.plot(x, np.asarray(net.correct_cm(x)) - x, styles[k % 4], lw=1.8, color=f"C{k + 3}",
+                label=label)
+    ax.plot(table.means_cm, table.distances_cm - table.means_cm, "o", ms=4, color="C0",
+            label="stations: true − mean reading")
+    ax.axvspan(table.means_cm.min(), table.means_cm.max(), color="0.95", zorder=0,
+               label="range of the stations' readings")
+    ax.set_xlim(0, hi * 1.02)
+    ax.set_xlabel("raw reading (cm)")
+    ax.set_ylabel("correction added to the reading (cm)")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    return _save(fig, path)
+
+
 def distribution_station(table, readings_cm, prefer_cm: float = 200.0) -> int:
     """Row of the station to show in Fig. 3(b): the one nearest ``prefer_cm`` (the paper's 200 cm)."""
     return int(np.argmin(np.abs(table.distances_cm - prefer_cm)))
@@ -280,7 +317,7 @@ def write_calibration_figures(out_dir, calibration, *, holdout=None,
     list of Path
         ``fig3a_distance.png``, ``fig3b_distribution.png`` (when the
         calibration holds readings), ``fig3c_sigma.png``, ``fig6_correction.png``,
-        ``training_loss.png`` (when it holds the history).
+        ``corrector_curves.png``, ``training_loss.png`` (when it holds the history).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -295,6 +332,10 @@ def write_calibration_figures(out_dir, calibration, *, holdout=None,
     paths.append(plot_sigma(out / "fig3c_sigma.png", t, calibration.sigma_coeffs))
     paths.append(plot_correction(out / "fig6_correction.png", t, calibration.corrector,
                                  holdout=holdout))
+    from irmap_gui.core.corrector import PAPER_CORRECTOR
+
+    paths.append(plot_corrector_curves(out / "corrector_curves.png", t, {
+        "trained": calibration.corrector, "published (eq. 2)": PAPER_CORRECTOR}))
     training = calibration.meta.get("training") or {}
     history = training.get("history_mse_m2")
     if history:

@@ -91,8 +91,8 @@ def test_calibration_file_holds_what_was_printed(sample_result):
 def test_report_writes_the_figures(sample_result):
     r, _, figs = sample_result
     names = sorted(Path(f).name for f in r["figures"])
-    assert names == ["fig3a_distance.png", "fig3b_distribution.png", "fig3c_sigma.png",
-                     "fig6_correction.png", "training_loss.png"]
+    assert names == ["corrector_curves.png", "fig3a_distance.png", "fig3b_distribution.png",
+                     "fig3c_sigma.png", "fig6_correction.png", "training_loss.png"]
     for f in r["figures"]:
         with Image.open(f) as im:
             im.verify()
