@@ -87,17 +87,7 @@ def run(args) -> int:
     if args.list_ports:
         return _list_ports()
     out = _validate(args)
-    runner = None
     port = args.port
-    if port.startswith(VIRTUAL_PREFIX):
-        from irmap_gui.device.virtual_port import start_pty
-
-        world = port[len(VIRTUAL_PREFIX):]
-        try:
-            runner = start_pty(world)
-        except (OSError, ValueError) as exc:
-            raise UserError(f"could not start the virtual robot {world!r}: {exc}") from None
-        port = str(runner.path)
 
     wake = threading.Event()  # set whenever the main loop has something to look at
     state = {"scans": 0, "stop": None, "lost": None, "reconnects": 0}
@@ -136,8 +126,8 @@ def run(args) -> int:
             link.send_command("START")
 
     meta = {"port": args.port, "baud": args.baud, "source": "irmap record"}
-    if runner is not None:
-        meta["world"] = args.port[len(VIRTUAL_PREFIX):]
+    if port.startswith(VIRTUAL_PREFIX):
+        meta["world"] = port[len(VIRTUAL_PREFIX):]
     writer = None
     link = None
     interrupted = False
@@ -191,8 +181,6 @@ def run(args) -> int:
             link.close()
         if writer is not None:
             writer.close()
-        if runner is not None:
-            runner.stop()
         if old_sigterm is not None:
             signal.signal(signal.SIGTERM, old_sigterm)
 

@@ -83,8 +83,8 @@ class PortInfo:
 def list_ports(include_virtual: bool = True) -> list[PortInfo]:
     """The system's serial ports (``serial.tools.list_ports``) and the virtual robots.
 
-    A virtual robot's ``port`` is ``virtual:<world>``; start it with
-    :func:`irmap_gui.device.virtual_port.start_pty` and open the path it gives.
+    A virtual robot's ``port`` is ``virtual:<world>``: :class:`SerialLink`
+    opens it directly (it starts the robot on a pseudo-terminal).
     """
     out = []
     for p in sorted(serial.tools.list_ports.comports(), key=lambda p: p.device):
@@ -111,8 +111,8 @@ def open_port(port: str, baud: int = DEFAULT_BAUD, *, timeout: float = 0.05,
         message says how to fix permissions).
     """
     if port.startswith(VIRTUAL_PREFIX):
-        raise UserError(f"{port} is a virtual robot: start it with 'irmap simulate' "
-                        "and open the path it prints")
+        raise UserError(f"{port} is a virtual robot: open it with SerialLink, or start it "
+                        "with 'irmap simulate --pty' and open the path it prints")
     kwargs = dict(baudrate=int(baud), bytesize=bytesize, parity=parity, stopbits=stopbits,
                   timeout=timeout, write_timeout=1.0)
     if not _is_url(port) and os.name == "posix":
@@ -158,8 +158,10 @@ class SerialLink:
     Parameters
     ----------
     port : str or serial.SerialBase
-        A device path (``/dev/ttyUSB0``, ``COM3``), a pyserial URL, or a
-        port object (opened here if it is not open yet).
+        A device path (``/dev/ttyUSB0``, ``COM3``), a pyserial URL, a port
+        object (opened here if it is not open yet), or ``virtual:<world>``
+        (a virtual robot from :func:`list_ports`, started on a pseudo-terminal
+        at real-time speed and stopped by :meth:`close`).
     baud : int
         115200 by default (8N1).
     on_bytes : callable(data: bytes, host_t_s: float) or None
@@ -213,6 +215,7 @@ class SerialLink:
 
             self._lines = LineRecorder(recorder)
         self._ser: serial.SerialBase | None = None
+        self._runner = None  # a virtual robot this link started
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._write_lock = threading.Lock()
@@ -221,7 +224,11 @@ class SerialLink:
         self._silent = False
         self._last_frame_mono = time.monotonic()
         if open_now:
-            self.open()
+            try:
+                self.open()
+            except BaseException:
+                self.close()  # stop a virtual robot started for nothing
+                raise
 
     # -- properties ----------------------------------------------------------
     @property
@@ -248,8 +255,9 @@ class SerialLink:
                         raise _open_error(self.port_name, exc) from None
                 ser.timeout = self.read_timeout_s
             else:
-                ser = open_port(self.port_name, self.baud, timeout=self.read_timeout_s,
-                                **self._serial_kw)
+                path = self._virtual_path() if self.port_name.startswith(VIRTUAL_PREFIX) \
+                    else self.port_name
+                ser = open_port(path, self.baud, timeout=self.read_timeout_s, **self._serial_kw)
             self._ser = ser
             self._stop.clear()
             self.disconnect_reason = None
@@ -263,8 +271,36 @@ class SerialLink:
             self._recorder.write_event("connected", now, port=self.port_name, baud=self.baud)
         self._emit(LinkEvent("connected", now, self.port_name, f"opened {self.port_name}"))
 
+    def _virtual_path(self) -> str:
+        """Start the bundled virtual robot (once) and give its pseudo-terminal's path."""
+        if self._runner is None or not self._runner.running:
+            from irmap_gui.device.virtual_port import start_pty
+
+            world = self.port_name[len(VIRTUAL_PREFIX):]
+            try:
+                self._runner = start_pty(world)
+            except (OSError, ValueError) as exc:
+                raise UserError(f"could not start the virtual robot {world!r}: {exc}") from None
+        return str(self._runner.path)
+
+    @property
+    def device_path(self) -> str | None:
+        """The path actually opened (a virtual robot's pseudo-terminal), or None."""
+        if self._runner is not None:
+            return str(self._runner.path)
+        return None if self._given is not None else self.port_name
+
     def close(self) -> None:
-        """Stop the reader and close the port (a ``disconnected`` event if it was open)."""
+        """Stop the reader and close the port (a ``disconnected`` event if it was open).
+
+        A virtual robot started by this link is stopped too.
+        """
+        self._close_port()
+        runner, self._runner = self._runner, None
+        if runner is not None:
+            runner.stop()
+
+    def _close_port(self) -> None:
         with self._state_lock:
             thread, ser = self._thread, self._ser
             self._stop.set()
@@ -293,7 +329,7 @@ class SerialLink:
         UserError
             The port is still not there (or cannot be opened: the message says why).
         """
-        self.close()
+        self._close_port()
         self.open()
 
     def __enter__(self):

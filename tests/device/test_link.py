@@ -321,3 +321,28 @@ def test_a_tcp_device_that_goes_away_gives_one_disconnect():
     finally:
         link.close()
         server.close()
+
+
+def test_a_virtual_robot_from_list_ports_opens_directly(tmp_path):
+    col = Collector()
+    log = LogWriter(tmp_path / "v.irlog")
+    link = make_link("virtual:lecture_room", col, recorder=log)
+    try:
+        col.next_event("connected")
+        assert link.device_path.startswith("/dev/pts/")
+        runner = link._runner
+        link.send_command("IDENT")
+        link.send_command("START")
+        kinds = set()
+        while not {P.IdentityFrame, P.ScanFrame} <= kinds:
+            kinds.add(type(col.frames.get(timeout=TIMEOUT)))
+    finally:
+        link.close()
+        log.close()
+    assert not runner.running
+    assert read_log(tmp_path / "v.irlog").records[0].data["port"] == "virtual:lecture_room"
+
+
+def test_an_unknown_virtual_world_is_a_clear_error():
+    with pytest.raises(UserError, match="could not start the virtual robot 'atlantis'"):
+        L.SerialLink("virtual:atlantis")
