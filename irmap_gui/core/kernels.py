@@ -138,7 +138,7 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
     alpha, r_max : float
         Eq. 10's weight and the maximum range (cm).
     g, h, pdet, q, a, e : (>= n,) float64, bits : (>= n,) int64
-        Scratch.
+        Scratch (``a`` is not used any more; kept for the signature).
     out : (>= n,) float64
         Receives the ratios. 0/0 (the reading is impossible under both
         hypotheses in double precision) gives 1.0: no evidence.
@@ -156,29 +156,31 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
     is common to every term of both and cancels in the ratio, so it is left out.
     """
     inv_sigma = 1.0 / sigma
+    inv_rmax = 1.0 / r_max
     for k in range(n):
         d = (r[k] - z) * inv_sigma
         e[k] = -0.5 * d * d
-        rr = r[k] / r_max
+        rr = r[k] * inv_rmax
         pd = 1.0 - rr * rr
         pdet[k] = pd
         h[k] = p[k] * pd + (1.0 - p[k]) * (alpha * pd)
     exp_array(e, n, g, bits)
+    # backward: U_j, stored in q
+    uj = 0.0
+    for j in range(n - 1, -1, -1):
+        q[j] = uj
+        uj = g[j] * h[j] + (1.0 - h[j]) * uj
+    # forward: Q_j and A_j as running values, and the ratio of cell j
     qk = 1.0
     acc = 0.0
-    for k in range(n):
-        hk = h[k]
-        q[k] = qk
-        a[k] = acc
-        acc += g[k] * hk * qk
-        qk *= 1.0 - hk
-    u = 0.0
-    for j in range(n - 1, -1, -1):
+    for j in range(n):
         pd = pdet[j]
         pf = alpha * pd
         gj = g[j]
-        num = a[j] + q[j] * (gj * pd + (1.0 - pd) * u)
-        den = a[j] + q[j] * (gj * pf + (1.0 - pf) * u)
+        hj = h[j]
+        uj = q[j]
+        num = acc + qk * (gj * pd + (1.0 - pd) * uj)
+        den = acc + qk * (gj * pf + (1.0 - pf) * uj)
         if den > 0.0:
             ratio = num / den
         elif num > 0.0:
@@ -189,7 +191,8 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
             _fold_ratio(lis[j], ratio, product, local)
         else:
             out[j] = ratio
-        u = gj * h[j] + (1.0 - h[j]) * u
+        acc += gj * hj * qk
+        qk *= 1.0 - hj
 
 
 @njit(cache=True, fastmath=False, nogil=True)

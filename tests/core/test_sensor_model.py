@@ -88,7 +88,9 @@ def beams(draw):
     r = np.sort(np.array(draw(st.lists(st.floats(0.0, reach), min_size=n, max_size=n))))
     p = np.array(draw(st.lists(st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1.0, 1e-12, 1 - 1e-12, 0.5])),
                                min_size=n, max_size=n)))
-    alpha = draw(st.one_of(st.floats(0.0, 0.999), st.sampled_from([0.0, 0.1, 0.999])))
+    # alpha = 0 or a meaningful weight: a subnormal alpha * pdet would only
+    # test the precision of subnormal numbers
+    alpha = draw(st.one_of(st.floats(1e-12, 0.999), st.sampled_from([0.0, 0.1, 0.999])))
     return r, z, p, alpha, r_max
 
 
