@@ -346,3 +346,22 @@ def test_a_virtual_robot_from_list_ports_opens_directly(tmp_path):
 def test_an_unknown_virtual_world_is_a_clear_error():
     with pytest.raises(UserError, match="could not start the virtual robot 'atlantis'"):
         L.SerialLink("virtual:atlantis")
+
+
+def test_an_idle_link_does_not_spin(pty):
+    """The reader blocks in select with a 50 ms timeout: ~20 reads a second, not thousands."""
+    link = L.SerialLink(pty.path, read_timeout_s=0.05)
+    try:
+        ser = link._ser
+        calls = []
+        real_read = ser.read
+
+        def counting_read(n=1):
+            calls.append(1)
+            return real_read(n)
+
+        ser.read = counting_read
+        threading.Event().wait(0.5)  # measuring an idle half second, not synchronising
+        assert len(calls) <= 20
+    finally:
+        link.close()
