@@ -590,3 +590,22 @@ def test_zoomed_out_thin_walls_stay_visible(view, qtbot):
     dark = row.sum(axis=1) < 3 * 128
     runs = np.count_nonzero(dark[1:] & ~dark[:-1]) + int(dark[0])
     assert runs == len(walls)
+
+
+def test_zoomed_out_updates_reach_the_level_on_screen(view, qtbot):
+    n = 1024
+    L = np.full((n, n), -3.0)
+    view.set_snapshot(make_snapshot(L))
+    settle(qtbot, view)
+    view.view_box.setRange(xRange=(0.0, n * 5.0), yRange=(-n * 5.0, 0.0), padding=0)
+    QtCore.QCoreApplication.processEvents()
+    k = view.display_level
+    assert k >= 1
+    L2 = L.copy()
+    L2[500, 700] = 4.0
+    view.set_snapshot(make_snapshot(L2, version=2, changed=(500, 501, 700, 701), grid_changed=False))
+    shown = view.image.image                          # what the image item draws
+    assert shown.shape[:2] == (-(-n // 2 ** k),) * 2
+    occupied = render_map_rgb(np.array([[prob_of(4.0)]]))[0, 0]
+    np.testing.assert_array_equal(shown[500 >> k, 700 >> k, :3], occupied)
+    assert view.last_update == ("region", (500, 501, 700, 701))
