@@ -203,6 +203,9 @@ class SerialLink:
         self.watchdog_periods = float(watchdog_periods)
         self.scan_period_s = float(scan_period_s)
         self.read_timeout_s = float(read_timeout_s)
+        if not 0.001 <= self.read_timeout_s <= 1.0:
+            # 0 would make the reader spin; long waits would delay close() and the watchdog
+            raise ValueError(f"read_timeout_s must be within 0.001..1 s, got {read_timeout_s!r}")
         self._serial_kw = dict(bytesize=bytesize, parity=parity, stopbits=stopbits)
         self.decoder = FrameDecoder()
         self.identity: IdentityFrame | None = None
