@@ -213,29 +213,56 @@ class CorrectionPanel(QWidget):
     def __init__(self, parent=None):
         super().__init__(parent)
         self.fig6 = CorrectionPlot()
-        self.errors = table_widget(["at the stations", "RMS error", "max error"], [])
+        self.errors = table_widget(["error of the station means", "RMS", "max"], [])
         self.errors.setObjectName("error_table")
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.fig6, 1)
         layout.addWidget(self.errors)
 
-    def set_data(self, table: CalibrationTable, corrector=None) -> dict | None:
-        """Draw Fig. 6 for ``table``; returns :func:`error_stats` of ``corrector``."""
+    def set_data(self, table: CalibrationTable, corrector=None,
+                 holdout: CalibrationTable | None = None) -> dict | None:
+        """Draw Fig. 6 and fill the error table.
+
+        Parameters
+        ----------
+        table : CalibrationTable
+            The stations the network was trained on.
+        corrector : Corrector, optional
+            The trained network (None while training runs).
+        holdout : CalibrationTable, optional
+            Stations the network was not trained on, drawn and tabled apart.
+
+        Returns
+        -------
+        dict or None
+            :func:`~irmap_gui.core.calibration.error_stats` of ``corrector``
+            on ``table``.
+        """
         corrected = None if corrector is None else corrector.correct_cm(table.means_cm)
         self.fig6.set_data(table.distances_cm, table.means_cm, corrected)
-        rows = []
-        raw = table.means_cm - table.distances_cm
-        rows.append(["before: raw reading", f"{np.sqrt(np.mean(raw ** 2)):.2f} cm",
-                     f"{np.max(np.abs(raw)):.2f} cm"])
+        have_holdout = holdout is not None and len(holdout) > 0 and corrector is not None
+        self.fig6.set_held_out(holdout.distances_cm if have_holdout else None,
+                               corrector.correct_cm(holdout.means_cm) if have_holdout else None)
+        where = "trained stations" if have_holdout else "at the stations"
+
+        def row(label, errors):
+            return [label, f"{np.sqrt(np.mean(errors ** 2)):.2f} cm",
+                    f"{np.max(np.abs(errors)):.2f} cm"]
+
+        rows = [row(f"{where}, before: raw reading", table.means_cm - table.distances_cm)]
         stats = None
         if corrector is not None:
             stats = error_stats(corrector, table)
-            rows.append(["after: this calibration's network", f"{stats['corrected_rms_cm']:.2f} cm",
-                         f"{stats['corrected_max_cm']:.2f} cm"])
-        paper = error_stats(PAPER_CORRECTOR, table)
-        rows.append(["for comparison: the paper's network, eq. (2)",
-                     f"{paper['corrected_rms_cm']:.2f} cm", f"{paper['corrected_max_cm']:.2f} cm"])
+            rows.append(row(f"{where}, after: this calibration's network",
+                            corrected - table.distances_cm))
+        if have_holdout:
+            rows.append(row("not trained on, before: raw reading",
+                            holdout.means_cm - holdout.distances_cm))
+            rows.append(row("not trained on, after: this calibration's network",
+                            corrector.correct_cm(holdout.means_cm) - holdout.distances_cm))
+        rows.append(row("for comparison: the paper's network, eq. (2)",
+                        PAPER_CORRECTOR.correct_cm(table.means_cm) - table.distances_cm))
         fill_table(self.errors, rows)
         return stats
 
@@ -261,7 +288,7 @@ class CalibrationViewer(QDialog):
                                       readings=calibration.readings_cm,
                                       coeffs=calibration.sigma_coeffs)
         self.correction = CorrectionPanel()
-        self.correction.set_data(t, calibration.corrector)
+        self.correction.set_data(t, calibration.corrector, holdout=_holdout(calibration))
         tabs = QTabWidget()
         tabs.addTab(self.characteristics, "Sensor characteristics (Fig. 3)")
         tabs.addTab(self.correction, "Correction (Fig. 6)")
@@ -280,6 +307,14 @@ class CalibrationViewer(QDialog):
     def from_file(cls, path, parent=None) -> "CalibrationViewer":
         """Open a calibration file; raises FormatError naming the file and field."""
         return cls(Calibration.load(path), parent, path=path)
+
+
+def _holdout(cal: Calibration) -> CalibrationTable | None:
+    """The stations a calibration was checked on, or None (a damaged entry is ignored)."""
+    try:
+        return cal.holdout_table()
+    except (TypeError, ValueError):
+        return None
 
 
 def describe_calibration(cal: Calibration, path=None) -> str:

@@ -24,6 +24,7 @@ FITTED = (213, 94, 0)          # vermillion: what we fitted
 PAPER = (120, 120, 120)        # grey: the paper's published values
 CORRECTED = (0, 158, 115)      # green: after the corrector
 IDEAL = (60, 60, 60)
+ERROR = (200, 30, 30)          # red: what needs the user's attention
 
 
 def _pen(rgb, width=2, style=QtCore.Qt.PenStyle.SolidLine):
@@ -42,6 +43,14 @@ class MeanReadingPlot(pg.PlotWidget):
         item.addItem(self.errors)
         self.means = item.plot([], [], pen=None, symbol="o", symbolSize=6, symbolBrush=MEASURED,
                                symbolPen=None, name="mean of readings (bars: ±1 std)")
+        # stations to look at (e.g. where the means stop increasing); not in the legend
+        self.marked = pg.PlotDataItem([], [], pen=None, symbol="o", symbolSize=16,
+                                      symbolBrush=None, symbolPen=_pen(ERROR, 2))
+        item.addItem(self.marked)
+
+    def highlight(self, true_cm, mean_cm) -> None:
+        """Ring these stations in red ((K,) arrays in cm; empty to clear)."""
+        self.marked.setData(np.asarray(true_cm, float), np.asarray(mean_cm, float))
 
     def set_data(self, true_cm, mean_cm, std_cm=None) -> None:
         """Draw the station means.
@@ -180,6 +189,25 @@ class CorrectionPlot(pg.PlotWidget):
                              symbolPen=None, name="raw mean reading")
         self.corrected = item.plot([], [], pen=_pen(CORRECTED, 1), symbol="o", symbolSize=6,
                                    symbolBrush=CORRECTED, symbolPen=None, name="corrected by the NN")
+        # in the legend only while shown
+        self.held_out = pg.PlotDataItem([], [], pen=None, symbol="s", symbolSize=9,
+                                        symbolBrush=None, symbolPen=_pen(FITTED, 2))
+        item.addItem(self.held_out)
+        self._held_in_legend = False
+
+    def set_held_out(self, true_cm, corrected_cm) -> None:
+        """Draw corrected means of stations the network was not trained on (None: hide)."""
+        legend = self.getPlotItem().legend
+        if true_cm is None or len(true_cm) == 0:
+            self.held_out.setData([], [])
+            if self._held_in_legend:
+                legend.removeItem(self.held_out)
+                self._held_in_legend = False
+            return
+        self.held_out.setData(np.asarray(true_cm, float), np.asarray(corrected_cm, float))
+        if not self._held_in_legend:
+            legend.addItem(self.held_out, "corrected, stations not trained on")
+            self._held_in_legend = True
 
     def set_data(self, true_cm, raw_cm, corrected_cm) -> None:
         """Draw raw and corrected station means, all (N,) arrays in cm."""

@@ -558,6 +558,7 @@ class CollectPage(QWizardPage):
         self._problem_text = ""
         self._source: CalibrationSource | None = None
         self._histogram_t = 0.0
+        self._keepable = False
 
     # -- run lifecycle -----------------------------------------------------------
     @property
@@ -715,9 +716,19 @@ class CollectPage(QWizardPage):
             self._problem_text = str(exc)
             # an unattended run stops here: the user decides, not the loop
             self.unattended.setChecked(False)
-            show_message(self.problem, _sentence(str(exc)) + "<br>Check the plate and press "
-                         "<b>Retake station</b>, <b>Skip station</b> to go on without it, or "
-                         "<b>Keep it anyway</b> if you are sure the plate was right.")
+            n_valid = station_stats(self._collector.readings_cm())[2]
+            self._keepable = n_valid >= self._collector.min_valid
+            way = ("<br>Check the plate and press <b>Retake station</b>, or <b>Skip station</b> "
+                   "to go on without it")
+            way += (", or <b>Keep it anyway</b> if you are sure the plate was right."
+                    if self._keepable else ".")
+            show_message(self.warning, None)
+            show_message(self.problem, _sentence(_strip_way_on(str(exc))) + way)
+            true_cm = self.run.plan.stations_cm[self._current]
+            number, total = self._current + 1, len(self.run.plan.stations_cm)
+            self.headline.setText(f"<span style='font-size:14pt'>Station {number} of {total} at "
+                                  f"<b>{true_cm:g} cm</b>: the readings do not look right</span>")
+            self.instructions.setText("The wizard waits for you: see below.")
             self._mark_row(self._current, "problem", self._collector.readings_cm())
             self._update_buttons()
             return
@@ -788,8 +799,8 @@ class CollectPage(QWizardPage):
         try:
             ev = self._collector.accept(force=True)
         except CalibrationError as exc:
-            show_message(self.problem, _sentence(str(exc)) + "<br>This station cannot be kept: "
-                         "press <b>Retake station</b> or <b>Skip station</b>.")
+            show_message(self.problem, _sentence(_strip_way_on(str(exc))) + "<br>This station "
+                         "cannot be kept: press <b>Retake station</b> or <b>Skip station</b>.")
             return
         self._accepted(ev)
 
@@ -883,7 +894,7 @@ class CollectPage(QWizardPage):
         self.collect.setEnabled(s == "ready")
         self.retake.setEnabled(s in ("collecting", "problem"))
         self.skip.setEnabled(s in ("ready", "moving", "collecting", "problem"))
-        self.keep.setVisible(s == "problem")
+        self.keep.setVisible(s == "problem" and self._keepable)
         rows = self.stations.selectionModel().selectedRows() if self.stations.selectionModel() else []
         self.retake_selected.setEnabled(
             bool(rows) and s in ("ready", "done", "moving") and rows[0].row() != self._current)
@@ -909,8 +920,9 @@ class CollectPage(QWizardPage):
             self._histogram_t = now
             true_cm = self._collector.plan.stations_cm[0]
             self.histogram.set_readings(r, true_cm=true_cm)
-        w = self._collector.warning() if self._state == "collecting" else None
-        show_message(self.warning, _sentence(w) if w else None)
+        if self._state == "collecting":
+            w = self._collector.warning()
+            show_message(self.warning, _sentence(w) if w else None)
 
 
 class ResultsPage(QWizardPage):
@@ -949,11 +961,12 @@ class ResultsPage(QWizardPage):
             try:
                 check_table(self.table)
             except CalibrationError as exc:
-                problem = _sentence(str(exc))
+                problem = _sentence(_strip_way_on(str(exc)))
                 if "monotonic" in str(exc):
-                    problem += ("<br>Choose such a station below and tick <i>Leave this station "
-                                "out of the fit</i>, or go <b>Back</b>, select it in the list and "
-                                "collect it again with the plate at the right distance.")
+                    problem += ("<br>They are ringed in red in Fig. 3(a). Choose the wrong one "
+                                "under Fig. 3(b) and tick <i>Leave this station out of the "
+                                "fit</i>, or go <b>Back</b>, select it in the list and collect it "
+                                "again with the plate at the right distance.")
                 else:
                     problem += ("<br>Go <b>Back</b>, select skipped stations in the list and "
                                 "collect them, or add stations to the plan.")
@@ -964,6 +977,11 @@ class ResultsPage(QWizardPage):
             self.panel.set_data(full.distances_cm, full.means_cm, full.stds_cm,
                                 readings=full_readings, coeffs=self.coeffs,
                                 left_out=run.left_out)
+            if self.table is not None:
+                drops = np.flatnonzero(np.diff(self.table.means_cm) <= 0)
+                ring = sorted(set(drops) | set(drops + 1))
+                self.panel.fig3a.highlight(self.table.distances_cm[ring],
+                                           self.table.means_cm[ring])
         else:
             self.panel.set_data([], [], [], readings=[], coeffs=None)
         self._ok = problem is None
@@ -1009,6 +1027,12 @@ class TrainingPage(QWizardPage):
         self.status.setWordWrap(True)
         self.result_box = message_box("ok")
         self.result_box.setObjectName("training_result")
+        self.holdout = QCheckBox("Check the network on stations it is not trained on (every third "
+                                 "station is held out of training)")
+        self.holdout.setObjectName("holdout")
+        self.holdout.setToolTip("The paper trains on every station. Holding some out shows how "
+                                "well the network corrects distances between the stations.")
+        self.holdout.toggled.connect(self._on_holdout_toggled)
         self.use_anyway = QCheckBox("Use this corrector although training did not reach the goal")
         self.use_anyway.setObjectName("use_anyway")
         self.use_anyway.setVisible(False)
@@ -1031,6 +1055,7 @@ class TrainingPage(QWizardPage):
         plots.addWidget(self.correction, 1)
         layout = QVBoxLayout(self)
         layout.addLayout(controls)
+        layout.addWidget(self.holdout)
         layout.addWidget(self.status)
         layout.addWidget(self.result_box)
         layout.addWidget(self.use_anyway)
@@ -1046,6 +1071,7 @@ class TrainingPage(QWizardPage):
         self._thread: QThread | None = None
         self._worker: TrainingWorker | None = None
         self._trained_table = None
+        self.holdout_table: CalibrationTable | None = None
         self.calibration: Calibration | None = None
         self.result = None
         self._running = False
@@ -1070,6 +1096,21 @@ class TrainingPage(QWizardPage):
         table, readings = page.table, page.readings
         if table is None:
             return
+        self._trained_table = table
+        self.holdout_table = None
+        if self.holdout.isChecked():
+            split = _split_holdout(table, readings)
+            if split is None:
+                self.calibration = None
+                self.result = None
+                self.result_box.setStyleSheet(box_style("warning"))
+                show_message(self.result_box, (
+                    f"Too few stations to hold any out: {len(table)} accepted, but training "
+                    f"needs at least {MIN_STATIONS} after every third is held out. Untick the "
+                    "check, or collect more stations."))
+                self.completeChanged.emit()
+                return
+            table, readings, self.holdout_table = split
         self.calibration = None
         self.result = None
         self.use_anyway.setChecked(False)
@@ -1087,7 +1128,6 @@ class TrainingPage(QWizardPage):
         self._worker = TrainingWorker(table, readings, seed=self.seed.value(),
                                       restarts=self.restarts.value(),
                                       max_iter=self.max_iter.value(), meta=meta)
-        self._trained_table = table
         self._thread = QThread()
         self._thread.setObjectName("irmap-calibration-training")
         self._worker.moveToThread(self._thread)
@@ -1138,10 +1178,24 @@ class TrainingPage(QWizardPage):
         # every restart as run, the chosen one drawn over the others
         self.loss.set_restarts(result.restart_histories or [result.history], result.best_restart
                                if result.restart_histories else 0)
-        stats = self.correction.set_data(cal.table, cal.corrector)
+        held = self.holdout_table
+        stats = self.correction.set_data(cal.table, cal.corrector, holdout=held)
         summary = (f"RMS error at the stations {stats['raw_rms_cm']:.2f} cm before correction, "
                    f"{stats['corrected_rms_cm']:.2f} cm after; maximum {stats['raw_max_cm']:.2f} cm "
                    f"before, {stats['corrected_max_cm']:.2f} cm after.")
+        if held is not None:
+            from irmap_gui.core.calibration import error_stats
+
+            check = error_stats(cal.corrector, held)
+            # the same record ``irmap calibrate --check`` writes, so the figures
+            # and the viewer show the held-out stations from the file too
+            cal.meta["check"] = {"log": self.wiz.run.source.log_path if self.wiz.run else None,
+                                 "held_out": "every third station of this run",
+                                 **check, "table": held.to_dict()}
+            summary += (f"<br>At the {len(held)} stations it was not trained on: "
+                        f"{check['raw_rms_cm']:.2f} cm RMS before, "
+                        f"<b>{check['corrected_rms_cm']:.2f} cm after</b> (maximum "
+                        f"{check['corrected_max_cm']:.2f} cm).")
         if result.converged:
             self.result_box.setStyleSheet(box_style("ok"))
             show_message(self.result_box, f"<b>Training converged</b> in {result.seconds:.1f} s: "
@@ -1176,10 +1230,15 @@ class TrainingPage(QWizardPage):
         self._update_buttons()
         self.completeChanged.emit()
 
+    def _on_holdout_toggled(self, _checked: bool) -> None:
+        # the result on screen no longer matches the choice: train again
+        if self.wiz.currentPage() is self and not self._running:
+            self.start_training()
+
     def _update_buttons(self) -> None:
         self.train.setEnabled(not self._running)
         self.stop.setEnabled(self._running)
-        for w in (self.seed, self.restarts, self.max_iter):
+        for w in (self.seed, self.restarts, self.max_iter, self.holdout):
             w.setEnabled(not self._running)
 
     def isComplete(self) -> bool:
@@ -1240,6 +1299,7 @@ class FinishPage(QWizardPage):
         from irmap_gui.core.calibration import error_stats
 
         st = error_stats(cal.corrector, t)
+        check = (cal.meta or {}).get("check")
         conv = "converged" if res.converged else "<b>did not reach the goal</b>"
         self.summary.setText(
             f"<p><b>{len(t)} stations</b> from {t.distances_cm[0]:g} to {t.distances_cm[-1]:g} cm."
@@ -1249,6 +1309,9 @@ class FinishPage(QWizardPage):
             f"<p>Corrector: training {conv}; error at the stations {st['raw_rms_cm']:.2f} cm RMS "
             f"before, {st['corrected_rms_cm']:.2f} cm after (maximum {st['raw_max_cm']:.2f} → "
             f"{st['corrected_max_cm']:.2f} cm).</p>"
+            + (f"<p>At the {len(check['table']['distances_cm'])} stations it was not trained on: "
+               f"{check['corrected_rms_cm']:.2f} cm RMS after correction (maximum "
+               f"{check['corrected_max_cm']:.2f} cm).</p>" if check else "")
             + (f"<p>The readings are recorded in {self.wiz.run.source.log_path}.</p>"
                if self.wiz.run.source.log_path else ""))
         if not self.path.text():
@@ -1283,6 +1346,35 @@ class FinishPage(QWizardPage):
 
 def _signed(v: float) -> str:
     return ("− " if v < 0 else "+ ") + format_coefficient(abs(v))
+
+
+def _split_holdout(table: CalibrationTable, readings: list):
+    """(training table, its readings, held-out table): every third station held out.
+
+    The first and the last station always train, so the network is never
+    asked to extrapolate at a held-out station. None when fewer than
+    ``MIN_STATIONS`` would be left to train on, or none would be held out.
+    """
+    n = len(table)
+    idx = np.arange(n)
+    held = (idx % 3 == 2) & (idx < n - 1)
+    if held.sum() == 0 or (~held).sum() < MIN_STATIONS:
+        return None
+
+    def sub(mask):
+        return CalibrationTable(distances_cm=table.distances_cm[mask],
+                                means_cm=table.means_cm[mask], stds_cm=table.stds_cm[mask],
+                                counts=table.counts[mask])
+
+    return sub(~held), [r for r, h in zip(readings, held) if not h], sub(held)
+
+
+def _strip_way_on(text: str) -> str:
+    """A station message without the core's closing advice (the page gives its own)."""
+    for tail in ("; retake or skip it", "; retake those stations or leave them out"):
+        if text.endswith(tail):
+            return text[: -len(tail)]
+    return text
 
 
 def _strip_verdict(text: str) -> str:

@@ -291,8 +291,9 @@ def test_live_link_station_with_too_few_valid_readings(qtbot, tmp_path, settings
             text = page.problem.text()
             assert "Station 60 cm: too few valid readings (9, at least 10 needed)" in text
             assert "Retake station" in text and "Skip station" in text
-            assert page.keep.isVisible()
-            page.keep.click()  # not even "keep anyway" can save it
+            # not even "keep anyway" can save a station with too few readings
+            assert not page.keep.isVisible() and "Keep it anyway" not in text
+            page.keep_anyway()
             assert page.state == "problem"
             assert "cannot be kept" in page.problem.text()
             page.retake.click()
@@ -632,3 +633,69 @@ def test_the_paper_plan_in_full(qtbot, tmp_path, settings):
     with qtbot.waitSignal(wiz.calibration_saved, timeout=WAIT_MS):
         wiz.button(QWizard.WizardButton.FinishButton).click()
     rig_finished(wiz)
+
+
+def test_a_plate_far_from_its_mark_can_be_kept_anyway(qtbot, tmp_path, settings):
+    # the plate stands at 60 cm where the plan says 80: the readings are
+    # plentiful but 20 cm off; the user may know better (e.g. a wrong mark)
+    wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=misplaced_rig({80.0: 60.0}))
+    go_to_collect(qtbot, wiz)
+    page = wiz.collect_page
+    qtbot.waitUntil(lambda: page.state in ("problem", "done"), timeout=WAIT_MS)
+    assert page.state == "problem"
+    text = page.problem.text()
+    assert "Station 80 cm: no plate seen: the mean reading" in text and "far from the plate" in text
+    assert "Keep it anyway" in text and page.keep.isVisible()
+    page.keep.click()
+    i = STATIONS.index(80.0)
+    assert i in wiz.run.accepted
+    assert station_stats(wiz.run.accepted[i])[0] < 70.0
+    wiz.reject()
+    rig_finished(wiz)
+
+
+def test_check_on_stations_not_trained_on(qtbot, tmp_path, settings):
+    # the paper's 30 stations (fewer readings): 20 train, 10 check
+    wiz = make_wizard(qtbot, tmp_path, settings,
+                      plan=CalibrationPlan(stations_cm=tuple(range(10, 301, 10)),
+                                           scans_per_station=30), train_restarts=3)
+    go_to_collect(qtbot, wiz)
+    collect_all(qtbot, wiz)
+    wiz.next()
+    full = wiz.results_page.table
+    wiz.next()
+    page = wiz.training_page
+    qtbot.waitUntil(lambda: not page.running, timeout=WAIT_MS)
+    page.holdout.setChecked(True)  # trains again, holding every third station out
+    assert page.running or page.calibration is not None
+    qtbot.waitUntil(lambda: not page.running, timeout=WAIT_MS)
+    cal = page.calibration
+    assert cal is not None, page.result_box.text()
+    held = np.array(cal.meta["check"]["table"]["distances_cm"])
+    np.testing.assert_array_equal(held, np.arange(30.0, 300.0, 30.0))
+    assert not set(held) & set(cal.table.distances_cm)
+    assert len(cal.table) + len(held) == len(full)
+    # Fig. 6 draws them apart, and the table rows hold their errors
+    hx, hy = page.correction.fig6.held_out.getData()
+    np.testing.assert_array_equal(hx, held)
+    held_means = full.means_cm[np.isin(full.distances_cm, held)]
+    np.testing.assert_allclose(hy, cal.corrector.correct_cm(held_means))
+    after = cal.corrector.correct_cm(held_means) - held
+    row = [page.correction.errors.item(3, j).text() for j in range(3)]
+    assert row[0].startswith("not trained on, after")
+    assert row[1] == f"{np.sqrt(np.mean(after ** 2)):.2f} cm"
+    # claim 1, shown honestly: the correction holds between the training stations
+    assert np.sqrt(np.mean(after ** 2)) < 0.35 * np.sqrt(np.mean((held_means - held) ** 2))
+    wiz.next()
+    assert "stations it was not trained on" in wiz.finish_page.summary.text()
+    path = tmp_path / "held.json"
+    wiz.finish_page.path.setText(str(path))
+    with qtbot.waitSignal(wiz.calibration_saved, timeout=WAIT_MS):
+        wiz.button(QWizard.WizardButton.FinishButton).click()
+    rig_finished(wiz)
+    loaded = Calibration.load(path)
+    np.testing.assert_array_equal(loaded.holdout_table().distances_cm, held)
+    viewer = CalibrationViewer.from_file(path)
+    qtbot.addWidget(viewer)
+    vx, _ = viewer.correction.fig6.held_out.getData()
+    np.testing.assert_array_equal(vx, held)
