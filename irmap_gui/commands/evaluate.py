@@ -21,7 +21,7 @@ from irmap_gui.errors import UserError
 
 MAPPINGS = ("bayes", "direct", "inverse")
 CORRECTIONS = ("nn", "raw")
-_SCORES = ("precision", "recall", "f1", "free_accuracy", "coverage")
+_SCORES = ("precision", "recall", "f1", "free_accuracy", "coverage", "surface_free_rate")
 
 
 def _choices(text: str, allowed: tuple[str, ...], option: str) -> list[str]:
@@ -241,10 +241,12 @@ def _print_table(report: dict) -> None:
     g = report["grid"]
     print(f"{report['log']}: {report['scans']} scans in world {report['world']}, "
           f"grid {g['rows']}x{g['cols']} of {g['cell_cm']:g} cm")
-    head = f"{'mapping':<8} {'corr':<4} " + " ".join(f"{k:>13}" for k in _SCORES)
+    widths = [max(len(k), 6) for k in _SCORES]
+    head = f"{'mapping':<8} {'corr':<4} " + " ".join(f"{k:>{w}}" for k, w in zip(_SCORES, widths))
     print(head)
     for r in report["results"]:
-        print(f"{r['mapping']:<8} {r['correction']:<4} " + " ".join(f"{r[k]:>13.3f}" for k in _SCORES))
+        print(f"{r['mapping']:<8} {r['correction']:<4} "
+              + " ".join(f"{r[k]:>{w}.3f}" for k, w in zip(_SCORES, widths)))
     names = sorted({n for r in report["results"] for n in r["regions"]})
     if names:
         print("by region, F1 / free accuracy: " + ", ".join(names))

@@ -68,8 +68,11 @@ def evaluate_map(prob, truth_occupied, observable, free_truth=None, known=None,
     -------
     dict
         ``precision``, ``recall``, ``f1``, ``free_accuracy``, ``coverage``
-        (floats in [0, 1]; 0 when their denominator is empty) and the counts
-        behind them: ``n_classed_occupied``, ``n_correct_occupied``,
+        (floats in [0, 1]; 0 when their denominator is empty),
+        ``surface_free_rate`` (observable cells classed free, without
+        tolerance: holes in walls and obstacles; lower is better) and the
+        counts behind them: ``n_classed_occupied``, ``n_correct_occupied``,
+        ``n_observable_free``,
         ``n_classed_free``, ``n_correct_free``, ``n_true_occupied``,
         ``n_observable``, ``n_recalled``, ``n_known``, ``n_known_classed``,
         plus ``tolerance_cells``, ``p_occupied``, ``p_free``.
@@ -107,6 +110,7 @@ def evaluate_map(prob, truth_occupied, observable, free_truth=None, known=None,
     n_recalled = int((obs & near_occ).sum())
     n_free = int(free.sum())
     n_correct_free = int((free & free_t).sum())
+    n_observable_free = int((obs & free).sum())
     n_known = int(known_m.sum())
     n_known_classed = int((known_m & (occ | free)).sum())
 
@@ -119,6 +123,8 @@ def evaluate_map(prob, truth_occupied, observable, free_truth=None, known=None,
         "f1": f1,
         "free_accuracy": _ratio(n_correct_free, n_free),
         "coverage": _ratio(n_known_classed, n_known),
+        "surface_free_rate": _ratio(n_observable_free, n_obs),
+        "n_observable_free": n_observable_free,
         "n_classed_occupied": n_occ,
         "n_correct_occupied": n_correct_occ,
         "n_classed_free": n_free,

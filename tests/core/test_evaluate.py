@@ -151,3 +151,16 @@ def test_error_map_colours_follow_the_hand_worked_classes():
     assert colour(3, 0) == colour(0, 0) == "free_correct"
     assert colour(1, 3) == "free_wrong"
     assert colour(0, 4) == "unknown"
+
+
+def test_surface_free_rate_counts_holes_in_observed_surfaces():
+    truth = np.zeros((4, 6), bool)
+    truth[1, :] = True  # a wall along row 1, all of it observed
+    prob = np.full((4, 6), 0.5)
+    prob[1, 0:4] = 0.9
+    prob[1, 4] = 0.2  # a hole in the wall ...
+    prob[1, 5] = 0.35  # ... and another (the free threshold is inclusive)
+    r = evaluate_map(prob, truth, truth)
+    assert r["n_observable_free"] == 2 and r["surface_free_rate"] == pytest.approx(2 / 6)
+    # the one-cell tolerance hides both holes from recall: (1,4) neighbours (1,3); (1,5) does not
+    assert r["n_recalled"] == 5
