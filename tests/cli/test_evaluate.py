@@ -63,6 +63,8 @@ def test_sample_run_reproduces_the_papers_claims(capsys):
     res = {(r["mapping"], r["correction"]): r for r in rep["results"]}
     assert f1[("bayes", "nn")] > f1[("direct", "nn")]
     assert res[("bayes", "nn")]["free_accuracy"] > res[("direct", "nn")]["free_accuracy"]
+    # ... and leaves far fewer holes in the walls it saw (Fig. 10 against Fig. 12)
+    assert res[("bayes", "nn")]["surface_free_rate"] < 0.5 * res[("direct", "nn")]["surface_free_rate"]
     # claim 3: cabinet B (specular) is still mapped
     assert res[("bayes", "nn")]["regions"]["B"]["f1"] > 0.8
 
