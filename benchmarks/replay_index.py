@@ -66,11 +66,16 @@ def main() -> None:
         t0 = time.perf_counter()
         n = sum(1 for _ in rp.iter_scans())
         t_iter = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for i in range(rp.n_scans):
+            rp.scan(i)
+        t_seq = time.perf_counter() - t0
     print(f"log: {args.scans} scans, {size_mb:.1f} MB (written in {t_write:.2f} s)")
     print(f"Replay(path) index pass: {t_index:.2f} s ({args.scans / t_index:.0f} scans/s)")
     print(f"scan(i) at random i: mean {statistics.mean(lat):.2f} ms, max {max(lat):.2f} ms "
           f"({args.probes} probes)")
     print(f"iter_scans(): {n} scans in {t_iter:.2f} s ({n / t_iter:.0f} scans/s)")
+    print(f"scan(0), scan(1), ... in turn: {t_seq:.2f} s ({n / t_seq:.0f} scans/s)")
 
 
 if __name__ == "__main__":

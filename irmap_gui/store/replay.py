@@ -155,6 +155,9 @@ class Replay:
         self.identity: IdentityFrame | None = None
         self.device_problems: list[str] = []
         self._checkpoints: list[_Checkpoint] = []
+        self._cursor: list | None = None       # [next index, generator] of sequential reads
+        self._cursor_lock = threading.Lock()
+        self._recent: dict[int, Scan] = {}     # insertion-ordered: oldest first
         self._index(progress, cancel)
 
     # -- the one pass ------------------------------------------------------
@@ -305,11 +308,30 @@ class Replay:
                     return
 
     def scan(self, i: int) -> Scan:
-        """Scan ``i`` (negative counts from the end)."""
+        """Scan ``i`` (negative counts from the end).
+
+        Reading scans one after the other (``scan(k)``, ``scan(k + 1)``, ...)
+        goes on from where the previous call stopped, so playing a log scan by
+        scan costs no more than :meth:`iter_scans`; any other index starts
+        from the nearest checkpoint. Thread-safe.
+        """
         i = self._check_index(i)
-        for s in self.iter_scans(i, i + 1):
+        with self._cursor_lock:
+            cached = self._recent.get(i)
+            if cached is not None:
+                return cached
+            if self._cursor is None or self._cursor[0] != i:
+                self._cursor = [i, self.iter_scans(i)]
+            try:
+                s = next(self._cursor[1])
+            except StopIteration:
+                self._cursor = None
+                raise IndexError(f"scan {i} could not be read again from {self.path}") from None
+            self._cursor[0] = i + 1
+            self._recent[i] = s
+            if len(self._recent) > 64:  # a few recent scans, for stepping back and forth
+                self._recent.pop(next(iter(self._recent)))
             return s
-        raise IndexError(f"scan {i} could not be read again from {self.path}")
 
     def __getitem__(self, i: int) -> Scan:
         return self.scan(i)

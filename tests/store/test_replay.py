@@ -335,3 +335,24 @@ def test_the_sample_log_replays_as_its_raw_bytes_decode(tmp_path):
     assert rp.identity is not None and rp.identity.n_beams == 91
     assert all(rp.scan(i).pose is not None for i in (0, 317, 634))
     assert 100.0 < rp.duration_s < 103.0  # 635 scans at 160 ms
+
+
+def test_sequential_scan_calls_continue_instead_of_seeking(damaged_log):
+    path, _ = damaged_log
+
+    class Counting(Replay):
+        processed = 0
+
+        @staticmethod
+        def _process(rec, index, dec, asm, frames_out=None):
+            Counting.processed += 1
+            return Replay._process(rec, index, dec, asm, frames_out)
+
+    rp = Counting(path, checkpoint_every=4)
+    whole = Counting.processed
+    Counting.processed = 0
+    seq = [rp.scan(i) for i in range(rp.n_scans)]
+    assert Counting.processed <= whole + 1  # one pass, not one seek per scan
+    ref = list(Replay(path).iter_scans())
+    assert all(same_scan(a, b) for a, b in zip(seq, ref)) and len(seq) == len(ref)
+    assert same_scan(rp.scan(3), ref[3]) and same_scan(rp.scan(50), ref[50])
