@@ -331,3 +331,20 @@ def test_a_looping_path_goes_round_again_and_duplicates_are_harmless():
     once = VirtualRobot(World.from_dict(d), seed=0)
     once.advance(60.0)
     assert once.path_done and math.hypot(once.pose.x_cm, once.pose.y_cm) < 3.0
+
+
+def test_speed_parsing():
+    from irmap_gui.device.virtual_port import parse_speed
+
+    assert parse_speed("max") is None and parse_speed(" MAX ") is None and parse_speed(None) is None
+    assert parse_speed("2.5") == 2.5 and parse_speed(1) == 1.0
+    for bad in ("0", "-1", "fast", "nan", "inf"):
+        with pytest.raises(ValueError, match="speed"):
+            parse_speed(bad)
+
+
+def test_advance_refuses_negative_or_nan_time():
+    robot = VirtualRobot(_rig(), seed=0)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="dt_s"):
+            robot.advance(bad)
