@@ -1063,8 +1063,13 @@ def recover_session(path) -> tuple[RecoveredSession, list[str]]:
         The file cannot be read at all.
     """
     path = Path(path)
-    blob = path.read_bytes()
     problems: list[str] = []
+    with open(path, "rb") as f:
+        # a session is at most MAX_TOTAL_BYTES of members: read no more than that
+        blob = f.read(MAX_TOTAL_BYTES + (1 << 20))
+        if f.read(1):
+            problems.append(str(SessionError(path, f"larger than any session "
+                                             f"({MAX_TOTAL_BYTES} bytes); read its start only")))
     pieces: dict[str, tuple[bytes, bool]] = {}  # name -> (data, intact)
 
     try:

@@ -80,3 +80,19 @@ def test_flip_in_the_log_is_recovered_whole(tmp_path, blob):
     assert len(rec.log_bytes) == info.file_size and not rec.log_complete
     assert rec.log_odds is not None and rec.settings is not None
     assert any("log.irlog" in p for p in problems)
+
+
+def test_bit_flipped_real_session(tmp_path):
+    """The committed fixture: a real log (stored) and 351 x 351 arrays (deflated)."""
+    from pathlib import Path
+
+    base = (Path(__file__).resolve().parents[1] / "data" / "session_v1.irmap").read_bytes()
+    rng = np.random.default_rng(2024)
+    outcomes = {"error": 0, "loaded": 0}
+    path = tmp_path / "flip.irmap"
+    for _ in range(100):
+        raw = bytearray(base)
+        raw[int(rng.integers(0, len(raw)))] ^= 1 << int(rng.integers(0, 8))
+        path.write_bytes(bytes(raw))
+        _check(path, outcomes)
+    assert outcomes["error"] > 50
