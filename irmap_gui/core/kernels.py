@@ -74,7 +74,7 @@ _INV_LN2 = 1.44269504088896338700e+00
 
 @njit(cache=True, fastmath=False, nogil=True)
 def exp_array(x, n, out, scale_bits):
-    """``out[:n] = exp(x[:n])`` for ``x <= 0``, to within 1 ulp of ``math.exp``.
+    """``out[:n] = exp(x[:n])`` for ``x <= 709``, to within 1 ulp of ``math.exp``.
 
     Cody-Waite reduction ``x = k ln2 + r`` (|r| <= ln2 / 2, ln2 in two parts)
     and the degree-13 Taylor polynomial of ``e^r`` (truncation below 1e-17),
@@ -441,7 +441,8 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     touched_list : ((2 half + 1)^2,) int64
         Indices of the touched window cells of the last scan.
     p_cache, product : ((2 half + 1)^2,) float64
-        Scratch: p(o) of each touched cell before the scan, and the running
+        Scratch: p(o) of each touched cell before the scan (computed once
+        per cell and scan, after every beam has been traced), and the running
         product of its beams' ratios (folded into ``local`` before it could
         leave [1e-280, 1e280]), so there is one ``log`` per cell, not per beam.
     state : (8,) int64
@@ -458,8 +459,14 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     rows = np.empty(m, np.int64)
     cols = np.empty(m, np.int64)
     lis = np.empty(m, np.int64)
-    touched_row = np.empty(wsize * wsize, np.int64)
-    touched_col = np.empty(wsize * wsize, np.int64)
+    touched_row = np.empty(wsize * wsize + 1, np.int64)
+    touched_col = np.empty(wsize * wsize + 1, np.int64)
+    tmp_e = np.empty(wsize * wsize, np.float64)
+    tmp_g = np.empty(wsize * wsize, np.float64)
+    tmp_bits = np.empty(wsize * wsize, np.int64)
+    beam_n = np.zeros(nbeam, np.int64)
+    beam_li = np.empty((nbeam, m), np.int64)
+    beam_r = np.empty((nbeam, m), np.float64)
     bits = np.empty(m, np.int64)
     rs = np.empty(m, np.float64)
     ps = np.empty(m, np.float64)
@@ -470,8 +477,6 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     a = np.empty(m, np.float64)
     e = np.empty(m, np.float64)
     ratio = np.empty(m, np.float64)
-    p_lo = 1.0 / (1.0 + math.exp(-lo))
-    p_hi = 1.0 / (1.0 + math.exp(-hi))
     inv_cell = 1.0 / cell
     rr0 = nrows
     rr1 = -1
@@ -498,6 +503,7 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         cs = sensor_cos[s]
         sn = sensor_sin[s]
         for b in range(nbeam):
+            beam_n[b] = 0
             kb = kind[s, b]
             if kb == BEAM_SKIP or (kb == BEAM_NO_RETURN and mode == MODE_DIRECT):
                 continue
@@ -519,58 +525,65 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                 continue
             if bayes:
                 _sort_by_distance(rows, cols, rs, n)
-            # window index of each cell; p(o) from the map before the scan,
-            # computed once per cell and scan
+            # window index of each cell; the scan's touched cells listed once
+            # (without a branch: the list slot is written, and kept if new)
+            end_row = -1
+            end_col = -1
+            if kb == BEAM_RETURN and not bayes:
+                # the cell containing the reading's end point (a hit)
+                end_col = int(math.floor(u0 + wx * z * inv_cell))
+                end_row = int(math.floor(v0 - wy * z * inv_cell))
             for k in range(n):
                 li = (rows[k] - wr0) * wsize + (cols[k] - wc0)
                 i = rows[k] + d_row
                 j = cols[k] + d_col
-                lis[k] = li
-                if touched[li] == 0:
-                    touched[li] = 1
-                    touched_list[nt] = li
-                    touched_row[nt] = i
-                    touched_col[nt] = j
-                    nt += 1
-                    if bayes:
-                        lk = log_odds[i, j]
-                        if lk == 0.0:
-                            pk = 0.5
-                        elif lk == lo:
-                            pk = p_lo
-                        elif lk == hi:
-                            pk = p_hi
-                        else:
-                            pk = 1.0 / (1.0 + math.exp(-lk))
-                        p_cache[li] = pk
-                        product[li] = 1.0
-                ps[k] = p_cache[li]
+                beam_li[b, k] = li
+                beam_r[b, k] = rs[k]
+                fresh = 1 - touched[li]
+                touched[li] = 1
+                touched_list[nt] = li
+                touched_row[nt] = i
+                touched_col[nt] = j
+                nt += fresh
                 c = counts[i, j]
                 if c < 4294967295:
                     counts[i, j] = c + 1
-            if bayes:
-                if kb == BEAM_RETURN:
-                    eq12_ratios(rs, ps, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, ratio,
-                                True, lis, product, local)
-                else:
-                    no_return_ratios(rs, ps, n, alpha, r_max, ratio)
-                    for k in range(n):
-                        _fold_ratio(lis[k], ratio[k], product, local)
-            else:
-                end_row = -1
-                end_col = -1
-                if kb == BEAM_RETURN:
-                    # the cell containing the reading's end point (a hit)
-                    end_col = int(math.floor(u0 + wx * z * inv_cell))
-                    end_row = int(math.floor(v0 - wy * z * inv_cell))
-                for k in range(n):
-                    li = lis[k]
+                if not bayes:
                     # 1 = free, 2 = occupied; occupied wins within a scan
                     v = 1.0
                     if k == n - 1 and end_row == rows[k] and end_col == cols[k]:
                         v = 2.0
                     if v > local[li]:
                         local[li] = v
+            beam_n[b] = n
+        if bayes:
+            # p(o) of every touched cell from the map before the scan, once
+            for t in range(nt):
+                tmp_e[t] = -log_odds[touched_row[t], touched_col[t]]
+            exp_array(tmp_e, nt, tmp_g, tmp_bits)
+            for t in range(nt):
+                li = touched_list[t]
+                p_cache[li] = 1.0 / (1.0 + tmp_g[t])
+                product[li] = 1.0
+            for b in range(nbeam):
+                n = beam_n[b]
+                if n == 0:
+                    continue
+                kb = kind[s, b]
+                for k in range(n):
+                    li = beam_li[b, k]
+                    lis[k] = li
+                    rs[k] = beam_r[b, k]
+                    ps[k] = p_cache[li]
+                if kb == BEAM_RETURN:
+                    z = z_cm[s, b]
+                    sigma = (sig_a * z + sig_b) * z + sig_c
+                    eq12_ratios(rs, ps, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, ratio,
+                                True, lis, product, local)
+                else:
+                    no_return_ratios(rs, ps, n, alpha, r_max, ratio)
+                    for k in range(n):
+                        _fold_ratio(lis[k], ratio[k], product, local)
         # eq. 7: add the local map to the global one, clamp
         for t in range(nt):
             li = touched_list[t]

@@ -363,7 +363,7 @@ class Mapper:
         w = s.window_cells
         self._local = np.zeros(w * w, dtype=np.float64)
         self._touched = np.zeros(w * w, dtype=np.uint8)
-        self._touched_list = np.zeros(w * w, dtype=np.int64)
+        self._touched_list = np.zeros(w * w + 1, dtype=np.int64)  # +1: the branch-free append
         self._p_cache = np.zeros(w * w, dtype=np.float64)
         self._product = np.ones(w * w, dtype=np.float64)
         self._kstate = np.zeros(8, dtype=np.int64)

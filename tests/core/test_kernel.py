@@ -237,6 +237,7 @@ def test_side_mounted_sensor_window_is_centred_on_the_sensor():
 def test_vectorised_exp_is_within_one_ulp_of_libm():
     rng = np.random.default_rng(7)
     x = np.concatenate([-rng.uniform(0.0, 760.0, 20000), -rng.uniform(700.0, 746.0, 5000),
+                        rng.uniform(0.0, 60.0, 5000),  # exp(-L) for p(o), |L| <= 50
                         [0.0, -0.0, -1e-300, -708.0, -708.39, -709.0, -745.1, -745.2, -745.3, -800.0]])
     out = np.empty_like(x)
     kernels.exp_array(x, x.size, out, np.empty(x.size, np.int64))

@@ -72,10 +72,14 @@ def brute_force_no_return(r, p, alpha, r_max):
     return np.array(out)
 
 
-def max_gauss(r, z, coeffs=SIGMA):
+def gaussians(r, z, coeffs=SIGMA):
     a, b, c = coeffs
     s = a * z * z + b * z + c
-    return max(math.exp(-((x - z) ** 2) / (2 * s * s)) for x in r)
+    return [math.exp(-((x - z) ** 2) / (2 * s * s)) for x in r]
+
+
+def max_gauss(r, z, coeffs=SIGMA):
+    return max(gaussians(r, z, coeffs))
 
 
 @st.composite
@@ -98,9 +102,10 @@ def beams(draw):
 @given(beams())
 def test_matches_brute_force_on_random_beams(beam):
     r, z, p, alpha, r_max = beam
-    # where every Gaussian is below the normal range both sides only see
-    # denormal noise; that case has its own test
+    # a Gaussian in the subnormal range keeps only a few bits, on both sides;
+    # exact zeros (underflow) are fine, and all-zero beams have their own test
     assume(max_gauss(r, z) > 1e-280)
+    assume(all(gk == 0.0 or gk > 1e-290 for gk in gaussians(r, z)))
     got = ray_likelihood_ratios(r, z, p, alpha, r_max)
     want = brute_force(r, z, p, alpha, r_max)
     assert got.shape == r.shape
