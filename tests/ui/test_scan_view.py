@@ -170,3 +170,14 @@ def pg_point(x, y):
     from PySide6 import QtCore
 
     return QtCore.QPointF(x, y)
+
+
+def test_empty_and_all_lost_scans(view):
+    view.set_scan([], [], [])
+    assert view.n_beams == 0 and view.n_lost == 0
+    angles = PB9_01.beam_angles_rad
+    view.set_scan(np.full(91, np.nan), np.full(91, np.nan), angles)
+    assert view.n_lost == 91 and scatter_xy(view.raw_scatter).shape == (0, 2)
+    assert scatter_xy(view.lost_crosses).shape == (91, 2)
+    assert "91 lost" in view.status_text
+    view.grab()
