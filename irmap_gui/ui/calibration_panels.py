@@ -4,7 +4,7 @@
 calibration table, with the fitted coefficients of eq. 1 beside the paper's;
 :class:`CorrectionPanel` shows Fig. 6 with the RMS and maximum error before
 and after correction; :class:`CalibrationViewer` is a dialog that shows both
-for a saved calibration file (File → Open calibration…).
+for a saved calibration file.
 """
 
 from __future__ import annotations

@@ -244,8 +244,14 @@ class LinkPage(QWizardPage):
         if wizard.link is not None:
             self.live.setText(f"The connected robot: {wizard.link.description}")
             self.live.setChecked(True)
-            live_note = ("You place the plate yourself at each station. The readings and the "
-                         "stations' true distances go into the main recording.")
+            if wizard.link.log_path:
+                live_note = ("You place the plate yourself at each station. The readings and "
+                             "the stations' true distances go into the main recording, "
+                             f"{wizard.link.log_path}.")
+            else:
+                live_note = ("You place the plate yourself at each station. <b>The main window "
+                             "is not recording</b>: to be able to redo this calibration offline "
+                             "from its log, start recording (Device → Record, Ctrl+R) before you go on.")
         else:
             self.live.setText("The connected robot")
             self.live.setEnabled(False)
@@ -914,7 +920,7 @@ class CollectPage(QWizardPage):
             self.stats.setText(f"Running mean <b>{mean:.2f} cm</b> · standard deviation "
                                f"<b>{std_txt}</b> · {n} of {r.size} readings valid")
         else:
-            self.stats.setText(f"No valid reading yet ({r.size} scans without a return)")
+            self.stats.setText(f"No valid reading: {r.size} scans without a return")
         now = time.monotonic()
         if force or now - self._histogram_t >= 1.0 / HISTOGRAM_HZ:
             self._histogram_t = now
@@ -1180,7 +1186,8 @@ class TrainingPage(QWizardPage):
                                if result.restart_histories else 0)
         held = self.holdout_table
         stats = self.correction.set_data(cal.table, cal.corrector, holdout=held)
-        summary = (f"RMS error at the stations {stats['raw_rms_cm']:.2f} cm before correction, "
+        where = "the training stations" if held is not None else "the stations"
+        summary = (f"RMS error at {where} {stats['raw_rms_cm']:.2f} cm before correction, "
                    f"{stats['corrected_rms_cm']:.2f} cm after; maximum {stats['raw_max_cm']:.2f} cm "
                    f"before, {stats['corrected_max_cm']:.2f} cm after.")
         if held is not None:
@@ -1259,7 +1266,7 @@ class FinishPage(QWizardPage):
         self.setTitle("Save and use the calibration")
         self.setSubTitle("The calibration file holds the corrector, the coefficients of eq. (1) "
                          "and the station table with its readings, so its figures can be shown "
-                         "again (File → Open calibration…).")
+                         "again later.")
         self.summary = QLabel()
         self.summary.setObjectName("finish_summary")
         self.summary.setWordWrap(True)
