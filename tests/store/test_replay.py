@@ -5,6 +5,8 @@ import random
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from irmap_gui.device import protocol as P
 from irmap_gui.device.assembler import ScanAssembler
@@ -273,9 +275,6 @@ def test_speed_outside_the_range_is_refused(bad):
         check_speed(bad)
     assert check_speed(None) is None and check_speed(4) == 4.0
 
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 _FUZZ_LINES = robot_bytes(15)
 
