@@ -170,6 +170,14 @@ class ScanView(QtWidgets.QWidget):
         self.range_widget.ci.layout.setRowStretchFactor(1, 1)
         self.tabs.addTab(self.range_widget, "Range vs angle")
 
+        # the hovered beam, marked in both tabs
+        self.beam_ray = pg.PlotCurveItem()
+        self.beam_ray.setZValue(-1)
+        self.polar.addItem(self.beam_ray, ignoreBounds=True)
+        self.beam_line = pg.InfiniteLine(angle=90, movable=False)
+        self.range_plot.addItem(self.beam_line, ignoreBounds=True)
+        self.beam_line.setVisible(False)
+
         # the beam under the mouse, in either tab
         self.beam_label = QtWidgets.QLabel(self)
         self.beam_label.setObjectName("beamReadout")
@@ -225,6 +233,9 @@ class ScanView(QtWidgets.QWidget):
         self.correction_curve.setSymbolPen(None)
         self.lost_range.setPen(pg.mkPen(lost, width=1.5))
         self.lost_range.setBrush(pg.mkBrush(None))
+        hover_pen = pg.mkPen(fg.red(), fg.green(), fg.blue(), 110, width=1)
+        self.beam_ray.setPen(hover_pen)
+        self.beam_line.setPen(hover_pen)
         limit_pen = pg.mkPen(c["limit"], width=1, style=QtCore.Qt.PenStyle.DashLine)
         self.min_line.setPen(limit_pen)
         self.max_line.setPen(limit_pen)
@@ -331,6 +342,8 @@ class ScanView(QtWidgets.QWidget):
         self.n_beams = self.n_lost = self.n_beyond = 0
         self._beams = None
         self.beam_label.setText("")
+        self.beam_ray.setData([], [])
+        self.beam_line.setVisible(False)
         self.status_text = ""
         self._show_status()
 
@@ -354,6 +367,15 @@ class ScanView(QtWidgets.QWidget):
     def _show_beam(self, angle_rad: float) -> None:
         i = self.beam_at_angle(angle_rad)
         self.beam_label.setText("" if i is None else self.beam_text(i))
+        if i is None or self._limits is None:
+            self.beam_ray.setData([], [])
+            self.beam_line.setVisible(False)
+            return
+        a = float(self._beams[0][i])
+        xy = sensor_to_screen([0.0, self._limits[1]], [a, a])
+        self.beam_ray.setData(xy[:, 0], xy[:, 1])
+        self.beam_line.setValue(math.degrees(a))
+        self.beam_line.setVisible(True)
 
     def eventFilter(self, obj, event) -> bool:
         if event.type() == QtCore.QEvent.Type.MouseMove:

@@ -161,6 +161,10 @@ def test_hovering_a_beam_reads_it_out(view, qtbot):
         qtbot.mouseMove(view.polar_widget.viewport(), pos)
         qtbot.waitUntil(lambda i=i: view.beam_label.text().startswith(f"beam {i} "), timeout=3000)
     assert "no return" in view.beam_label.text()          # beam 60 was lost
+    # the hovered beam is marked: a ray in the top view, a line in the range tab
+    rx, ry = view.beam_ray.getData()
+    assert math.atan2(-rx[1], ry[1]) == pytest.approx(angles[60])
+    assert view.beam_line.value() == pytest.approx(math.degrees(angles[60]))
     assert view.beam_at_angle(angles[20] + 0.001) == 20
     text = view.beam_text(20)
     assert f"raw {raw[20]:6.1f} cm" in text and f"corrected {corrected[20]:6.1f} cm" in text
