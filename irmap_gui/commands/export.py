@@ -27,6 +27,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--png", metavar="FILE", help="the map as shown (colour), one pixel per cell")
     p.add_argument("--png-gray", metavar="FILE",
                    help="a plain greyscale map (255 free, 128 unknown, 0 occupied)")
+    p.add_argument("--png-scale", type=int, default=1, metavar="K",
+                   help="pixels per cell side in the PNGs (default 1; e.g. 4 for a report)")
     p.add_argument("--ros", metavar="DIR|FILE.yaml",
                    help="a ROS map_server / nav2 map: YAML + PGM (trinary) or PNG (scale)")
     p.add_argument("--ros-mode", choices=ROS_MODES, default="trinary",
@@ -64,7 +66,7 @@ def _recover(args) -> int:
 
 
 def run(args) -> int:
-    job = ExportJob(png=args.png, png_gray=args.png_gray, ros=args.ros, ros_mode=args.ros_mode,
+    job = ExportJob(png=args.png, png_gray=args.png_gray, png_scale=args.png_scale, ros=args.ros, ros_mode=args.ros_mode,
                     ros_name=args.ros_name, mcap=args.mcap,
                     mcap_map_every=args.mcap_map_every, csv=args.csv,
                     crop_margin=args.crop_margin if args.crop else None)

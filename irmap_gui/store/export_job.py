@@ -30,6 +30,8 @@ class ExportJob:
         The map as shown (colour), one pixel per cell.
     png_gray : Path or None
         Plain greyscale map.
+    png_scale : int
+        Pixels per cell side in both pictures (1: one pixel per cell).
     ros : Path or None
         A folder (``<ros_name>.yaml`` + image inside) or a ``.yaml`` path.
     ros_mode : {"trinary", "scale"}
@@ -47,6 +49,7 @@ class ExportJob:
 
     png: Path | None = None
     png_gray: Path | None = None
+    png_scale: int = 1
     ros: Path | None = None
     ros_mode: str = "trinary"
     ros_name: str = "map"
@@ -75,6 +78,9 @@ class ExportJob:
         if not isinstance(self.mcap_map_every, int) or self.mcap_map_every < 0:
             raise ValueError(f"the MCAP map interval must be a whole number of scans >= 0, "
                              f"got {self.mcap_map_every!r}")
+        if not isinstance(self.png_scale, int) or not 1 <= self.png_scale <= 64:
+            raise ValueError(f"PNG pixels per cell must be a whole number within 1-64, "
+                             f"got {self.png_scale!r}")
         if self.crop_margin is not None and (not isinstance(self.crop_margin, int)
                                              or self.crop_margin < 0):
             raise ValueError(f"the crop margin must be a whole number of cells >= 0, "
@@ -136,10 +142,12 @@ def run_export(session, job: ExportJob, *,
     def write_one(name, weight):
         if name == "png":
             report(f"writing {job.png.name}")
-            written.append(export_png.export_png(job.png, map_session))
+            written.append(export_png.export_png(job.png, map_session,
+                                                 pixels_per_cell=job.png_scale))
         elif name == "png_gray":
             report(f"writing {job.png_gray.name}")
-            written.append(export_png.export_png_gray(job.png_gray, map_session))
+            written.append(export_png.export_png_gray(job.png_gray, map_session,
+                                                      pixels_per_cell=job.png_scale))
         elif name == "ros":
             report("writing the ROS map")
             written.extend(export_ros.export_session_ros(job.ros, map_session,

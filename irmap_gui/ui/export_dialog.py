@@ -278,6 +278,27 @@ class ExportDialog(QDialog):
             r.edit.setText(str(default))
             self.rows[key] = r
             row += 1
+            if key == "png_gray":
+                scale_box = QWidget()
+                h = QHBoxLayout(scale_box)
+                h.setContentsMargins(24, 0, 0, 0)
+                h.addWidget(QLabel("Picture scale:"))
+                self.png_scale = QSpinBox()
+                self.png_scale.setObjectName("png_scale")
+                self.png_scale.setRange(1, 64)
+                self.png_scale.setSuffix(" px per cell")
+                self.png_scale.setToolTip("Each cell as a square of this many pixels (no blur)")
+                h.addWidget(self.png_scale)
+                h.addStretch(1)
+                grid.addWidget(scale_box, row, 0, 1, 3)
+                row += 1
+
+                def sync_scale(*_):
+                    scale_box.setEnabled(self.rows["png"].check.isChecked()
+                                         or self.rows["png_gray"].check.isChecked())
+
+                self.rows["png"].check.toggled.connect(sync_scale)
+                r.check.toggled.connect(sync_scale)
             if key == "ros":
                 mode_box = QWidget()
                 h = QHBoxLayout(mode_box)
@@ -358,7 +379,8 @@ class ExportDialog(QDialog):
     def job(self) -> ExportJob:
         """The export the dialog describes now (not validated)."""
         p = {k: r.path() for k, r in self.rows.items()}
-        return ExportJob(png=p["png"], png_gray=p["png_gray"], ros=p["ros"],
+        return ExportJob(png=p["png"], png_gray=p["png_gray"],
+                         png_scale=int(self.png_scale.value()), ros=p["ros"],
                          ros_mode="scale" if self.ros_scale.isChecked() else "trinary",
                          mcap=p["mcap"], mcap_map_every=int(self.mcap_map_every.value()),
                          csv=p["csv"], crop_margin=10 if self.crop.isChecked() else None)

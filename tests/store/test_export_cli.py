@@ -81,3 +81,20 @@ def test_crop_moves_the_ros_origin(tmp_path, capsys):
         (s.y0_cm - (r1 - 1) * s.cell_cm - s.cell_cm / 2) / 100)
     with Image.open(tmp_path / "m.png") as im:
         assert im.size == (c1 - c0, r1 - r0)
+
+
+def test_png_scale_repeats_each_cell(tmp_path, capsys):
+    s = load_session(FIXTURE)
+    assert cli.main(["export", str(FIXTURE), "--png", str(tmp_path / "m.png"),
+                     "--png-gray", str(tmp_path / "g.png"), "--png-scale", "3",
+                     "--crop", "--quiet"]) == 0
+    r0, r1, c0, c1 = s.observed_bounds(10)
+    with Image.open(tmp_path / "g.png") as im:
+        g = np.asarray(im)
+    assert g.shape == (3 * (r1 - r0), 3 * (c1 - c0))
+    from irmap_gui.core.render import render_map_gray
+    np.testing.assert_array_equal(g[::3, ::3], render_map_gray(s.probability()[r0:r1, c0:c1]))
+    np.testing.assert_array_equal(g[2::3, 2::3], g[::3, ::3])
+    assert cli.main(["export", str(FIXTURE), "--png", str(tmp_path / "x.png"),
+                     "--png-scale", "0"]) == 2
+    assert "1-64" in capsys.readouterr().err

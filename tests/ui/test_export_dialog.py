@@ -35,9 +35,10 @@ def test_defaults_follow_the_base_path(qtbot, session, tmp_path):
     assert not d.rows["ros"].edit.isEnabled()  # unchecked rows are greyed out
     job = d.job()
     assert job.png == tmp_path / "lab.png" and job.ros is None and job.mcap is None
-    assert job.crop_margin is None
+    assert job.crop_margin is None and job.png_scale == 1
     d.crop.setChecked(True)
-    assert d.job().crop_margin == 10
+    d.png_scale.setValue(4)
+    assert d.job().crop_margin == 10 and d.job().png_scale == 4
 
 
 def test_export_png_and_ros_in_the_background(qtbot, session, tmp_path):
