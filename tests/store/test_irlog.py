@@ -222,3 +222,17 @@ def test_a_recorder_killed_at_random_moments_loses_at_most_the_record_being_writ
         for k, r in enumerate(log.records):
             assert r.kind == "RX" and r.host_t_s == 1000.0 + k
             assert r.data == P.encode_scan(k, 160 * k, [1000 + k % 2000] * 91)
+
+
+def test_the_documented_example_is_a_valid_log(tmp_path):
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "irlog.md").read_text()
+    block = doc.split("```\n", 2)[1]
+    assert block.startswith("#irlog 1 ")
+    path = tmp_path / "doc.irlog"
+    path.write_text(block)
+    log = read_log(path)
+    assert log.problems == [] and [r.kind for r in log.records] == ["EV", "TX", "RX", "RX", "RX", "RX", "EV"]
+    frames, stats = P.decode_all(b"".join(r.data for r in log.records if r.kind == "RX"))
+    assert [f.TYPE for f in frames] == ["ACK", "ODO", "SCAN"] and stats.rejected == {"truncated": 1}
