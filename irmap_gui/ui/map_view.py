@@ -290,18 +290,19 @@ class MapView(QtWidgets.QWidget):
     ----------
     parent : QWidget, optional
     toolbar : bool
-        Show the view's own row of controls (fit, follow, layer). A window
-        that provides its own controls can hide it and call the methods.
+        Show the view's own row of controls (fit, follow, layer, ground
+        truth). A window that provides its own controls can hide it and call
+        the methods.
 
     Signals
     -------
     hovered(dict)
         The cell under the mouse: ``x_cm``, ``y_cm``, ``row``, ``col``,
         ``inside`` (bool), ``p`` (p(occupied), None outside the grid),
-        ``count`` (observations, None outside), and ``evidence`` (the last
-        scan's log-odds there, None when not in the local map), ``layer``
-        (the layer shown). Re-emitted
-        when a new snapshot changes the values under a still mouse.
+        ``count`` (observations, None outside), ``evidence`` (the last
+        scan's log-odds there, None when not in the local map) and ``layer``
+        (the layer shown). Re-emitted with every snapshot while the mouse
+        rests on the map, so the values stay current.
     follow_changed(bool)
         Following the robot was switched on or off (by the user dragging
         the map, by :meth:`fit`, or by :meth:`set_follow`).
@@ -327,9 +328,11 @@ class MapView(QtWidgets.QWidget):
         self._shown = None  # (packed array, level) on the image item
         self._counts_top = 1
         self._counts_max = 0
-        #: what the last set_snapshot did, for tests and benchmarks:
-        #: ``"rebuild"``, ``"region"``, ``"diff"`` or ``"none"``, and the
-        #: region recoloured (row0, row1, col0, col1) or None.
+        #: what the last set_snapshot did, for tests and benchmarks: ``"region"``
+        #: (the snapshot's changed region), ``"diff"`` (versions skipped, the
+        #: box of differences), ``"full"`` (skipped versions of a live mirror),
+        #: ``"grow"`` (old colours kept; the box recoloured inside them),
+        #: ``"rebuild"`` or ``"none"``; and the box (row0, row1, col0, col1) or None.
         self.last_update: tuple[str, tuple | None] = ("none", None)
 
         self._build_ui(toolbar)
