@@ -394,3 +394,16 @@ def test_an_over_long_candidate_ended_by_a_new_dollar_counts_the_same_in_any_chu
     dec.end_of_stream()
     assert whole == bytewise == [P.decode_all(P.encode_identity())[0][0]]
     assert whole_stats == dec.stats and whole_stats.rejected == {"too_long": 1}
+
+
+def test_every_frame_in_the_protocol_document_is_valid():
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    lines = re.findall(r"\$[A-Z]+(?:,[^*\s`]*)*\*[0-9A-F]{4}", doc)
+    examples = [ln for ln in lines if "<" not in ln and not ln.startswith("$TYPE")]
+    assert len(examples) >= 20
+    for ln in examples:
+        (frame,), stats = P.decode_all(ln.encode() + b"\r\n")
+        assert stats.bad_frames == 0, ln
