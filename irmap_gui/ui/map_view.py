@@ -178,6 +178,20 @@ def _diff_box(log_odds, counts, old_log_odds, old_counts) -> tuple | None:
     return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
+def _check_snapshot(snap: MapSnapshot) -> None:
+    """Refuse a snapshot the view cannot place, with the field that is wrong."""
+    if snap.log_odds.ndim != 2:
+        raise ValueError(f"snapshot {snap.version}: log_odds must be 2-D, got shape {snap.log_odds.shape}")
+    if snap.counts.shape != snap.log_odds.shape:
+        raise ValueError(f"snapshot {snap.version}: counts shape {snap.counts.shape} does not match "
+                         f"log_odds shape {snap.log_odds.shape}")
+    if not (math.isfinite(snap.cell_cm) and snap.cell_cm > 0):
+        raise ValueError(f"snapshot {snap.version}: cell_cm must be positive, got {snap.cell_cm!r}")
+    if not (math.isfinite(snap.x0_cm) and math.isfinite(snap.y0_cm)):
+        raise ValueError(f"snapshot {snap.version}: grid origin must be finite, "
+                         f"got x0_cm={snap.x0_cm!r}, y0_cm={snap.y0_cm!r}")
+
+
 def _growth_shift(prev: MapSnapshot, snap: MapSnapshot) -> tuple[int, int] | None:
     """(d_row, d_col) of the old grid inside a grown one, or None if it is not one.
 
@@ -516,10 +530,17 @@ class MapView(QtWidgets.QWidget):
             of a mirror that the producer updates in place: then the producer
             must hand over every version (consecutive ``version`` numbers),
             or the view recolours the whole map to stay correct.
+
+        Raises
+        ------
+        ValueError
+            For a snapshot whose arrays do not match or whose grid frame is
+            not finite (nothing on screen changes then).
         """
         prev = self._snap
         if snapshot is prev:
             return
+        _check_snapshot(snapshot)
         key = (snapshot.shape, float(snapshot.cell_cm), float(snapshot.x0_cm), float(snapshot.y0_cm))
         h, w = snapshot.shape
         if prev is None or self._global is None:

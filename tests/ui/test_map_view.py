@@ -609,3 +609,16 @@ def test_zoomed_out_updates_reach_the_level_on_screen(view, qtbot):
     occupied = render_map_rgb(np.array([[prob_of(4.0)]]))[0, 0]
     np.testing.assert_array_equal(shown[500 >> k, 700 >> k, :3], occupied)
     assert view.last_update == ("region", (500, 501, 700, 701))
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(counts=np.ones((3, 4), np.uint32)), r"counts shape \(3, 4\) does not match log_odds shape \(4, 4\)"),
+    (dict(cell=0.0), "cell_cm must be positive"),
+    (dict(x0=float("nan")), "grid origin must be finite"),
+])
+def test_a_malformed_snapshot_is_refused_and_the_map_kept(view, kw, message):
+    view.set_snapshot(make_snapshot(np.zeros((4, 4))))
+    before = view.display_rgba().copy()
+    with pytest.raises(ValueError, match=message):
+        view.set_snapshot(make_snapshot(np.ones((4, 4)), version=2, **kw))
+    np.testing.assert_array_equal(view.display_rgba(), before)
