@@ -253,6 +253,9 @@ class ExportDialog(QDialog):
             head = QLabel(summary)
             head.setObjectName("summary")
             head.setWordWrap(True)
+            font = head.font()
+            font.setBold(True)
+            head.setFont(font)
             layout.addWidget(head)
 
         box = QGroupBox("Formats")
