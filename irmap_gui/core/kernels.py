@@ -396,7 +396,8 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
               beam_cos, beam_sin, z_cm, kind,
               sig_a, sig_b, sig_c, alpha, r_max, lo, hi, half, mode,
               hit_lo, miss_lo,
-              local, touched, touched_list, p_cache, product, state, region_out):
+              local, touched, touched_list, touched_row, touched_col, p_cache, product,
+              tmp_e, tmp_g, tmp_bits, beam_n, beam_li, beam_r, state, region_out):
     """Map scans into the grid (in place): the whole mapping step.
 
     Parameters
@@ -438,13 +439,18 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         The local map, window-indexed; all zero where ``touched`` is unset.
         On return they hold the last mapped scan's local map: its evidence
         in log-odds (MODE_BAYES), or 1 = miss / 2 = hit.
-    touched_list : ((2 half + 1)^2,) int64
-        Indices of the touched window cells of the last scan.
+    touched_list, touched_row, touched_col : ((2 half + 1)^2 + 1,) int64
+        Window index and grid (row, col) of the touched cells of the last scan.
     p_cache, product : ((2 half + 1)^2,) float64
         Scratch: p(o) of each touched cell before the scan (computed once
         per cell and scan, after every beam has been traced), and the running
         product of its beams' ratios (folded into ``local`` before it could
         leave [1e-280, 1e280]), so there is one ``log`` per cell, not per beam.
+    tmp_e, tmp_g : ((2 half + 1)^2,) float64, tmp_bits : same, int64
+        Scratch of the p(o) pass.
+    beam_n : (B,) int64, beam_li : (B, m) int64, beam_r : (B, m) float64
+        Scratch: each beam's cells (window index, centre distance), with
+        ``m >= 2 r_max / cell + 8``.
     state : (8,) int64
         In/out: [0] number of touched cells of the last scan, [1], [2] window
         origin (row, col) of the last scan. Out: [6] scans mapped.
@@ -459,14 +465,6 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     rows = np.empty(m, np.int64)
     cols = np.empty(m, np.int64)
     lis = np.empty(m, np.int64)
-    touched_row = np.empty(wsize * wsize + 1, np.int64)
-    touched_col = np.empty(wsize * wsize + 1, np.int64)
-    tmp_e = np.empty(wsize * wsize, np.float64)
-    tmp_g = np.empty(wsize * wsize, np.float64)
-    tmp_bits = np.empty(wsize * wsize, np.int64)
-    beam_n = np.zeros(nbeam, np.int64)
-    beam_li = np.empty((nbeam, m), np.int64)
-    beam_r = np.empty((nbeam, m), np.float64)
     bits = np.empty(m, np.int64)
     rs = np.empty(m, np.float64)
     ps = np.empty(m, np.float64)

@@ -191,8 +191,10 @@ class MapperSettings:
         if max_size / cell > 20000:
             raise ValueError(f"MapperSettings.max_size_cm = {max_size:g} allows {max_size / cell:.0f} "
                              "cells per side; at most 20000")
-        if self.r_max_cm / cell > 2000:
-            raise ValueError(f"MapperSettings.r_max_cm / cell_cm = {self.r_max_cm / cell:.0f} cells; at most 2000")
+        if self.r_max_cm / cell > 600:
+            # the local map is (2 R_max / cell + 1)^2 cells of scratch
+            raise ValueError(f"MapperSettings.r_max_cm / cell_cm = {self.r_max_cm / cell:.0f} cells: "
+                             "the local map would be too large (at most 600 cells of reach)")
         try:
             ox, oy = (float(v) for v in self.origin_cm)
         except (TypeError, ValueError):
@@ -363,7 +365,17 @@ class Mapper:
         w = s.window_cells
         self._local = np.zeros(w * w, dtype=np.float64)
         self._touched = np.zeros(w * w, dtype=np.uint8)
-        self._touched_list = np.zeros(w * w + 1, dtype=np.int64)  # +1: the branch-free append
+        # +1: the kernel's branch-free append writes one slot past the list
+        self._touched_list = np.zeros(w * w + 1, dtype=np.int64)
+        self._touched_row = np.zeros(w * w + 1, dtype=np.int64)
+        self._touched_col = np.zeros(w * w + 1, dtype=np.int64)
+        self._tmp_e = np.zeros(w * w, dtype=np.float64)
+        self._tmp_g = np.zeros(w * w, dtype=np.float64)
+        self._tmp_bits = np.zeros(w * w, dtype=np.int64)
+        m_cells = int(2.0 * s.r_max_cm / s.cell_cm) + 8
+        self._beam_n = np.zeros(spec.n_beams, dtype=np.int64)
+        self._beam_li = np.zeros((spec.n_beams, m_cells), dtype=np.int64)
+        self._beam_r = np.zeros((spec.n_beams, m_cells), dtype=np.float64)
         self._p_cache = np.zeros(w * w, dtype=np.float64)
         self._product = np.ones(w * w, dtype=np.float64)
         self._kstate = np.zeros(8, dtype=np.int64)
@@ -675,7 +687,10 @@ class Mapper:
                           float(s.alpha), float(s.r_max_cm), self._lo, self._hi, self._half,
                           self._mode, self._hit, self._miss,
                           self._local, self._touched, self._touched_list,
-                          self._p_cache, self._product, self._kstate, self._region_buf)
+                          self._touched_row, self._touched_col, self._p_cache, self._product,
+                          self._tmp_e, self._tmp_g, self._tmp_bits,
+                          self._beam_n, self._beam_li, self._beam_r,
+                          self._kstate, self._region_buf)
         self.stats.scans += int(self._kstate[6])
         self._has_local = self._kstate[6] > 0
         r = self._region_buf
