@@ -607,11 +607,19 @@ class CollectPage(QWizardPage):
                 pass  # already gone
 
     def cleanupPage(self):
-        # Back while a station is being collected: its readings are discarded,
-        # so a station never mixes scans from before and after the detour
+        # Back (or Cancel) while a station is being collected: its readings are
+        # discarded, so a station never mixes scans from before and after
+        self.unattended.setChecked(False)
         if self.run is not None and self._state in ("collecting", "problem"):
             self.retake_station()
+
+    def abandon_station(self) -> None:
+        """End an open station as not accepted (the run is ending); no new take."""
         self.unattended.setChecked(False)
+        if self.run is not None and self._collector is not None and self._collector.collecting:
+            self._collector.retake()
+            self.run.source.station_end(self._current, False)
+            self._state = "idle"
 
     def reset(self) -> None:
         """Forget the page's run state (a new run begins)."""
@@ -1542,6 +1550,7 @@ class CalibrationWizard(QWizard):
         if run is None or run.ended:
             return
         run.ended = True
+        self.collect_page.abandon_station()
         if note:
             run.source.note(note)
         run.source.end()

@@ -203,6 +203,15 @@ def test_whole_wizard_on_the_virtual_rig(qtbot, tmp_path, settings):
     np.testing.assert_array_equal(run_from_log.table.distances_cm, STATIONS)
     tx = [r.data for r in contents.records if r.kind == "TX"]
     assert b"$CMD,PLATE,2000" in b"".join(tx)
+    # ... and `irmap calibrate` on that log gives the very same calibration
+    from irmap_gui.cli import main as irmap
+
+    redone = tmp_path / "redone.json"
+    assert irmap(["calibrate", log, "-o", str(redone), "--quiet"]) == 0
+    again = Calibration.load(redone)
+    np.testing.assert_array_equal(again.table.means_cm, loaded.table.means_cm)
+    np.testing.assert_array_equal(again.sigma_coeffs, loaded.sigma_coeffs)
+    assert again.corrector == loaded.corrector
 
 
 def test_cancel_keeps_the_previous_calibration(qtbot, tmp_path, settings):
@@ -699,3 +708,44 @@ def test_check_on_stations_not_trained_on(qtbot, tmp_path, settings):
     qtbot.addWidget(viewer)
     vx, _ = viewer.correction.fig6.held_out.getData()
     np.testing.assert_array_equal(vx, held)
+
+
+def test_cancel_in_the_middle_of_a_station(qtbot, tmp_path, settings):
+    # a paced rig (10x real time), so the wizard is cancelled while collecting
+    def factory(path, seed):
+        return VirtualRigSource(path, seed=seed, time_factor=10.0)
+
+    wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory)
+    go_to_collect(qtbot, wiz)
+    page = wiz.collect_page
+    qtbot.waitUntil(lambda: page.state == "collecting" and page._collector.progress()[0] >= 3,
+                    timeout=WAIT_MS)
+    source = wiz.rig_sources[0]
+    wiz.reject()
+    assert source.wait(10.0), "the rig thread did not stop"
+    contents, _ = recorded_items(source.log_path)
+    events = [r.data for r in contents.records if r.kind == "EV"]
+    assert events[-3] == {"event": "station_end", "index": 0, "accepted": False}, events
+    assert events[-2]["event"] == "note" and "cancelled" in events[-2]["text"]
+    assert events[-1] == {"event": "calibration_end"}
+    assert not contents.problems
+
+
+def test_a_lost_link_stops_the_collection(qtbot, tmp_path, settings):
+    worker = FakeMappingWorker()
+    link = LinkSource(worker.scan_received, worker.record_event, port="/dev/ttyUSB0",
+                      log_path=str(tmp_path / "main.irlog"))
+    wiz = make_wizard(qtbot, tmp_path, settings, link=link)
+    wiz.next()
+    assert "main.irlog" in wiz.link_page.live_note.text()
+    wiz.next()
+    wiz.next()
+    page = wiz.collect_page
+    page.collect.click()
+    worker.emit_readings(plate_readings(20.0, 5, 0))
+    link.failed.emit("/dev/ttyUSB0: the device went away (cable pulled?)")
+    assert page.state == "failed"
+    text = page.source_error.text()
+    assert "/dev/ttyUSB0: the device went away" in text and "Back" in text
+    assert not page.collect.isEnabled() and not page.isComplete()
+    wiz.reject()
