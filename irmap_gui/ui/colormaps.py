@@ -90,10 +90,19 @@ def probability_index(log_odds, counts=None) -> np.ndarray:
     -------
     (h, w) ndarray of uint8
     """
-    L = np.clip(np.asarray(log_odds, dtype=float), -_LOG_ODDS_CLIP, _LOG_ODDS_CLIP)
-    p = 1.0 / (1.0 + np.exp(-L))
-    finite = np.isfinite(p)
-    idx = np.rint(np.where(finite, p, 0.5) * (LUT_SIZE - 1)).astype(np.uint8)
+    # NaN -> L = 0 -> p = 0.5, the unknown index, as core.render maps NaN.
+    # One scratch array, worked in place: a full 2001 x 2001 grid passes
+    # through here when a map is rebuilt.
+    t = np.nan_to_num(np.asarray(log_odds, dtype=float), nan=0.0,
+                      posinf=_LOG_ODDS_CLIP, neginf=-_LOG_ODDS_CLIP)
+    np.clip(t, -_LOG_ODDS_CLIP, _LOG_ODDS_CLIP, out=t)
+    np.negative(t, out=t)
+    np.exp(t, out=t)
+    t += 1.0
+    np.divide(1.0, t, out=t)         # p = 1 / (1 + exp(-L)), the same operations
+    t *= LUT_SIZE - 1
+    np.rint(t, out=t)
+    idx = t.astype(np.uint8)
     if counts is not None:
         idx[np.asarray(counts) == 0] = _UNKNOWN_INDEX
     return idx
