@@ -540,16 +540,18 @@ class FrameDecoder:
         self._in_cand = False
         self._noise = 0            # bytes of the current line outside any candidate
         self._noise_is_cr = False  # ... and they are a single '\r' so far
+        self._noise_head = b""     # the first bytes of that noise, for messages
         self._line_rejected = False  # the line already counted a rejection (too_long)
 
     # -- state (for replay checkpoints) ------------------------------------
     def get_state(self) -> tuple:
         """The decoder's position inside a line (stats excluded)."""
         return (bytes(self._cand), self._in_cand, self._noise, self._noise_is_cr,
-                self._line_rejected)
+                self._noise_head, self._line_rejected)
 
     def set_state(self, state: tuple) -> None:
-        cand, self._in_cand, self._noise, self._noise_is_cr, self._line_rejected = state
+        (cand, self._in_cand, self._noise, self._noise_is_cr, self._noise_head,
+         self._line_rejected) = state
         self._cand = bytearray(cand)
 
     # -- decoding ----------------------------------------------------------
@@ -560,9 +562,12 @@ class FrameDecoder:
         if self.on_reject is not None:
             self.on_reject(r)
 
-    def _add_noise(self, n: int, is_cr: bool = False) -> None:
+    def _add_noise(self, data) -> None:
+        n = len(data)
         if n:
-            self._noise_is_cr = self._noise == 0 and is_cr
+            self._noise_is_cr = self._noise == 0 and data == b"\r"
+            if len(self._noise_head) < 80:
+                self._noise_head += bytes(data[:80 - len(self._noise_head)])
             self._noise += n
 
     def _extend(self, seg: bytes) -> None:
@@ -572,7 +577,7 @@ class FrameDecoder:
             self._cand += seg
             return
         head = bytes(self._cand[:80])
-        self._add_noise(len(self._cand) + len(seg))
+        self._add_noise(bytes(self._cand) + seg)
         self._cand.clear()
         self._in_cand = False
         self._line_rejected = True
@@ -593,11 +598,11 @@ class FrameDecoder:
                 if part:
                     self._extend(part)
             elif part:  # noise, or the rest of an over-long candidate
-                self._add_noise(len(part), part == b"\r")
+                self._add_noise(part)
             if d < 0:
                 return
             if self._in_cand:  # a new '$' ends the candidate: frames hold no '$'
-                self._add_noise(len(self._cand))
+                self._add_noise(self._cand)
                 self._cand.clear()
             self._in_cand = True
             self._cand += b"$"
@@ -608,7 +613,7 @@ class FrameDecoder:
             cand = bytes(self._cand)
             if out is None:
                 self._reject("truncated", "frame cut off by the end of the stream", cand)
-                self._add_noise(len(cand))
+                self._add_noise(cand)
             else:
                 try:
                     frame = parse_frame(cand)
@@ -621,12 +626,13 @@ class FrameDecoder:
         elif self._line_rejected:
             self.stats.garbage_bytes += self._noise
         elif self._noise and not self._noise_is_cr:  # empty lines are no noise
-            self._reject("no_start", "line without '$'", b"")
+            self._reject("no_start", "line without '$'", self._noise_head)
             self.stats.garbage_bytes += self._noise
         self._cand.clear()
         self._in_cand = False
         self._noise = 0
         self._noise_is_cr = False
+        self._noise_head = b""
         self._line_rejected = False
 
     def feed(self, data: bytes) -> list[Frame]:
@@ -661,3 +667,55 @@ def decode_all(data: bytes) -> tuple[list[Frame], DecoderStats]:
     frames = dec.feed(data)
     dec.end_of_stream()
     return frames, dec.stats
+
+
+def _main(argv=None) -> int:
+    """``python -m irmap_gui.device.protocol [FILE]``: decode a capture, frame by frame.
+
+    For robot firmware work: FILE (or stdin) holds raw bytes as a terminal
+    program captured them, or an ``.irlog`` (its ``RX`` records are used).
+    Prints every frame and every rejected line with its reason, then counts.
+    """
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m irmap_gui.device.protocol",
+                                 description=_main.__doc__.splitlines()[0])
+    ap.add_argument("file", nargs="?", help="capture file (default: stdin)")
+    args = ap.parse_args(argv)
+    if args.file:
+        try:
+            with open(args.file, "rb") as f:
+                data = f.read()
+        except OSError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    else:
+        data = sys.stdin.buffer.read()
+    if data.startswith(b"#irlog "):
+        from irmap_gui.store.irlog import read_log
+
+        log = read_log(args.file) if args.file else None
+        if log is None:
+            print("error: give an .irlog as a file, not on stdin", file=sys.stderr)
+            return 2
+        for p in log.problems:
+            print(f"log problem: {p}")
+        data = b"".join(r.data for r in log.records if r.kind == "RX")
+
+    def show_reject(r: Rejection) -> None:
+        print(f"REJECTED {r.reason}: {r.message}  {r.head[:60]!r}")
+
+    dec = FrameDecoder(on_reject=show_reject)
+    for line in data.splitlines(keepends=True):  # line by line: output in stream order
+        for frame in dec.feed(line):
+            print(frame)
+    dec.end_of_stream()
+    s = dec.stats
+    print(f"{s.good_frames} frames {dict(sorted(s.frames.items()))}, {s.bad_frames} rejected "
+          f"{dict(sorted(s.rejected.items()))}, {s.garbage_bytes} noise bytes")
+    return 0 if s.bad_frames == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
