@@ -70,6 +70,8 @@ def _fold_ratio(li, ratio, product, local):
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e+00
+#: 2^k for k = -1022 .. 1023 (numba freezes it into the compiled code).
+_POW2 = np.ldexp(1.0, np.arange(-1022, 1024))
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -78,7 +80,7 @@ def exp_array(x, n, out, scale_bits):
 
     Cody-Waite reduction ``x = k ln2 + r`` (|r| <= ln2 / 2, ln2 in two parts)
     and the degree-13 Taylor polynomial of ``e^r`` (truncation below 1e-17),
-    scaled by ``2^k`` built from its bits. Unlike a call to libm this loop
+    scaled by ``2^k`` from a table. Unlike a call to libm this loop
     vectorises, which makes the Gaussians of eq. 8 about 3x cheaper. Below
     -708 (subnormal results) ``math.exp`` is used, and below -745.2 the
     result is exactly 0.0, as ``math.exp`` gives.
@@ -89,7 +91,7 @@ def exp_array(x, n, out, scale_bits):
     n : int
     out : (>= n,) float64
     scale_bits : (>= n,) int64
-        Scratch.
+        Unused (kept for the signature).
     """
     for i in range(n):
         xi = max(x[i], -708.0)
@@ -109,11 +111,9 @@ def exp_array(x, n, out, scale_bits):
         p = p * r + 0.5
         p = p * r + 1.0
         p = p * r + 1.0
-        out[i] = p
-        scale_bits[i] = (np.int64(k) + 1023) << 52
-    scale = scale_bits.view(np.float64)
-    for i in range(n):
-        out[i] *= scale[i]
+        # 2^k from a table: the bits trick would need an array view, whose
+        # allocation costs more than the lookup
+        out[i] = p * _POW2[int(k) + 1022]
     for i in range(n):
         if x[i] < -708.0:
             out[i] = math.exp(x[i]) if x[i] > EXP_UNDERFLOW else 0.0
