@@ -134,6 +134,60 @@ class PooledImage:
         block = np.asarray(index_block, dtype=np.uint8)
         self._index[0][r0:r1, c0:c1] = block
         self._packed[0][r0:r1, c0:c1] = self.lut[block]
+        self._propagate(region)
+
+    def embed(self, shape, offset, regions, index_of) -> "PooledImage":
+        """This image inside a larger one (a grown grid), reusing what it can.
+
+        Parameters
+        ----------
+        shape : (H, W)
+            Of the new image.
+        offset : (d_row, d_col)
+            Where this image's (0, 0) lands; it must fit inside ``shape``.
+        regions : list of (row0, row1, col0, col1)
+            New-image regions to colour afresh: at least every cell outside
+            this image, plus whatever changed inside it.
+        index_of : callable (row0, row1, col0, col1) -> ndarray of uint8
+            Level-0 indices of a new-image region.
+
+        Returns
+        -------
+        PooledImage
+            Built levels are carried over while the offset keeps their blocks
+            aligned (a multiple of 2**k), and brought up to date.
+        """
+        d_row, d_col = offset
+        h, w = shape
+        ph, pw = self.shape
+        idx = np.empty((h, w), dtype=np.uint8)
+        packed = np.empty((h, w), dtype=np.uint32)
+        idx[d_row:d_row + ph, d_col:d_col + pw] = self._index[0]
+        packed[d_row:d_row + ph, d_col:d_col + pw] = self._packed[0]
+        for r0, r1, c0, c1 in regions:
+            block = np.asarray(index_of(r0, r1, c0, c1), dtype=np.uint8)
+            idx[r0:r1, c0:c1] = block
+            packed[r0:r1, c0:c1] = self.lut[block]
+        new = PooledImage(idx, self.lut, self.rule, packed=packed)
+        for k in range(1, len(self._index)):
+            f = 2 ** k
+            if d_row % f or d_col % f:
+                break  # blocks no longer line up: coarser levels are rebuilt on demand
+            old_i, old_p = self._index[k], self._packed[k]
+            oi, oj = d_row // f, d_col // f
+            ik = np.zeros((-(-h // f), -(-w // f)), dtype=np.uint8)
+            pk = np.zeros(ik.shape, dtype=np.uint32)
+            ik[oi:oi + old_i.shape[0], oj:oj + old_i.shape[1]] = old_i
+            pk[oi:oi + old_i.shape[0], oj:oj + old_i.shape[1]] = old_p
+            new._index.append(ik)
+            new._packed.append(pk)
+        for region in regions:
+            new._propagate(region)
+        return new
+
+    def _propagate(self, region) -> None:
+        """Recompute the built levels above a level-0 region."""
+        r0, r1, c0, c1 = region
         for k in range(1, len(self._index)):
             fine = self._index[k - 1]
             r0, r1, c0, c1 = r0 // 2, (r1 + 1) // 2, c0 // 2, (c1 + 1) // 2

@@ -827,20 +827,10 @@ class MapView(QtWidgets.QWidget):
             box = (box[0] + d_row, box[1] + d_row, box[2] + d_col, box[3] + d_col)
         redo = [m for m in margins + [box] if m is not None and m[0] < m[1] and m[2] < m[3]]
 
-        def grown(old: PooledImage, index_of) -> PooledImage:
-            idx = np.empty((h, w), dtype=np.uint8)
-            packed = np.empty((h, w), dtype=np.uint32)
-            idx[inner] = old.index
-            packed[inner] = old.packed(0)
-            for r0, r1, c0, c1 in redo:
-                block = index_of(np.s_[r0:r1, c0:c1])
-                idx[r0:r1, c0:c1] = block
-                packed[r0:r1, c0:c1] = old.lut[block]
-            return PooledImage(idx, old.lut, old.rule, packed=packed)
-
         self._grid_key = key
-        self._global = grown(self._global, lambda sl: colormaps.probability_index(
-            snap.log_odds[sl], snap.counts[sl]))
+        self._global = self._global.embed(
+            (h, w), shift, redo, lambda r0, r1, c0, c1: colormaps.probability_index(
+                snap.log_odds[r0:r1, c0:c1], snap.counts[r0:r1, c0:c1]))
         if self._counts is not None:
             top = self._counts_top
             new_max = max([self._counts_max] + [int(snap.counts[r0:r1, c0:c1].max())
@@ -849,8 +839,9 @@ class MapView(QtWidgets.QWidget):
                 self._rebuild_counts(snap)
             else:
                 self._counts_max = new_max
-                self._counts = grown(self._counts, lambda sl: colormaps.counts_index(
-                    snap.counts[sl], top))
+                self._counts = self._counts.embed(
+                    (h, w), shift, redo, lambda r0, r1, c0, c1: colormaps.counts_index(
+                        snap.counts[r0:r1, c0:c1], top))
         self._show_base(force=True)
         return box
 

@@ -81,3 +81,33 @@ def test_region_updates_equal_a_fresh_pyramid(index, edits, rule, built):
 def test_bad_rule_is_refused():
     with pytest.raises(ValueError, match="unknown pooling rule 'mean'"):
         pool2(np.zeros((2, 2), np.uint8), "mean")
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.uint8, st.tuples(st.integers(1, 30), st.integers(1, 30))),
+       st.integers(0, 3), st.integers(0, 3), st.integers(0, 9), st.integers(0, 9),
+       st.sampled_from(["occupancy", "max"]), st.integers(0, 5), st.integers(0, 2 ** 32 - 1))
+def test_an_embedded_image_equals_a_fresh_pyramid(old, top_blocks, left_blocks, extra_rows,
+                                                  extra_cols, rule, built, seed):
+    """Growth by whole 4-cell blocks on top/left (levels 1-2 carried) and any amount
+    on the bottom/right, with a few old cells changed on the way."""
+    rng = np.random.default_rng(seed)
+    d_row, d_col = 4 * top_blocks, 4 * left_blocks
+    ph, pw = old.shape
+    h, w = d_row + ph + extra_rows, d_col + pw + extra_cols
+    new = rng.integers(0, 256, (h, w)).astype(np.uint8)
+    new[d_row:d_row + ph, d_col:d_col + pw] = old
+    changed = None
+    if ph > 1 and pw > 1:
+        new[d_row, d_col] = 255 - old[0, 0]
+        changed = (d_row, d_row + 1, d_col, d_col + 1)
+    img = PooledImage(old.copy(), colormaps.PROBABILITY_PACKED, rule)
+    img.packed(built)
+    margins = [(0, d_row, 0, w), (d_row + ph, h, 0, w),
+               (d_row, d_row + ph, 0, d_col), (d_row, d_row + ph, d_col + pw, w)]
+    regions = [m for m in margins + [changed] if m is not None and m[0] < m[1] and m[2] < m[3]]
+    grown = img.embed((h, w), (d_row, d_col), regions,
+                      lambda r0, r1, c0, c1: new[r0:r1, c0:c1])
+    fresh = PooledImage(new, colormaps.PROBABILITY_PACKED, rule)
+    for k in range(fresh.max_level() + 1):
+        np.testing.assert_array_equal(grown.packed(k), fresh.packed(k))
