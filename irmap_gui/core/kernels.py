@@ -319,6 +319,31 @@ def _sort_by_distance(rows, cols, rs, n):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
+def sensor_poses(poses, mount_x, mount_y, out):
+    """World position and heading of the sensor for robot poses.
+
+    Parameters
+    ----------
+    poses : (N, 3) float64
+        Robot poses (x_cm, y_cm, theta_rad).
+    mount_x, mount_y : float
+        Sensor position in the robot frame (cm).
+    out : (4, N) float64
+        Out: sensor x, y (cm) and the cos and sin of the robot's heading
+        (the mount's own angle is in the beam directions). One function for
+        every caller, so the window and the kernel agree to the bit.
+    """
+    for i in range(poses.shape[0]):
+        t = poses[i, 2]
+        c = math.cos(t)
+        s = math.sin(t)
+        out[0, i] = poses[i, 0] + c * mount_x - s * mount_y
+        out[1, i] = poses[i, 1] + s * mount_x + c * mount_y
+        out[2, i] = c
+        out[3, i] = s
+
+
+@njit(cache=True, fastmath=False, nogil=True)
 def nn_correct_cm(raw_cm, w1, b1, w2, b2, w3, b3, out):
     """Eq. 2 network applied to readings in cm (metres inside), elementwise,
     in a fixed order of operations so the result of a reading does not depend

@@ -515,12 +515,19 @@ class Mapper:
         kind = kind.reshape(raw.shape)
         return corrected, kind
 
+    def _sensor_poses(self, P) -> np.ndarray:
+        """(4, N) sensor x, y, cos and sin of heading for (N, 3) robot poses."""
+        out = np.empty((4, P.shape[0]))
+        kernels.sensor_poses(np.ascontiguousarray(P, dtype=np.float64), self.mount.x_cm, self.mount.y_cm, out)
+        return out
+
     def sensor_pose(self, pose) -> tuple[float, float, float]:
-        """World pose (x_cm, y_cm, heading_rad) of the sensor for a robot pose."""
+        """World pose (x_cm, y_cm, heading_rad) of the sensor for a robot pose
+        (the heading of the sensor's frame without the mount's own angle,
+        which the beam directions carry)."""
         x, y, t = _as_pose(pose)
-        m = self.mount
-        c, s = math.cos(t), math.sin(t)
-        return x + c * m.x_cm - s * m.y_cm, y + s * m.x_cm + c * m.y_cm, t
+        out = self._sensor_poses(np.array([[x, y, t]]))
+        return float(out[0, 0]), float(out[1, 0]), t
 
     def _shift(self) -> tuple[int, int]:
         """Grid index of the reference cell (the initial grid's cell (0, 0))."""
@@ -616,11 +623,8 @@ class Mapper:
         active = np.all(np.isfinite(P), axis=1) & np.all(np.abs(P[:, :2]) <= 1e9, axis=1)
         total = EMPTY_REGION
         if active.any():
-            c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
-            m = self.mount
-            sx = P[:, 0] + c * m.x_cm - s * m.y_cm
-            sy = P[:, 1] + s * m.x_cm + c * m.y_cm
-            rows, cols = self._sensor_cells(sx[active], sy[active])
+            pose4 = self._sensor_poses(np.where(active[:, None], P, 0.0))
+            rows, cols = self._sensor_cells(pose4[0][active], pose4[1][active])
             h = self._half
             grew_before = self.grid_generation
             if not self._make_room(int(rows.min()) - h, int(rows.max()) + h + 1,
@@ -664,23 +668,20 @@ class Mapper:
         n = P.shape[0]
         if active is None:
             active = np.ones(n, dtype=np.bool_)
-        act = kind[active]
-        self.stats.beams_invalid += int(np.count_nonzero(act == kernels.BEAM_SKIP))
-        self.stats.beams_returned += int(np.count_nonzero(act == kernels.BEAM_RETURN))
-        self.stats.beams_no_return += int(np.count_nonzero(act == kernels.BEAM_NO_RETURN))
-        if s.no_return == "skip":
+        per_kind = np.bincount(kind[active].ravel(), minlength=3)
+        self.stats.beams_returned += int(per_kind[kernels.BEAM_RETURN])
+        self.stats.beams_no_return += int(per_kind[kernels.BEAM_NO_RETURN])
+        self.stats.beams_invalid += int(per_kind[kernels.BEAM_SKIP])
+        if s.no_return == "skip" and per_kind[kernels.BEAM_NO_RETURN]:
             kind = np.where(kind == kernels.BEAM_NO_RETURN, kernels.BEAM_SKIP, kind).astype(np.int8)
-        m = self.mount
-        th = P[:, 2]
-        c, sn = np.cos(th), np.sin(th)
-        sx = np.ascontiguousarray(P[:, 0] + c * m.x_cm - sn * m.y_cm)
-        sy = np.ascontiguousarray(P[:, 1] + sn * m.x_cm + c * m.y_cm)
-        z = np.ascontiguousarray(np.where(kind == kernels.BEAM_RETURN, corrected, 0.0))
+        pose4 = self._sensor_poses(P)
+        # the kernel reads z only where kind == BEAM_RETURN
+        z = np.ascontiguousarray(corrected)
         kind = np.ascontiguousarray(kind)
         g = self.grid
         d_row, d_col = self._shift()
         kernels.map_scans(g.log_odds, g.counts, g.cell_cm, self._ref[0], self._ref[1], d_row, d_col,
-                          sx, sy, np.ascontiguousarray(c), np.ascontiguousarray(sn),
+                          pose4[0], pose4[1], pose4[2], pose4[3],
                           np.ascontiguousarray(active),
                           self._beam_cos, self._beam_sin, z, kind,
                           self._sigma[0], self._sigma[1], self._sigma[2],
@@ -742,13 +743,13 @@ class Mapper:
             order) for ``bayes``; traversal order otherwise.
         """
         s = self.settings
-        sx, sy, t = self.sensor_pose(pose)
+        x, y, t = _as_pose(pose)
+        sx, sy, c, sn = self._sensor_poses(np.array([[x, y, t]]))[:, 0]
         g = self.grid
         inv = 1.0 / g.cell_cm
         u0 = (sx - self._ref[0]) * inv + 0.5
         v0 = (self._ref[1] - sy) * inv + 0.5
         d_row, d_col = self._shift()
-        c, sn = math.cos(t), math.sin(t)
         wx = c * self._beam_cos[beam] - sn * self._beam_sin[beam]
         wy = sn * self._beam_cos[beam] + c * self._beam_sin[beam]
         if math.isnan(z_cm) or z_cm >= s.r_max_cm:
