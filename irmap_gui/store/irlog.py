@@ -198,12 +198,33 @@ def parse_record(line: bytes, line_no: int, offset: int) -> LogRecord:
     return LogRecord(line_no, offset, float(t_text), kind, data)
 
 
-def iter_lines(fh, offset: int = 0, line_no: int = 1) -> Iterator[tuple[int, int, bytes]]:
-    """(line_no, offset, line) of a binary file from ``offset``, lines with their ``\\n``."""
+#: No record the writer makes comes near this; a longer line is damage.
+MAX_RECORD_BYTES = 1 << 20
+
+
+def iter_lines(fh, offset: int = 0, line_no: int = 1) -> Iterator[tuple[int, int, bytes | int]]:
+    """(line_no, offset, line) of a binary file from ``offset``, lines with their ``\\n``.
+
+    A line longer than :data:`MAX_RECORD_BYTES` is not held in memory: it
+    comes as its length (an int) instead of its bytes.
+    """
     fh.seek(offset)
-    for line in fh:
-        yield line_no, offset, line
-        offset += len(line)
+    while True:
+        line = fh.readline(MAX_RECORD_BYTES)
+        if not line:
+            return
+        if len(line) == MAX_RECORD_BYTES and not line.endswith(b"\n"):
+            size = len(line)
+            while not line.endswith(b"\n"):
+                line = fh.readline(MAX_RECORD_BYTES)
+                if not line:
+                    break
+                size += len(line)
+            yield line_no, offset, size
+            offset += size
+        else:
+            yield line_no, offset, line
+            offset += len(line)
         line_no += 1
 
 
@@ -212,6 +233,10 @@ def iter_records(path, fh, offset: int, line_no: int,
     """Records from ``offset`` (a record boundary); bad lines go to ``problems``."""
     spath = str(path)
     for no, off, line in iter_lines(fh, offset, line_no):
+        if isinstance(line, int):
+            problems.append(LogProblem(spath, no, off, f"corrupted record skipped: a line of "
+                                       f"{line} bytes, longer than any record"))
+            continue
         if not line.endswith(b"\n"):
             problems.append(LogProblem(spath, no, off, f"the last line is cut off after "
                                        f"{len(line)} bytes (torn write); it is skipped"))
@@ -351,8 +376,9 @@ class LineRecorder:
     """Splits received bytes into lines for the log: RX record per ``\\n``.
 
     It sits on the bytes before framing, so every byte is logged, good or
-    bad. A line longer than ``max_pending`` without ``\\n`` is written in
-    pieces (bounded memory; replay gets the same bytes back).
+    bad. A line longer than ``max_pending`` bytes is written in pieces of
+    ``max_pending`` bytes (bounded memory and record size; replay gets the
+    same bytes back, and the decoder's output does not depend on the pieces).
     """
 
     def __init__(self, writer: LogWriter, max_pending: int = 4096):
@@ -361,19 +387,19 @@ class LineRecorder:
         self._pending = bytearray()
 
     def feed(self, data: bytes, host_t_s: float) -> None:
+        n = len(data)
         pos = 0
-        while True:
+        while pos < n:
             nl = data.find(b"\n", pos)
-            if nl < 0:
-                break
-            self._pending += data[pos:nl + 1]
-            self.writer.write_rx(bytes(self._pending), host_t_s)
-            self._pending.clear()
-            pos = nl + 1
-        self._pending += data[pos:]
-        if len(self._pending) > self.max_pending:
-            self.writer.write_rx(bytes(self._pending), host_t_s)
-            self._pending.clear()
+            end = n if nl < 0 else nl + 1
+            self._pending += data[pos:end]
+            while len(self._pending) > self.max_pending:  # no record beyond the bound
+                self.writer.write_rx(bytes(self._pending[:self.max_pending]), host_t_s)
+                del self._pending[:self.max_pending]
+            if nl >= 0:
+                self.writer.write_rx(bytes(self._pending), host_t_s)
+                self._pending.clear()
+            pos = end
 
     def flush(self, host_t_s: float) -> None:
         """Write a pending partial line (reception ended: disconnect or stop)."""

@@ -89,8 +89,36 @@ def test_line_recorder_splits_after_each_line_end_and_keeps_partial_lines(tmp_pa
     rec.flush(6.0)  # disconnect: the partial line is kept
     w.close()
     got = [(r.host_t_s, r.data) for r in read_log(path).records]
+    cx = b"$C" + b"x" * 100
     assert got == [(1.0, b"$A*0000\r\n"), (3.0, b"$B*1111\r\n"), (3.0, b"\n"),
-                   (4.0, b"$C" + b"x" * 100), (6.0, b"tail")]
+                   (4.0, cx[:64]), (6.0, cx[64:] + b"tail")]
+
+
+def test_no_record_exceeds_the_line_recorder_bound(tmp_path):
+    path = tmp_path / "big.irlog"
+    w = LogWriter(path)
+    rec = LineRecorder(w, max_pending=100)
+    blob = bytes(range(256)) * 40 + b"\n" + b"y" * 250 + b"\n"
+    rec.feed(blob, 1.0)
+    rec.flush(2.0)
+    w.close()
+    records = read_log(path).records
+    assert all(len(r.data) <= 100 for r in records)
+    assert b"".join(r.data for r in records) == blob
+
+
+def test_an_absurdly_long_line_is_skipped_without_reading_it_whole(tmp_path, monkeypatch):
+    import irmap_gui.store.irlog as irlog
+
+    monkeypatch.setattr(irlog, "MAX_RECORD_BYTES", 200)
+    path = _sample_log(tmp_path / "long.irlog", n=6)
+    lines = path.read_bytes().split(b"\n")
+    lines.insert(3, b"9" * 500)
+    path.write_bytes(b"\n".join(lines))
+    log = read_log(path)
+    (p,) = log.problems
+    assert p.line_no == 4 and "a line of 501 bytes" in p.message
+    assert len(log.records) == 6 + 1
 
 
 def test_existing_file_is_not_overwritten(tmp_path):
