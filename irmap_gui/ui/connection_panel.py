@@ -155,6 +155,7 @@ class ConnectionPanel(QWidget):
         elif keep and not keep.startswith("virtual:"):
             combo.setEditText(keep.split(":", 1)[1] if ":" in keep else keep)
         combo.blockSignals(False)
+        combo.lineEdit().setCursorPosition(0)  # show the start of a long name
 
     def _index_of(self, key: str | None) -> int:
         if not key:
@@ -192,8 +193,10 @@ class ConnectionPanel(QWidget):
             self.port_combo.setCurrentIndex(idx)
         elif key.startswith("serial:"):
             self.port_combo.setEditText(key[len("serial:"):])
+        self.port_combo.lineEdit().setCursorPosition(0)
 
     def _on_port_selected(self, _i: int) -> None:
+        self.port_combo.lineEdit().setCursorPosition(0)
         is_virtual = (self.port_combo.currentData() or {}).get("kind") == "virtual"
         self.baud_combo.setEnabled(not is_virtual)
         self.framing_combo.setEnabled(not is_virtual)

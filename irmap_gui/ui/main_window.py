@@ -116,6 +116,10 @@ class MainWindow(QMainWindow):
         self._shut_down = False
         self._last_scan_version = None
         self._last_scan_drawn = 0.0
+        self._auto_fit = True
+        self._last_auto_fit = 0.0
+        self._fitting = False
+        self._docks_sized = False
         self._frames = 0
         self._fps_t0 = time.perf_counter()
         self.display_fps = 0.0
@@ -209,7 +213,7 @@ class MainWindow(QMainWindow):
         if geom is not None:
             self.restoreGeometry(geom)
         if state is not None:
-            self.restoreState(state)
+            self._docks_sized = self.restoreState(state)
         self._update_mode("idle")
         if check_recovery:
             QTimer.singleShot(0, self.offer_recovery)
@@ -230,7 +234,7 @@ class MainWindow(QMainWindow):
 
     def _size_docks(self):
         H, V = Qt.Orientation.Horizontal, Qt.Orientation.Vertical
-        self.resizeDocks([self.docks["connection"], self.docks["scan"]], [260, 300], H)
+        self.resizeDocks([self.docks["connection"], self.docks["scan"]], [285, 300], H)
         self.resizeDocks([self.docks["connection"], self.docks["drive"]], [250, 400], V)
         self.resizeDocks([self.docks["messages"]], [120], V)
 
@@ -457,6 +461,12 @@ class MainWindow(QMainWindow):
         sp.calibration_loaded.connect(self.store.set_calibration_path)
         if hasattr(self.map_view, "follow_changed"):
             self.map_view.follow_changed.connect(self._on_follow_changed)
+        vb = getattr(self.map_view, "view_box", None)
+        if vb is not None:
+            # a zoom (wheel) or pan by the user ends the automatic fitting
+            vb.sigRangeChangedManually.connect(self._stop_auto_fit)
+            if hasattr(vb, "sigPannedByUser"):
+                vb.sigPannedByUser.connect(self._stop_auto_fit)
         if hasattr(self.map_view, "layer_changed"):
             self.map_view.layer_changed.connect(self._on_layer_changed)
 
@@ -469,6 +479,7 @@ class MainWindow(QMainWindow):
             snap = self.mirror.apply(patch)
             self.snapshot = snap
             self.map_view.set_snapshot(snap)
+            self._maybe_auto_fit(snap)
             now = time.perf_counter()
             # the scan view at most 10 times a second: nobody reads 100 scans/s,
             # and the map view needs the time when replaying fast
@@ -492,6 +503,28 @@ class MainWindow(QMainWindow):
             self.link_health.set_display_fps(self.display_fps)
             mapper_rate = self.link_health.stats.get("mapper_scans_per_s", 0.0) or 0.0
             self.fps_label.setText(f"{self.display_fps:3.0f} fps · {mapper_rate:4.0f} scans/s")
+
+    def _maybe_auto_fit(self, snap) -> None:
+        """Keep the whole mapped area in view until the user zooms, pans or follows."""
+        if not self._auto_fit or snap.scan_index == 0:
+            return
+        now = time.perf_counter()
+        if now - self._last_auto_fit < 0.5 and snap.scan_index < self._n_scans:
+            return
+        self._last_auto_fit = now
+        self._fitting = True
+        try:
+            self.map_view.fit()
+        finally:
+            self._fitting = False
+
+    def _stop_auto_fit(self, *_args) -> None:
+        if not self._fitting:
+            self._auto_fit = False
+
+    def _start_auto_fit(self) -> None:
+        self._auto_fit = True
+        self._last_auto_fit = 0.0
 
     # ------------------------------------------------------------------
     # messages
@@ -921,13 +954,21 @@ class MainWindow(QMainWindow):
     # view
     # ------------------------------------------------------------------
     def fit_map(self) -> None:
-        self.map_view.fit()
+        self._fitting = True
+        try:
+            self.map_view.fit()
+        finally:
+            self._fitting = False
 
     def _set_follow(self, on: bool) -> None:
+        if on:
+            self._auto_fit = False
         if hasattr(self.map_view, "set_follow"):
             self.map_view.set_follow(on)
 
     def _on_follow_changed(self, on: bool) -> None:
+        if on:
+            self._auto_fit = False
         with _blocked(self.act_follow):
             self.act_follow.setChecked(on)
 
@@ -949,6 +990,7 @@ class MainWindow(QMainWindow):
 
     def _clear_views(self) -> None:
         self._last_scan_version = None
+        self._start_auto_fit()
         if hasattr(self.map_view, "clear"):
             self.map_view.clear()
         if hasattr(self.scan_view, "clear"):
@@ -1002,6 +1044,12 @@ class MainWindow(QMainWindow):
             self._save_window_settings()
             self.shutdown()
         event.accept()
+
+    def showEvent(self, event):
+        super().showEvent(event)
+        if not self._docks_sized:
+            self._docks_sized = True
+            QTimer.singleShot(0, self._size_docks)  # once the window has its real size
 
     def _save_window_settings(self) -> None:
         self.store.save_window(self.saveGeometry(), self.saveState())

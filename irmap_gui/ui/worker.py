@@ -557,6 +557,7 @@ class MappingWorker(QObject):
         self._mailbox: MapPatch | None = None
         self._last_take = 0.0
         self._last_position_signal = 0.0
+        self._position_sent = None
         self._last_job_signal = 0.0
         self._dirty = None
         self._dirty_full = True
@@ -650,6 +651,8 @@ class MappingWorker(QObject):
         now = time.monotonic()
         if now - self._last_publish >= self._publish_period:
             self._publish()
+        if not busy and self._position_sent != (self._mode, self._cm.position):
+            self._publish(force=True)  # at rest: the last map and position, whatever the rate
         if now - self._last_stats >= 0.5:
             self._emit_stats(now)
         if self._timer is not None:
@@ -813,10 +816,14 @@ class MappingWorker(QObject):
         self._last_publish = time.monotonic()
         # position signals at most ~15 a second: each is an event for the GUI
         if self._last_publish - self._last_position_signal >= 0.066 or force:
-            self._last_position_signal = self._last_publish
-            self.scan_mapped.emit(self._cm.position)
-            if self._mode == "replay":
-                self.replay_position_changed.emit(self._cm.position, self._time_of(self._cm.position))
+            self._signal_position()
+
+    def _signal_position(self) -> None:
+        self._last_position_signal = time.monotonic()
+        self._position_sent = (self._mode, self._cm.position)
+        self.scan_mapped.emit(self._cm.position)
+        if self._mode == "replay":
+            self.replay_position_changed.emit(self._cm.position, self._time_of(self._cm.position))
 
     def _corrected(self, raw_cm: np.ndarray) -> np.ndarray:
         if getattr(self._settings, "correction", "nn") == "raw":
@@ -1063,7 +1070,9 @@ class MappingWorker(QObject):
                 self._send(_halt_line())
             except Exception:
                 pass
-        self._drop_link_object()
+        self._drop_link_object()  # joins the reader: nothing more arrives
+        self._drain_inbox_frames()
+        self._flush_assembler()
         self._stop_virtual()
         spec, self._port_spec = self._port_spec, None
         if spec is not None:
