@@ -18,6 +18,7 @@ from pathlib import Path
 
 from irmap_gui.commands.progress import Progress
 from irmap_gui.device import protocol
+from irmap_gui.device.assembler import ScanAssembler
 from irmap_gui.device.link import VIRTUAL_PREFIX, SerialLink
 from irmap_gui.errors import UserError
 
@@ -96,7 +97,14 @@ def run(args) -> int:
         state["stop"] = state["stop"] or reason
         wake.set()
 
+    checker = ScanAssembler()  # only to check the device's identity against the PB9-01
+
     def on_frames(frames, host_t):
+        for f in frames:
+            if isinstance(f, protocol.IdentityFrame) and f != checker.identity:
+                checker.push(f)
+                for msg in checker.problems:
+                    print(f"\nirmap record: warning: {msg}", file=sys.stderr)
         n = sum(1 for f in frames if isinstance(f, protocol.ScanFrame))
         if n:
             state["scans"] += n

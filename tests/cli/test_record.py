@@ -30,9 +30,10 @@ def wait_until(predicate, timeout_s=10.0):
 class PtyRobot(threading.Thread):
     """Waits for the host's START on the pty, then sends ``n`` scans (and noise)."""
 
-    def __init__(self, n, pull_cable=False, log=None):
+    def __init__(self, n, pull_cable=False, log=None, identity=None):
         super().__init__(daemon=True)
         self.log = log
+        self.identity = identity or P.encode_identity()
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.path = os.ttyname(self.slave)
@@ -47,7 +48,7 @@ class PtyRobot(threading.Thread):
                 self.host_sent += os.read(self.master, 256)
             except OSError:
                 return
-        self.sent = [P.encode_identity()]
+        self.sent = [self.identity]
         for k in range(self.n):
             self.sent.append(P.encode_odometry(160 * k, 3300, -3300, 0))
             self.sent.append(P.encode_scan(k, 160 * k, [1500] * N))
@@ -290,3 +291,12 @@ def test_list_ports_shows_the_virtual_robots(capsys):
 def test_missing_arguments_are_named(capsys, argv, match):
     assert cli.main(argv) == 2
     assert match in capsys.readouterr().err
+
+
+def test_a_device_that_is_not_a_pb9_01_is_warned_about(capsys, tmp_path, robot_factory):
+    robot = robot_factory(3, identity=P.IdentityFrame("PB9-01", "1.0", 1, 91, -90000, 2000,
+                                                      160).encode())
+    rc = cli.main(["record", robot.path, "-o", str(tmp_path / "w.irlog"), "--scans", "3",
+                   "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "warning: the device's beams (from -90.00 deg" in err
