@@ -138,6 +138,13 @@ class DistributionPlot(pg.PlotWidget):
             self.true_line.setVisible(True)
         else:
             self.true_line.setVisible(False)
+        vb = self.getPlotItem().getViewBox()
+        if len(r) == 0 and true_cm is not None:
+            # nothing yet: show where the readings will fall, around the plate
+            half = max(4.0 * float(sigma_cm(true_cm)), 3.0)
+            vb.setRange(xRange=(true_cm - half, true_cm + half), yRange=(0.0, 10.0), padding=0)
+        else:
+            vb.enableAutoRange()
 
 
 class SigmaPlot(pg.PlotWidget):
@@ -286,7 +293,7 @@ class LossCurvePlot(pg.PlotWidget):
         self.goal.setData([0.0, float(n - 1)], [self.goal_mse, self.goal_mse])
 
 
-def histogram_edges(r: np.ndarray, max_bins: int = 40) -> np.ndarray:
+def histogram_edges(r: np.ndarray, max_bins: int = 25) -> np.ndarray:
     """Bin edges for readings in cm: at most ``max_bins`` bins of whole millimetres.
 
     The scanner reports whole millimetres, so every bin is a whole number of

@@ -27,8 +27,8 @@ from PySide6.QtCore import QObject, QStandardPaths, Qt, QThread, QTimer, Signal,
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QAbstractItemView, QButtonGroup, QCheckBox, QDoubleSpinBox, QFileDialog, QFormLayout,
-    QGridLayout, QGroupBox, QHBoxLayout, QHeaderView, QLabel, QLineEdit, QProgressBar,
-    QPushButton, QRadioButton, QSpinBox, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget,
+    QGroupBox, QHBoxLayout, QHeaderView, QLabel, QLineEdit, QProgressBar,
+    QPushButton, QRadioButton, QSpinBox, QTableWidget, QTableWidgetItem, QVBoxLayout,
     QWizard, QWizardPage,
 )
 
@@ -354,11 +354,14 @@ class PlanPage(QWizardPage):
         form.addRow("Every:", self.step)
         form.addRow("Readings per station:", self.scans)
         beams = QGroupBox("Which beams count")
-        bl = QGridLayout(beams)
-        bl.addWidget(self.centre, 0, 0, 1, 2)
-        bl.addWidget(self.central, 1, 0)
-        bl.addWidget(self.half_width, 1, 1)
-        bl.addWidget(beam_note, 2, 0, 1, 2)
+        bl = QVBoxLayout(beams)
+        bl.addWidget(self.centre)
+        central_row = QHBoxLayout()
+        central_row.addWidget(self.central)
+        central_row.addWidget(self.half_width)
+        central_row.addStretch(1)
+        bl.addLayout(central_row)
+        bl.addWidget(beam_note)
         layout = QVBoxLayout(self)
         layout.addLayout(form)
         layout.addWidget(beams)
@@ -655,6 +658,10 @@ class CollectPage(QWizardPage):
         self.progress.setRange(0, run.plan.scans_per_station)
         self.progress.setValue(0)
         # the histogram and statistics of the station just finished stay until Collect
+        if not run.accepted:
+            self.histogram.getPlotItem().setTitle(f"Readings at {true_cm:g} cm", color="#202020",
+                                                  size="11pt")
+            self.histogram.set_readings([], true_cm=true_cm)
         number = self._current + 1
         total = len(run.plan.stations_cm)
         if run.source.moves_plate:

@@ -9,7 +9,6 @@ recorded log, the paper's published network).
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
@@ -24,7 +23,7 @@ from irmap_gui.core.scan import Pose, Scan
 from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.simulator import VirtualRobot
 from irmap_gui.store.irlog import read_log
-from irmap_gui.ui.calibration_sources import CalibrationSource, LinkSource, VirtualRigSource
+from irmap_gui.ui.calibration_sources import LinkSource, VirtualRigSource
 from irmap_gui.ui.calibration_wizard import CalibrationViewer, CalibrationWizard
 from irmap_gui.ui.settings_store import SettingsStore
 
