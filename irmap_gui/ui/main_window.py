@@ -614,6 +614,9 @@ class MainWindow(QMainWindow):
 
     def _on_disconnected(self, reason: str, by_user: bool) -> None:
         was = self._link_state
+        link, self._calibration_link = getattr(self, "_calibration_link", None), None
+        if link is not None and hasattr(link, "failed"):
+            link.failed.emit(f"the connection was lost: {reason}")
         self._link_state = "disconnected"
         lost = not by_user
         self.connection_panel.set_state("lost" if lost else "disconnected", reason if lost else "")
@@ -931,6 +934,7 @@ class MainWindow(QMainWindow):
         wiz = CalibrationWizard(self, link=link, settings=self.store,
                                 previous=self.settings_panel.calibration,
                                 recordings_dir=self.recordings_dir, spec=self.settings_panel.spec())
+        self._calibration_link = link
         wiz.calibration_saved.connect(self._on_calibration_saved)
         wiz.calibration_applied.connect(self._on_calibration_applied)
         wiz.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
