@@ -93,6 +93,7 @@ class _Run:
         self.skipped: set[int] = set()
         self.left_out: set[float] = set()
         self.ended = False
+        self.failed = False
         self.seed: int | None = None
 
     def stations(self):
@@ -859,8 +860,13 @@ class CollectPage(QWizardPage):
     def _on_source_failed(self, message: str) -> None:
         self._state = "failed"
         self.unattended.setChecked(False)
-        show_message(self.source_error, _sentence(message) + "<br>The stations collected so far "
-                     "are kept. Go <b>Back</b> to choose the scanner again, or <b>Cancel</b>.")
+        if self.run is not None:
+            self.run.failed = True
+        where = (f" The readings so far are in {self.run.source.log_path}."
+                 if self.run is not None and self.run.source.log_path else "")
+        show_message(self.source_error, _sentence(message) + f"<br>This run cannot go on.{where} "
+                     "Go <b>Back</b> (fix the connection or choose the scanner) and then "
+                     "<b>Next</b> to start a new run, or <b>Cancel</b>.")
         self._update_buttons()
         self.completeChanged.emit()
 
@@ -1536,7 +1542,7 @@ class CalibrationWizard(QWizard):
                 same_source = run.source is not self.link and run.seed == self.rig_seed
             else:
                 same_source = run.source is self.link
-            if same_source and run.plan == plan:
+            if same_source and run.plan == plan and not run.failed:
                 return run
             self._end_run("the plan or the scanner changed; a new run starts")
         if want_rig:

@@ -513,7 +513,7 @@ def test_a_rig_that_fails_says_so(qtbot, tmp_path, settings):
     qtbot.waitUntil(lambda: page.state == "failed", timeout=WAIT_MS)
     text = page.source_error.text()
     assert "The virtual rig refused PLATE: world lecture_room has no calibration plate" in text
-    assert "Back" in text
+    assert "Back" in text and wiz.rig_sources[0].log_path in text
     assert not page.isComplete()
     wiz.reject()
     rig_finished(wiz)
@@ -747,4 +747,10 @@ def test_a_lost_link_stops_the_collection(qtbot, tmp_path, settings):
     text = page.source_error.text()
     assert "/dev/ttyUSB0: the device went away" in text and "Back" in text
     assert not page.collect.isEnabled() and not page.isComplete()
+    # the way on: Back, then Next starts a new run on the (reconnected) link
+    wiz.back()
+    wiz.next()
+    assert page.state == "ready" and not page.source_error.isVisible()
+    begins = [n for n, _ in worker.events if n == "calibration_begin"]
+    assert len(begins) == 2
     wiz.reject()
