@@ -573,8 +573,8 @@ def judge(res: PaperResult) -> list[Claim]:
         (f"{'Holds' if holds2 else 'Does not hold'}: exact-cell F1 {b.f1_exact:.3f} against "
          f"{d.f1_exact:.3f} ({gain_exact:+.3f}; margin +{CLAIM2_F1_EXACT_GAIN:g}); holes in the "
          f"observed surfaces {holes_b:.1%} against {holes_d:.1%} ({holes_ratio:.2f} × direct's; "
-         f"margin {CLAIM2_HOLES_FRACTION:g}); at the one-cell tolerance the gain is only "
-         f"{gain_tol:+.3f} in F1 ({b.scores['f1']:.3f} against {d.scores['f1']:.3f})."),
+         f"margin {CLAIM2_HOLES_FRACTION:g}); at the one-cell tolerance F1 changes by "
+         f"{gain_tol:+.3f} ({b.scores['f1']:.3f} against {d.scores['f1']:.3f})."),
         {"f1_exact_bayes": b.f1_exact, "f1_exact_direct": d.f1_exact, "gain_exact": gain_exact,
          "f1_bayes": b.scores["f1"], "f1_direct": d.scores["f1"], "gain_tolerance": gain_tol,
          "holes_bayes": holes_b, "holes_direct": holes_d, "holes_ratio": holes_ratio},
@@ -678,7 +678,7 @@ def plot_maps(path, res: PaperResult, left=("trained", "direct", "pass"),
     """
     from irmap_gui.core.render import render_map_rgb
 
-    fig = _figure(15.0, 5.6)
+    fig = _figure(15.0, 4.9)
     axes = fig.subplots(1, 3, sharex=True, sharey=True)
     ext = _extent(res.grid_frame)
     xmin, xmax, ymin, ymax = _view_box(res)
@@ -721,7 +721,7 @@ def plot_maps(path, res: PaperResult, left=("trained", "direct", "pass"),
     return _save(fig, path)
 
 
-def plot_map_zoom(path, res: PaperResult, runs, *, centre_cm=(870.0, -580.0), half_cm=230.0,
+def plot_map_zoom(path, res: PaperResult, *, runs, centre_cm=(870.0, -580.0), half_cm=230.0,
                   title="") -> Path:
     """A close-up of several maps round one point (application colours)."""
     from irmap_gui.core.render import render_map_rgb
@@ -754,7 +754,7 @@ def plot_cabinet(path, res: PaperResult, runs) -> Path:
     """
     from irmap_gui.core.evaluate import error_map_rgb
 
-    fig = _figure(3.3 * len(runs), 4.9)
+    fig = _figure(3.3 * len(runs), 4.2)
     axes = np.atleast_1d(fig.subplots(1, len(runs), sharex=True, sharey=True))
     ext = _extent(res.grid_frame)
     poly = np.asarray(res.world.regions["B"], dtype=float)
@@ -808,6 +808,9 @@ def plot_sweep(path, res: PaperResult) -> Path:
             ax.plot(a, [r[key + "_skip"] for r in sel], "s--", color=f"C{k}", ms=3, lw=1.0,
                     alpha=0.8, label=f"R_max {rm:g} cm, skip")
         ax.set_xscale("log")
+        alphas = sorted({r["alpha"] for r in rows})
+        ax.set_xticks(alphas, [f"{v:g}" for v in alphas])
+        ax.minorticks_off()
         ax.set_xlabel("α (eq. 10)")
         ax.set_title(label, fontsize=9)
         ax.grid(True, alpha=0.3, which="both")
@@ -862,11 +865,11 @@ def write_report(out_dir, res: PaperResult, *, name: str = "paper-reproduction",
     rel = name  # figures are linked relative to the report
     write_calibration_figures(fig_dir, res.calibration, holdout=res.holdout_table)
     plot_maps(fig_dir / "fig10_11_12_maps.png", res)
-    plot_map_zoom(fig_dir / "maps_zoom.png", res, [
+    plot_map_zoom(fig_dir / "maps_zoom.png", res, centre_cm=(900.0, -760.0), half_cm=190.0, runs=[
         (("trained", "direct", "pass"), "direct"),
         (("trained", "inverse", "pass"), "fixed inverse model (OctoMap's 0.7 / 0.4)"),
         (("trained", "bayes", "pass"), "paper's model (Bayes, eqs. 7–12)"),
-    ], title="Round box A, trained corrector: walls speckled by direct mapping, solid in the Bayesian map")
+    ], title="Box A and the south wall, trained corrector: direct mapping speckles the surfaces, the Bayesian map keeps them solid")
     plot_cabinet(fig_dir / "cabinet_b.png", res, [
         (("trained", "direct", "pass"), "direct"),
         (("trained", "inverse", "pass"), "inverse, no_return pass"),
@@ -1042,8 +1045,8 @@ def _markdown(res: PaperResult, rel: str, command: str) -> str:
         "R_max through the cabinet, and the cabinet's inside and the wall behind it turn orange "
         "(free) in both probabilistic maps; with `skip` the lost beams are not evidence, the "
         "cabinet's face stays occupied and what is behind it stays unknown. Direct mapping ignores "
-        "beams without a return too, but its long mirrored returns still punch holes through the "
-        "face. So the paper's model is robust to specular loss when a missing return is not read "
+        "beams without a return too, but each scan overwrites the cells its beams cross, so long "
+        "readings (noise, mirrored beams) leave free cells along the face and the wall. So the paper's model is robust to specular loss when a missing return is not read "
         "as free space; use `no_return = skip` (`irmap evaluate --no-return skip`, or the "
         "settings dock) near glossy surfaces, at the cost of slightly less coverage elsewhere.")
     add("")

@@ -1,0 +1,194 @@
+"""The paper's three claims on the bundled logs, and that a broken pipeline fails them.
+
+The reproduction (``irmap paper``) is run on the bundled sample logs once per
+module; each claim must hold by the margin the report states, and the same
+pipeline with a deliberately broken piece passed in (no correction; a sensor
+model whose false stops are almost as likely as detections) must report the
+claims that piece breaks as not holding.
+"""
+
+import contextlib
+import io
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from irmap_gui.cli import main
+from irmap_gui.core.corrector import IdentityCorrector
+from irmap_gui.device.world import GroundTruth
+from irmap_gui.report import paper
+
+ROOT = Path(__file__).resolve().parents[2]
+RUN = ROOT / "sample_logs" / "lecture_room.irlog"
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    return paper.load_inputs()
+
+
+@pytest.fixture(scope="module")
+def result(inputs):
+    # A one-point sweep at the default settings: the sweep's row must equal the main map.
+    return paper.reproduce(inputs, sweep=True, sweep_alphas=(0.1,), sweep_r_max_cm=(300.0,))
+
+
+def test_claim1_held_out_error_falls_below_a_third(result, inputs):
+    c1 = result.claim(1)
+    assert c1.holds, c1.line
+    # recomputed here from the held-out stations, not taken from the pipeline
+    t = inputs.check_run.table
+    raw = t.means_cm - t.distances_cm
+    corrected = np.asarray(result.calibration.corrector(t.means_cm / 100.0)) * 100.0 - t.distances_cm
+    raw_rms, cor_rms = np.sqrt(np.mean(raw**2)), np.sqrt(np.mean(corrected**2))
+    assert c1.measured["raw_rms_cm"] == pytest.approx(raw_rms, rel=1e-9)
+    assert c1.measured["corrected_rms_cm"] == pytest.approx(cor_rms, rel=1e-9)
+    assert cor_rms < raw_rms * paper.CLAIM1_RMS_FRACTION
+    assert np.max(np.abs(corrected)) < np.max(np.abs(raw)) * paper.CLAIM1_MAX_FRACTION
+    # the held-out stations lie between the training ones: none was trained on
+    assert not set(np.round(t.distances_cm)) & set(np.round(inputs.train_run.table.distances_cm))
+
+
+def test_claim2_bayes_map_beats_direct_by_the_margin(result):
+    c2 = result.claim(2)
+    assert c2.holds, c2.line
+    b, d = result.map("trained", "bayes"), result.map("trained", "direct")
+    assert b.f1_exact - d.f1_exact >= paper.CLAIM2_F1_EXACT_GAIN
+    assert b.scores["surface_free_rate"] <= paper.CLAIM2_HOLES_FRACTION * d.scores["surface_free_rate"]
+    assert b.scores["f1"] >= d.scores["f1"]
+    # the fixed inverse model, the usual alternative, is not better than the paper's either
+    inv = result.map("trained", "inverse")
+    assert inv.f1_exact <= b.f1_exact and inv.scores["surface_free_rate"] >= b.scores["surface_free_rate"]
+
+
+def test_claim3_cabinet_b(result):
+    c3 = result.claim(3)
+    assert c3.holds, c3.line
+    d = result.map("trained", "direct").cabinet
+    b = result.map("trained", "bayes", "skip").cabinet
+    assert b["wrongly_free"] < d["wrongly_free"] and b["face_recall"] >= d["face_recall"]
+    assert d["face_cells"] > 10  # the run does see the cabinet's face
+    # the line states plainly what the default no-return rule gives, holding or not
+    passing = c3.measured["by_rule"]["pass"]
+    said = re.search(r"with no_return = pass, [^;]*?: (holds|does not hold)", c3.line)
+    assert said is not None, c3.line
+    assert (said.group(1) == "holds") == passing["holds"]
+
+
+def test_one_point_sweep_reproduces_the_main_map(result):
+    (row,) = result.sweep
+    b = result.map("trained", "bayes", "pass")
+    assert row["f1"] == b.scores["f1"] and row["f1_exact"] == b.f1_exact
+    assert row["b_wrongly_free"] == b.cabinet["wrongly_free"]
+    assert row["f1_skip"] == result.map("trained", "bayes", "skip").scores["f1"]
+
+
+def test_no_correction_breaks_claim1(inputs):
+    broken = paper.reproduce(inputs, trained_corrector=IdentityCorrector(), sweep=False,
+                             keep_maps=False, restarts=1)
+    c1 = broken.claim(1)
+    assert not c1.holds
+    assert c1.line.startswith("Does not hold")
+    assert c1.measured["rms_ratio"] == pytest.approx(1.0)
+
+
+def test_uninformative_sensor_model_breaks_claims_2_and_3(inputs):
+    # α = 0.95: a false stop at an empty cell is almost as likely as a detection,
+    # so every reading says next to nothing about occupancy
+    broken = paper.reproduce(inputs, model_changes={"alpha": 0.95}, sweep=False, keep_maps=False,
+                             restarts=1)
+    assert broken.claim(1).holds  # the corrector is untouched
+    assert not broken.claim(2).holds and broken.claim(2).line.startswith("Does not hold")
+    assert not broken.claim(3).holds and broken.claim(3).line.startswith("Does not hold")
+    assert broken.inputs["model_changes"] == {"alpha": 0.95}
+
+
+def _truth(occupied, observable, free, region_b):
+    return GroundTruth(occupied, observable, observable | occupied, free, {"B": region_b},
+                       5.0, 0.0, 0.0, "t")
+
+
+def test_cabinet_scores_against_a_cell_by_cell_count():
+    rng = np.random.default_rng(4)
+    H, W = 12, 14
+    occupied = rng.random((H, W)) < 0.3
+    observable = occupied & (rng.random((H, W)) < 0.6)
+    free = ~occupied & (rng.random((H, W)) < 0.8)
+    cabinet = np.zeros((H, W), bool)
+    cabinet[3:8, 4:7] = True
+    behind = np.zeros((H, W), bool)
+    behind[3:8, 7:10] = True
+    prob = rng.choice([0.1, 0.35, 0.5, 0.65, 0.9, np.nan], size=(H, W))
+    got = paper.cabinet_scores(prob, _truth(occupied, observable, free, cabinet), cabinet, behind)
+    face = recalled = wrong = 0
+    for i in range(H):
+        for j in range(W):
+            if observable[i, j] and cabinet[i, j]:
+                face += 1
+                near = [prob[a, b] >= 0.65 for a in range(max(i - 1, 0), min(i + 2, H))
+                        for b in range(max(j - 1, 0), min(j + 2, W)) if np.isfinite(prob[a, b])]
+                recalled += any(near)
+            if (cabinet[i, j] or behind[i, j]) and prob[i, j] <= 0.35 and not free[i, j]:
+                wrong += 1
+    assert face > 0 and wrong > 0
+    assert (got["face_cells"], got["face_recalled"], got["wrongly_free"]) == (face, recalled, wrong)
+
+
+def test_behind_band_lies_away_from_the_run(result):
+    ys, xs = np.nonzero(result.behind_mask)
+    t = result.truth
+    band_x = t.x0_cm + xs * t.cell_cm
+    b = np.asarray(result.world.regions["B"], float)
+    assert band_x.min() >= b[:, 0].max() - 1e-9  # east of B: the robot drove west of it
+    assert band_x.max() <= b[:, 0].max() + paper.BEHIND_CM + 1e-9
+    assert not (result.behind_mask & result.cabinet_mask).any()
+
+
+def test_report_links_existing_figures_and_states_each_verdict(result, tmp_path):
+    md = paper.write_report(tmp_path, result, command="irmap paper --out X")
+    text = md.read_text(encoding="utf-8")
+    links = re.findall(r"\]\((paper-reproduction/[^)]+\.png)\)", text)
+    for needed in ("fig3a_distance", "fig3b_distribution", "fig3c_sigma", "fig6_correction",
+                   "fig10_11_12_maps", "cabinet_b", "sweep_alpha_rmax"):
+        assert any(needed in link for link in links), needed
+    for link in links:
+        with Image.open(tmp_path / link) as im:
+            assert im.format == "PNG" and im.size[0] > 300
+    for c in result.claims:
+        assert c.line in text and c.margin in text
+    assert "inverse of the paper's published network" in text
+    assert "irmap paper --out X" in text
+
+
+def irmap(*argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_cli_names_a_missing_log(tmp_path):
+    missing = tmp_path / "nope.irlog"
+    code, out, err = irmap("paper", "--run", missing, "--out", tmp_path, "--quiet")
+    assert code == 2
+    assert str(missing) in err and "Traceback" not in err
+    assert not (tmp_path / "paper-reproduction.md").exists()
+
+
+def test_cli_json_verdicts(tmp_path):
+    code, out, err = irmap("paper", "--json", "--no-sweep", "--quiet", "--out", tmp_path / "unused")
+    assert code == 0, err
+    rep = json.loads(out)
+    assert [c["number"] for c in rep["claims"]] == [1, 2, 3]
+    assert all(c["holds"] for c in rep["claims"])
+    assert len(rep["maps"]) == 11 and rep["sweep"] == []
+    assert not (tmp_path / "unused").exists()  # --json writes no files
+
+
+def test_cli_refuses_bad_restarts(tmp_path):
+    code, _, err = irmap("paper", "--restarts", "0", "--out", tmp_path)
+    assert code == 2 and "--restarts" in err
