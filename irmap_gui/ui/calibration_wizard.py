@@ -565,7 +565,6 @@ class CollectPage(QWizardPage):
         self._current: int | None = None
         self._collector: StationCollector | None = None
         self._take = 0
-        self._problem_text = ""
         self._source: CalibrationSource | None = None
         self._histogram_t = 0.0
         self._keepable = False
@@ -735,7 +734,6 @@ class CollectPage(QWizardPage):
             ev = self._collector.accept()
         except CalibrationError as exc:
             self._state = "problem"
-            self._problem_text = str(exc)
             # an unattended run stops here: the user decides, not the loop
             self.unattended.setChecked(False)
             n_valid = station_stats(self._collector.readings_cm())[2]
@@ -1281,9 +1279,18 @@ class TrainingPage(QWizardPage):
 
 
 class FinishPage(QWizardPage):
+    """Signals: ``save_finished(str path, str problem)`` from the saving thread."""
+
+    save_finished = Signal(str, str)
+
     def __init__(self, wizard: "CalibrationWizard"):
         super().__init__()
         self.wiz = wizard
+        self._saving = False
+        self._saved_path: Path | None = None
+        self.save_finished.connect(self._on_save_finished)
+        self.saving = QLabel()
+        self.saving.setObjectName("saving")
         self.setTitle("Save and use the calibration")
         self.setSubTitle("The calibration file holds the corrector, the coefficients of eq. (1) "
                          "and the station table with its readings, so its figures can be shown "
@@ -1315,6 +1322,7 @@ class FinishPage(QWizardPage):
         layout.addLayout(row)
         layout.addWidget(self.apply)
         layout.addWidget(self.remember)
+        layout.addWidget(self.saving)
         layout.addWidget(self.error)
         layout.addStretch(1)
         self.setFinalPage(True)
@@ -1353,6 +1361,13 @@ class FinishPage(QWizardPage):
             self.path.setText(str(chosen))
 
     def validatePage(self) -> bool:
+        # Finish saves in a worker thread (the GUI thread never waits on the
+        # disk: the file is fsynced); the wizard closes when the file is written
+        if self._saved_path is not None:
+            self.wiz.saved_path = self._saved_path
+            return True
+        if self._saving:
+            return False
         text = self.path.text().strip()
         if not text:
             show_message(self.error, "Choose where to save the calibration file.")
@@ -1361,15 +1376,39 @@ class FinishPage(QWizardPage):
         if path.suffix.lower() != ".json":
             path = path.with_name(path.name + ".json")
         cal = self.wiz.training_page.calibration
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            cal.save(path)
-        except OSError as exc:
-            show_message(self.error, f"Cannot save the calibration to {path}: "
-                         f"{exc.strerror or exc}. Choose another place.")
-            return False
-        self.wiz.saved_path = path
-        return True
+        self._saving = True
+        show_message(self.error, None)
+        self.saving.setText(f"Saving {path}…")
+        self.wiz.button(QWizard.WizardButton.FinishButton).setEnabled(False)
+
+        def save():
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                cal.save(path)
+            except OSError as exc:
+                self.save_finished.emit(str(path), f"{exc.strerror or exc}")
+                return
+            self.save_finished.emit(str(path), "")
+
+        threading.Thread(target=save, name="irmap-save-calibration", daemon=True).start()
+        return False
+
+    @Slot(str, str)
+    def _on_save_finished(self, path: str, problem: str) -> None:
+        self._saving = False
+        self.saving.setText("")
+        self.wiz.button(QWizard.WizardButton.FinishButton).setEnabled(True)
+        if not self.wiz.isVisible():
+            return  # cancelled while the file was being written: nothing is applied
+        if problem:
+            show_message(self.error, f"Cannot save the calibration to {path}: {problem}. "
+                         "Choose another place.")
+            return
+        self._saved_path = Path(path)
+        self.wiz.accept()
+
+    def cleanupPage(self):
+        self._saved_path = None
 
 
 def _signed(v: float) -> str:

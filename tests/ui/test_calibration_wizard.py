@@ -533,6 +533,7 @@ def test_unwritable_save_location_keeps_the_wizard_open(qtbot, tmp_path, setting
     saved = []
     wiz.calibration_saved.connect(saved.append)
     wiz.button(QWizard.WizardButton.FinishButton).click()
+    qtbot.waitUntil(lambda: wiz.finish_page.error.isVisible(), timeout=WAIT_MS)
     assert wiz.isVisible() and wiz.currentPage() is wiz.finish_page
     assert f"Cannot save the calibration to {blocker / 'cal.json'}" in wiz.finish_page.error.text()
     assert saved == [] and settings.calibration_path() == ""
