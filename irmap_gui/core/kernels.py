@@ -129,8 +129,8 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
     ----------
     r : (>= n,) float64
         Centre distances of the beam's cells from the sensor (cm), ascending.
-    p : (>= n,) float64
-        Occupancy probabilities of the same cells before the scan.
+    p : float64 array
+        Occupancy probabilities before the scan: cell k's is ``p[lis[k]]``.
     n : int
         Number of cells used.
     z, sigma : float
@@ -146,6 +146,9 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
         The mapper's use: instead of writing ``out``, multiply each ratio
         into ``product[lis[j]]`` (see :func:`_fold_ratio`); ``local`` takes
         what would leave the product's range.
+    lis : (>= n,) int64
+        Index of each cell into ``p`` (and ``product``, ``local``): the
+        mapper's window indices, or ``arange(n)``.
 
     Notes
     -----
@@ -163,7 +166,8 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
         rr = r[k] * inv_rmax
         pd = 1.0 - rr * rr
         pdet[k] = pd
-        h[k] = p[k] * pd + (1.0 - p[k]) * (alpha * pd)
+        pk = p[lis[k]]
+        h[k] = pk * pd + (1.0 - pk) * (alpha * pd)
     exp_array(e, n, g, bits)
     # backward: U_j, stored in q
     uj = 0.0
@@ -196,7 +200,7 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def no_return_ratios(r, p, n, alpha, r_max, out):
+def no_return_ratios(r, p, lis, n, alpha, r_max, out):
     """Ratios for a beam that passed every one of its ``n`` cells.
 
     The likelihood of passing is ``prod_i (1 - H_i)``; every factor but the
@@ -208,12 +212,14 @@ def no_return_ratios(r, p, n, alpha, r_max, out):
     for i in range(n):
         rr = r[i] / r_max
         pd = 1.0 - rr * rr
-        if p[i] * pd + (1.0 - p[i]) * (alpha * pd) == 1.0:
+        pi = p[lis[i]]
+        if pi * pd + (1.0 - pi) * (alpha * pd) == 1.0:
             blocked += 1
     for j in range(n):
         rr = r[j] / r_max
         pd = 1.0 - rr * rr
-        own = 1 if p[j] * pd + (1.0 - p[j]) * (alpha * pd) == 1.0 else 0
+        pj = p[lis[j]]
+        own = 1 if pj * pd + (1.0 - pj) * (alpha * pd) == 1.0 else 0
         if blocked - own > 0:
             out[j] = 1.0
         else:
@@ -489,10 +495,8 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     m = int(2.0 * r_max / cell) + 8
     rows = np.empty(m, np.int64)
     cols = np.empty(m, np.int64)
-    lis = np.empty(m, np.int64)
     bits = np.empty(m, np.int64)
     rs = np.empty(m, np.float64)
-    ps = np.empty(m, np.float64)
     g = np.empty(m, np.float64)
     h = np.empty(m, np.float64)
     pdet = np.empty(m, np.float64)
@@ -593,20 +597,17 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                 if n == 0:
                     continue
                 kb = kind[s, b]
-                for k in range(n):
-                    li = beam_li[b, k]
-                    lis[k] = li
-                    rs[k] = beam_r[b, k]
-                    ps[k] = p_cache[li]
+                b_li = beam_li[b]
+                b_r = beam_r[b]
                 if kb == BEAM_RETURN:
                     z = z_cm[s, b]
                     sigma = (sig_a * z + sig_b) * z + sig_c
-                    eq12_ratios(rs, ps, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, ratio,
-                                True, lis, product, local)
+                    eq12_ratios(b_r, p_cache, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits,
+                                ratio, True, b_li, product, local)
                 else:
-                    no_return_ratios(rs, ps, n, alpha, r_max, ratio)
+                    no_return_ratios(b_r, p_cache, b_li, n, alpha, r_max, ratio)
                     for k in range(n):
-                        _fold_ratio(lis[k], ratio[k], product, local)
+                        _fold_ratio(b_li[k], ratio[k], product, local)
         # eq. 7: add the local map to the global one, clamp
         for t in range(nt):
             li = touched_list[t]

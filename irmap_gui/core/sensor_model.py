@@ -108,7 +108,7 @@ def ray_likelihood_ratios(r_cm, z_cm, p_occ, alpha, r_max_cm,
     if r.size == 0:
         return out
     if math.isnan(z) or z >= r_max_cm:
-        kernels.no_return_ratios(r, p, r.size, alpha, r_max_cm, out)
+        kernels.no_return_ratios(r, p, np.arange(r.size), r.size, alpha, r_max_cm, out)
         return out
     if not (math.isfinite(z) and z > 0.0):
         raise ValueError(f"z_cm must be a positive reading, NaN or >= r_max_cm for no return; got {z!r}")
@@ -121,7 +121,7 @@ def ray_likelihood_ratios(r_cm, z_cm, p_occ, alpha, r_max_cm,
     bits = np.empty(n, dtype=np.int64)
     kernels.eq12_ratios(r, p, n, z, sigma, alpha, r_max_cm, scratch[0], scratch[1],
                         scratch[2], scratch[3], scratch[4], scratch[5], bits, out,
-                        False, bits, scratch[0], scratch[1])
+                        False, np.arange(n), scratch[0], scratch[1])
     return out
 
 
