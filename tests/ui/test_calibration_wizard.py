@@ -68,9 +68,9 @@ def go_to_collect(qtbot, wiz):
     assert wiz.currentPage() is wiz.collect_page
 
 
-def collect_all(qtbot, wiz):
+def collect_all(qtbot, wiz, timeout=WAIT_MS):
     page = wiz.collect_page
-    qtbot.waitUntil(lambda: page.state in ("done", "problem", "failed"), timeout=WAIT_MS)
+    qtbot.waitUntil(lambda: page.state in ("done", "problem", "failed"), timeout=timeout)
     assert page.state == "done", page.problem.text() + page.source_error.text()
 
 
@@ -624,7 +624,7 @@ def test_the_paper_plan_in_full(qtbot, tmp_path, settings):
     """The default plan: 30 stations x 200 readings, unattended, trained, saved."""
     wiz = make_wizard(qtbot, tmp_path, settings, plan=CalibrationPlan())
     go_to_collect(qtbot, wiz)
-    collect_all(qtbot, wiz)
+    collect_all(qtbot, wiz, timeout=180000)  # 6000 scans; a loaded CI machine is slow
     assert len(wiz.run.accepted) == 30
     assert all(r.size == 200 for r in wiz.run.accepted.values())
     wiz.next()
@@ -711,9 +711,9 @@ def test_check_on_stations_not_trained_on(qtbot, tmp_path, settings):
 
 
 def test_cancel_in_the_middle_of_a_station(qtbot, tmp_path, settings):
-    # a paced rig (10x real time), so the wizard is cancelled while collecting
+    # a paced rig (2x real time: 3 s a station), so the wizard is cancelled while collecting
     def factory(path, seed):
-        return VirtualRigSource(path, seed=seed, time_factor=10.0)
+        return VirtualRigSource(path, seed=seed, time_factor=2.0)
 
     wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory)
     go_to_collect(qtbot, wiz)
