@@ -726,7 +726,7 @@ def plot_map_zoom(path, res: PaperResult, *, runs, centre_cm=(870.0, -580.0), ha
     """A close-up of several maps round one point (application colours)."""
     from irmap_gui.core.render import render_map_rgb
 
-    fig = _figure(4.2 * len(runs), 4.6)
+    fig = _figure(4.2 * len(runs), 4.9)
     axes = np.atleast_1d(fig.subplots(1, len(runs), sharex=True, sharey=True))
     ext = _extent(res.grid_frame)
     for ax, (key, label) in zip(axes, runs):
@@ -869,7 +869,7 @@ def write_report(out_dir, res: PaperResult, *, name: str = "paper-reproduction",
         (("trained", "direct", "pass"), "direct"),
         (("trained", "inverse", "pass"), "fixed inverse model (OctoMap's 0.7 / 0.4)"),
         (("trained", "bayes", "pass"), "paper's model (Bayes, eqs. 7–12)"),
-    ], title="Box A and the south wall, trained corrector: direct mapping speckles the surfaces, the Bayesian map keeps them solid")
+    ])
     plot_cabinet(fig_dir / "cabinet_b.png", res, [
         (("trained", "direct", "pass"), "direct"),
         (("trained", "inverse", "pass"), "inverse, no_return pass"),
@@ -913,8 +913,7 @@ def _markdown(res: PaperResult, rel: str, command: str) -> str:
         f"settings unless a table says otherwise: α = {s['alpha']:g}, R_max = "
         f"{s['r_max_cm']:g} cm, {s['cell_cm']:g} cm cells, no_return = {s['no_return']}, eq. 1 "
         "fitted from the calibration run. The measures are those of `irmap evaluate`, defined in "
-        "[evaluation.md](evaluation.md). Run time: "
-        f"{res.seconds:.0f} s.")
+        "[evaluation.md](evaluation.md).")
     if inp.get("trained_corrector") != "trained" or inp.get("model_changes"):
         add("")
         add(f"**This run used a substituted piece** (corrector: {inp['trained_corrector']}, model "
@@ -978,7 +977,11 @@ def _markdown(res: PaperResult, rel: str, command: str) -> str:
     add("")
     add(f"![Figs. 10, 11 and 12]({rel}/fig10_11_12_maps.png)")
     add("")
-    add(f"![Close-up round box A]({rel}/maps_zoom.png)")
+    add(f"![Close-up of box A and the south wall]({rel}/maps_zoom.png)")
+    add("")
+    add("Close-up of box A and the room's south wall (trained corrector): direct mapping (left) "
+        "speckles the surfaces with free and occupied cells, the fixed inverse model (middle) "
+        "less, the paper's model (right) keeps them solid.")
     add("")
     add("Map quality against the ground truth, all 635 scans, no_return = pass (the mapper's "
         "default). F1, precision and recall at the one-cell tolerance of `irmap evaluate`; "
@@ -1000,12 +1003,22 @@ def _markdown(res: PaperResult, rel: str, command: str) -> str:
     add("")
     add(f"{c2.line}")
     add("")
+    inv = res.map("trained", "inverse")
+    b, d = res.map("trained", "bayes"), res.map("trained", "direct")
+    if d.f1_exact <= inv.f1_exact <= b.f1_exact and \
+            b.scores["surface_free_rate"] <= inv.scores["surface_free_rate"] <= d.scores["surface_free_rate"]:
+        inverse_note = ("The fixed inverse model (OctoMap's hit 0.7 / miss 0.4), what one would use "
+                        "otherwise, lies between the two in exact-cell F1 and holes.")
+    else:
+        inverse_note = (f"The fixed inverse model (OctoMap's hit 0.7 / miss 0.4) scores exact-cell F1 "
+                        f"{inv.f1_exact:.3f} and {inv.scores['surface_free_rate']:.1%} holes.")
+    losses = [res.map("trained", m).scores["f1"] - res.map("raw", m).scores["f1"] for m in MAPPINGS]
     add("Why the margin is on the exact-cell F1 and the holes: the paper's Fig. 10 and Fig. 12 "
         "differ in speckle, and the random error is about one cell (σ ≤ 4.4 cm below 2 m), so "
         "the one-cell tolerance of F1 forgives most of it by design; the holes and the exact-cell "
-        "F1 count it. The fixed inverse model (OctoMap's hit 0.7 / miss 0.4), what one would use "
-        "otherwise, lies between the two. Without any correction every mapping loses 0.2–0.35 in F1: "
-        "walls beyond about 1 m land several cells too far.")
+        f"F1 count it. {inverse_note} Without any correction the mappings lose "
+        f"{min(losses):.2f}–{max(losses):.2f} in F1 (one-cell tolerance): the raw sensor reads up "
+        "to about 15 cm long around 2 m, so walls land several cells too far.")
     add("")
     add("## Claim 3: robustness to specular reflection at cabinet B")
     add("")
@@ -1089,11 +1102,17 @@ def _markdown(res: PaperResult, rel: str, command: str) -> str:
 
 def _sweep_comment(res: PaperResult) -> str:
     rows = res.sweep
-    best = max(rows, key=lambda r: r["f1_exact"])
-    worst = min(rows, key=lambda r: r["f1_exact"])
-    f1s = [r["f1"] for r in rows]
-    return (f"Over this sweep the one-cell F1 stays within {min(f1s):.3f}–{max(f1s):.3f}; the "
-            f"exact-cell F1 ranges from {worst['f1_exact']:.3f} (α = {worst['alpha']:g}, R_max = "
-            f"{worst['r_max_cm']:g} cm) to {best['f1_exact']:.3f} (α = {best['alpha']:g}, R_max = "
-            f"{best['r_max_cm']:g} cm). A shorter R_max maps less of what the 300 cm sensor saw "
-            "(lower coverage and recall); a larger α weakens every reading's evidence.")
+    r_maxes = sorted({r["r_max_cm"] for r in rows})
+    spread = max(max(r["f1_exact"] for r in rows if r["r_max_cm"] == rm)
+                 - min(r["f1_exact"] for r in rows if r["r_max_cm"] == rm) for rm in r_maxes)
+    by_rmax = ", ".join(
+        f"{np.mean([r['f1_exact'] for r in rows if r['r_max_cm'] == rm]):.3f} at {rm:g} cm"
+        for rm in r_maxes)
+    alphas = sorted({r["alpha"] for r in rows})
+    return (f"Over α = {alphas[0]:g}–{alphas[-1]:g} the exact-cell F1 changes by at most "
+            f"{spread:.3f} at a given R_max: the map is not sensitive to α in this range. R_max "
+            f"matters far more (mean exact-cell F1 {by_rmax}): a corrected reading at or beyond "
+            "R_max counts as no return, so an R_max below the sensor's 300 cm throws away the far "
+            "walls (lower recall and coverage; with no_return = skip such beams say nothing at "
+            "all, hence the much lower coverage). R_max also sets how far lost beams clear "
+            "behind cabinet B with no_return = pass.")
