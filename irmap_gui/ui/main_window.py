@@ -89,7 +89,7 @@ class MainWindow(QMainWindow):
     def __init__(self, worker_factory=None, *, settings_store: SettingsStore | None = None,
                  recordings_dir: Path | None = None, confirm=None, choose_recovery=None,
                  file_dialogs=None, map_view_factory=None, scan_view_factory=None,
-                 redraw_hz: float = 30.0, check_recovery: bool = True):
+                 redraw_hz: float = 33.0, check_recovery: bool = True):
         super().__init__()
         # The worker thread runs Python most of the time; by default it would
         # keep the interpreter lock for up to 5 ms each time the GUI thread
@@ -196,7 +196,10 @@ class MainWindow(QMainWindow):
             self.connection_panel.select_port(conn["port"])
 
         self.redraw_timer = QTimer(self)
-        self.redraw_timer.setInterval(max(1, int(round(1000.0 / redraw_hz))))
+        # precise: a coarse timer may fire up to 5 % late, which alone would
+        # take the display under 30 frames/s
+        self.redraw_timer.setTimerType(Qt.TimerType.PreciseTimer)
+        self.redraw_timer.setInterval(max(1, int(1000.0 / redraw_hz)))
         self.redraw_timer.timeout.connect(self._tick)
         self.redraw_timer.start()
         self.port_timer = QTimer(self)
@@ -481,10 +484,11 @@ class MainWindow(QMainWindow):
             self.map_view.set_snapshot(snap)
             self._maybe_auto_fit(snap)
             now = time.perf_counter()
-            # the scan view at most 10 times a second: nobody reads 100 scans/s,
-            # and the map view needs the time when replaying fast
+            # the scan view at most at the scanner's own rate (one scan per
+            # 160 ms): nobody reads 100 scans/s, and the map view needs the
+            # time when replaying fast
             if snap.raw_ranges_cm is not None and snap.scan_index != self._last_scan_version \
-                    and now - self._last_scan_drawn >= 0.1:
+                    and now - self._last_scan_drawn >= 0.15:
                 self._last_scan_version = snap.scan_index
                 self._last_scan_drawn = now
                 r_max = float(getattr(self.worker.settings, "r_max_cm", PB9_01.max_range_cm))
