@@ -22,8 +22,8 @@ from irmap_gui.core.calibration import Calibration, CalibrationTable, error_stat
 from irmap_gui.core.corrector import PAPER_CORRECTOR
 from irmap_gui.core.spec import SIGMA_PAPER, sigma_cm
 from irmap_gui.ui.calibration_plots import (
-    CorrectionPlot, DistributionPlot, MeanReadingPlot, SigmaPlot, fill_table, format_coefficient,
-    table_widget,
+    CorrectionPlot, DistributionPlot, LossCurvePlot, MeanReadingPlot, SigmaPlot, fill_table,
+    format_coefficient, table_widget,
 )
 
 #: The paper shows the distribution at 200 cm (Fig. 3(b)).
@@ -289,9 +289,16 @@ class CalibrationViewer(QDialog):
                                       coeffs=calibration.sigma_coeffs)
         self.correction = CorrectionPanel()
         self.correction.set_data(t, calibration.corrector, holdout=_holdout(calibration))
+        self.loss = LossCurvePlot()
+        training = (calibration.meta or {}).get("training") or {}
+        history = training.get("history_mse_m2")
+        if isinstance(history, list):
+            self.loss.set_history([v if isinstance(v, (int, float)) else np.nan for v in history])
         tabs = QTabWidget()
         tabs.addTab(self.characteristics, "Sensor characteristics (Fig. 3)")
         tabs.addTab(self.correction, "Correction (Fig. 6)")
+        tabs.addTab(self.loss, "Training")
+        self.tabs = tabs
         self.details = QLabel(describe_calibration(calibration, path))
         self.details.setWordWrap(True)
         self.details.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)

@@ -590,6 +590,9 @@ def test_viewer_shows_a_saved_calibration_again(qtbot, tmp_path):
     np.testing.assert_allclose(cy, cal.corrector.correct_cm(t.means_cm))
     stats = error_stats(cal.corrector, t)
     assert viewer.correction.errors.item(1, 2).text() == f"{stats['corrected_max_cm']:.2f} cm"
+    # the training's loss curve, from the file's training summary
+    _, ly = viewer.loss.curve.getOriginalDataset()
+    np.testing.assert_allclose(ly, cal.meta["training"]["history_mse_m2"])
     assert "cal.json" in viewer.windowTitle()
     assert "30 stations" in viewer.details.text()
 
