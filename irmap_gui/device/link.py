@@ -266,12 +266,13 @@ class SerialLink:
             self.disconnect_reason = None
             self._silent = False
             self._last_frame_mono = time.monotonic()
+            now = time.time()
+            if self._recorder is not None and self._lines is not None:
+                # before the reader starts, so the log has it ahead of the first RX
+                self._recorder.write_event("connected", now, port=self.port_name, baud=self.baud)
             self._thread = threading.Thread(target=self._reader, args=(ser,),
                                             name=f"irmap-link {self.port_name}", daemon=True)
             self._thread.start()
-        now = time.time()
-        if self._recorder is not None:
-            self._recorder.write_event("connected", now, port=self.port_name, baud=self.baud)
         self._emit(LinkEvent("connected", now, self.port_name, f"opened {self.port_name}"))
 
     def _virtual_path(self) -> str:

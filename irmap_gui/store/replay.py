@@ -177,9 +177,10 @@ class Replay:
         elif rec.kind == "EV":
             name = rec.data.get("event")
             if name == "disconnected":
+                # the connection ended: what follows comes from a new one, which a
+                # live consumer starts with fresh state (the device may have restarted)
                 dec.end_of_stream()
                 out.extend(asm.flush())
-            elif name == "connected":
                 asm.restart()
         return out
 

@@ -61,7 +61,6 @@ def live_scans(chunks_with_events):
             if item["event"] == "disconnected":
                 dec.end_of_stream()
                 out += asm.flush_scans()
-            elif item["event"] == "connected":
                 asm.restart()
             continue
         for f in dec.feed(item):
