@@ -354,3 +354,25 @@ def test_sequential_scan_calls_continue_instead_of_seeking(damaged_log):
     ref = list(Replay(path).iter_scans())
     assert all(same_scan(a, b) for a, b in zip(seq, ref)) and len(seq) == len(ref)
     assert same_scan(rp.scan(3), ref[3]) and same_scan(rp.scan(50), ref[50])
+
+
+def test_a_connected_event_logged_after_the_first_bytes_changes_nothing(tmp_path):
+    """A recorder may log 'connected' once open() returned, after the reader took bytes."""
+    first = robot_bytes(5)
+    second = robot_bytes(5, seq0=100, t0_ms=50000, seed=3)
+    session = first + [{"event": "disconnected", "reason": "cable"}]
+    session += second[:2] + [{"event": "connected", "port": "test"}] + second[2:]
+    path = tmp_path / "late.irlog"
+    write_log(path, session)
+    # live: a new decoder and assembler for each connection
+    expected = []
+    for part in (first, second):
+        dec, asm = P.FrameDecoder(), ScanAssembler()
+        for line in part:
+            for f in dec.feed(line):
+                expected += asm.push(f)
+        expected += asm.flush_scans()
+    got = list(Replay(path).iter_scans())
+    assert len(got) == len(expected) == 10
+    assert all(same_scan(a, b) for a, b in zip(got, expected))
+    assert all(s.pose is not None for s in got)
