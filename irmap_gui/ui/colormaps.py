@@ -93,9 +93,11 @@ def probability_index(log_odds, counts=None) -> np.ndarray:
     # NaN -> L = 0 -> p = 0.5, the unknown index, as core.render maps NaN.
     # One scratch array, worked in place: a full 2001 x 2001 grid passes
     # through here when a map is rebuilt.
-    t = np.nan_to_num(np.asarray(log_odds, dtype=float), nan=0.0,
-                      posinf=_LOG_ODDS_CLIP, neginf=-_LOG_ODDS_CLIP)
-    np.clip(t, -_LOG_ODDS_CLIP, _LOG_ODDS_CLIP, out=t)
+    t = np.array(log_odds, dtype=float)  # a copy: the input is never touched
+    nan = np.isnan(t)
+    if nan.any():
+        t[nan] = 0.0
+    np.clip(t, -_LOG_ODDS_CLIP, _LOG_ODDS_CLIP, out=t)  # also takes +-inf to +-40
     np.negative(t, out=t)
     np.exp(t, out=t)
     t += 1.0
