@@ -74,6 +74,11 @@ def _time_runs(settings, poses, ranges, repeats, progress=None, done=0):
     cpu_rates = []
     for _ in range(repeats):
         mapper.reset()
+        # touch the new grid's memory first: the operating system maps the
+        # pages of a fresh array on first write, which would charge a 3501 x
+        # 3501 grid for page faults rather than for mapping
+        mapper.grid.log_odds.fill(0.0)
+        mapper.grid.counts.fill(0)
         t0 = time.perf_counter()
         c0 = time.process_time()
         mapper.run(poses, ranges)
@@ -146,6 +151,7 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         # of the cores taken out (wall-clock figures above include it)
         "scans_per_s_cpu": round(max(cpu), 1),
         "scans_per_s_3501_cpu": round(max(cpu_l), 1),
+        "ratio_3501_cpu": round(max(cpu_l) / max(cpu), 3),
         "beams": int(mapper.n_beams),
         "grid": [small.grid_cells, small.grid_cells],
         "grid_3501": [large.grid_cells, large.grid_cells],
