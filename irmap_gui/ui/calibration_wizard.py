@@ -685,6 +685,8 @@ class CollectPage(QWizardPage):
     def _on_plate_placed(self, true_cm: float) -> None:
         if self._state != "moving" or self._current is None:
             return
+        if self.sender() is not None and self.sender() is not self._source:
+            return
         if abs(true_cm - self.run.plan.stations_cm[self._current]) > 1e-6:
             return  # an answer to an earlier station's move
         number, total = self._current + 1, len(self.run.plan.stations_cm)
@@ -723,6 +725,8 @@ class CollectPage(QWizardPage):
     def _on_scan(self, scan, take: int) -> None:
         if self._state != "collecting" or take != self._take or self._collector is None:
             return
+        if self.sender() is not None and self.sender() is not self._source:
+            return  # still in flight from the source of a run that ended
         full = self._collector.feed(scan)
         self._dirty = True
         if full:
