@@ -758,3 +758,33 @@ def test_a_lost_link_stops_the_collection(qtbot, tmp_path, settings):
     begins = [n for n, _ in worker.events if n == "calibration_begin"]
     assert len(begins) == 2
     wiz.reject()
+
+
+def test_changing_the_plan_starts_a_new_run(qtbot, tmp_path, settings):
+    worker = FakeMappingWorker()
+    link = LinkSource(worker.scan_received, worker.record_event, port="/dev/ttyUSB0")
+    wiz = make_wizard(qtbot, tmp_path, settings, link=link,
+                      plan=CalibrationPlan(stations_cm=STATIONS, scans_per_station=12))
+    wiz.next()
+    wiz.next()
+    wiz.next()
+    page = wiz.collect_page
+    page.collect.click()
+    worker.emit_readings(plate_readings(STATIONS[0], 12, 0))
+    assert 0 in wiz.run.accepted
+    # Back to the plan, and the same plan again: the run goes on where it was
+    wiz.back()
+    wiz.next()
+    assert 0 in wiz.run.accepted and page.state == "ready" and page._current == 1
+    # another plan: a new run, recorded as such
+    wiz.back()
+    wiz.plan_page.scans.setValue(20)
+    wiz.next()
+    assert wiz.run.accepted == {} and wiz.run.plan.scans_per_station == 20
+    assert page._current == 0 and page.progress.maximum() == 20
+    names = [n for n, _ in worker.events]
+    assert names.count("calibration_begin") == 2
+    i = names.index("calibration_end")
+    assert worker.events[i - 1][0] == "note" and "plan" in worker.events[i - 1][1]["text"]
+    assert worker.events[i + 1][1]["plan"]["scans_per_station"] == 20
+    wiz.reject()
