@@ -1043,8 +1043,18 @@ class MapView(QtWidgets.QWidget):
         self.readout.hide()
 
     def _place_readout(self, *_args) -> None:
-        top_left = self.graphics.mapFromScene(self.view_box.sceneBoundingRect().topLeft())
-        self.readout.move(top_left.x() + 6, top_left.y() + 6)
+        box = self.view_box.sceneBoundingRect()
+        top_left = self.graphics.mapFromScene(box.topLeft())
+        bottom_left = self.graphics.mapFromScene(box.bottomLeft())
+        x, y = top_left.x() + 6, top_left.y() + 6
+        if self._hover_world is not None:
+            # the read-out must not hide the cell it describes: then it goes
+            # to the bottom left (the scale bar holds the bottom right)
+            mouse = self.graphics.mapFromScene(self.world_to_scene(*self._hover_world))
+            size = self.readout.sizeHint()
+            if QtCore.QRect(x, y, size.width(), size.height()).adjusted(-8, -8, 8, 8).contains(mouse):
+                y = bottom_left.y() - 6 - size.height()
+        self.readout.move(x, y)
 
     def eventFilter(self, obj, event) -> bool:
         if obj is self.graphics.viewport():

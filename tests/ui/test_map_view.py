@@ -622,3 +622,19 @@ def test_a_malformed_snapshot_is_refused_and_the_map_kept(view, kw, message):
     with pytest.raises(ValueError, match=message):
         view.set_snapshot(make_snapshot(np.ones((4, 4)), version=2, **kw))
     np.testing.assert_array_equal(view.display_rgba(), before)
+
+
+def test_the_read_out_moves_aside_from_the_cell_it_describes(view, qtbot):
+    view.set_snapshot(make_snapshot(np.zeros((100, 100))))
+    settle(qtbot, view)
+    vp = view.graphics.viewport()
+    rect = view.view_box.viewRect()
+    far = view.world_to_widget(rect.center().x(), rect.center().y())
+    qtbot.mouseMove(vp, vp.mapFrom(view, far))
+    top_y = view.readout.geometry().top()
+    # now hover just under the read-out's usual place, at the top left
+    near = view.readout.geometry().center()              # in the graphics view's pixels
+    qtbot.mouseMove(vp, vp.mapFrom(view.graphics, near))
+    assert view.readout.isVisible()
+    assert not view.readout.geometry().contains(near)
+    assert view.readout.geometry().top() > top_y          # it went down, out of the way
