@@ -427,6 +427,7 @@ class MainWindow(QMainWindow):
         w.identity_received.connect(self._on_identity)
         w.log_opened.connect(self._on_log_opened)
         w.replay_position_changed.connect(self._on_position)
+        w.scan_mapped.connect(self._on_scan_mapped)
         w.playing_changed.connect(self._on_playing)
         w.replay_finished.connect(self._on_replay_finished)
         w.job_progress.connect(self._on_job_progress)
@@ -774,6 +775,10 @@ class MainWindow(QMainWindow):
             self.report("info", f"Opened {info['path']}: {self._n_scans} scans, "
                                 f"{format_time(info['duration_s'])}")
         self._update_mode("replay")
+
+    def _on_scan_mapped(self, scans: int) -> None:
+        if self._mode == "live":
+            self.replay_controls.position_label.setText(f"live · {scans} scans mapped")
 
     def _on_position(self, scans: int, t_s: float) -> None:
         self.replay_controls.set_position(scans, t_s)
