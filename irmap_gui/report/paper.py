@@ -1053,15 +1053,25 @@ def _markdown(res: PaperResult, rel: str, command: str) -> str:
     add("")
     add(f"{c3.line}")
     add("")
-    add("What the pictures show: the glossy face loses beams (no return) and mirrors others into "
-        "long returns. With `pass`, every lost beam is evidence that the beam travelled up to "
-        "R_max through the cabinet, and the cabinet's inside and the wall behind it turn orange "
-        "(free) in both probabilistic maps; with `skip` the lost beams are not evidence, the "
-        "cabinet's face stays occupied and what is behind it stays unknown. Direct mapping ignores "
-        "beams without a return too, but each scan overwrites the cells its beams cross, so long "
-        "readings (noise, mirrored beams) leave free cells along the face and the wall. So the paper's model is robust to specular loss when a missing return is not read "
-        "as free space; use `no_return = skip` (`irmap evaluate --no-return skip`, or the "
-        "settings dock) near glossy surfaces, at the cost of slightly less coverage elsewhere.")
+    by_rule = c3.measured["by_rule"]
+    if by_rule["skip"]["holds"] and not by_rule["pass"]["holds"]:
+        add("What the pictures show: the glossy face loses beams (no return) and mirrors others into "
+            "long returns. With `pass`, every lost beam is evidence that the beam travelled up to "
+            "R_max through the cabinet, and the cabinet's inside and the wall behind it turn orange "
+            "(free) in both probabilistic maps; with `skip` the lost beams are not evidence, the "
+            "cabinet's face stays occupied and what is behind it stays unknown. Direct mapping, like "
+            "`skip`, ignores beams without a return, but each scan overwrites the cells its beams "
+            "cross, so long readings (noise, mirrored beams) leave free cells along the face and the "
+            "wall. So the paper's model is robust to specular loss when a missing return is not "
+            "read as free space; use `no_return = skip` (`irmap evaluate --no-return skip`, `MapperSettings(no_return=\"skip\")`) "
+            "near glossy surfaces, at the cost of slightly less coverage elsewhere.")
+        add("")
+    else:
+        add("The pictures above show, per map, which cells of the cabinet and behind it are "
+            "classed free (orange) and which face cells are missed (blue).")
+        add("")
+    add(f"The band behind B has a fixed depth of {BEHIND_CM:g} cm; where lost beams clear "
+        "further (no_return = pass), the count is a lower bound.")
     add("")
     if res.sweep:
         add("## Sensitivity to α and R_max")
@@ -1088,7 +1098,7 @@ def _markdown(res: PaperResult, rel: str, command: str) -> str:
     add("## How to read and rerun")
     add("")
     add(f"- `{command}` rewrites this file and `{rel}/`; `irmap paper --json` prints the numbers "
-        "and verdicts without drawing; `--seed`, `--restarts`, `--no-sweep`, and `--run`, "
+        "and verdicts without drawing; the exit status is 1 when a claim does not hold; `--seed`, `--restarts`, `--no-sweep`, and `--run`, "
         "`--calibration-run`, `--holdout-run` for other logs (a run in another world needs a "
         "region `B`).")
     add("- Map colours are the application's (`core/render.py`); error pictures use the colours "
