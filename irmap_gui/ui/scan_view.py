@@ -186,6 +186,7 @@ class ScanView(QtWidgets.QWidget):
         self.beam_label.setFixedHeight(self.beam_label.fontMetrics().height() + 4)
         layout.addWidget(self.beam_label)
         self._beams = None  # (angles, raw, corrected) of the scan shown
+        self._hover_angle = None  # beam angle under the mouse, to refresh with new scans
         # every mouse move, from the viewports (the scenes' sigMouseMoved drops fast ones)
         for w in (self.polar_widget, self.range_widget):
             w.viewport().setMouseTracking(True)
@@ -331,6 +332,8 @@ class ScanView(QtWidgets.QWidget):
             text += f" · {self.n_beyond} ≥ {max_cm:g} cm"
         self.status_text = text
         self._show_status()
+        if self._hover_angle is not None:
+            self._show_beam(self._hover_angle)  # the mouse rests on a beam: new values
 
     def clear(self) -> None:
         """Show no scan (the grid and limits stay)."""
@@ -365,6 +368,7 @@ class ScanView(QtWidgets.QWidget):
         return text
 
     def _show_beam(self, angle_rad: float) -> None:
+        self._hover_angle = angle_rad
         i = self.beam_at_angle(angle_rad)
         self.beam_label.setText("" if i is None else self.beam_text(i))
         if i is None or self._limits is None:
@@ -378,11 +382,18 @@ class ScanView(QtWidgets.QWidget):
         self.beam_line.setVisible(True)
 
     def eventFilter(self, obj, event) -> bool:
-        if event.type() == QtCore.QEvent.Type.MouseMove:
+        kind = event.type()
+        if kind == QtCore.QEvent.Type.MouseMove:
             for w, handler in ((self.polar_widget, self._on_polar_mouse),
                                (self.range_widget, self._on_range_mouse)):
                 if obj is w.viewport():
                     handler(w.mapToScene(event.position().toPoint()))
+        elif kind == QtCore.QEvent.Type.Leave and obj in (self.polar_widget.viewport(),
+                                                        self.range_widget.viewport()):
+            self._hover_angle = None
+            self.beam_label.setText("")
+            self.beam_ray.setData([], [])
+            self.beam_line.setVisible(False)
         return super().eventFilter(obj, event)
 
     def _on_polar_mouse(self, scene_pos) -> None:

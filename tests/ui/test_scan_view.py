@@ -165,6 +165,13 @@ def test_hovering_a_beam_reads_it_out(view, qtbot):
     rx, ry = view.beam_ray.getData()
     assert math.atan2(-rx[1], ry[1]) == pytest.approx(angles[60])
     assert view.beam_line.value() == pytest.approx(math.degrees(angles[60]))
+    # a new scan under a resting mouse: the read-out shows the new reading
+    raw2 = raw.copy()
+    raw2[60] = 123.0
+    view.set_scan(raw2, PAPER_CORRECTOR.correct_cm(raw2), angles)
+    assert "raw  123.0 cm" in view.beam_label.text()
+    QtCore.QCoreApplication.sendEvent(view.polar_widget.viewport(), QtCore.QEvent(QtCore.QEvent.Type.Leave))
+    assert view.beam_label.text() == "" and not view.beam_line.isVisible()
     assert view.beam_at_angle(angles[20] + 0.001) == 20
     text = view.beam_text(20)
     assert f"raw {raw[20]:6.1f} cm" in text and f"corrected {corrected[20]:6.1f} cm" in text
