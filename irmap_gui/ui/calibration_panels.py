@@ -86,6 +86,7 @@ class CharacteristicsPanel(QWidget):
         self.fig3c = SigmaPlot()
         self.station_box = QComboBox()
         self.station_box.setObjectName("distribution_station")
+        self.station_box.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToContents)
         self.station_box.currentIndexChanged.connect(self._draw_distribution)
         self.leave_out = QCheckBox("Leave this station out of the fit")
         self.leave_out.setObjectName("leave_out")

@@ -1561,7 +1561,14 @@ class CalibrationWizard(QWizard):
         for page in (self.intro_page, self.link_page, self.plan_page, self.collect_page,
                      self.results_page, self.training_page, self.finish_page):
             self.addPage(page)
-        self.resize(1120, 820)
+        # big enough for four figures side by side, never bigger than the screen
+        screen = (parent.screen() if parent is not None else self.screen())
+        avail = screen.availableGeometry() if screen is not None else None
+        width, height = 1120, 820
+        if avail is not None and avail.width() > 0:
+            width = min(width, int(avail.width() * 0.95))
+            height = min(height, int(avail.height() * 0.92))
+        self.resize(width, height)
 
     # -- collaborators -------------------------------------------------------------
     @property
