@@ -159,11 +159,11 @@ def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
     is common to every term of both and cancels in the ratio, so it is left out.
     """
     inv_sigma = 1.0 / sigma
-    inv_rmax = 1.0 / r_max
     for k in range(n):
         d = (r[k] - z) * inv_sigma
         e[k] = -0.5 * d * d
-        rr = r[k] * inv_rmax
+        # r / R_max, not r * (1 / R_max): p_det must be exactly 0 at R_max
+        rr = r[k] / r_max
         pd = 1.0 - rr * rr
         pdet[k] = pd
         pk = p[lis[k]]

@@ -128,6 +128,14 @@ def test_edge_cases_match_brute_force(z, alpha, p_fill):
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=0)
 
 
+def test_cell_at_r_max_has_no_detection():
+    # pdet(R_max) = 0 exactly: the beam passes it for sure, under both hypotheses
+    r = np.array([84.0, 150.0])
+    got = ray_likelihood_ratios(r, 120.0, np.zeros(2), 0.5, 150.0)
+    np.testing.assert_allclose(got, brute_force(r, 120.0, [0.0, 0.0], 0.5, 150.0), rtol=1e-9)
+    assert got[1] == 1.0  # pdet = pfal = 0: no evidence either way
+
+
 def test_cell_at_sensor_and_alpha_zero_give_zero_and_inf_not_nan():
     # r = 0: pdet = 1, the beam cannot pass an occupied cell there, and the
     # reading was far away: p(z|o) = 0
