@@ -255,6 +255,61 @@ def _polygon_path(points) -> QtGui.QPainterPath:
     return path
 
 
+class CellGridItem(pg.GraphicsObject):
+    """Faint lines on the cell edges, drawn only where the view is zoomed in
+    far enough to tell cells apart (a cell at least ``min_px`` pixels wide)."""
+
+    def __init__(self, min_px: float = 16.0):
+        super().__init__()
+        self.min_px = min_px
+        self._frame = None  # (rows, cols, cell_cm, x0_cm, y0_cm)
+        self._rect = QtCore.QRectF()
+        self.pen = pg.mkPen(0, 0, 0, 40, width=1)
+
+    def set_grid(self, shape, cell_cm, x0_cm, y0_cm) -> None:
+        self.prepareGeometryChange()
+        self._frame = (int(shape[0]), int(shape[1]), float(cell_cm), float(x0_cm), float(y0_cm))
+        self._rect = _grid_rect(shape, cell_cm, x0_cm, y0_cm).normalized()
+        self.update()
+
+    def boundingRect(self) -> QtCore.QRectF:
+        return self._rect
+
+    def lines_in(self, view_rect: QtCore.QRectF, px_per_cm: float):
+        """(xs, ys) of the cell edges inside a world rectangle, or None when too small."""
+        if self._frame is None or px_per_cm * self._frame[2] < self.min_px:
+            return None
+        rows, cols, cell, x0, y0 = self._frame
+        left, top = x0 - cell / 2.0, y0 + cell / 2.0
+        area = view_rect.intersected(self._rect)
+        if area.isEmpty():
+            return np.zeros(0), np.zeros(0)
+        j0 = max(0, int(math.ceil((area.left() - left) / cell)))
+        j1 = min(cols, int(math.floor((area.right() - left) / cell)))
+        i0 = max(0, int(math.ceil((top - area.bottom()) / cell)))
+        i1 = min(rows, int(math.floor((top - area.top()) / cell)))
+        return left + cell * np.arange(j0, j1 + 1), top - cell * np.arange(i0, i1 + 1)
+
+    def paint(self, painter, *_args) -> None:
+        view = self.getViewBox()
+        if view is None:
+            return
+        vr = view.viewRect()
+        width_px = view.width()
+        if vr.width() <= 0 or width_px <= 0:
+            return
+        lines = self.lines_in(vr, width_px / vr.width())
+        if lines is None:
+            return
+        xs, ys = lines
+        r = self._rect.intersected(vr)
+        painter.setPen(self.pen)
+        for x in xs:
+            painter.drawLine(QtCore.QPointF(x, r.top()), QtCore.QPointF(x, r.bottom()))
+        for y in ys:
+            painter.drawLine(QtCore.QPointF(r.left(), y), QtCore.QPointF(r.right(), y))
+
+
 class RobotItem(QtWidgets.QGraphicsPathItem):
     """The robot outline and heading mark, in world cm (rotated by the pose)."""
 
@@ -428,6 +483,10 @@ class MapView(QtWidgets.QWidget):
         self.truth_image.setVisible(False)
         self.view_box.addItem(self.truth_image)
         self._truth_set = False
+        # cell edges when zoomed in far enough to read single cells
+        self.cell_grid = CellGridItem()
+        self.cell_grid.setZValue(4)
+        self.view_box.addItem(self.cell_grid)
         self.view_box.addItem(self.local_outline)
 
         # connect="finite": a NaN pose breaks the line instead of spoiling it
@@ -569,6 +628,9 @@ class MapView(QtWidgets.QWidget):
                 self._redraw_region(snapshot, region)
             self.last_update = (mode, region)
         self._snap = snapshot
+        if self.cell_grid._frame is None or self.cell_grid._frame[:2] != snapshot.shape \
+                or self.cell_grid._frame[2:] != self._grid_key[1:]:
+            self.cell_grid.set_grid(snapshot.shape, *self._grid_key[1:])
         self._update_local(snapshot)
         self._update_overlays(snapshot)
         if self._follow:

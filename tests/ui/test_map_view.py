@@ -638,3 +638,20 @@ def test_the_read_out_moves_aside_from_the_cell_it_describes(view, qtbot):
     assert view.readout.isVisible()
     assert not view.readout.geometry().contains(near)
     assert view.readout.geometry().top() > top_y          # it went down, out of the way
+
+
+def test_cell_edges_show_only_when_cells_are_big_on_screen(view, qtbot):
+    view.set_snapshot(make_snapshot(np.zeros((20, 30)), cell=5.0, x0=100.0, y0=-40.0))
+    settle(qtbot, view)
+    grid = view.cell_grid
+    # zoomed out: a 5 cm cell is a few pixels: no lines
+    assert grid.lines_in(QtCore.QRectF(0, -1000, 1000, 1000), px_per_cm=0.5) is None
+    # zoomed in on x 114..126, y -61..-49: the grid's left edge is 97.5 and
+    # its top edge -37.5, so the cell edges inside are x 117.5, 122.5 and
+    # y -52.5, -57.5
+    rect = QtCore.QRectF(114.0, -61.0, 12.0, 12.0)
+    xs, ys = grid.lines_in(rect, px_per_cm=10.0)
+    np.testing.assert_allclose(xs, [117.5, 122.5])
+    np.testing.assert_allclose(ys, [-52.5, -57.5])
+    view.view_box.setRange(rect=rect, padding=0)
+    view.grab()  # paints the lines
