@@ -119,6 +119,7 @@ class MainWindow(QMainWindow):
         self._auto_fit = True
         self._last_auto_fit = 0.0
         self._fitting = False
+        self._retry_pending = False
         self._docks_sized = False
         self._frames = 0
         self._fps_t0 = time.perf_counter()
@@ -479,6 +480,11 @@ class MainWindow(QMainWindow):
     # ------------------------------------------------------------------
     def _tick(self):
         patch = self.worker.take_patch()
+        if patch is None and not self._retry_pending and self.replay_controls.playing:
+            # nothing yet: look again shortly instead of a whole period later
+            # (the worker's slices and our ticks drift against each other)
+            self._retry_pending = True
+            QTimer.singleShot(8, self._tick_again)
         if patch is not None:
             snap = self.mirror.apply(patch)
             self.snapshot = snap
@@ -508,6 +514,11 @@ class MainWindow(QMainWindow):
             self.link_health.set_display_fps(self.display_fps)
             mapper_rate = self.link_health.stats.get("mapper_scans_per_s", 0.0) or 0.0
             self.fps_label.setText(f"{self.display_fps:3.0f} fps · {mapper_rate:4.0f} scans/s")
+
+    def _tick_again(self) -> None:
+        self._retry_pending = False
+        if not self._shut_down and self.redraw_timer.remainingTime() > 6:
+            self._tick()
 
     def _maybe_auto_fit(self, snap) -> None:
         """Keep the whole mapped area in view until the user zooms, pans or follows."""

@@ -649,8 +649,8 @@ class MappingWorker(QObject):
             self._try_reconnect()
         busy = self._advance(deadline)
         now = time.monotonic()
-        if now - self._last_publish >= self._publish_period:
-            self._publish()
+        if busy or now - self._last_publish >= self._publish_period:
+            self._publish()  # before resting: the GUI finds the newest map whenever it looks
         if not busy and self._position_sent != (self._mode, self._cm.position):
             self._publish(force=True)  # at rest: the last map and position, whatever the rate
         if now - self._last_stats >= 0.5:
