@@ -31,7 +31,7 @@ from irmap_gui.device.world import World
 OVERRUN_BYTES = 64 * 1024
 #: Device time produced per iteration at ``speed="max"`` (s).
 MAX_SPEED_CHUNK_S = 0.16
-_POLL_S = 0.005
+_POLL_S = 0.01  # one physics step: commands are seen within 10 ms
 
 
 def parse_speed(value) -> float | None:
