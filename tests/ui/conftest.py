@@ -67,7 +67,7 @@ def make_window(qtbot, tmp_path, recordings_dir):
 
     made = []
 
-    def make(*, confirm=None, dialogs=None, worker_kw=None, **kw):
+    def make(*, confirm=None, dialogs=None, worker_kw=None, settings_store=None, **kw):
         worker_kw = dict(worker_kw or {})
         worker_kw.setdefault("virtual_speed", 4.0)
 
@@ -76,7 +76,7 @@ def make_window(qtbot, tmp_path, recordings_dir):
             made_workers.append(w)
             return w
 
-        store = SettingsStore(tmp_path / f"settings-{len(made)}.ini")
+        store = settings_store or SettingsStore(tmp_path / f"settings-{len(made)}.ini")
         kw.setdefault("check_recovery", False)
         win = MainWindow(factory, settings_store=store, recordings_dir=recordings_dir,
                          confirm=confirm or (lambda title, text: True),

@@ -209,3 +209,51 @@ def test_export_and_calibrate_open_their_dialogs(qtbot, make_window, short_log):
     win.act_calibrate.trigger()
     qtbot.waitUntil(lambda: win.calibration_window.isVisible(), timeout=TIMEOUT_MS)
     win.calibration_window.reject()
+
+
+def test_the_next_start_remembers_port_folder_layout_and_settings(qtbot, make_window, tmp_path, short_log):
+    from irmap_gui.ui.settings_store import SettingsStore
+
+    ini = tmp_path / "remember.ini"
+    win = make_window(settings_store=SettingsStore(ini))
+    win.connection_panel.select_port("virtual:calibration_rig")
+    win._connect_requested(win.connection_panel.port_spec())  # remembered when used
+    win.commands.close_port.emit()
+    win.settings_panel.alpha.setValue(0.35)
+    qtbot.waitUntil(lambda: win.worker.settings.alpha == 0.35, timeout=TIMEOUT_MS)
+    _opened(qtbot, win, short_log)
+    win.docks["messages"].hide()
+    win.close()
+    assert not win.worker_thread.isRunning()
+
+    again = make_window(settings_store=SettingsStore(ini))
+    assert again.connection_panel.current_port_key() == "virtual:calibration_rig"
+    assert again.settings_panel.alpha.value() == 0.35 and again.worker.settings.alpha == 0.35
+    assert again.store.last_folder() == str(short_log.parent)
+    assert not again.docks["messages"].isVisible()
+
+
+def test_irmap_gui_replays_a_log_and_saves_a_screenshot(tmp_path, short_log):
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    png = tmp_path / "shot.png"
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", IRMAP_NO_USER_SETTINGS="1",
+               IRMAP_RECORDINGS_DIR=str(tmp_path / "rec"))
+    out = subprocess.run([sys.executable, "-m", "irmap_gui.ui.app", "--replay", str(short_log),
+                          "--speed", "max", "--screenshot", str(png), "--quit-after", "4",
+                          "--size", "1280x800"], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    with Image.open(png) as im:
+        assert im.size == (1280, 800)
+        # not a blank grab: the map's colours are in it
+        small = np.asarray(im.convert("RGB").resize((64, 40)))
+        assert len({tuple(px) for px in small.reshape(-1, 3)}) > 20
+    bad = subprocess.run([sys.executable, "-m", "irmap_gui.ui.app", "--screenshot", str(png)],
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--quit-after" in bad.stderr
+    missing = subprocess.run([sys.executable, "-m", "irmap_gui.ui.app", "--replay", str(tmp_path / "nope.irlog")],
+                             env=env, capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 2 and "nope.irlog" in missing.stderr
