@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+from irmap_gui.commands.progress import Progress
 from irmap_gui.errors import UserError
 
 
@@ -60,8 +61,18 @@ def run(args) -> int:
             print(f"irmap paper: {text}", file=sys.stderr, flush=True)
 
     inputs = load_inputs(args.run, args.calibration_run, args.holdout_run, progress=say)
+    bar = None
+
+    def on_map(done, total):
+        nonlocal bar
+        if bar is None:
+            bar = Progress(total, "mapping and scoring", quiet=quiet)
+        bar.update(done)
+        if done == total:
+            bar.close()
+
     res = reproduce(inputs, seed=args.seed, restarts=args.restarts, sweep=not args.no_sweep,
-                    keep_maps=not args.json, progress=say)
+                    keep_maps=not args.json, progress=say, on_map=on_map)
     held = all(c.holds for c in res.claims)
     if args.json:
         print(json.dumps(res.summary(), allow_nan=False, default=_jsonable))

@@ -379,15 +379,18 @@ def load_inputs(run_log=None, calibration_log=None, holdout_log=None, progress=N
     run_log = _check_file(run_log or logs["run"], "paper-run")
     calibration_log = _check_file(calibration_log or logs["calibration"], "calibration")
     holdout_log = _check_file(holdout_log or logs["holdout"], "held-out calibration")
-    say(f"reading the calibration runs {calibration_log.name}, {holdout_log.name}")
-    train_run = read_calibration_run(calibration_log)
-    check_run = read_calibration_run(holdout_log, beams=train_run.plan.beams)
     say(f"reading the paper run {run_log.name}")
     poses, ranges, world_name, pose_objs = _load_run(run_log, quiet=True)
     try:
         world = World.load(world_name)
     except FileNotFoundError as exc:
         raise UserError(f"{run_log}: {str(exc).strip(chr(39) + chr(34))}") from None
+    if "B" not in world.regions:
+        raise UserError(f"{run_log}: recorded in world {world.name!r}, which names no region B "
+                        "(the glossy cabinet); claim 3 needs it")
+    say(f"reading the calibration runs {calibration_log.name}, {holdout_log.name}")
+    train_run = read_calibration_run(calibration_log)
+    check_run = read_calibration_run(holdout_log, beams=train_run.plan.beams)
     return PaperInputs(run_log, calibration_log, holdout_log, train_run, check_run, poses, ranges,
                        pose_objs, world)
 
@@ -395,7 +398,7 @@ def load_inputs(run_log=None, calibration_log=None, holdout_log=None, progress=N
 def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
               restarts: int = DEFAULT_RESTARTS, trained_corrector=None, model_changes=None,
               sweep: bool = True, sweep_alphas=SWEEP_ALPHAS, sweep_r_max_cm=SWEEP_R_MAX_CM,
-              keep_maps: bool = True, progress=None) -> PaperResult:
+              keep_maps: bool = True, progress=None, on_map=None) -> PaperResult:
     """Run the paper's experiment through the pipeline and judge its three claims.
 
     Parameters
@@ -418,6 +421,8 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
         Keep the probability grids of the trained corrector's maps (for the figures).
     progress : callable(str), optional
         Told what is being done, step by step.
+    on_map : callable(done, total), optional
+        Called after each map is made and scored (for a progress bar).
 
     Returns
     -------
@@ -457,8 +462,12 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
     truth = None
     cabinet = behind = None
 
+    n_main = len(CORRECTORS) * len(MAPPINGS) + 2  # + inverse and bayes with no_return = skip
+    n_total = n_main + (2 * len(sweep_alphas) * len(sweep_r_max_cm) if sweep else 0)
+    made = 0
+
     def map_and_score(name, mapping, no_return, changes=None, keep=False):
-        nonlocal truth, cabinet, behind
+        nonlocal truth, cabinet, behind, made
         s = dict(mapping=mapping, no_return=no_return,
                  correction="raw" if name == "raw" else "nn")
         if mapping == "bayes":
@@ -477,6 +486,9 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
         exact = score_map(grid, world, pose_objs, spec, 0, truth_cache)["f1"]
         cab = cabinet_scores(prob, truth, cabinet, behind)
         run = MapRun(name, mapping, no_return, scores, exact, cab)
+        made += 1
+        if on_map is not None:
+            on_map(made, n_total)
         if keep and keep_maps:
             run.prob = prob
             run.counts = grid.counts.copy()

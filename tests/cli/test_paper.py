@@ -88,8 +88,10 @@ def test_one_point_sweep_reproduces_the_main_map(result):
 
 
 def test_no_correction_breaks_claim1(inputs):
+    ticks = []
     broken = paper.reproduce(inputs, trained_corrector=IdentityCorrector(), sweep=False,
-                             keep_maps=False, restarts=1)
+                             keep_maps=False, restarts=1, on_map=lambda done, total: ticks.append((done, total)))
+    assert ticks[-1] == (len(broken.maps), len(broken.maps))
     c1 = broken.claim(1)
     assert not c1.holds
     assert c1.line.startswith("Does not hold")
@@ -187,6 +189,13 @@ def test_cli_json_verdicts(tmp_path):
     assert all(c["holds"] for c in rep["claims"])
     assert len(rep["maps"]) == 11 and rep["sweep"] == []
     assert not (tmp_path / "unused").exists()  # --json writes no files
+
+
+def test_cli_refuses_a_run_without_cabinet_b(tmp_path):
+    calibration = ROOT / "sample_logs" / "calibration.irlog"  # the rig: no region B
+    code, _, err = irmap("paper", "--run", calibration, "--out", tmp_path, "--quiet")
+    assert code == 2
+    assert str(calibration) in err and "region B" in err and "Traceback" not in err
 
 
 def test_cli_refuses_bad_restarts(tmp_path):
