@@ -178,6 +178,25 @@ def _diff_box(log_odds, counts, old_log_odds, old_counts) -> tuple | None:
     return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
+def _observed_box(counts: np.ndarray, row0: int = 0, col0: int = 0) -> tuple | None:
+    """Bounding box (row0, row1, col0, col1) of the observed cells, or None."""
+    observed = counts > 0
+    rows = np.flatnonzero(observed.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(observed[rows[0]:rows[-1] + 1].any(axis=0))
+    return (row0 + int(rows[0]), row0 + int(rows[-1]) + 1,
+            col0 + int(cols[0]), col0 + int(cols[-1]) + 1)
+
+
+def _union_box(a: tuple | None, b: tuple | None) -> tuple | None:
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
+
+
 def _check_snapshot(snap: MapSnapshot) -> None:
     """Refuse a snapshot the view cannot place, with the field that is wrong."""
     if snap.log_odds.ndim != 2:
@@ -392,6 +411,7 @@ class MapView(QtWidgets.QWidget):
         self._hover_world: tuple[float, float] | None = None
         self._trajectory_key = None
         self._marker_key = None
+        self._observed = None  # box of observed cells of the grid drawn (for fit)
         self._global: PooledImage | None = None  # p(occupied) colours, with pooled levels
         self._counts: PooledImage | None = None  # observation counts; None = stale
         self._shown = None  # (packed array, level) on the image item
@@ -695,6 +715,7 @@ class MapView(QtWidgets.QWidget):
         self._global = None
         self._counts = None
         self._shown = None
+        self._observed = None
         self.image.clear()
         self.local_image.clear()
         self.local_outline.setVisible(False)
@@ -801,6 +822,7 @@ class MapView(QtWidgets.QWidget):
 
     def _rebuild(self, snap: MapSnapshot, key) -> None:
         self._grid_key = key
+        self._observed = _observed_box(snap.counts)
         self._global = PooledImage(colormaps.probability_index(snap.log_odds, snap.counts),
                                    colormaps.PROBABILITY_PACKED, "occupancy")
         self._counts = None
@@ -890,6 +912,7 @@ class MapView(QtWidgets.QWidget):
         redo = [m for m in margins + [box] if m is not None and m[0] < m[1] and m[2] < m[3]]
 
         self._grid_key = key
+        self._observed = _observed_box(snap.counts)  # growth is rare: count afresh
         self._global = self._global.embed(
             (h, w), shift, redo, lambda r0, r1, c0, c1: colormaps.probability_index(
                 snap.log_odds[r0:r1, c0:c1], snap.counts[r0:r1, c0:c1]))
@@ -912,6 +935,8 @@ class MapView(QtWidgets.QWidget):
         L = snap.log_odds[r0:r1, c0:c1]
         n = snap.counts[r0:r1, c0:c1]
         self._global.set_region(region, colormaps.probability_index(L, n))
+        # counts only grow within a grid, so the observed box only widens
+        self._observed = _union_box(self._observed, _observed_box(n, r0, c0))
         force = False
         if self._counts is not None:
             region_max = int(n.max())
@@ -1025,12 +1050,11 @@ class MapView(QtWidgets.QWidget):
         return width_px / vr.width()
 
     def _observed_rect(self, snap: MapSnapshot) -> QtCore.QRectF:
-        observed = snap.counts > 0
-        rows = np.flatnonzero(observed.any(axis=1))
-        if rows.size:
-            cols = np.flatnonzero(observed[rows[0]:rows[-1] + 1].any(axis=0))
-            rect = _grid_rect((rows[-1] + 1 - rows[0], cols[-1] + 1 - cols[0]), snap.cell_cm,
-                              snap.x0_cm, snap.y0_cm, row0=rows[0], col0=cols[0]).normalized()
+        box = self._observed if snap is self._snap else _observed_box(snap.counts)
+        if box is not None:
+            r0, r1, c0, c1 = box
+            rect = _grid_rect((r1 - r0, c1 - c0), snap.cell_cm, snap.x0_cm, snap.y0_cm,
+                              row0=r0, col0=c0).normalized()
         else:
             rect = _grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm).normalized()
             return rect

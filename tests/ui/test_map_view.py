@@ -655,3 +655,19 @@ def test_cell_edges_show_only_when_cells_are_big_on_screen(view, qtbot):
     np.testing.assert_allclose(ys, [-52.5, -57.5])
     view.view_box.setRange(rect=rect, padding=0)
     view.grab()  # paints the lines
+
+
+def test_fit_follows_what_was_observed_since(view, qtbot):
+    counts = np.zeros((400, 400), np.uint32)
+    counts[100:110, 100:110] = 1
+    view.set_snapshot(make_snapshot(np.zeros((400, 400)), counts))
+    settle(qtbot, view)
+    counts2 = counts.copy()
+    counts2[300:305, 350:360] = 2                     # newly observed, far away
+    view.set_snapshot(make_snapshot(np.zeros((400, 400)), counts2, version=2,
+                                    changed=(300, 305, 350, 360), grid_changed=False))
+    view.fit()
+    rect = view.view_box.viewRect()
+    # both observed patches in view: x 497.5..552.5 and 1747.5..1797.5 cm
+    assert rect.contains(QtCore.QPointF(500.0, -500.0))
+    assert rect.contains(QtCore.QPointF(1795.0, -1520.0))
