@@ -805,7 +805,7 @@ def plot_cabinet(path, res: PaperResult, runs) -> Path:
 def plot_sweep(path, res: PaperResult) -> Path:
     """Sensitivity of the Bayesian map (trained corrector) to α and R_max."""
     rows = res.sweep
-    fig = _figure(12.0, 3.8)
+    fig = _figure(13.5, 3.8)
     axes = fig.subplots(1, 3)
     r_maxes = sorted({r["r_max_cm"] for r in rows})
     measures = [("f1_exact", "exact-cell F1 (higher is better)"),
@@ -826,7 +826,8 @@ def plot_sweep(path, res: PaperResult) -> Path:
         ax.set_xlabel("α (eq. 10)")
         ax.set_title(label, fontsize=9)
         ax.grid(True, alpha=0.3, which="both")
-    axes[0].legend(fontsize=6.5, ncols=2)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right center", fontsize=7.5)
     return _save(fig, path)
 
 
