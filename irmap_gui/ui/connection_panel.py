@@ -89,6 +89,7 @@ class ConnectionPanel(QWidget):
 
         self.state_label = QLabel()
         self.state_label.setTextFormat(Qt.TextFormat.RichText)
+        self.state_label.setWordWrap(True)  # a long port name must not widen the dock
         self.identity_label = QLabel("—")
         self.identity_label.setWordWrap(True)
         self.identity_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
@@ -238,10 +239,11 @@ class ConnectionPanel(QWidget):
         """``disconnected``, ``connecting``, ``connected``, ``reconnecting`` or ``lost``."""
         self._state = state
         text, colour = _STATE_STYLE[state]
-        if detail:
-            text = f"{text}: {detail}"
-        self.state_label.setText(f"<b style='color:{colour}'>●</b> {_html(text)}")
-        self.state_label.setToolTip(text)
+        full = f"{text}: {detail}" if detail else text
+        # the port is in the combo above; a reason (why it was lost) is worth a line
+        shown = full if state in ("lost",) else text
+        self.state_label.setText(f"<b style='color:{colour}'>●</b> {_html(shown)}")
+        self.state_label.setToolTip(full)
         live = state in ("connected", "connecting", "reconnecting")
         style = self.style()
         self.connect_button.setText("Disconnect" if live else "Connect")
@@ -264,8 +266,8 @@ class ConnectionPanel(QWidget):
         n = identity.get("n_beams", "?")
         period = identity.get("scan_period_ms", "?")
         proto = identity.get("protocol", "?")
-        self.identity_label.setText(f"{model}, firmware {fw}, protocol {proto}\n"
-                                    f"{n} beams, {period} ms per scan")
+        self.identity_label.setText(f"{model}, firmware {fw}\n"
+                                    f"protocol {proto}, {n} beams, {period} ms/scan")
 
 
 def _key(data) -> str:

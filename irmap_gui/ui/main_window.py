@@ -20,9 +20,9 @@ import numpy as np
 from PySide6.QtCore import QEvent, QObject, Qt, QThread, QTimer, Signal
 from PySide6.QtGui import QAction, QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
-    QAbstractSpinBox, QApplication, QComboBox, QDockWidget, QFileDialog, QLabel, QLineEdit,
-    QMainWindow, QMessageBox, QPlainTextEdit, QProgressBar, QSizePolicy, QStyle, QTextEdit,
-    QToolBar, QVBoxLayout, QWidget,
+    QAbstractSpinBox, QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QLabel, QLineEdit,
+    QMainWindow, QMessageBox, QPlainTextEdit, QProgressBar, QScrollArea, QSizePolicy, QStyle,
+    QTextEdit, QToolBar, QVBoxLayout, QWidget,
 )
 
 from irmap_gui import __version__
@@ -149,9 +149,11 @@ class MainWindow(QMainWindow):
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("connection", "Connection", self.connection_panel, Qt.DockWidgetArea.LeftDockWidgetArea)
         self._add_dock("drive", "Drive", self.drive_pad, Qt.DockWidgetArea.LeftDockWidgetArea)
-        self._add_dock("health", "Link health", self.link_health, Qt.DockWidgetArea.LeftDockWidgetArea)
+        self._add_dock("health", "Link health", self.link_health, Qt.DockWidgetArea.LeftDockWidgetArea,
+                       scroll=True)
         self._add_dock("scan", "Scan", self.scan_view, Qt.DockWidgetArea.RightDockWidgetArea)
-        self._add_dock("settings", "Mapper settings", self.settings_panel, Qt.DockWidgetArea.RightDockWidgetArea)
+        self._add_dock("settings", "Mapper settings", self.settings_panel, Qt.DockWidgetArea.RightDockWidgetArea,
+                       scroll=True)
         self._add_dock("messages", "Messages", self.message_log, Qt.DockWidgetArea.BottomDockWidgetArea)
         self.tabifyDockWidget(self.docks["drive"], self.docks["health"])
         self.docks["drive"].raise_()
@@ -225,10 +227,18 @@ class MainWindow(QMainWindow):
     # ------------------------------------------------------------------
     # construction
     # ------------------------------------------------------------------
-    def _add_dock(self, key, title, widget, area):
+    def _add_dock(self, key, title, widget, area, scroll=False):
         dock = QDockWidget(title, self)
         dock.setObjectName(f"dock-{key}")
-        dock.setWidget(widget)
+        if scroll:
+            # a form may be taller or wider than the dock on a small screen
+            area_widget = QScrollArea()
+            area_widget.setWidgetResizable(True)
+            area_widget.setFrameShape(QFrame.Shape.NoFrame)
+            area_widget.setWidget(widget)
+            dock.setWidget(area_widget)
+        else:
+            dock.setWidget(widget)
         dock.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable
                          | QDockWidget.DockWidgetFeature.DockWidgetClosable
                          | QDockWidget.DockWidgetFeature.DockWidgetFloatable)
@@ -238,8 +248,8 @@ class MainWindow(QMainWindow):
 
     def _size_docks(self):
         H, V = Qt.Orientation.Horizontal, Qt.Orientation.Vertical
-        self.resizeDocks([self.docks["connection"], self.docks["scan"]], [285, 300], H)
-        self.resizeDocks([self.docks["connection"], self.docks["drive"]], [250, 400], V)
+        self.resizeDocks([self.docks["connection"], self.docks["scan"]], [285, 365], H)
+        self.resizeDocks([self.docks["connection"], self.docks["drive"]], [265, 400], V)
         self.resizeDocks([self.docks["messages"]], [120], V)
 
     def _build_status_bar(self):

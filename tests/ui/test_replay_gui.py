@@ -122,3 +122,23 @@ def test_speed_menu_and_combo_agree(qtbot, make_window, short_log):
     max_action = [a for a in win.speed_actions if a.data() is None][0]
     max_action.trigger()
     assert win.replay_controls.speed() is None
+
+
+def test_a_broken_or_cut_log_is_reported_with_its_name(qtbot, make_window, short_log, tmp_path):
+    win = make_window()
+    garbage = tmp_path / "garbage.irlog"
+    garbage.write_bytes(b"\x00\xffnot a log at all\n" * 10)
+    win.open_log(garbage)
+    qtbot.waitUntil(lambda: any(lvl == "error" and "garbage.irlog" in t
+                                for lvl, t in win.message_log.messages()), timeout=TIMEOUT_MS)
+    assert win.replay_controls.n_scans == 0
+    # a log cut in the middle of a line (a crash while recording) still opens
+    data = short_log.read_bytes()
+    cut = tmp_path / "cut.irlog"
+    cut.write_bytes(data[: len(data) // 2 + 7])
+    win.open_log(cut)
+    qtbot.waitUntil(lambda: win.replay_controls.n_scans > 0, timeout=TIMEOUT_MS)
+    assert any(lvl == "warning" and "cut.irlog" in t for lvl, t in win.message_log.messages())
+    win.seek(win.replay_controls.n_scans)
+    _at(qtbot, win, win.replay_controls.n_scans)
+    _assert_same_map(win.snapshot, straight_map(cut))
