@@ -168,12 +168,18 @@ class MapMirror:
 def default_recordings_dir() -> Path:
     """Where recordings go unless the user chose a folder.
 
-    ``IRMAP_RECORDINGS_DIR`` overrides it (tests); otherwise the application
-    data folder's ``recordings``.
+    ``IRMAP_RECORDINGS_DIR`` overrides it; with ``IRMAP_NO_USER_SETTINGS``
+    (tests) a temporary folder; otherwise the application data folder's
+    ``recordings``.
     """
     env = os.environ.get("IRMAP_RECORDINGS_DIR")
     if env:
         return Path(env)
+    if os.environ.get("IRMAP_NO_USER_SETTINGS"):
+        # tests and scripts that keep away from the user's files
+        import tempfile
+
+        return Path(tempfile.gettempdir()) / f"irmap-recordings-{os.getpid()}"
     from PySide6.QtCore import QStandardPaths
 
     base = QStandardPaths.writableLocation(QStandardPaths.StandardLocation.AppDataLocation)
