@@ -550,6 +550,19 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                            -d_col, ncols - d_col, rows, cols, rs)
             if n == 0:
                 continue
+            # rows and columns are monotone along a beam: its cells lie in the
+            # box of the first and last in traversal order (before sorting)
+            for k in (0, n - 1):
+                i = rows[k] + d_row
+                j = cols[k] + d_col
+                if i < rr0:
+                    rr0 = i
+                if i > rr1:
+                    rr1 = i
+                if j < cc0:
+                    cc0 = j
+                if j > cc1:
+                    cc1 = j
             if bayes:
                 _sort_by_distance(rows, cols, rs, n)
             # window index of each cell; the scan's touched cells listed once
@@ -627,19 +640,7 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                     x = hi
                 else:
                     x = lo
-            if x < lo:
-                x = lo
-            elif x > hi:
-                x = hi
-            log_odds[i, j] = x
-            if i < rr0:
-                rr0 = i
-            if i > rr1:
-                rr1 = i
-            if j < cc0:
-                cc0 = j
-            if j > cc1:
-                cc1 = j
+            log_odds[i, j] = min(max(x, lo), hi)
         state[0] = nt
         n_scans += 1
     state[6] = n_scans
