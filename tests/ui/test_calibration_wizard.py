@@ -788,3 +788,35 @@ def test_changing_the_plan_starts_a_new_run(qtbot, tmp_path, settings):
     assert worker.events[i - 1][0] == "note" and "plan" in worker.events[i - 1][1]["text"]
     assert worker.events[i + 1][1]["plan"]["scans_per_station"] == 20
     wiz.reject()
+
+
+# --------------------------------------------------------------------------
+# small helpers of the figures
+
+
+def test_histogram_bins_are_whole_millimetres():
+    from irmap_gui.ui.calibration_plots import histogram_edges
+
+    rng = np.random.default_rng(3)
+    for sigma in (0.7, 2.5, 9.0):
+        r = np.round(rng.normal(150.0, sigma, 200), 1)  # the scanner's whole mm
+        edges = histogram_edges(r)
+        width_mm = np.diff(edges) * 10.0
+        assert np.allclose(width_mm, np.round(width_mm[0])) and width_mm[0] >= 1
+        assert len(edges) - 1 <= 25
+        assert edges[0] < r.min() and edges[-1] > r.max()
+        counts, _ = np.histogram(r, edges)
+        assert counts.sum() == r.size
+        # every bin holds the same number of distinct millimetre values
+        mm = np.arange(round(r.min() * 10), round(r.max() * 10) + 1) / 10.0
+        per_bin, _ = np.histogram(mm, edges)
+        assert set(per_bin[:-1]) == {int(round(width_mm[0]))}
+
+
+def test_coefficients_are_printed_like_the_paper():
+    from irmap_gui.ui.calibration_plots import format_coefficient
+
+    assert [format_coefficient(v) for v in (0.0001, -0.0017, 0.7544)] == \
+        ["0.0001", "−0.0017", "0.7544"]
+    assert format_coefficient(8.368e-05) == "0.000084"
+    assert format_coefficient(0.0) == "0.0000"
