@@ -410,6 +410,35 @@ class LinkSource(CalibrationSource):
             self._connected = False
 
 
+class RecordedRunSource(CalibrationSource):
+    """A calibration run read back from its recording: nothing is collected.
+
+    The wizard fits and trains again on the stations of the log; nothing is
+    written (the recording is never changed).
+    """
+
+    def __init__(self, log_path, parent=None):
+        super().__init__(parent)
+        self._log_path = str(log_path)
+        self.description = f"the recording {self._log_path}"
+
+    @property
+    def log_path(self) -> str:
+        return self._log_path
+
+    def begin(self, plan: dict) -> None:
+        pass
+
+    def station_begin(self, index: int, true_cm: float, n_scans: int) -> None:
+        pass
+
+    def station_end(self, index: int, accepted: bool) -> None:
+        pass
+
+    def end(self) -> None:
+        pass
+
+
 def plan_duration_s(n_stations: int, scans_per_station: int, scan_period_s: float = 0.16) -> float:
     """Scanning time of a plan on the real scanner, s (placing the plate not included)."""
     return float(n_stations) * float(scans_per_station) * scan_period_s

@@ -43,7 +43,7 @@ from irmap_gui.ui.calibration_panels import (
 )
 from irmap_gui.ui.calibration_plots import DistributionPlot, LossCurvePlot, format_coefficient
 from irmap_gui.ui.calibration_sources import (
-    CalibrationSource, VirtualRigSource, format_duration, plan_duration_s,
+    CalibrationSource, RecordedRunSource, VirtualRigSource, format_duration, plan_duration_s,
 )
 
 __all__ = ["CalibrationWizard", "CalibrationViewer", "TrainingWorker", "default_calibrations_dir",
@@ -95,6 +95,7 @@ class _Run:
         self.ended = False
         self.failed = False
         self.seed: int | None = None
+        self.problems: list[str] = []
 
     def stations(self):
         """(true_cm, readings) of accepted stations, sorted by distance."""
@@ -229,6 +230,10 @@ class IntroPage(QWizardPage):
 
 
 class LinkPage(QWizardPage):
+    """Signals: ``log_loaded(str path, object LoggedRun or None, str problem)``."""
+
+    log_loaded = Signal(str, object, str)
+
     def __init__(self, wizard: "CalibrationWizard"):
         super().__init__()
         self.wiz = wizard
@@ -240,8 +245,11 @@ class LinkPage(QWizardPage):
         self.rig = QRadioButton("The virtual calibration rig")
         self.rig.setObjectName("source_rig")
         group = QButtonGroup(self)
+        self.recorded = QRadioButton("A recorded calibration run (.irlog), to fit and train again")
+        self.recorded.setObjectName("source_recording")
         group.addButton(self.live)
         group.addButton(self.rig)
+        group.addButton(self.recorded)
         if wizard.link is not None:
             self.live.setText(f"The connected robot: {wizard.link.description}")
             self.live.setChecked(True)
@@ -287,9 +295,34 @@ class LinkPage(QWizardPage):
         layout.addWidget(self.rig)
         layout.addWidget(rig_note)
         layout.addLayout(seed_row)
+        layout.addWidget(self.recorded)
+        self.log_path = QLineEdit()
+        self.log_path.setObjectName("recording_path")
+        self.log_path.setPlaceholderText("a log recorded by this wizard or during a calibration")
+        choose = QPushButton("Choose…")
+        choose.setObjectName("choose_recording")
+        choose.clicked.connect(self._choose_log)
+        log_row = QHBoxLayout()
+        log_row.setContentsMargins(24, 0, 0, 0)
+        log_row.addWidget(self.log_path, 1)
+        log_row.addWidget(choose)
+        layout.addLayout(log_row)
+        for w in (self.log_path, choose):
+            w.setEnabled(False)
+            self.recorded.toggled.connect(w.setEnabled)
+        self.log_path.textChanged.connect(self._forget_loaded)
+        self.loading = QLabel()
+        self.loading.setObjectName("loading")
+        self.error = message_box("error")
+        self.error.setObjectName("recording_error")
+        layout.addWidget(self.loading)
+        layout.addWidget(self.error)
         layout.addSpacing(12)
         layout.addWidget(self.warning)
         layout.addStretch(1)
+        self._loading = False
+        self._loaded = None  # (path, LoggedRun) once read
+        self.log_loaded.connect(self._on_log_loaded)
 
     def initializePage(self):
         if self.wiz.run is not None and self.wiz.run.accepted:
@@ -299,7 +332,64 @@ class LinkPage(QWizardPage):
     def validatePage(self) -> bool:
         self.wiz.use_rig = self.rig.isChecked()
         self.wiz.rig_seed = int(self.seed.value())
-        return True
+        if not self.recorded.isChecked():
+            self.wiz.offline = None
+            return True
+        # a recording is read in a worker thread; Next goes on when it is in
+        if self._loaded is not None:
+            self.wiz.use_recording(*self._loaded)
+            return True
+        if self._loading:
+            return False
+        text = self.log_path.text().strip()
+        if not text:
+            show_message(self.error, "Choose the recording of a calibration run.")
+            return False
+        path = Path(text).expanduser()
+        self._loading = True
+        show_message(self.error, None)
+        self.loading.setText(f"Reading {path}…")
+
+        def read():
+            from irmap_gui.core.calibration import stations_from_replay
+            from irmap_gui.store.replay import Replay
+
+            try:
+                run = stations_from_replay(Replay(path))
+            except (OSError, UserError, ValueError) as exc:
+                self.log_loaded.emit(str(path), None, str(exc))
+                return
+            self.log_loaded.emit(str(path), run, "")
+
+        threading.Thread(target=read, name="irmap-read-calibration-log", daemon=True).start()
+        return False
+
+    def nextId(self) -> int:
+        # a recording has its stations already: straight to the results
+        if self.recorded.isChecked():
+            return self.wiz.pageIds()[self.wiz.PAGE_RESULTS]
+        return super().nextId()
+
+    @Slot(str, object, str)
+    def _on_log_loaded(self, path: str, run, problem: str) -> None:
+        self._loading = False
+        self.loading.setText("")
+        if run is None:
+            show_message(self.error, _sentence(problem) + " Choose another recording.")
+            return
+        if self.log_path.text().strip() and Path(self.log_path.text().strip()).expanduser() != Path(path):
+            return  # the user chose another file meanwhile
+        self._loaded = (path, run)
+        if self.wiz.currentPage() is self:
+            self.wiz.next()
+
+    def _forget_loaded(self, *_):
+        self._loaded = None
+
+    def _choose_log(self) -> None:
+        chosen = self.wiz.choose_log_path(self, self.log_path.text())
+        if chosen:
+            self.log_path.setText(str(chosen))
 
 
 class PlanPage(QWizardPage):
@@ -966,7 +1056,10 @@ class ResultsPage(QWizardPage):
         self.error.setObjectName("results_error")
         self.panel = CharacteristicsPanel(editable=True)
         self.panel.leave_out_changed.connect(self._on_leave_out)
+        self.note = message_box("note")
+        self.note.setObjectName("results_note")
         layout = QVBoxLayout(self)
+        layout.addWidget(self.note)
         layout.addWidget(self.error)
         layout.addWidget(self.panel, 1)
         self.table: CalibrationTable | None = None
@@ -991,17 +1084,31 @@ class ResultsPage(QWizardPage):
                 check_table(self.table)
             except CalibrationError as exc:
                 problem = _sentence(_strip_way_on(str(exc)))
+                offline = isinstance(run.source, RecordedRunSource)
                 if "monotonic" in str(exc):
                     problem += ("<br>They are ringed in red in Fig. 3(a). Choose the wrong one "
                                 "under Fig. 3(b) and tick <i>Leave this station out of the "
-                                "fit</i>, or go <b>Back</b>, select it in the list and collect it "
-                                "again with the plate at the right distance.")
+                                "fit</i>"
+                                + (", or record the run again." if offline else
+                                   ", or go <b>Back</b>, select it in the list and collect it "
+                                   "again with the plate at the right distance."))
+                elif offline:
+                    problem += "<br>This recording cannot be fitted: record the run again."
                 else:
                     problem += ("<br>Go <b>Back</b>, select skipped stations in the list and "
                                 "collect them, or add stations to the plan.")
             if len(self.table) >= 3:
                 self.coeffs = fit_sigma(self.table)
         show_message(self.error, problem)
+        if isinstance(run.source, RecordedRunSource):
+            text = f"Stations read back from {run.source.log_path}."
+            if run.problems:
+                shown = "<br>".join(_sentence(p) for p in run.problems[:5])
+                more = f"<br>… and {len(run.problems) - 5} more." if len(run.problems) > 5 else ""
+                text += f"<br>{shown}{more}"
+            show_message(self.note, text)
+        else:
+            show_message(self.note, None)
         if full is not None:
             self.panel.set_data(full.distances_cm, full.means_cm, full.stds_cm,
                                 readings=full_readings, coeffs=self.coeffs,
@@ -1151,7 +1258,7 @@ class TrainingPage(QWizardPage):
         run = self.wiz.run
         meta = {"beams": run.plan.beams if isinstance(run.plan.beams, str) else list(run.plan.beams),
                 "source_log": run.source.log_path,
-                "source": "virtual calibration rig" if run.source.moves_plate else "live link",
+                "source": run.source.description,
                 "scans_per_station": int(run.plan.scans_per_station),
                 "left_out_cm": sorted(run.left_out)}
         self._worker = TrainingWorker(table, readings, seed=self.seed.value(),
@@ -1517,9 +1624,12 @@ class CalibrationWizard(QWizard):
     calibration_applied = Signal(object)
     calibration_saved = Signal(str)
 
+    #: page order (indices into :meth:`pageIds`)
+    PAGE_INTRO, PAGE_LINK, PAGE_PLAN, PAGE_COLLECT, PAGE_RESULTS, PAGE_TRAINING, PAGE_FINISH = range(7)
+
     def __init__(self, parent=None, *, link: CalibrationSource | None = None, rig_factory=None,
                  settings=None, previous: Calibration | None = None, calibrations_dir=None,
-                 recordings_dir=None, choose_save_path=None, plan: CalibrationPlan | None = None,
+                 recordings_dir=None, choose_save_path=None, choose_log_path=None, plan: CalibrationPlan | None = None,
                  spec: SensorSpec = PB9_01, rig_seed: int = 0, train_seed: int = 0,
                  train_restarts: int = 8, train_max_iter: int = 2000, unattended: bool = True):
         super().__init__(parent)
@@ -1538,6 +1648,8 @@ class CalibrationWizard(QWizard):
         self.calibrations_dir = Path(calibrations_dir) if calibrations_dir else default_calibrations_dir()
         self._recordings_dir = Path(recordings_dir) if recordings_dir else None
         self._choose = choose_save_path
+        self._choose_log = choose_log_path
+        self.offline = None
         self.initial_plan = plan or CalibrationPlan()
         self.spec = spec
         self.use_rig = link is None
@@ -1581,6 +1693,33 @@ class CalibrationWizard(QWizard):
         path, _ = QFileDialog.getSaveFileName(parent, "Save the calibration", suggested,
                                               "Calibration (*.json)")
         return path or None
+
+    def choose_log_path(self, parent, suggested: str):
+        if self._choose_log is not None:
+            return self._choose_log(parent, suggested)
+        path, _ = QFileDialog.getOpenFileName(parent, "Open a calibration recording",
+                                              suggested or str(self.recordings_dir),
+                                              "Recordings (*.irlog)")
+        return path or None
+
+    def use_recording(self, path: str, logged) -> _Run:
+        """Make a recorded run (a :class:`~irmap_gui.core.calibration.LoggedRun`) the run."""
+        self._end_run("a recorded run is used instead")
+        run = _Run(logged.plan, RecordedRunSource(path))
+        stations = list(logged.plan.stations_cm)
+        for d, r in zip(logged.table.distances_cm, logged.readings_cm):
+            d = float(d)
+            if d not in stations:
+                stations.append(d)
+            run.accepted[stations.index(d)] = np.asarray(r, dtype=float)
+        if len(stations) != len(logged.plan.stations_cm):
+            run.plan = CalibrationPlan(stations_cm=tuple(stations),
+                                       scans_per_station=logged.plan.scans_per_station,
+                                       beams=logged.plan.beams)
+        run.problems = list(logged.problems)
+        self.offline = path
+        self.run = run
+        return run
 
     def ensure_run(self) -> _Run:
         """The current run, or a new one if the scanner or the plan changed."""

@@ -820,3 +820,47 @@ def test_coefficients_are_printed_like_the_paper():
         ["0.0001", "−0.0017", "0.7544"]
     assert format_coefficient(8.368e-05) == "0.000084"
     assert format_coefficient(0.0) == "0.0000"
+
+
+def test_a_recorded_run_is_fitted_and_trained_again(qtbot, tmp_path, settings):
+    # first a run on the rig, saved
+    wiz = make_wizard(qtbot, tmp_path, settings)
+    go_to_collect(qtbot, wiz)
+    collect_all(qtbot, wiz)
+    wiz.next()
+    wiz.next()
+    qtbot.waitUntil(lambda: not wiz.training_page.running, timeout=WAIT_MS)
+    first = wiz.training_page.calibration
+    wiz.reject()
+    rig_finished(wiz)
+    log = wiz.rig_sources[0].log_path
+
+    # then its recording, in a new wizard: straight from the scanner page to the results
+    again = make_wizard(qtbot, tmp_path, settings)
+    again.next()
+    page = again.link_page
+    page.recorded.setChecked(True)
+    garbage = tmp_path / "garbage.irlog"
+    garbage.write_bytes(b"\x00\x01 not a log\n")
+    page.log_path.setText(str(garbage))
+    again.next()
+    qtbot.waitUntil(lambda: page.error.isVisible(), timeout=WAIT_MS)
+    assert str(garbage) in page.error.text() and "Choose another recording" in page.error.text()
+    assert again.currentPage() is page
+    page.log_path.setText(log)
+    again.next()
+    qtbot.waitUntil(lambda: again.currentPage() is again.results_page, timeout=WAIT_MS)
+    res = again.results_page
+    assert res.isComplete(), res.error.text()
+    assert log in res.note.text()
+    np.testing.assert_array_equal(res.table.means_cm, first.table.means_cm)
+    again.next()
+    qtbot.waitUntil(lambda: not again.training_page.running, timeout=WAIT_MS)
+    # same stations, same seed: the very same corrector
+    assert again.training_page.calibration.corrector == first.corrector
+    assert again.training_page.calibration.meta["source_log"] == log
+    again.next()
+    with qtbot.waitSignal(again.calibration_saved, timeout=WAIT_MS):
+        again.button(QWizard.WizardButton.FinishButton).click()
+    # the recording was only read
+    assert read_log(log).records[-1].data == {"event": "calibration_end"}
