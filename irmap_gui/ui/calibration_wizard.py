@@ -238,8 +238,8 @@ class LinkPage(QWizardPage):
         super().__init__()
         self.wiz = wizard
         self.setTitle("Which scanner?")
-        self.setSubTitle("Calibrate the robot you are connected to, or try the procedure on the "
-                         "virtual calibration rig.")
+        self.setSubTitle("Calibrate the robot you are connected to, try the procedure on the "
+                         "virtual calibration rig, or fit and train a recorded run again.")
         self.live = QRadioButton()
         self.live.setObjectName("source_live")
         self.rig = QRadioButton("The virtual calibration rig")
