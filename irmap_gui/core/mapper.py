@@ -577,11 +577,20 @@ class Mapper:
             self.stats.scans_skipped += 1
             self.last_region = EMPTY_REGION
             return EMPTY_REGION
-        if not self._make_room(*self.window((x, y, t))):
+        P = np.array([[x, y, t]])
+        pose4 = self._sensor_poses(P)
+        # the sensor's cell with the kernel's arithmetic (Python floats are
+        # the same IEEE doubles)
+        inv = 1.0 / self.settings.cell_cm
+        d_row, d_col = self._shift()
+        col = math.floor((float(pose4[0, 0]) - self._ref[0]) * inv + 0.5) + d_col
+        row = math.floor((self._ref[1] - float(pose4[1, 0])) * inv + 0.5) + d_row
+        h = self._half
+        if not self._make_room(row - h, row + h + 1, col - h, col + h + 1):
             self.stats.scans_skipped += 1
             self.last_region = EMPTY_REGION
             return EMPTY_REGION
-        region = self._map(np.array([[x, y, t]]), corrected[None, :], kind[None, :])
+        region = self._map(P, corrected[None, :], kind[None, :], pose4=pose4)
         self.last_raw_cm = raw.copy()
         self.last_corrected_cm = corrected
         self.last_beam_kind = kind
@@ -663,7 +672,7 @@ class Mapper:
         self.last_grew = True
         return True
 
-    def _map(self, P, corrected, kind, active=None) -> Region:
+    def _map(self, P, corrected, kind, active=None, pose4=None) -> Region:
         s = self.settings
         n = P.shape[0]
         if active is None:
@@ -674,7 +683,8 @@ class Mapper:
         self.stats.beams_invalid += int(per_kind[kernels.BEAM_SKIP])
         if s.no_return == "skip" and per_kind[kernels.BEAM_NO_RETURN]:
             kind = np.where(kind == kernels.BEAM_NO_RETURN, kernels.BEAM_SKIP, kind).astype(np.int8)
-        pose4 = self._sensor_poses(P)
+        if pose4 is None:
+            pose4 = self._sensor_poses(P)
         # the kernel reads z only where kind == BEAM_RETURN
         z = np.ascontiguousarray(corrected)
         kind = np.ascontiguousarray(kind)
