@@ -817,7 +817,13 @@ class CollectPage(QWizardPage):
             return
         if self.sender() is not None and self.sender() is not self._source:
             return  # still in flight from the source of a run that ended
-        full = self._collector.feed(scan)
+        try:
+            full = self._collector.feed(scan)
+        except UserError as exc:  # e.g. a scanner with fewer beams than the plan averages
+            self._collector.retake()
+            self.run.source.station_end(self._current, False)
+            self._on_source_failed(str(exc))
+            return
         self._dirty = True
         if full:
             self._station_full()

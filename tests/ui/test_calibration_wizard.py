@@ -864,3 +864,20 @@ def test_a_recorded_run_is_fitted_and_trained_again(qtbot, tmp_path, settings):
         again.button(QWizard.WizardButton.FinishButton).click()
     # the recording was only read
     assert read_log(log).records[-1].data == {"event": "calibration_end"}
+
+
+def test_scans_with_too_few_beams_for_the_plan(qtbot, tmp_path, settings):
+    worker = FakeMappingWorker()
+    link = LinkSource(worker.scan_received, worker.record_event, port="/dev/ttyUSB0")
+    wiz = make_wizard(qtbot, tmp_path, settings, link=link)
+    wiz.next()
+    wiz.next()
+    wiz.plan_page.central.setChecked(True)  # beams 43..47
+    wiz.next()
+    page = wiz.collect_page
+    page.collect.click()
+    worker.scan_received.emit(Scan(0, 0.0, np.full(31, 50.0)))  # a 31-beam scanner
+    assert page.state == "failed"
+    assert "Scan has 31 beams; the plan averages beam 47" in page.source_error.text()
+    assert worker.events[-1] == ("station_end", {"index": 0, "accepted": False})
+    wiz.reject()
