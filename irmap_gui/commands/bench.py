@@ -94,7 +94,8 @@ def _time_runs(settings, poses, ranges, repeats, progress=None, done=0):
     return rates, cpu_rates, mapper, done
 
 
-def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: bool = True) -> dict:
+def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: bool = True,
+                  mapping: str = "bayes", correction: str = "nn") -> dict:
     """Time the mapper; return the figures (see ``docs/mapping.md``).
 
     Returns
@@ -118,8 +119,8 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
     first.step((330.0, -330.0, 0.0), np.full(first.n_beams, 150.0))
     first_step_s = time.perf_counter() - t0
 
-    small = MapperSettings()
-    large = MapperSettings(size_cm=3500 * small.cell_cm)
+    small = MapperSettings(mapping=mapping, correction=correction).validate()
+    large = MapperSettings(size_cm=3500 * small.cell_cm, mapping=mapping, correction=correction)
     progress = Progress(2 * repeats + 1, "bench", quiet=quiet)
     poses, ranges = workload(n_scans, seed, small.grid_cells)
     rates, cpu, mapper, done = _time_runs(small, poses, ranges, repeats, progress)
@@ -178,16 +179,21 @@ def add_parser(subparsers) -> None:
     p.add_argument("--scans", type=int, default=10000, help="scans per timed run (default 10000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the path and ranges (default 0)")
     p.add_argument("--repeats", type=int, default=5, help="timed runs per grid; the best is reported")
+    p.add_argument("--mapping", choices=["bayes", "direct", "inverse"], default="bayes",
+                   help="mapping to time (default bayes: the full eq. 12)")
+    p.add_argument("--correction", choices=["nn", "raw"], default="nn",
+                   help="range correction (default nn)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    res = run_benchmark(args.scans, args.seed, args.repeats, quiet=args.quiet or args.json)
+    res = run_benchmark(args.scans, args.seed, args.repeats, quiet=args.quiet or args.json,
+                        mapping=args.mapping, correction=args.correction)
     if args.json:
         print(json.dumps(res))
     else:
-        print(f"mapper: {res['scans_per_s']:,.0f} scans/s on {res['grid'][0]}x{res['grid'][1]} "
+        print(f"mapper ({res['mapping']}, {res['correction']}): {res['scans_per_s']:,.0f} scans/s on {res['grid'][0]}x{res['grid'][1]} "
               f"(best of {res['repeats']}, median {res['scans_per_s_median']:,.0f}); "
               f"{res['scans_per_s_3501']:,.0f} on 3501x3501 ({res['ratio_3501']:.2f}x); "
               f"{res['beams']} beams, {res['beam_cells_per_scan']:.0f} beam-cells per scan; "
