@@ -109,6 +109,8 @@ class CheckpointedMapper:
     grid_replaced : bool
         Set when the mapper was replaced (reset or checkpoint restore) since the
         caller last cleared it: the whole grid must be redrawn.
+    failed_scans : int
+        Scans whose mapping raised (passed over; :meth:`step` re-raises).
     """
 
     def __init__(self, make_mapper: Callable[[], object], source: ScanSource, *,
@@ -124,6 +126,7 @@ class CheckpointedMapper:
         self.grid_replaced = True
         self.last_scan: Scan | None = None
         self.last_region = None
+        self.failed_scans = 0
         self._checkpoints: dict[int, tuple] = {}
         self._checkpoint_bytes = 0
         self._save_checkpoint()
@@ -193,8 +196,17 @@ class CheckpointedMapper:
             return None
         scan = self.source.scan(self.position)
         region = None
-        if scan.pose is not None and scan.pose.is_finite():
-            region = self.mapper.step(scan.pose, scan.ranges_cm)
+        try:
+            if scan.pose is not None and scan.pose.is_finite():
+                region = self.mapper.step(scan.pose, scan.ranges_cm)
+        except Exception:
+            # the scan is passed over (counted), so one bad scan cannot stall a
+            # replay; the caller hears of it
+            self.position += 1
+            self.failed_scans += 1
+            self.last_scan = scan
+            self.last_region = None
+            raise
         self.position += 1
         self.last_scan = scan
         self.last_region = region

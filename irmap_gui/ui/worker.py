@@ -26,6 +26,7 @@ import collections
 import json
 import math
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, replace
@@ -522,6 +523,7 @@ class MappingWorker(QObject):
 
         self.stop_event = threading.Event()
         self._shut_down = False
+        self._last_failure: dict = {}
         self._inbox: collections.deque = collections.deque()
         self._timer: QTimer | None = None
 
@@ -648,12 +650,26 @@ class MappingWorker(QObject):
         if self.stop_event.is_set():
             self._shutdown_now()
             return
+        try:
+            self._pump_once()
+        except Exception as exc:  # a bug or a bad scan must not kill the worker or loop hot
+            self._seek_gen = None
+            self._report_failure(exc)
+            if self._timer is not None:
+                self._timer.setInterval(10)
+
+    def _pump_once(self) -> None:
         t0 = time.monotonic()
         deadline = t0 + self._slice_s
         self._drain_inbox()
         if self._next_reconnect is not None and t0 >= self._next_reconnect:
             self._try_reconnect()
-        busy = self._advance(deadline)
+        try:
+            busy = self._advance(deadline)
+        except Exception as exc:
+            busy = False
+            self._seek_gen = None
+            self._report_failure(exc)
         now = time.monotonic()
         if busy or now - self._last_publish >= self._publish_period:
             self._publish()  # before resting: the GUI finds the newest map whenever it looks
@@ -671,6 +687,26 @@ class MappingWorker(QObject):
             if busy and 0.045 < now - self._last_take < 0.25:
                 rest = max(rest, 12)  # the GUI's ~30 Hz take is late: it is starved
             self._timer.setInterval(rest if busy else 10)
+
+    def _report_failure(self, exc: BaseException) -> None:
+        """Say once (per message, per 5 s) that mapping failed; stop playing."""
+        text = f"mapping failed at scan {self._cm.position}: {type(exc).__name__}: {exc}"
+        key = f"{type(exc).__name__}: {exc}"
+        now = time.monotonic()
+        if self._last_failure.get(key, -1e9) + 5.0 <= now:
+            self._last_failure[key] = now
+            import traceback
+
+            traceback.print_exception(exc, file=sys.stderr)
+            self.error_occurred.emit(text)
+        if self._mode == "replay":
+            self._target = self._cm.position  # stay here; live mode goes on with the next scan
+            if self._playing:
+                self._playing = False
+                self.playing_changed.emit(False)
+        if self._job is not None:
+            self.job_progress.emit(self._job[0], self._job[1], 0)
+        self._job = None
 
     def _drain_inbox(self) -> None:
         while self._inbox:
@@ -834,8 +870,12 @@ class MappingWorker(QObject):
     def _corrected(self, raw_cm: np.ndarray) -> np.ndarray:
         if getattr(self._settings, "correction", "nn") == "raw":
             return raw_cm.copy()
-        with np.errstate(all="ignore"):
-            return np.asarray(self._corrector.correct_cm(raw_cm), dtype=float)
+        try:
+            with np.errstate(all="ignore"):
+                out = np.asarray(self._corrector.correct_cm(raw_cm), dtype=float)
+        except Exception:  # reported by the mapping step that uses the same corrector
+            out = np.full(raw_cm.shape, np.nan)
+        return out if out.shape == raw_cm.shape else np.full(raw_cm.shape, np.nan)
 
     def _scan_points(self, pose: Pose, corrected_cm: np.ndarray) -> np.ndarray:
         mount = getattr(self._settings, "mount", None) or self._spec.mount

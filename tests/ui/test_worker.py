@@ -130,3 +130,32 @@ def test_unsaved_recordings_are_found_by_their_markers(tmp_path):
     rec.close()
     assert not (tmp_path / "a.irlog.recording").exists()
     assert (tmp_path / "a.irlog").read_bytes().count(b"\n") == 2
+
+
+class _BrokenCorrector:
+    """A corrector whose every use fails (a bug in a trained network, say)."""
+
+    def correct_cm(self, reading_cm):
+        raise RuntimeError("corrector exploded")
+
+    def __call__(self, reading_m):
+        raise RuntimeError("corrector exploded")
+
+
+def test_a_failing_mapper_is_reported_once_and_the_worker_goes_on(qtbot, make_window, short_log):
+    from irmap_gui.core.corrector import PAPER_CORRECTOR
+
+    win = make_window()
+    win.commands.apply_settings.emit(win.worker.settings, _BrokenCorrector(), None)
+    win.open_log(short_log)
+    qtbot.waitUntil(lambda: win.replay_controls.n_scans > 0, timeout=TIMEOUT_MS)
+    win.seek(30)
+    qtbot.waitUntil(lambda: any("corrector exploded" in t for _, t in win.message_log.messages()),
+                    timeout=TIMEOUT_MS)
+    errors = [t for lvl, t in win.message_log.messages() if lvl == "error"]
+    assert len(errors) == 1 and "mapping failed at scan" in errors[0]
+    # the worker is alive: the paper's corrector maps the log again
+    win.commands.apply_settings.emit(win.worker.settings, PAPER_CORRECTOR, None)
+    win.seek(30)
+    qtbot.waitUntil(lambda: win.snapshot is not None and win.snapshot.scan_index == 30
+                    and win.snapshot.counts.sum() > 0, timeout=TIMEOUT_MS)
