@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -152,3 +153,27 @@ def test_a_port_that_cannot_be_opened_is_reported_once(qtbot, make_window, tmp_p
     assert len(errors) == 1 and str(missing) in errors[0]
     assert not win.recording  # nothing was left open
     assert win.connection_panel.connect_button.text() == "Connect"
+
+
+def test_the_record_toggle_starts_and_stops_a_log_shown_by_name(qtbot, make_window, recordings_dir):
+    win = make_window()
+    win.connection_panel.record_box.setChecked(False)  # record by hand this time
+    win.connect_demo()
+    _connected(qtbot, win)
+    wait_scans(qtbot, win, 2)
+    assert not win.recording and list(recordings_dir.glob("*.irlog")) == []
+    win.act_record.trigger()
+    qtbot.waitUntil(lambda: win.recording, timeout=TIMEOUT_MS)
+    path = win.recording_path
+    assert path.endswith(".irlog") and path.split("/")[-1] in win.rec_label.text()
+    assert (recordings_dir / (path.split("/")[-1] + ".recording")).exists()  # open: recoverable
+    k = win.snapshot.scan_index
+    wait_scans(qtbot, win, k + 4)
+    win.act_record.trigger()
+    qtbot.waitUntil(lambda: not win.recording, timeout=TIMEOUT_MS)
+    assert "REC" not in win.rec_label.text()
+    assert not (recordings_dir / (path.split("/")[-1] + ".recording")).exists()
+    recs = read_log(path).records
+    assert not read_log(path).problems
+    assert sum(1 for r in recs if r.kind == "RX" and r.data.startswith(b"$SCAN")) >= 3
+    assert win.store.recent_files()[0] == str(Path(path).resolve())
