@@ -291,6 +291,13 @@ class MapperStats:
         return asdict(self)
 
 
+def _as_ranges(ranges_cm) -> np.ndarray:
+    try:
+        return np.asarray(ranges_cm, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"scan ranges must be numbers in cm (NaN = no return), got {ranges_cm!r:.80}") from None
+
+
 def _as_pose(pose) -> tuple[float, float, float]:
     if pose is None:  # no odometry yet: the scan is skipped (counted)
         return math.nan, math.nan, math.nan
@@ -487,7 +494,7 @@ class Mapper:
             ``kernels.BEAM_RETURN`` / ``BEAM_NO_RETURN`` / ``BEAM_SKIP``
             (``BEAM_SKIP`` = invalid here; the no-return rule is applied later).
         """
-        raw = np.asarray(ranges_cm, dtype=np.float64)
+        raw = _as_ranges(ranges_cm)
         if raw.shape[-1:] != (self.n_beams,) or raw.ndim not in (1, 2):
             raise ValueError(f"a scan must have {self.n_beams} ranges, got an array of shape {raw.shape}")
         r_max = self.settings.r_max_cm
@@ -570,7 +577,7 @@ class Mapper:
             have grown: see :attr:`last_grew`). Empty when the scan was skipped.
         """
         x, y, t = _as_pose(pose)
-        raw = np.asarray(ranges_cm, dtype=np.float64)
+        raw = _as_ranges(ranges_cm)
         corrected, kind = self.classify(raw)
         self.last_grew = False
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)) or abs(x) > 1e9 or abs(y) > 1e9:
@@ -621,7 +628,7 @@ class Mapper:
                 P = P.reshape(0, 3)
             else:
                 raise ValueError(f"poses must be (N, 3): x_cm, y_cm, theta_rad; got shape {P.shape}")
-        raw = np.asarray(ranges_cm, dtype=np.float64)
+        raw = _as_ranges(ranges_cm)
         if raw.ndim != 2 or raw.shape[0] != P.shape[0]:
             raise ValueError(f"run needs one scan of ranges per pose: {P.shape[0]} poses, "
                              f"ranges of shape {raw.shape}")

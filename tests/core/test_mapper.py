@@ -131,6 +131,10 @@ def test_bad_scan_shape_is_an_error():
         Mapper().step(START, np.full(90, 100.0))
     with pytest.raises(ValueError, match="pose"):
         Mapper().step("here", np.full(N, 100.0))
+    with pytest.raises(ValueError, match="ranges must be numbers"):
+        Mapper().step(START, ["far"] * N)
+    with pytest.raises(ValueError, match="one scan of ranges per pose"):
+        Mapper().run([START, START], np.full((3, N), 100.0))
 
 
 @pytest.mark.parametrize("pose", [None, (np.nan, 0.0, 0.0), (0.0, np.inf, 0.0), (300.0, -300.0, np.nan),
