@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import QObject, QStandardPaths, Qt, QThread, QTimer, Signal, Slot
-from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QAbstractItemView, QButtonGroup, QCheckBox, QDoubleSpinBox, QFileDialog, QFormLayout,
     QGroupBox, QHBoxLayout, QHeaderView, QLabel, QLineEdit, QProgressBar,
@@ -641,10 +640,6 @@ class CollectPage(QWizardPage):
         self.retake_selected.clicked.connect(self._retake_selected)
         self.stations.itemSelectionChanged.connect(self._update_buttons)
         self.unattended.toggled.connect(self._on_unattended)
-        for key in (Qt.Key.Key_Return, Qt.Key.Key_Enter):
-            sc = QShortcut(QKeySequence(key), self)
-            sc.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
-            sc.activated.connect(self._on_enter)
 
         self._timer = QTimer(self)
         self._timer.setInterval(int(1000 / REDRAW_HZ))
@@ -944,11 +939,23 @@ class CollectPage(QWizardPage):
             self._mark_row(index, "again")
         self._update_buttons()
 
-    def _on_enter(self) -> None:
+    def keyPressEvent(self, event) -> None:
+        # Enter collects the station, wherever the focus is on the page (the
+        # dialog would otherwise give it to its default button, Next, which is
+        # off while stations remain)
+        if event.key() in (Qt.Key.Key_Return, Qt.Key.Key_Enter) and self._on_enter():
+            event.accept()
+            return
+        super().keyPressEvent(event)
+
+    def _on_enter(self) -> bool:
         if self._state == "ready":
             self.start_collecting()
-        elif self._state == "done":
+            return True
+        if self._state == "done":
             self.wiz.next()
+            return True
+        return False
 
     def _on_unattended(self, checked: bool) -> None:
         if checked and self._state == "ready" and self.run is not None and self.run.source.moves_plate:

@@ -40,11 +40,33 @@ def settings(tmp_path):
     return SettingsStore(tmp_path / "settings.ini")
 
 
+_WINDOWS: list = []
+
+
+@pytest.fixture(autouse=True)
+def _delete_windows(qapp):
+    """Delete this test's windows before the next test (not at interpreter exit).
+
+    A deferred delete left for the end of the session runs while Python is
+    tearing the pyqtgraph items down, and Qt's late virtual calls into them
+    can crash the process.
+    """
+    from PySide6.QtCore import QCoreApplication, QEvent
+
+    yield
+    while _WINDOWS:
+        w = _WINDOWS.pop()
+        w.close()
+        w.deleteLater()
+    QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+    qapp.processEvents()
+
+
 def make_wizard(qtbot, tmp_path, settings, **kw):
     kw.setdefault("plan", CalibrationPlan(stations_cm=STATIONS, scans_per_station=40))
     wiz = CalibrationWizard(settings=settings, calibrations_dir=tmp_path / "calibrations",
                             recordings_dir=tmp_path / "recordings", **kw)
-    qtbot.addWidget(wiz)
+    _WINDOWS.append(wiz)
     wiz.show()
     qtbot.waitExposed(wiz)
     return wiz
@@ -565,7 +587,7 @@ def _synthetic_calibration(tmp_path):
 def test_viewer_shows_a_saved_calibration_again(qtbot, tmp_path):
     cal, readings, path = _synthetic_calibration(tmp_path)
     viewer = CalibrationViewer.from_file(path)
-    qtbot.addWidget(viewer)
+    _WINDOWS.append(viewer)
     viewer.show()
     t = cal.table
     panel = viewer.characteristics
@@ -708,7 +730,7 @@ def test_check_on_stations_not_trained_on(qtbot, tmp_path, settings):
     loaded = Calibration.load(path)
     np.testing.assert_array_equal(loaded.holdout_table().distances_cm, held)
     viewer = CalibrationViewer.from_file(path)
-    qtbot.addWidget(viewer)
+    _WINDOWS.append(viewer)
     vx, _ = viewer.correction.fig6.held_out.getData()
     np.testing.assert_array_equal(vx, held)
 
@@ -880,4 +902,31 @@ def test_scans_with_too_few_beams_for_the_plan(qtbot, tmp_path, settings):
     assert page.state == "failed"
     assert "Scan has 31 beams; the plan averages beam 47" in page.source_error.text()
     assert worker.events[-1] == ("station_end", {"index": 0, "accepted": False})
+    wiz.reject()
+
+
+def test_enter_collects_and_goes_on(qtbot, tmp_path, settings):
+    worker = FakeMappingWorker()
+    link = LinkSource(worker.scan_received, worker.record_event, port="/dev/ttyUSB0")
+    stations = (20.0, 40.0, 60.0, 80.0, 100.0)
+    wiz = make_wizard(qtbot, tmp_path, settings, link=link,
+                      plan=CalibrationPlan(stations_cm=stations, scans_per_station=10))
+    wiz.next()
+    wiz.next()
+    wiz.next()
+    page = wiz.collect_page
+    wiz.activateWindow()
+    qtbot.waitActive(wiz)
+    # Enter anywhere on the page, not only on the Collect button
+    for i, d in enumerate(stations):
+        assert page.state == "ready"
+        page.histogram.setFocus()
+        qtbot.keyClick(page.histogram, Qt.Key.Key_Return)
+        assert page.state == "collecting"
+        worker.emit_readings(plate_readings(d, 10, i))
+    assert page.state == "done"
+    # all stations done: Enter means Next
+    page.histogram.setFocus()
+    qtbot.keyClick(page.histogram, Qt.Key.Key_Return)
+    assert wiz.currentPage() is wiz.results_page
     wiz.reject()
