@@ -27,7 +27,7 @@ import threading
 import time
 from pathlib import Path
 
-from PySide6.QtCore import QObject, Signal
+from PySide6.QtCore import QObject, Signal, Slot
 
 from irmap_gui.core.scan import Scan
 from irmap_gui.device import protocol
@@ -361,6 +361,9 @@ class LinkSource(CalibrationSource):
         Names the connection in the wizard.
     log_path : str or None
         The recording the events go to, when one is running.
+
+    The owner emits :attr:`failed` with the reason when the link is lost
+    while the wizard is open: the wizard stops collecting and says so.
     """
 
     def __init__(self, scans, record_event, *, port: str = "", log_path: str | None = None,
@@ -378,7 +381,9 @@ class LinkSource(CalibrationSource):
     def log_path(self) -> str | None:
         return self._log_path
 
+    @Slot(object)
     def _on_scan(self, scan) -> None:
+        # a slot of this GUI-thread object: scans from the worker's thread arrive queued
         if isinstance(scan, Scan):
             self.scan_received.emit(scan, self._takes)
 
