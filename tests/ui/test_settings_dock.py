@@ -94,3 +94,17 @@ def test_a_bad_calibration_file_is_reported_and_changes_nothing(qtbot, tmp_path,
     assert not panel.load_calibration(bad)
     assert len(errors) == 1 and "broken.json" in errors[0]
     assert panel.corrector is PAPER_CORRECTOR and panel.calibration is None
+
+
+def test_the_user_settings_are_never_touched_by_tests(qapp, monkeypatch):
+    import os
+    import tempfile
+
+    from irmap_gui.ui.settings_store import SettingsStore
+
+    monkeypatch.setenv("IRMAP_NO_USER_SETTINGS", "1")
+    store = SettingsStore()
+    assert store.path.startswith(tempfile.gettempdir())
+    assert not store.path.startswith(os.path.expanduser("~/.config"))
+    store.add_recent_file("/tmp/a.irlog")
+    assert SettingsStore().recent_files() == []  # each one is fresh
