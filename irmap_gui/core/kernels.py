@@ -120,83 +120,163 @@ def exp_array(x, n, out, scale_bits):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def eq12_ratios(r, p, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits, out,
-                accumulate, lis, product, local):
-    """Likelihood ratios p(z|o_j)/p(z|not o_j) of one beam, O(n), no division
-    in the recursion.
+def eq12_ratios(beam_r, beam_li, p, b4, n4, z4, sigma4, alpha, r_max, g, h, pdet, u, e, bits, out,
+              accumulate, product, local):
+    """Likelihood ratios p(z|o_j)/p(z|not o_j) of up to four beams, O(n) per
+    beam and without division in the recursions.
+
+    The four beams ("lanes") are interleaved so that their serial recursions
+    overlap in the processor; each lane's arithmetic is that of one beam on
+    its own. A lane is padded past its last cell with cells that change
+    nothing (p_det = 0, g = 0).
 
     Parameters
     ----------
-    r : (>= n,) float64
-        Centre distances of the beam's cells from the sensor (cm), ascending.
+    beam_r, beam_li : (B, m) float64 / int64
+        Centre distances (ascending) and indices into ``p`` of each beam's cells.
     p : float64 array
-        Occupancy probabilities before the scan: cell k's is ``p[lis[k]]``.
-    n : int
-        Number of cells used.
-    z, sigma : float
-        Reading (cm) and its standard deviation (cm), sigma > 0.
+        Occupancy probabilities before the scan, indexed by ``beam_li``.
+    b4 : (4,) int64
+        The beams of the four lanes (rows of ``beam_r``).
+    n4 : (4,) int64
+        Cells per lane (0 = an empty lane).
+    z4, sigma4 : (4,) float64
+        Readings and their sigma (> 0 where n4 > 0).
     alpha, r_max : float
-        Eq. 10's weight and the maximum range (cm).
-    g, h, pdet, q, a, e : (>= n,) float64, bits : (>= n,) int64
-        Scratch (``a`` is not used any more; kept for the signature).
-    out : (>= n,) float64
-        Receives the ratios. 0/0 (the reading is impossible under both
-        hypotheses in double precision) gives 1.0: no evidence.
+    g, h, pdet, u, e : (m, 4) float64, bits : (m, 4) int64
+        Scratch.
+    out : (m, 4) float64
+        The ratios (``accumulate`` False).
     accumulate : bool
-        The mapper's use: instead of writing ``out``, multiply each ratio
-        into ``product[lis[j]]`` (see :func:`_fold_ratio`); ``local`` takes
-        what would leave the product's range.
-    lis : (>= n,) int64
-        Index of each cell into ``p`` (and ``product``, ``local``): the
-        mapper's window indices, or ``arange(n)``.
+        Fold each ratio into ``product[beam_li[b, k]]`` instead.
+    product, local : float64 arrays
 
     Notes
     -----
     With ``Q_j = prod_{i<j} (1 - h_i)``, ``A_j = sum_{k<j} g_k h_k Q_k``,
     ``U_n = 0``, ``U_j = g_{j+1} h_{j+1} + (1 - h_{j+1}) U_{j+1}``:
     ``p(z|o_j) = A_j + Q_j (g_j pdet_j + (1 - pdet_j) U_j)`` and ``p(z|not o_j)``
-    the same with ``pfal_j``. The Gaussian's factor ``1 / (sqrt(2 pi) sigma)``
+    the same with ``pfal_j``. U is computed backwards first, then Q, A and the
+    ratios in one forward pass. The Gaussian's factor ``1 / (sqrt(2 pi) sigma)``
     is common to every term of both and cancels in the ratio, so it is left out.
+    0/0 (the reading impossible under both hypotheses in double precision)
+    gives 1: no evidence.
     """
-    inv_sigma = 1.0 / sigma
-    for k in range(n):
-        d = (r[k] - z) * inv_sigma
-        e[k] = -0.5 * d * d
-        # r / R_max, not r * (1 / R_max): p_det must be exactly 0 at R_max
-        rr = r[k] / r_max
-        pd = 1.0 - rr * rr
-        pdet[k] = pd
-        pk = p[lis[k]]
-        h[k] = pk * pd + (1.0 - pk) * (alpha * pd)
-    exp_array(e, n, g, bits)
-    # backward: U_j, stored in q
-    uj = 0.0
-    for j in range(n - 1, -1, -1):
-        q[j] = uj
-        uj = g[j] * h[j] + (1.0 - h[j]) * uj
-    # forward: Q_j and A_j as running values, and the ratio of cell j
-    qk = 1.0
-    acc = 0.0
-    for j in range(n):
-        pd = pdet[j]
-        pf = alpha * pd
-        gj = g[j]
-        hj = h[j]
-        uj = q[j]
-        num = acc + qk * (gj * pd + (1.0 - pd) * uj)
-        den = acc + qk * (gj * pf + (1.0 - pf) * uj)
-        if den > 0.0:
-            ratio = num / den
-        elif num > 0.0:
-            ratio = math.inf
-        else:
-            ratio = 1.0
-        if accumulate:
-            _fold_ratio(lis[j], ratio, product, local)
-        else:
-            out[j] = ratio
-        acc += gj * hj * qk
-        qk *= 1.0 - hj
+    nmax = max(max(n4[0], n4[1]), max(n4[2], n4[3]))
+    for l in range(4):
+        b = b4[l]
+        nl = n4[l]
+        z = z4[l]
+        inv_sigma = 1.0 / sigma4[l] if nl > 0 else 1.0
+        for k in range(nmax):
+            if k < nl:
+                r = beam_r[b, k]
+                d = (r - z) * inv_sigma
+                e[k, l] = -0.5 * d * d
+                rr = r / r_max
+                pd = 1.0 - rr * rr
+                pk = p[beam_li[b, k]]
+                pdet[k, l] = pd
+                h[k, l] = pk * pd + (1.0 - pk) * (alpha * pd)
+            else:
+                # padding that changes nothing: no stop (h = 0), no Gaussian
+                e[k, l] = -math.inf
+                pdet[k, l] = 0.0
+                h[k, l] = 0.0
+    exp_array(e.reshape(-1), nmax * 4, g.reshape(-1), bits.reshape(-1))
+    u0 = 0.0; u1 = 0.0; u2 = 0.0; u3 = 0.0
+    for j in range(nmax - 1, -1, -1):
+        u[j, 0] = u0
+        u0 = g[j, 0] * h[j, 0] + (1.0 - h[j, 0]) * u0
+        u[j, 1] = u1
+        u1 = g[j, 1] * h[j, 1] + (1.0 - h[j, 1]) * u1
+        u[j, 2] = u2
+        u2 = g[j, 2] * h[j, 2] + (1.0 - h[j, 2]) * u2
+        u[j, 3] = u3
+        u3 = g[j, 3] * h[j, 3] + (1.0 - h[j, 3]) * u3
+    q0 = 1.0; q1 = 1.0; q2 = 1.0; q3 = 1.0
+    a0 = 0.0; a1 = 0.0; a2 = 0.0; a3 = 0.0
+    for j in range(nmax):
+        pd0 = pdet[j, 0]
+        pf0 = alpha * pd0
+        g0 = g[j, 0]
+        h0 = h[j, 0]
+        w0 = u[j, 0]
+        num0 = a0 + q0 * (g0 * pd0 + (1.0 - pd0) * w0)
+        den0 = a0 + q0 * (g0 * pf0 + (1.0 - pf0) * w0)
+        pd1 = pdet[j, 1]
+        pf1 = alpha * pd1
+        g1 = g[j, 1]
+        h1 = h[j, 1]
+        w1 = u[j, 1]
+        num1 = a1 + q1 * (g1 * pd1 + (1.0 - pd1) * w1)
+        den1 = a1 + q1 * (g1 * pf1 + (1.0 - pf1) * w1)
+        pd2 = pdet[j, 2]
+        pf2 = alpha * pd2
+        g2 = g[j, 2]
+        h2 = h[j, 2]
+        w2 = u[j, 2]
+        num2 = a2 + q2 * (g2 * pd2 + (1.0 - pd2) * w2)
+        den2 = a2 + q2 * (g2 * pf2 + (1.0 - pf2) * w2)
+        pd3 = pdet[j, 3]
+        pf3 = alpha * pd3
+        g3 = g[j, 3]
+        h3 = h[j, 3]
+        w3 = u[j, 3]
+        num3 = a3 + q3 * (g3 * pd3 + (1.0 - pd3) * w3)
+        den3 = a3 + q3 * (g3 * pf3 + (1.0 - pf3) * w3)
+        if j < n4[0]:
+            if den0 > 0.0:
+                ratio = num0 / den0
+            elif num0 > 0.0:
+                ratio = math.inf
+            else:
+                ratio = 1.0
+            if accumulate:
+                _fold_ratio(beam_li[b4[0], j], ratio, product, local)
+            else:
+                out[j, 0] = ratio
+        if j < n4[1]:
+            if den1 > 0.0:
+                ratio = num1 / den1
+            elif num1 > 0.0:
+                ratio = math.inf
+            else:
+                ratio = 1.0
+            if accumulate:
+                _fold_ratio(beam_li[b4[1], j], ratio, product, local)
+            else:
+                out[j, 1] = ratio
+        if j < n4[2]:
+            if den2 > 0.0:
+                ratio = num2 / den2
+            elif num2 > 0.0:
+                ratio = math.inf
+            else:
+                ratio = 1.0
+            if accumulate:
+                _fold_ratio(beam_li[b4[2], j], ratio, product, local)
+            else:
+                out[j, 2] = ratio
+        if j < n4[3]:
+            if den3 > 0.0:
+                ratio = num3 / den3
+            elif num3 > 0.0:
+                ratio = math.inf
+            else:
+                ratio = 1.0
+            if accumulate:
+                _fold_ratio(beam_li[b4[3], j], ratio, product, local)
+            else:
+                out[j, 3] = ratio
+        a0 += g0 * h0 * q0
+        q0 *= 1.0 - h0
+        a1 += g1 * h1 * q1
+        q1 *= 1.0 - h1
+        a2 += g2 * h2 * q2
+        q2 *= 1.0 - h2
+        a3 += g3 * h3 * q3
+        q3 *= 1.0 - h3
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -495,15 +575,20 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     m = int(2.0 * r_max / cell) + 8
     rows = np.empty(m, np.int64)
     cols = np.empty(m, np.int64)
-    bits = np.empty(m, np.int64)
     rs = np.empty(m, np.float64)
-    g = np.empty(m, np.float64)
-    h = np.empty(m, np.float64)
-    pdet = np.empty(m, np.float64)
-    q = np.empty(m, np.float64)
-    a = np.empty(m, np.float64)
-    e = np.empty(m, np.float64)
     ratio = np.empty(m, np.float64)
+    order = np.empty(nbeam, np.int64)
+    b4 = np.empty(4, np.int64)
+    n4 = np.empty(4, np.int64)
+    z4 = np.empty(4, np.float64)
+    sig4 = np.empty(4, np.float64)
+    g4 = np.empty((m, 4), np.float64)
+    h4 = np.empty((m, 4), np.float64)
+    pd4 = np.empty((m, 4), np.float64)
+    u4 = np.empty((m, 4), np.float64)
+    e4 = np.empty((m, 4), np.float64)
+    out4 = np.empty((m, 4), np.float64)
+    bits4 = np.empty((m, 4), np.int64)
     inv_cell = 1.0 / cell
     rr0 = nrows
     rr1 = -1
@@ -605,22 +690,43 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                 li = touched_list[t]
                 p_cache[li] = 1.0 / (1.0 + tmp_g[t])
                 product[li] = 1.0
+            # returns four at a time, grouped by length so the lanes are alike
+            nret = 0
             for b in range(nbeam):
                 n = beam_n[b]
                 if n == 0:
                     continue
-                kb = kind[s, b]
-                b_li = beam_li[b]
-                b_r = beam_r[b]
-                if kb == BEAM_RETURN:
-                    z = z_cm[s, b]
-                    sigma = (sig_a * z + sig_b) * z + sig_c
-                    eq12_ratios(b_r, p_cache, n, z, sigma, alpha, r_max, g, h, pdet, q, a, e, bits,
-                                ratio, True, b_li, product, local)
+                if kind[s, b] == BEAM_RETURN:
+                    order[nret] = b
+                    nret += 1
                 else:
-                    no_return_ratios(b_r, p_cache, b_li, n, alpha, r_max, ratio)
+                    b_li = beam_li[b]
+                    no_return_ratios(beam_r[b], p_cache, b_li, n, alpha, r_max, ratio)
                     for k in range(n):
                         _fold_ratio(b_li[k], ratio[k], product, local)
+            for i in range(1, nret):  # stable insertion sort by cell count
+                bi = order[i]
+                j = i - 1
+                while j >= 0 and beam_n[order[j]] > beam_n[bi]:
+                    order[j + 1] = order[j]
+                    j -= 1
+                order[j + 1] = bi
+            for grp in range(0, nret, 4):
+                for l in range(4):
+                    if grp + l < nret:
+                        b = order[grp + l]
+                        z = z_cm[s, b]
+                        b4[l] = b
+                        n4[l] = beam_n[b]
+                        z4[l] = z
+                        sig4[l] = (sig_a * z + sig_b) * z + sig_c
+                    else:
+                        b4[l] = order[grp]
+                        n4[l] = 0
+                        z4[l] = 1.0
+                        sig4[l] = 1.0
+                eq12_ratios(beam_r, beam_li, p_cache, b4, n4, z4, sig4, alpha, r_max,
+                          g4, h4, pd4, u4, e4, bits4, out4, True, product, local)
         # eq. 7: add the local map to the global one, clamp
         for t in range(nt):
             li = touched_list[t]

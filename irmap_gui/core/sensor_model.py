@@ -117,11 +117,15 @@ def ray_likelihood_ratios(r_cm, z_cm, p_occ, alpha, r_max_cm,
     if not (math.isfinite(sigma) and sigma > 0.0):
         raise ValueError(f"sigma_coeffs {tuple(sigma_coeffs)} give sigma({z:g} cm) = {sigma:g}, not > 0")
     n = r.size
-    scratch = np.empty((6, n))
-    bits = np.empty(n, dtype=np.int64)
-    kernels.eq12_ratios(r, p, n, z, sigma, alpha, r_max_cm, scratch[0], scratch[1],
-                        scratch[2], scratch[3], scratch[4], scratch[5], bits, out,
-                        False, np.arange(n), scratch[0], scratch[1])
+    m = max(n, 1)
+    g, h, pdet, u, e, out4 = (np.empty((m, 4)) for _ in range(6))
+    bits = np.empty((m, 4), dtype=np.int64)
+    lanes = np.zeros(4, dtype=np.int64)
+    counts = np.array([n, 0, 0, 0], dtype=np.int64)
+    kernels.eq12_ratios(r[None, :], np.arange(n)[None, :], p, lanes, counts,
+                        np.array([z, 1.0, 1.0, 1.0]), np.array([sigma, 1.0, 1.0, 1.0]),
+                        alpha, r_max_cm, g, h, pdet, u, e, bits, out4, False, p, p)
+    out[:] = out4[:n, 0]
     return out
 
 
