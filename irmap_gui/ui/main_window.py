@@ -248,7 +248,9 @@ class MainWindow(QMainWindow):
 
     def _size_docks(self):
         H, V = Qt.Orientation.Horizontal, Qt.Orientation.Vertical
-        self.resizeDocks([self.docks["connection"], self.docks["scan"]], [285, 365], H)
+        w = self.width()
+        self.resizeDocks([self.docks["connection"], self.docks["scan"]],
+                         [max(285, int(0.17 * w)), max(365, int(0.21 * w))], H)
         self.resizeDocks([self.docks["connection"], self.docks["drive"]], [265, 400], V)
         self.resizeDocks([self.docks["messages"]], [120], V)
 
