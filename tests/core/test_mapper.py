@@ -370,3 +370,20 @@ def test_region_helpers():
     assert r.union(EMPTY_REGION) == r and EMPTY_REGION.union(r) == r
     assert r.union(Region(0, 3, 8, 12)) == (0, 5, 3, 12)
     assert r.shifted(1, 2) == (3, 6, 5, 11)
+
+
+@pytest.mark.parametrize("mapping", ["inverse", "direct"])
+def test_local_map_of_the_baselines_is_what_was_written(mapping):
+    m = Mapper(MapperSettings(mapping=mapping, correction="raw", clamp_logodds=(-50.0, 50.0)))
+    m.step(START, np.full(N, 120.0))
+    before = m.grid.log_odds.copy()
+    m.step((335.0, -330.0, 0.05), np.full(N, 140.0))
+    region, local = m.local_map()
+    touched = local != 0
+    assert touched.any()
+    if mapping == "inverse":
+        assert set(np.unique(local[touched]).round(12)) == {round(logit(0.4), 12), round(logit(0.7), 12)}
+        np.testing.assert_allclose(m.grid.log_odds[region.slices] - before[region.slices], local, atol=1e-12)
+    else:
+        assert set(np.unique(local[touched])) == {-50.0, 50.0}
+        np.testing.assert_array_equal(m.grid.log_odds[region.slices][touched], local[touched])
