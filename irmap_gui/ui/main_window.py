@@ -496,7 +496,7 @@ class MainWindow(QMainWindow):
             # nothing yet: look again shortly instead of a whole period later
             # (the worker's slices and our ticks drift against each other)
             self._retry_pending = True
-            QTimer.singleShot(8, self._tick_again)
+            QTimer.singleShot(5, self._tick_again)
         if patch is not None:
             snap = self.mirror.apply(patch)
             self.snapshot = snap
@@ -528,6 +528,8 @@ class MainWindow(QMainWindow):
             self.fps_label.setText(f"{self.display_fps:3.0f} fps · {mapper_rate:4.0f} scans/s")
 
     def _tick_again(self) -> None:
+        # keep looking every few ms until this period has drawn a map or the
+        # next regular tick is near: one frame per period whenever one exists
         self._retry_pending = False
         if not self._shut_down and self.redraw_timer.remainingTime() > 6:
             self._tick()
