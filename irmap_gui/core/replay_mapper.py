@@ -53,10 +53,15 @@ class ScanList:
 
 
 def _state_of(mapper):
-    """A complete, independent copy of a mapper's state."""
+    """A complete, independent copy of a mapper's state.
+
+    ``Mapper.get_state`` already hands out copies of its arrays, and
+    ``set_state`` copies them in again: copying once more would double the
+    cost, which for a 2001 x 2001 grid (48 MB of state) is tens of ms.
+    """
     get = getattr(mapper, "get_state", None)
     if callable(get):
-        return ("state", copy.deepcopy(get()))
+        return ("state", get())
     return ("object", copy.deepcopy(mapper))
 
 
@@ -173,7 +178,7 @@ class CheckpointedMapper:
         (kind, value), _ = self._checkpoints[pos]
         if kind == "state":
             mapper = self._make_mapper()
-            mapper.set_state(copy.deepcopy(value))
+            mapper.set_state(value)  # copies the arrays in: the checkpoint stays intact
         else:
             mapper = copy.deepcopy(value)
         self.mapper = mapper
