@@ -742,7 +742,9 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                 else:
                     x = log_odds[i, j] + miss_lo
             else:
-                if local[li] == 2.0:
+                # direct: every reading is plotted and stays plotted; a crossing
+                # beam frees only cells no reading has marked
+                if local[li] == 2.0 or log_odds[i, j] >= hi:
                     x = hi
                 else:
                     x = lo

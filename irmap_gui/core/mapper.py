@@ -103,10 +103,11 @@ class MapperSettings:
         OctoMap's 0.12 / 0.97 in log-odds.
     mapping : {"bayes", "direct", "inverse"}
         ``bayes``: the paper's eqs. 7-12. ``direct``: the paper's Fig. 10,
-        readings written straight into the grid: per scan, the cell containing
-        each return's end point is set to the high clamp and the cells the beam
-        crossed before it to the low clamp (occupied wins within a scan; a
-        later scan overwrites); no-return beams change nothing. ``inverse``:
+        readings written straight into the grid: the cell containing each
+        return's end point is set to the high clamp and stays there (every
+        corrected reading is plotted, none is weighed against another), and
+        the cells the beam crossed before it are set to the low clamp unless a
+        reading has marked them; no-return beams change nothing. ``inverse``:
         the fixed hit/miss inverse model (OctoMap): the end-point cell adds
         ``logit(inverse_hit)``, every cell crossed before it
         ``logit(inverse_miss)``, once per cell per scan, hit over miss.
@@ -115,10 +116,12 @@ class MapperSettings:
     mount : MountPose or None
         Sensor pose on the robot; None takes the sensor spec's.
     no_return : {"pass", "skip"}
-        ``pass``: a beam with no return (or a corrected reading >= R_max) is
-        evidence that it passed every cell up to R_max (sensor model's ratio
-        ``(1 - pdet) / (1 - pfal)``; misses in ``inverse``). ``skip``: such beams
-        change nothing (counted).
+        ``skip`` (default): a beam with no return (or a corrected reading >=
+        R_max) changes nothing (counted): on the PB9-01 a lost beam cannot be
+        told apart from a specular loss at a glossy surface, and taking it as
+        free space clears such surfaces (docs/mapping.md). ``pass``: such a
+        beam is evidence that it passed every cell up to R_max (sensor model's
+        ratio ``(1 - pdet) / (1 - pfal)``; misses in ``inverse``).
     inverse_hit, inverse_miss : float
         Probabilities of the ``inverse`` model (OctoMap: 0.7, 0.4).
     max_size_cm : float
@@ -137,7 +140,7 @@ class MapperSettings:
     mapping: str = "bayes"
     correction: str = "nn"
     mount: MountPose | None = None
-    no_return: str = "pass"
+    no_return: str = "skip"
     inverse_hit: float = OCTOMAP_HIT
     inverse_miss: float = OCTOMAP_MISS
     max_size_cm: float = 20000.0

@@ -221,7 +221,8 @@ def test_local_map_is_the_scans_evidence():
 
 
 def test_side_mounted_sensor_window_is_centred_on_the_sensor():
-    m = Mapper(MapperSettings(mount=MountPose(0.0, 40.0, math.pi / 2)))
+    # no_return='pass': a reading that corrects to >= R_max still reaches to R_max
+    m = Mapper(MapperSettings(mount=MountPose(0.0, 40.0, math.pi / 2), no_return="pass"))
     pose = (875.0, -875.0, 0.0)
     w = m.window(pose)
     i, j = m.grid.world_to_cell(875.0, -835.0)

@@ -296,9 +296,18 @@ def test_direct_mapping_writes_readings_straight_in():
     x, y = m.grid.cell_to_world(hits[:, 0], hits[:, 1])
     sx, sy, _ = m.sensor_pose(START)
     assert np.all(np.abs(np.hypot(x - sx, y - sy) - 100.0) < 5.0)
-    # a later scan overwrites: a wall at 100 cm, then nothing there
+    # a reading stays plotted: a later scan whose beams pass the cells at
+    # 100 cm leaves them occupied, and frees only the cells no reading marked
     m.step(START, np.full(N, 200.0))
-    assert np.all(m.grid.log_odds[hits[:, 0], hits[:, 1]] == lo)
+    assert np.all(m.grid.log_odds[hits[:, 0], hits[:, 1]] == hi)
+    hits2 = np.argwhere(m.grid.log_odds == hi)
+    x2, y2 = m.grid.cell_to_world(hits2[:, 0], hits2[:, 1])
+    d2 = np.hypot(x2 - sx, y2 - sy)
+    assert np.all((np.abs(d2 - 100.0) < 5.0) | (np.abs(d2 - 200.0) < 5.0))
+    assert np.any(np.abs(d2 - 200.0) < 5.0)
+    frees = np.argwhere(m.grid.log_odds == lo)
+    xf, yf = m.grid.cell_to_world(frees[:, 0], frees[:, 1])
+    assert np.any(np.abs(np.hypot(xf - sx, yf - sy) - 150.0) < 5.0)
     # no returns change nothing
     before = m.grid.log_odds.copy()
     m.step(START, np.full(N, np.nan))
@@ -386,4 +395,8 @@ def test_local_map_of_the_baselines_is_what_was_written(mapping):
         np.testing.assert_allclose(m.grid.log_odds[region.slices] - before[region.slices], local, atol=1e-12)
     else:
         assert set(np.unique(local[touched])) == {-50.0, 50.0}
-        np.testing.assert_array_equal(m.grid.log_odds[region.slices][touched], local[touched])
+        # a cell an earlier reading marked stays occupied; the rest is what this scan wrote
+        kept = before[region.slices][touched] == 50.0
+        assert kept.any()
+        expected = np.where(kept, 50.0, local[touched])
+        np.testing.assert_array_equal(m.grid.log_odds[region.slices][touched], expected)
