@@ -57,34 +57,48 @@ def test_claim2_bayes_map_beats_direct_by_the_margin(result):
     c2 = result.claim(2)
     assert c2.holds, c2.line
     b, d = result.map("trained", "bayes"), result.map("trained", "direct")
-    assert b.f1_exact - d.f1_exact >= paper.CLAIM2_F1_EXACT_GAIN
-    assert b.scores["surface_free_rate"] <= paper.CLAIM2_HOLES_FRACTION * d.scores["surface_free_rate"]
-    assert b.scores["f1"] >= d.scores["f1"]
+    assert (b.no_return, d.no_return) == ("skip", "skip")  # the mapper's default
+    assert b.scores["f1"] - d.scores["f1"] >= paper.CLAIM2_F1_GAIN
+    assert b.scores["precision"] - d.scores["precision"] >= paper.CLAIM2_PRECISION_GAIN
+    # the speckle is direct mapping's extra occupied cells: it never erases a hit, so its
+    # recall and its holes are not worse, and its precision is what suffers
+    assert d.scores["recall"] >= b.scores["recall"]
+    assert d.scores["surface_free_rate"] <= b.scores["surface_free_rate"]
     # the fixed inverse model, the usual alternative, is not better than the paper's either
     inv = result.map("trained", "inverse")
-    assert inv.f1_exact <= b.f1_exact and inv.scores["surface_free_rate"] >= b.scores["surface_free_rate"]
+    assert inv.scores["f1"] <= b.scores["f1"] and inv.f1_exact <= b.f1_exact
+
+
+def test_report_follows_the_mappers_default_no_return_rule():
+    from irmap_gui.core.mapper import MapperSettings
+
+    assert MapperSettings().no_return == paper.DEFAULT_NO_RETURN
+    assert paper.ALTERNATIVE_NO_RETURN != paper.DEFAULT_NO_RETURN
 
 
 def test_claim3_cabinet_b(result):
     c3 = result.claim(3)
     assert c3.holds, c3.line
-    d = result.map("trained", "direct").cabinet
-    b = result.map("trained", "bayes", "skip").cabinet
-    assert b["wrongly_free"] < d["wrongly_free"] and b["face_recall"] >= d["face_recall"]
+    dm, bm = result.map("trained", "direct"), result.map("trained", "bayes", "skip")
+    d, b = dm.cabinet, bm.cabinet
+    assert b["wrongly_free"] < d["wrongly_free"]
+    assert bm.scores["regions"]["B"]["f1"] >= dm.scores["regions"]["B"]["f1"]
     assert d["face_cells"] > 10  # the run does see the cabinet's face
-    # the line states plainly what the default no-return rule gives, holding or not
-    passing = c3.measured["by_rule"]["pass"]
-    said = re.search(r"with no_return = pass, [^;]*?: (holds|does not hold)", c3.line)
-    assert said is not None, c3.line
-    assert (said.group(1) == "holds") == passing["holds"]
+    # the line states plainly what each no-return rule gives, holding or not
+    for rule in ("skip", "pass"):
+        said = re.search(rf"with no_return = {rule}, [^;]*?\): (holds|does not hold)", c3.line)
+        assert said is not None, c3.line
+        assert (said.group(1) == "holds") == c3.measured["by_rule"][rule]["holds"]
+    # lost beams read as free space clear the cabinet: the alternative rule does not hold
+    assert not c3.measured["by_rule"]["pass"]["holds"]
 
 
 def test_one_point_sweep_reproduces_the_main_map(result):
     (row,) = result.sweep
-    b = result.map("trained", "bayes", "pass")
+    b = result.map("trained", "bayes", "skip")
     assert row["f1"] == b.scores["f1"] and row["f1_exact"] == b.f1_exact
     assert row["b_wrongly_free"] == b.cabinet["wrongly_free"]
-    assert row["f1_skip"] == result.map("trained", "bayes", "skip").scores["f1"]
+    assert row["f1_pass"] == result.map("trained", "bayes", "pass").scores["f1"]
 
 
 def test_no_correction_breaks_claim1(inputs):
