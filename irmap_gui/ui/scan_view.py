@@ -1,6 +1,6 @@
 """The scan view: the current scan in the sensor frame, raw beside corrected.
 
-Two tabs:
+Two views, one above the other:
 
 - **Sensor frame**: a top view with the sensor at the origin and *forward
   up*, the robot's left on the left (screen x = -y_sensor, screen y =
@@ -96,8 +96,11 @@ class ScanView(QtWidgets.QWidget):
     def _build_ui(self) -> None:
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
-        self.tabs = QtWidgets.QTabWidget(self)
-        layout.addWidget(self.tabs)
+        # both views stacked: the top view is half a disc, so a dock taller
+        # than it is wide would leave most of a single view empty
+        self.splitter = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical, self)
+        self.splitter.setChildrenCollapsible(False)
+        layout.addWidget(self.splitter)
 
         # top view in the sensor frame
         self.polar_widget = pg.GraphicsLayoutWidget()
@@ -131,7 +134,7 @@ class ScanView(QtWidgets.QWidget):
         self.ring_labels: list[pg.TextItem] = []
         #: the line above both plots: "91 beams · 3 lost" (plus readings beyond range)
         self.status_text = ""
-        self.tabs.addTab(self.polar_widget, "Sensor frame")
+        self.splitter.addWidget(self.polar_widget)
 
         # range against beam angle
         self.range_widget = pg.GraphicsLayoutWidget()
@@ -141,7 +144,7 @@ class ScanView(QtWidgets.QWidget):
         self.range_plot.invertX(True)  # left of the heading (positive angles) on the left
         self.range_plot.showGrid(x=True, y=True, alpha=0.25)
         self.range_plot.hideButtons()
-        self.range_legend = self.range_plot.addLegend(offset=(8, 8))
+        # no legend here: the top view's names the colours, a second would cover data
         self.raw_range = pg.PlotDataItem(symbol="o", symbolSize=4, connect="finite")
         self.corrected_range = pg.PlotDataItem(symbol="o", symbolSize=4, connect="finite")
         self.lost_range = pg.ScatterPlotItem(symbol="x", size=9)
@@ -150,9 +153,6 @@ class ScanView(QtWidgets.QWidget):
         for item in (self.min_line, self.max_line, self.raw_range, self.corrected_range,
                      self.lost_range):
             self.range_plot.addItem(item)
-        self.range_legend.addItem(self.raw_range, "raw")
-        self.range_legend.addItem(self.corrected_range, "NN-corrected")
-        self.range_legend.addItem(self.lost_range, "no return")
         self.range_widget.nextRow()
         self.correction_plot = self.range_widget.addPlot(row=1, col=0)
         self.correction_plot.setXLink(self.range_plot)
@@ -168,9 +168,11 @@ class ScanView(QtWidgets.QWidget):
                                                      pen=pg.mkPen(128, 128, 128)))
         self.range_widget.ci.layout.setRowStretchFactor(0, 3)
         self.range_widget.ci.layout.setRowStretchFactor(1, 1)
-        self.tabs.addTab(self.range_widget, "Range vs angle")
+        self.splitter.addWidget(self.range_widget)
+        self.splitter.setStretchFactor(0, 3)
+        self.splitter.setStretchFactor(1, 2)
 
-        # the hovered beam, marked in both tabs
+        # the hovered beam, marked in both views
         self.beam_ray = pg.PlotCurveItem()
         self.beam_ray.setZValue(-1)
         self.polar.addItem(self.beam_ray, ignoreBounds=True)
@@ -205,7 +207,7 @@ class ScanView(QtWidgets.QWidget):
                 axis = plot.getAxis(side)
                 axis.setPen(pg.mkPen(fg))
                 axis.setTextPen(pg.mkPen(fg))
-        for legend in (self.polar_legend, self.range_legend):
+        for legend in (self.polar_legend,):
             legend.setLabelTextColor(fg)
             for _sample, label in legend.items:
                 label.setText(label.text)  # setAttr alone does not re-render the text
@@ -248,8 +250,8 @@ class ScanView(QtWidgets.QWidget):
         # a title, not a text in data coordinates: it must not collide with
         # the grid labels however narrow the view is
         fg = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
-        for plot in (self.polar, self.range_plot):
-            plot.setTitle(self.status_text or None, size="9pt", color=fg)
+        # one title over both views, which now stand one above the other
+        self.polar.setTitle(self.status_text or None, size="9pt", color=fg)
 
     def changeEvent(self, event: QtCore.QEvent) -> None:
         if event.type() == QtCore.QEvent.Type.PaletteChange:
