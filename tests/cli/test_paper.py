@@ -8,6 +8,7 @@ claims that piece breaks as not holding.
 """
 
 import contextlib
+import dataclasses
 import io
 import json
 import re
@@ -121,6 +122,39 @@ def test_uninformative_sensor_model_breaks_claims_2_and_3(inputs):
     assert not broken.claim(2).holds and broken.claim(2).line.startswith("Does not hold")
     assert not broken.claim(3).holds and broken.claim(3).line.startswith("Does not hold")
     assert broken.inputs["model_changes"] == {"alpha": 0.95}
+
+
+def _with_scores(result, key, **changes):
+    """A copy of ``result`` whose map ``key`` has some scores changed (the rest shared)."""
+    maps = []
+    for m in result.maps:
+        if (m.corrector, m.mapping, m.no_return) == key:
+            scores = {**m.scores, "regions": {**m.scores["regions"]}}
+            for name, value in changes.items():
+                if name == "region_b_f1":
+                    scores["regions"]["B"] = {**scores["regions"]["B"], "f1": value}
+                else:
+                    scores[name] = value
+            m = dataclasses.replace(m, scores=scores)
+        maps.append(m)
+    return dataclasses.replace(result, maps=maps)
+
+
+def test_each_part_of_the_margins_can_fail_alone(result):
+    b = result.map("trained", "bayes").scores
+    direct = ("trained", "direct", "skip")
+    # claim 2: a direct map as precise as the Bayesian one, F1 gap unchanged
+    c2 = paper.judge(_with_scores(result, direct, precision=b["precision"] - 0.05))[1]
+    assert not c2.holds and c2.line.startswith("Does not hold")
+    assert c2.measured["gain_f1"] >= paper.CLAIM2_F1_GAIN  # the F1 part still passes
+    # claim 2: a direct map within 0.1 in F1, precision gap unchanged
+    c2 = paper.judge(_with_scores(result, direct, f1=b["f1"] - 0.05))[1]
+    assert not c2.holds and c2.measured["gain_precision"] >= paper.CLAIM2_PRECISION_GAIN
+    # claim 3: a direct map that scores region B better, wrongly freed cells unchanged
+    c3 = paper.judge(_with_scores(result, direct, region_b_f1=b["regions"]["B"]["f1"] + 0.01))[2]
+    assert not c3.holds and c3.line.startswith("Does not hold")
+    # the unchanged result still holds them: the changes above are what turned them
+    assert all(c.holds for c in paper.judge(result))
 
 
 def _truth(occupied, observable, free, region_b):
