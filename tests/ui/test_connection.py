@@ -5,9 +5,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from conftest import TIMEOUT_MS, wait_scans
 from irmap_gui.device.virtual_port import start_pty
 from irmap_gui.store.irlog import read_log

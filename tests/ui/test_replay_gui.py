@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from conftest import SAMPLE_LOG, TIMEOUT_MS, straight_map, wait_scans
 

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import json
-import os
 import random
 
 import numpy as np
-import pytest
 from PySide6.QtCore import QThread
 
 from conftest import SAMPLE_LOG, TIMEOUT_MS, straight_map
