@@ -16,11 +16,11 @@ is needed at run time.
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from irmap_gui.atomic import atomic_write_bytes
 
 #: Control points of the ``"irmap"`` colour map: (p_occupied, L*, a*, b*), D65.
 #: L* falls monotonically (98 -> 12); chroma peaks at p = 0.5 (blue, b* < 0).
@@ -198,33 +198,4 @@ def save_png(path, image) -> Path:
     Path
         The path written.
     """
-    data = encode_png(image)
-    path = Path(path)
-    _atomic_write_bytes(path, data)
-    return path
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    # core may not import store/, so the PNG writer carries its own small copy
-    # of store.atomic's recipe: temp file beside the target, fsync, os.replace.
-    folder = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise IsADirectoryError(f"cannot write {path}: it is a folder")
-    if not folder.is_dir():
-        raise FileNotFoundError(f"cannot write {path}: the folder {folder} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise type(exc)(exc.errno, f"cannot write {path}: {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    return atomic_write_bytes(path, encode_png(image))

@@ -123,3 +123,13 @@ def test_save_png_failure_leaves_old_file_and_no_temp(tmp_path):
     with pytest.raises(OSError):
         render.save_png(tmp_path / "missing" / "x.png", np.zeros((2, 2), np.uint8))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["map.png"]
+
+
+def test_save_png_gets_the_permissions_of_a_plain_file(tmp_path):
+    # the temporary file is created 0600; the PNG must end up like any file the
+    # user writes (0666 minus the umask), as the other exports do
+    plain = tmp_path / "plain"
+    plain.write_bytes(b"")
+    path = render.save_png(tmp_path / "map.png", np.zeros((2, 2), np.uint8))
+    assert path == tmp_path / "map.png"
+    assert (path.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777)
