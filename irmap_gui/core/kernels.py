@@ -13,7 +13,14 @@ so cell (row i, col j) covers ``[j, j + 1) x [i, i + 1)`` and its centre is at
 
 All kernels are exact: no approximation of the model. The one short-cut is to
 skip ``exp`` where its argument is below -745.2, where ``exp`` returns 0.0 in
-double precision anyway.
+double precision anyway. Eq. 12's Gaussians are computed times ``2^600``, a
+factor common to both likelihoods that cancels in the ratio: it is exact
+(a power of two) and keeps the terms of a beam far from its reading out of
+the subnormal range, where they would lose precision and every operation on
+them would cost some hundred cycles.
+
+Compiled with ``error_model="numpy"``: a division needs no zero test (each
+division here is guarded or cannot see 0), which changes no result.
 """
 
 from __future__ import annotations
@@ -42,7 +49,7 @@ MODE_DIRECT = 1
 MODE_INVERSE = 2
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _safe_log(x):
     if x > 0.0:
         if x < math.inf:
@@ -53,7 +60,7 @@ def _safe_log(x):
     return 0.0  # NaN: no evidence
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _fold_ratio(li, ratio, product, local):
     """``product[li] *= ratio``, keeping the product in [1e-280, 1e280]: what
     would leave that range (and ratios of 0 or inf) goes into ``local[li]``
@@ -74,7 +81,7 @@ _INV_LN2 = 1.44269504088896338700e+00
 _POW2 = np.ldexp(1.0, np.arange(-1022, 1024))
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def exp_array(x, n, out, scale_bits):
     """``out[:n] = exp(x[:n])`` for ``x <= 709``, to within 1 ulp of ``math.exp``.
 
@@ -113,13 +120,61 @@ def exp_array(x, n, out, scale_bits):
         p = p * r + 1.0
         # 2^k from a table: the bits trick would need an array view, whose
         # allocation costs more than the lookup
-        out[i] = p * _POW2[int(k) + 1022]
+        y = p * _POW2[int(k) + 1022]
+        out[i] = y if x[i] > EXP_UNDERFLOW else 0.0
+    # only the rare subnormal results take a branch (a select above zeroes
+    # the underflowed ones)
     for i in range(n):
-        if x[i] < -708.0:
-            out[i] = math.exp(x[i]) if x[i] > EXP_UNDERFLOW else 0.0
+        if x[i] < -708.0 and x[i] > EXP_UNDERFLOW:
+            out[i] = math.exp(x[i])
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+#: The Gaussians of eq. 12 are exp(x) 2^GAUSS_SCALE: with x <= 0 and
+#: x > -745.2 they lie in [2^-475, 2^601), all normal, and a beam's sums of at
+#: most 2^11 terms stay far below overflow.
+GAUSS_SCALE = 600
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def gauss_array(x, n, out):
+    """``out[:n] = exp(x[:n]) * 2^GAUSS_SCALE`` for ``x <= 0``, exactly 0 where
+    ``x <= EXP_UNDERFLOW`` (where ``math.exp`` itself gives 0).
+
+    :func:`exp_array`'s polynomial with the scale added to the exponent, so
+    for ``x >= -708`` it is bit for bit ``exp_array(x) * 2^GAUSS_SCALE``;
+    below, where ``exp(x)`` is subnormal, it is within 1 ulp of the scaled
+    exact value (where ``exp_array`` keeps only the few bits of a subnormal).
+
+    Parameters
+    ----------
+    x : (>= n,) float64
+        Arguments, ``<= 0`` (``-inf`` allowed: 0).
+    n : int
+    out : (>= n,) float64
+    """
+    for i in range(n):
+        xi = max(x[i], -746.0)
+        k = math.floor(xi * _INV_LN2 + 0.5)
+        r = (xi - k * _LN2_HI) - k * _LN2_LO
+        p = 1.0 / 6227020800.0
+        p = p * r + 1.0 / 479001600.0
+        p = p * r + 1.0 / 39916800.0
+        p = p * r + 1.0 / 3628800.0
+        p = p * r + 1.0 / 362880.0
+        p = p * r + 1.0 / 40320.0
+        p = p * r + 1.0 / 5040.0
+        p = p * r + 1.0 / 720.0
+        p = p * r + 1.0 / 120.0
+        p = p * r + 1.0 / 24.0
+        p = p * r + 1.0 / 6.0
+        p = p * r + 0.5
+        p = p * r + 1.0
+        p = p * r + 1.0
+        y = p * _POW2[int(k) + (GAUSS_SCALE + 1022)]
+        out[i] = y if x[i] > EXP_UNDERFLOW else 0.0
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def eq12_ratios(beam_r, beam_li, p, b4, n4, z4, sigma4, alpha, r_max, g, h, pdet, u, e, bits, out,
               accumulate, product, local):
     """Likelihood ratios p(z|o_j)/p(z|not o_j) of up to four beams, O(n) per
@@ -158,8 +213,10 @@ def eq12_ratios(beam_r, beam_li, p, b4, n4, z4, sigma4, alpha, r_max, g, h, pdet
     ``p(z|o_j) = A_j + Q_j (g_j pdet_j + (1 - pdet_j) U_j)`` and ``p(z|not o_j)``
     the same with ``pfal_j``. U is computed backwards first, then Q, A and the
     ratios in one forward pass. The Gaussian's factor ``1 / (sqrt(2 pi) sigma)``
-    is common to every term of both and cancels in the ratio, so it is left out.
-    0/0 (the reading impossible under both hypotheses in double precision)
+    is common to every term of both and cancels in the ratio, so it is left
+    out; the Gaussians are taken times ``2^GAUSS_SCALE`` instead
+    (:func:`gauss_array`), an exact scaling of every term that keeps them out
+    of the subnormal range. 0/0 (the reading impossible under both hypotheses in double precision)
     gives 1: no evidence.
     """
     nmax = max(max(n4[0], n4[1]), max(n4[2], n4[3]))
@@ -183,7 +240,7 @@ def eq12_ratios(beam_r, beam_li, p, b4, n4, z4, sigma4, alpha, r_max, g, h, pdet
                 e[k, l] = -math.inf
                 pdet[k, l] = 0.0
                 h[k, l] = 0.0
-    exp_array(e.reshape(-1), nmax * 4, g.reshape(-1), bits.reshape(-1))
+    gauss_array(e.reshape(-1), nmax * 4, g.reshape(-1))
     u0 = 0.0; u1 = 0.0; u2 = 0.0; u3 = 0.0
     for j in range(nmax - 1, -1, -1):
         u[j, 0] = u0
@@ -279,7 +336,7 @@ def eq12_ratios(beam_r, beam_li, p, b4, n4, z4, sigma4, alpha, r_max, g, h, pdet
         q3 *= 1.0 - h3
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def no_return_ratios(r, p, lis, n, alpha, r_max, out):
     """Ratios for a beam that passed every one of its ``n`` cells.
 
@@ -306,7 +363,7 @@ def no_return_ratios(r, p, lis, n, alpha, r_max, out):
             out[j] = (1.0 - pd) / (1.0 - alpha * pd)
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_hi, rows, cols, rs):
     """Cells that the beam's line passes through from the sensor to ``t_end`` cm
     (Amanatides-Woo), keeping those whose centre lies closer than ``r_max``.
@@ -385,7 +442,7 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_h
     return n
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _sort_by_distance(rows, cols, rs, n):
     """Stable insertion sort by centre distance (the traversal order is
     nearly sorted, so this costs little); ties keep traversal order."""
@@ -404,7 +461,7 @@ def _sort_by_distance(rows, cols, rs, n):
         cols[j + 1] = co
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def sensor_poses(poses, mount_x, mount_y, out):
     """World position and heading of the sensor for robot poses.
 
@@ -429,7 +486,7 @@ def sensor_poses(poses, mount_x, mount_y, out):
         out[3, i] = s
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def nn_correct_cm(raw_cm, w1, b1, w2, b2, w3, b3, out):
     """Eq. 2 network applied to readings in cm (metres inside), elementwise,
     in a fixed order of operations so the result of a reading does not depend
@@ -445,7 +502,7 @@ def nn_correct_cm(raw_cm, w1, b1, w2, b2, w3, b3, out):
         out[i] = (w3[0] * math.tanh(s0) + w3[1] * math.tanh(s1) + b3) * 100.0
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def classify_readings(raw, use_nn, table, w1, b1, w2, b2, w3, b3, r_max, corrected, kind):
     """Correct raw readings (cm) and class each beam.
 
@@ -501,7 +558,7 @@ def classify_readings(raw, use_nn, table, w1, b1, w2, b2, w3, b3, r_max, correct
             kind[i] = BEAM_SKIP
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
               sensor_x, sensor_y, sensor_cos, sensor_sin, active,
               beam_cos, beam_sin, z_cm, kind,

@@ -264,3 +264,59 @@ def test_bench_json_has_the_figures(capsys):
     assert 1000 < res["beam_cells_per_scan"] < 10000
     assert main(["bench", "--scans", "3"]) == 2  # too few: a one-line error
     assert "at least 10" in capsys.readouterr().err
+
+
+def test_scaled_gaussians_are_exp_times_a_power_of_two():
+    """eq12_ratios' Gaussians are exp(x) 2^GAUSS_SCALE (a factor common to both
+    likelihoods, which keeps their terms out of the slow subnormal range):
+    bit for bit exp_array's values scaled down to x = -708, within one ulp of
+    an extended-precision reference below (where exp(x) itself is subnormal),
+    and exactly 0 where exp underflows to 0."""
+    rng = np.random.default_rng(11)
+    x = np.concatenate([-rng.uniform(0.0, 760.0, 20000), -rng.uniform(700.0, 746.0, 5000),
+                        [0.0, -0.0, -1e-300, -708.0, -708.39, -709.0, -745.1, -745.2, -745.3,
+                         -800.0, -math.inf]])
+    got = np.empty_like(x)
+    kernels.gauss_array(x, x.size, got)
+    plain = np.empty_like(x)
+    kernels.exp_array(x, x.size, plain, np.empty(x.size, np.int64))
+    s = kernels.GAUSS_SCALE
+    # down to -708 both use the same polynomial; below, exp_array calls libm
+    same = x >= -708.0
+    np.testing.assert_array_equal(got[same], np.ldexp(plain[same], s))
+    zero = x <= kernels.EXP_UNDERFLOW
+    assert np.all(got[zero] == 0.0) and np.all(plain[zero] == 0.0)
+    sub = ~same & ~zero
+    assert np.count_nonzero(plain[sub] < np.finfo(float).tiny) > 100
+    want = np.ldexp(np.exp(x[sub].astype(np.longdouble)), s).astype(np.float64)
+    assert np.max(np.abs(got[sub] - want) / np.spacing(want)) <= 1.0
+    assert np.all(got[x == 0.0] == 2.0 ** s)
+
+
+def test_subnormal_gaussians_keep_their_precision():
+    """A beam whose every Gaussian is subnormal in double precision (the cells
+    lie 37-38 sigma short of the reading): the ratios still match the model
+    computed with the common factor taken out, to 1e-12; before the scaling
+    they kept only a few bits."""
+    z = 60.0
+    a, b, c = (0.0001, -0.0017, 0.7544)
+    sigma = (a * z + b) * z + c
+    r = z - sigma * np.array([38.5, 38.4, 38.3, 38.2])
+    p = np.array([0.3, 0.6, 0.9, 0.2])
+    e = -0.5 * ((r - z) / sigma) ** 2
+    assert np.all((e > kernels.EXP_UNDERFLOW) & (e < -708.0))
+    got = ray_likelihood_ratios(r, z, p, 0.1, 300.0)
+    # reference: the O(n^2) eq. 12 in extended precision with g_k / g_0
+    ld = np.longdouble
+    g = np.exp((e - e[0]).astype(ld))
+    pdet = 1 - (r.astype(ld) / ld(300.0)) ** 2
+    h = p * pdet + (1 - p) * ld(0.1) * pdet
+    want = []
+    for j in range(r.size):
+        lik = []
+        for hj in (pdet[j], ld(0.1) * pdet[j]):
+            H = h.copy()
+            H[j] = hj
+            lik.append(sum(g[k] * H[k] * np.prod(1 - H[:k]) for k in range(r.size)))
+        want.append(lik[0] / lik[1])
+    np.testing.assert_allclose(got, np.array(want, dtype=np.float64), rtol=1e-12)
