@@ -31,16 +31,18 @@ _DPI = 110
 _SIZE = (6.4, 4.8)
 
 
-def _figure():
+def agg_figure(size=_SIZE):
+    """An Agg-backed figure of ``size`` (width, height) in inches; no pyplot state."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=_SIZE, dpi=_DPI, layout="constrained")
+    fig = Figure(figsize=size, dpi=_DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig, path) -> Path:
+def save_figure(fig, path) -> Path:
+    """Write ``fig`` as a PNG at ``path``, making its folder if needed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, format="png")
@@ -61,7 +63,7 @@ def plot_distance_measurement(path, table, *, title="Fig. 3(a) Distance measurem
         PNG to write.
     table : CalibrationTable
     """
-    fig = _figure()
+    fig = agg_figure()
     fig.set_size_inches(5.6, 5.4)  # square axes (equal aspect) without wide margins
     ax = fig.add_subplot()
     d = table.distances_cm
@@ -84,7 +86,7 @@ def plot_distance_measurement(path, table, *, title="Fig. 3(a) Distance measurem
             f"max {np.max(np.abs(err)):.2f} cm",
             transform=ax.transAxes, ha="right", va="bottom", fontsize=8,
             bbox=dict(boxstyle="round", fc="white", ec="0.8"))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_distribution(path, readings_cm, true_cm, *,
@@ -101,11 +103,11 @@ def plot_distribution(path, readings_cm, true_cm, *,
     """
     r = np.asarray(readings_cm, dtype=float)
     v = r[np.isfinite(r)]
-    fig = _figure()
+    fig = agg_figure()
     ax = fig.add_subplot()
     if v.size < 2:
         ax.text(0.5, 0.5, "fewer than 2 valid readings", ha="center", transform=ax.transAxes)
-        return _save(fig, path)
+        return save_figure(fig, path)
     mean, std = float(v.mean()), float(v.std(ddof=1))
     n_bins = int(np.clip(np.sqrt(v.size) * 1.5, 8, 40))
     ax.hist(v, bins=n_bins, density=True, color="C0", alpha=0.6, edgecolor="white",
@@ -125,7 +127,7 @@ def plot_distribution(path, readings_cm, true_cm, *,
     if lost:
         ax.text(0.98, 0.97, f"{lost} no-return scans left out", transform=ax.transAxes,
                 ha="right", va="top", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_sigma(path, table, coeffs, *, paper=SIGMA_PAPER,
@@ -141,7 +143,7 @@ def plot_sigma(path, table, coeffs, *, paper=SIGMA_PAPER,
     paper : (a, b, c)
         Shown for comparison (eq. 1 of the paper by default).
     """
-    fig = _figure()
+    fig = agg_figure()
     ax = fig.add_subplot()
     m = table.means_cm
     ax.plot(m, table.stds_cm, "o", ms=4, color="C0", label="station std")
@@ -165,7 +167,7 @@ def plot_sigma(path, table, coeffs, *, paper=SIGMA_PAPER,
     rows.append(f"fit residual RMS {np.sqrt(np.mean(resid**2)):.3f} cm")
     ax.text(0.98, 0.03, "\n".join(rows), transform=ax.transAxes, ha="right", va="bottom",
             family="monospace", fontsize=8, bbox=dict(boxstyle="round", fc="white", ec="0.8"))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _errors(true_cm, values_cm):
@@ -192,7 +194,7 @@ def plot_correction(path, table, corrector, *, holdout=None,
     holdout : CalibrationTable, optional
         Stations the corrector never saw.
     """
-    fig = _figure()
+    fig = agg_figure()
     fig.set_size_inches(6.4, 6.4)
     ax, ax_err = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
     d = table.distances_cm
@@ -229,7 +231,7 @@ def plot_correction(path, table, corrector, *, holdout=None,
     ax_err.set_ylabel("error (cm)")
     ax_err.grid(True, alpha=0.3)
     ax_err.legend(loc="best", fontsize=7, ncols=3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_training(path, history, *, goal_mse=None, title="Corrector training (Levenberg–Marquardt)") -> Path:
@@ -243,7 +245,7 @@ def plot_training(path, history, *, goal_mse=None, title="Corrector training (Le
     goal_mse : float, optional
     """
     h = np.asarray(history, dtype=float)
-    fig = _figure()
+    fig = agg_figure()
     ax = fig.add_subplot()
     if h.size:
         ax.semilogy(np.arange(h.size), np.maximum(h, 1e-12), color="C0", lw=1.5, label="training MSE")
@@ -254,7 +256,7 @@ def plot_training(path, history, *, goal_mse=None, title="Corrector training (Le
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_corrector_curves(path, table, correctors: dict, *,
@@ -269,7 +271,7 @@ def plot_corrector_curves(path, table, correctors: dict, *,
     correctors : dict of str -> Corrector
         Label -> network (e.g. ``{"trained": ..., "published (eq. 2)": ...}``).
     """
-    fig = _figure()
+    fig = agg_figure()
     ax = fig.add_subplot()
     lo = float(min(table.means_cm.min(), 5.0))
     hi = float(max(table.means_cm.max(), 300.0))
@@ -289,7 +291,7 @@ def plot_corrector_curves(path, table, correctors: dict, *,
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def distribution_station(table, readings_cm, prefer_cm: float = 200.0) -> int:

@@ -46,6 +46,7 @@ import numpy as np
 from irmap_gui.core.evaluate import P_FREE, P_OCCUPIED, dilate
 from irmap_gui.core.spec import PB9_01, SIGMA_PAPER
 from irmap_gui.errors import UserError
+from irmap_gui.report.calibration_figures import agg_figure, save_figure
 
 #: Seed of the corrector's training restarts.
 DEFAULT_SEED = 0
@@ -652,22 +653,6 @@ def judge(res: PaperResult) -> list[Claim]:
 # figures
 
 
-def _figure(w_in: float, h_in: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w_in, h_in), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, format="png")
-    return path
-
-
 def _extent(frame) -> list:
     """imshow extent (left, right, bottom, top) in cm of a grid frame, cells as squares."""
     c = frame["cell_cm"]
@@ -715,7 +700,7 @@ def plot_maps(path, res: PaperResult, left=("trained", "direct", DEFAULT_NO_RETU
     """
     from irmap_gui.core.render import render_map_rgb
 
-    fig = _figure(15.0, 4.9)
+    fig = agg_figure((15.0, 4.9))
     axes = fig.subplots(1, 3, sharex=True, sharey=True)
     ext = _extent(res.grid_frame)
     xmin, xmax, ymin, ymax = _view_box(res)
@@ -755,7 +740,7 @@ def plot_maps(path, res: PaperResult, left=("trained", "direct", DEFAULT_NO_RETU
         ax.set_aspect("equal")
         ax.set_xlabel("x (cm)")
     axes[0].set_ylabel("y (cm)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_map_zoom(path, res: PaperResult, *, runs, centre_cm=(870.0, -580.0), half_cm=230.0,
@@ -763,7 +748,7 @@ def plot_map_zoom(path, res: PaperResult, *, runs, centre_cm=(870.0, -580.0), ha
     """A close-up of several maps round one point (application colours)."""
     from irmap_gui.core.render import render_map_rgb
 
-    fig = _figure(4.2 * len(runs), 4.9)
+    fig = agg_figure((4.2 * len(runs), 4.9))
     axes = np.atleast_1d(fig.subplots(1, len(runs), sharex=True, sharey=True))
     ext = _extent(res.grid_frame)
     for ax, (key, label) in zip(axes, runs):
@@ -778,7 +763,7 @@ def plot_map_zoom(path, res: PaperResult, *, runs, centre_cm=(870.0, -580.0), ha
     axes[0].set_ylabel("y (cm)")
     if title:
         fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_cabinet(path, res: PaperResult, runs) -> Path:
@@ -791,7 +776,7 @@ def plot_cabinet(path, res: PaperResult, runs) -> Path:
     """
     from irmap_gui.core.evaluate import error_map_rgb
 
-    fig = _figure(3.3 * len(runs), 4.2)
+    fig = agg_figure((3.3 * len(runs), 4.2))
     axes = np.atleast_1d(fig.subplots(1, len(runs), sharex=True, sharey=True))
     ext = _extent(res.grid_frame)
     poly = np.asarray(res.world.regions["B"], dtype=float)
@@ -824,13 +809,13 @@ def plot_cabinet(path, res: PaperResult, runs) -> Path:
     axes[0].set_ylabel("y (cm)")
     fig.suptitle("Cabinet B (blue dashes: region B; purple dots: the band behind it). "
                  "Orange = classed free but not free", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_sweep(path, res: PaperResult) -> Path:
     """Sensitivity of the Bayesian map (trained corrector) to α and R_max."""
     rows = res.sweep
-    fig = _figure(13.5, 3.8)
+    fig = agg_figure((13.5, 3.8))
     axes = fig.subplots(1, 3)
     r_maxes = sorted({r["r_max_cm"] for r in rows})
     measures = [("f1_exact", "exact-cell F1 (higher is better)"),
@@ -853,7 +838,7 @@ def plot_sweep(path, res: PaperResult) -> Path:
         ax.grid(True, alpha=0.3, which="both")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside right center", fontsize=7.5)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ---------------------------------------------------------------------------
