@@ -11,9 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -87,21 +85,14 @@ def _settings(args):
 
 
 def _save_npz(path: Path, grid) -> None:
-    """``np.savez`` into a temporary file, then rename: never a half-written map."""
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, log_odds=np.asarray(grid.log_odds, dtype=np.float64),
-                     counts=np.asarray(grid.counts, dtype=np.uint32),
-                     cell_cm=np.float64(grid.cell_cm), x0_cm=np.float64(grid.x0_cm),
-                     y0_cm=np.float64(grid.y0_cm))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """``np.savez`` written atomically: never a half-written map."""
+    from irmap_gui.atomic import atomic_write
+
+    atomic_write(path, lambda f: np.savez(
+        f, log_odds=np.asarray(grid.log_odds, dtype=np.float64),
+        counts=np.asarray(grid.counts, dtype=np.uint32),
+        cell_cm=np.float64(grid.cell_cm), x0_cm=np.float64(grid.x0_cm),
+        y0_cm=np.float64(grid.y0_cm)))
 
 
 def run(args) -> int:

@@ -18,12 +18,12 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from irmap_gui.atomic import atomic_write_text
 from irmap_gui.core.corrector import Corrector
 from irmap_gui.core.scan import Scan
 from irmap_gui.core.spec import SIGMA_PAPER, sigma_cm
@@ -592,17 +592,7 @@ class Calibration:
             text = json.dumps(self.to_dict(), indent=1, allow_nan=False, default=_json_default)
         except ValueError as exc:
             raise ValueError(f"{path}: calibration holds a value JSON cannot store ({exc})") from None
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
-            with open(tmp, "w", encoding="utf-8") as f:
-                f.write(text + "\n")
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return path
+        return atomic_write_text(path, text + "\n")
 
     @classmethod
     def load(cls, path) -> "Calibration":

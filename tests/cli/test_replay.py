@@ -99,6 +99,10 @@ def test_map_out_holds_the_grid_of_the_live_path(capsys, log_path, tmp_path):
 
     with Image.open(png_path) as im:
         assert im.size == (log_odds.shape[1], log_odds.shape[0])
+    # written like any file of the user's (0666 minus the umask), not mkstemp's 0600
+    plain = tmp_path / "plain"
+    plain.write_bytes(b"")
+    assert (npz_path.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777)
 
 
 def test_mapping_and_correction_options_change_the_map(capsys, log_path, tmp_path):

@@ -554,7 +554,7 @@ def test_a_failed_save_keeps_the_old_file(tmp_path, monkeypatch):
     def broken_replace(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr("irmap_gui.core.calibration.os.replace", broken_replace)
+    monkeypatch.setattr("irmap_gui.atomic.os.replace", broken_replace)
     bad = Calibration(PAPER_CORRECTOR, (0.1, 0.2, 0.3), t, {})
     with pytest.raises(OSError, match="disk full"):
         bad.save(path)
