@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 from irmap_gui.commands.progress import Progress
-from irmap_gui.core.evaluate import evaluate_map
 from irmap_gui.core.spec import PB9_01
 from irmap_gui.errors import UserError
 
@@ -134,6 +133,8 @@ def _truth_for(grid, world, poses, spec, truth_cache):
 
 def score_map(grid, world, poses, spec=PB9_01, tolerance_cells: int = 1, truth_cache=None) -> dict:
     """Scores of a mapped grid (``Mapper.grid``) against a world, overall and per region."""
+    from irmap_gui.core.evaluate import evaluate_map  # scipy.ndimage: not at start-up
+
     truth = _truth_for(grid, world, poses, spec, truth_cache)
     prob = grid.probability()
     result = evaluate_map(prob, truth.occupied, truth.observable, free_truth=truth.free,

@@ -51,7 +51,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from irmap_gui.core.corrector import N_PARAMS, Corrector
 from irmap_gui.errors import UserError
@@ -316,6 +315,8 @@ def _scipy_least_squares(p0, xn, yn, on_iteration, method, max_iter):
     that is where iterations are counted and stopped (MINPACK has no
     callback).
     """
+    from scipy.optimize import least_squares  # only this solver needs scipy (slow to import)
+
     state = {"p": p0.copy(), "reason": "optimiser tolerance"}
     # scipy's MINPACK wrapper (seen with scipy 1.17) is sensitive to what the
     # heap holds: keeping every array handed to it alive until it returns
