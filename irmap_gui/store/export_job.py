@@ -85,9 +85,13 @@ class ExportJob:
                                              or self.crop_margin < 0):
             raise ValueError(f"the crop margin must be a whole number of cells >= 0, "
                              f"got {self.crop_margin!r}")
-        files = [p for p in (self.png, self.png_gray, self.mcap) if p is not None]
-        if len({p.resolve() for p in files}) != len(files):
-            raise ValueError("two exports would write the same file")
+        seen: dict[Path, str] = {}
+        for name, p in (("PNG", self.png), ("greyscale PNG", self.png_gray), ("MCAP", self.mcap)):
+            if p is None:
+                continue
+            other = seen.setdefault(p.resolve(), name)
+            if other != name:
+                raise ValueError(f"the {other} and the {name} exports would both write {p}")
 
 
 def run_export(session, job: ExportJob, *,

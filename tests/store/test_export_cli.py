@@ -98,3 +98,12 @@ def test_png_scale_repeats_each_cell(tmp_path, capsys):
     assert cli.main(["export", str(FIXTURE), "--png", str(tmp_path / "x.png"),
                      "--png-scale", "0"]) == 2
     assert "1-64" in capsys.readouterr().err
+
+
+def test_two_formats_on_one_file_are_refused_by_name(tmp_path, capsys):
+    target = tmp_path / "map.png"
+    assert cli.main(["export", str(FIXTURE), "--png", str(target),
+                     "--png-gray", str(tmp_path / "." / "map.png"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "PNG" in err and "greyscale PNG" in err and str(target) in err
+    assert not target.exists()
