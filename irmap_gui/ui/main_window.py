@@ -27,8 +27,11 @@ from PySide6.QtWidgets import (
 
 from irmap_gui import __version__
 from irmap_gui.core.spec import PB9_01
+from irmap_gui.errors import UserError
+from irmap_gui.store.foxglove_live import DEFAULT_PORT as FOXGLOVE_PORT
 from irmap_gui.ui.connection_panel import ConnectionPanel
 from irmap_gui.ui.drive_pad import DrivePad
+from irmap_gui.ui.foxglove_live_control import LiveFoxgloveControl
 from irmap_gui.ui.replay_controls import REPLAY_SPEEDS, ReplayControls, format_time, speed_label
 from irmap_gui.ui.settings_dock import SettingsPanel, settings_from_dict, settings_to_dict
 from irmap_gui.ui.settings_store import SettingsStore
@@ -40,6 +43,13 @@ from irmap_gui.ui.worker import (
 
 LOG_FILTER = "irmap logs (*.irlog);;All files (*)"
 SESSION_FILTER = "irmap sessions (*.irmap);;All files (*)"
+CALIBRATION_FILTER = "Calibration (*.json);;All files (*)"
+
+
+def truth_path_for(log_path) -> Path:
+    """Where a log's ground truth sits: ``<stem>.truth.npz`` beside it (the sample logs have one)."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".truth.npz")
 
 
 def _make_map_view(parent):
@@ -77,6 +87,8 @@ class MainWindow(QMainWindow):
         Rate of the timer that pulls map patches.
     check_recovery : bool
         Look for recordings left by a crash after start-up.
+    foxglove_port : int
+        Port of File ▸ Serve to Foxglove on 127.0.0.1 (0 = any free port).
 
     Signals
     -------
@@ -85,11 +97,14 @@ class MainWindow(QMainWindow):
     """
 
     snapshot_drawn = Signal(object)
+    #: (log path, GroundTruth or None, error message) from the loader thread
+    _truth_loaded = Signal(str, object, str)
 
     def __init__(self, worker_factory=None, *, settings_store: SettingsStore | None = None,
                  recordings_dir: Path | None = None, confirm=None, choose_recovery=None,
                  file_dialogs=None, map_view_factory=None, scan_view_factory=None,
-                 redraw_hz: float = 33.0, check_recovery: bool = True):
+                 redraw_hz: float = 33.0, check_recovery: bool = True,
+                 foxglove_port: int = FOXGLOVE_PORT):
         super().__init__()
         # The worker thread runs Python most of the time; by default it would
         # keep the interpreter lock for up to 5 ms each time the GUI thread
@@ -116,6 +131,7 @@ class MainWindow(QMainWindow):
         self._shut_down = False
         self._last_scan_version = None
         self._last_scan_drawn = 0.0
+        self._scan_pending = None
         self._auto_fit = True
         self._last_auto_fit = 0.0
         self._fitting = False
@@ -135,6 +151,15 @@ class MainWindow(QMainWindow):
         self.drive_pad = DrivePad()
         saved = settings_from_dict(self.store.mapper_settings())
         self.settings_panel = SettingsPanel(settings=saved, file_dialog=self._dialog_open_adapter)
+        self.foxglove = LiveFoxgloveControl(self, port=foxglove_port)
+        # the window decides when the server starts and stops, so that the
+        # thread publishing to it is stopped first (see _set_foxglove)
+        self.foxglove.action.toggled.disconnect(self.foxglove.set_enabled)
+        self.foxglove.action.toggled.connect(self._set_foxglove)
+        self.foxglove.status_changed.connect(self._on_foxglove_status)
+        self.foxglove.failed.connect(self._on_foxglove_failed)
+        self._foxglove_feeder: _NewestOnly | None = None
+        self._truth_loaded.connect(self._on_truth_loaded)
         self.link_health = LinkHealth()
         self.message_log = MessageLog()
 
@@ -269,7 +294,13 @@ class MainWindow(QMainWindow):
         self.rec_label.setToolTip("Recording")
         self.fps_label = QLabel()
         self.fps_label.setToolTip("Map frames drawn per second / scans mapped")
-        for w in (self.job_bar, self.pose_label, self.rec_label, self.link_label, self.fps_label):
+        self.cursor_label = QLabel()
+        self.cursor_label.setToolTip("The cell under the mouse: position, cell (row, column), "
+                                     "p(occupied) and observation count")
+        self.foxglove_label = QLabel()
+        self.foxglove_label.setVisible(False)
+        for w in (self.job_bar, self.cursor_label, self.pose_label, self.rec_label, self.foxglove_label,
+                  self.link_label, self.fps_label):
             sb.addPermanentWidget(w)
         self._set_link_label("disconnected")
         self._set_rec_label(False, "")
@@ -303,6 +334,14 @@ class MainWindow(QMainWindow):
                                QKeySequence.StandardKey.SaveAs)
         self.act_export = act("&Export…", self.export_dialog, "Ctrl+E", None,
                               "Export the map (ROS map_server, MCAP for Foxglove, PNG, CSV)")
+        self.act_open_calibration = act("Open &Calibration…", self.open_calibration_dialog, None, None,
+                                        "Show a calibration file's figures (Fig. 3, Fig. 6) and "
+                                        "apply it to the mapper if you wish")
+        self.act_foxglove = self.foxglove.action
+        port = self.foxglove.server.requested_port
+        self.act_foxglove.setText(f"Serve to &Foxglove (ws://127.0.0.1:{port})" if port
+                                  else "Serve to &Foxglove")
+        self.act_foxglove.setStatusTip(self.act_foxglove.toolTip())
         self.act_recordings_dir = act("Recordings &Folder…", self.choose_recordings_dir)
         self.act_quit = act("&Quit", self.close, QKeySequence.StandardKey.Quit)
 
@@ -368,10 +407,12 @@ class MainWindow(QMainWindow):
         self.recent_menu = m.addMenu("Open &Recent")
         self.recent_menu.aboutToShow.connect(self._fill_recent_menu)
         m.addAction(self.act_open_session)
+        m.addAction(self.act_open_calibration)
         m.addSeparator()
         m.addAction(self.act_save)
         m.addAction(self.act_save_as)
         m.addAction(self.act_export)
+        m.addAction(self.act_foxglove)
         m.addSeparator()
         m.addAction(self.act_recordings_dir)
         m.addSeparator()
@@ -423,14 +464,11 @@ class MainWindow(QMainWindow):
         tb.addAction(self.act_record)
         tb.addSeparator()
         tb.addAction(self.act_play)
-        tb.addSeparator()
-        tb.addAction(self.act_fit)
-        tb.addAction(self.act_follow)
+        # Fit, Follow, the layer and the ground truth are on the map view's own
+        # row, next to the map; View holds them too, with their keys (F, Ctrl+F)
         self.addToolBar(tb)
         self.toolbar = tb
         self.act_play.setText("Play")
-        self.act_fit.setText("Fit")
-        self.act_follow.setText("Follow")
 
     def _connect_worker(self):
         w = self.worker
@@ -476,6 +514,7 @@ class MainWindow(QMainWindow):
         sp.settings_changed.connect(self._on_settings_changed)
         sp.error_occurred.connect(lambda text: self.report("error", text))
         sp.calibration_loaded.connect(self.store.set_calibration_path)
+        sp.figures_requested.connect(self.show_calibration_in_use)
         if hasattr(self.map_view, "follow_changed"):
             self.map_view.follow_changed.connect(self._on_follow_changed)
         vb = getattr(self.map_view, "view_box", None)
@@ -486,6 +525,10 @@ class MainWindow(QMainWindow):
                 vb.sigPannedByUser.connect(self._stop_auto_fit)
         if hasattr(self.map_view, "layer_changed"):
             self.map_view.layer_changed.connect(self._on_layer_changed)
+        if hasattr(self.map_view, "hovered"):
+            self.map_view.hovered.connect(self._on_hovered)
+        g = getattr(self.map_view, "graphics", None)
+        self._hover_sources = (g, g.viewport()) if g is not None else ()
 
     # ------------------------------------------------------------------
     # the redraw timer
@@ -502,22 +545,33 @@ class MainWindow(QMainWindow):
             self.snapshot = snap
             self.map_view.set_snapshot(snap)
             self._maybe_auto_fit(snap)
-            now = time.perf_counter()
-            # the scan view at most at the scanner's own rate (one scan per
-            # 160 ms): nobody reads 100 scans/s, and the map view needs the
-            # time when replaying fast
-            if snap.raw_ranges_cm is not None and snap.scan_index != self._last_scan_version \
-                    and now - self._last_scan_drawn >= 0.15:
-                self._last_scan_version = snap.scan_index
-                self._last_scan_drawn = now
-                r_max = float(getattr(self.worker.settings, "r_max_cm", PB9_01.max_range_cm))
-                self.scan_view.set_scan(snap.raw_ranges_cm, snap.corrected_ranges_cm,
-                                        PB9_01.beam_angles_rad, PB9_01.min_range_cm, r_max)
+            if snap.raw_ranges_cm is not None and snap.scan_index != self._last_scan_version:
+                self._scan_pending = snap
             if snap.pose is not None:
                 p = snap.pose
                 self.pose_label.setText(f"x {p.x_cm:7.1f}  y {p.y_cm:7.1f} cm  θ {math.degrees(p.theta_rad):6.1f}°")
             self._frames += 1
             self.snapshot_drawn.emit(snap)
+        # the scan view at most at the scanner's own rate (one scan per
+        # 160 ms): nobody reads 100 scans/s, and the map view needs the time
+        # when replaying fast. The newest scan waits for its turn rather than
+        # being skipped, so the view ends on the scan the map ends on.
+        pending = self._scan_pending
+        if pending is not None and time.perf_counter() - self._last_scan_drawn >= 0.15:
+            self._draw_scan(pending)
+        feeder = self._foxglove_feeder
+        if feeder is not None and self.snapshot is not None:
+            # The snapshot's grids are views of the mirror, which the next
+            # patch updates in place: a map sent while a patch lands mixes two
+            # consecutive maps cell by cell, never anything else; copying
+            # 32 MB per frame to avoid that would cost the display.
+            # every tick, new map or not: a client that subscribes while the
+            # replay is paused is sent the map. The feeder's thread does the
+            # encoding; here it is one hand-over.
+            feeder.put(self.snapshot)
+            if feeder.error:
+                self.report("error", f"Foxglove: {feeder.error}")
+                feeder.error = ""
         now = time.perf_counter()
         if now - self._fps_t0 >= 1.0:
             self.display_fps = self._frames / (now - self._fps_t0)
@@ -526,6 +580,14 @@ class MainWindow(QMainWindow):
             self.link_health.set_display_fps(self.display_fps)
             mapper_rate = self.link_health.stats.get("mapper_scans_per_s", 0.0) or 0.0
             self.fps_label.setText(f"{self.display_fps:3.0f} fps · {mapper_rate:4.0f} scans/s")
+
+    def _draw_scan(self, snap) -> None:
+        self._scan_pending = None
+        self._last_scan_version = snap.scan_index
+        self._last_scan_drawn = time.perf_counter()
+        r_max = float(getattr(self.worker.settings, "r_max_cm", PB9_01.max_range_cm))
+        self.scan_view.set_scan(snap.raw_ranges_cm, snap.corrected_ranges_cm,
+                                PB9_01.beam_angles_rad, PB9_01.min_range_cm, r_max)
 
     def _tick_again(self) -> None:
         # keep looking every few ms until this period has drawn a map or the
@@ -616,6 +678,7 @@ class MainWindow(QMainWindow):
         self.store.set_connection(port=spec.get("key", ""), baud=spec.get("baud", 115200))
         self._link_state = "connecting"
         self._clear_views()
+        self._load_truth_for(None)
         self.commands.open_port.emit(spec)
         self._update_mode("live")
 
@@ -788,6 +851,7 @@ class MainWindow(QMainWindow):
         self._log_path = str(path)
         self._session_path = ""
         self._clear_views()
+        self._load_truth_for(path)
         self.commands.open_log.emit(path)
         if play:
             self.commands.play.emit(True)
@@ -920,6 +984,7 @@ class MainWindow(QMainWindow):
         self.store.add_recent_file(path)
         self.store.set_last_folder(Path(path).parent)
         self._clear_views()
+        self._load_truth_for(None)
         self.commands.open_session.emit(Path(path))
 
     def _on_session_loaded(self, info: dict) -> None:
@@ -988,9 +1053,146 @@ class MainWindow(QMainWindow):
         self.settings_panel.apply_now()
         self.report("info", "Mapping with the new calibration")
 
+    def open_calibration_dialog(self) -> None:
+        folder = str(Path(self.settings_panel.calibration_path).parent) \
+            if self.settings_panel.calibration_path else self.store.last_folder()
+        path = self._dialog_open("Open calibration", folder, CALIBRATION_FILTER)
+        if path:
+            self.open_calibration(path)
+
+    def open_calibration(self, path):
+        """Show a calibration file's figures, with *Apply to the mapper*.
+
+        A file that cannot be read is reported once in Messages and changes
+        nothing: the calibration in use stays. Returns the viewer, or None.
+        """
+        from irmap_gui.ui.calibration_panels import CalibrationViewer
+
+        try:
+            viewer = CalibrationViewer.from_file(path, self)
+        except (UserError, OSError, ValueError) as exc:
+            msg = str(exc) if str(path) in str(exc) else f"{path}: {exc}"
+            self.report("error", f"calibration not opened: {msg}")
+            return None
+        return self._show_calibration_viewer(viewer, str(path))
+
+    def _show_calibration_viewer(self, viewer, path: str):
+        from PySide6.QtWidgets import QDialogButtonBox
+
+        buttons = viewer.findChild(QDialogButtonBox)
+        apply = QDialogButtonBox.StandardButton.Apply
+        if buttons is not None:
+            b = buttons.addButton(apply)
+            b.setText("Apply to the Mapper")
+            b.setToolTip("Map with this calibration's corrector and σ coefficients")
+            b.clicked.connect(lambda _=False: self._apply_viewed_calibration(viewer, path))
+            viewer.apply_button = b
+        viewer.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        viewer.open()
+        self.calibration_viewer = viewer
+        return viewer
+
+    def _apply_viewed_calibration(self, viewer, path: str) -> None:
+        # the very object shown is applied, not the file read again
+        self.settings_panel.set_calibration(viewer.calibration, path)
+        self.store.set_calibration_path(path if Path(path).is_file() else "")
+        self.settings_panel.apply_now()
+        self.report("info", f"Mapping with the calibration {path}")
+        viewer.accept()
+
+    def show_calibration_in_use(self) -> None:
+        """The figures of the calibration the mapper uses (when it is not the paper's)."""
+        from irmap_gui.ui.calibration_panels import CalibrationViewer
+
+        cal = self.settings_panel.calibration
+        if cal is None:
+            self.report("info", "The mapper uses the paper's network and eq. 1: no calibration "
+                                "data to show")
+            return
+        path = self.settings_panel.calibration_path
+        viewer = self._show_calibration_viewer(CalibrationViewer(cal, self, path=path or None), path)
+        if getattr(viewer, "apply_button", None) is not None:
+            viewer.apply_button.setVisible(False)  # it is the one in use
+
+    # ------------------------------------------------------------------
+    # ground truth beside a log
+    # ------------------------------------------------------------------
+    def _load_truth_for(self, log_path) -> None:
+        """Forget the ground truth; load ``<stem>.truth.npz`` beside the log (off this thread)."""
+        if hasattr(self.map_view, "set_truth"):
+            self.map_view.set_truth(None)
+        if log_path is None:
+            return
+        truth = truth_path_for(log_path)
+        if not truth.is_file():
+            return
+        key = str(log_path)
+
+        def load():
+            from irmap_gui.device.world import GroundTruth
+
+            try:
+                self._truth_loaded.emit(key, GroundTruth.load(truth), "")
+            except (UserError, OSError, ValueError) as exc:
+                self._truth_loaded.emit(key, None, str(exc))
+
+        threading.Thread(target=load, name="irmap-truth", daemon=True).start()
+
+    def _on_truth_loaded(self, log_path: str, truth, error: str) -> None:
+        if log_path != self._log_path or self._mode == "live":
+            return  # another log was opened meanwhile
+        if error:
+            self.report("warning", f"ground truth not shown: {error}")
+            return
+        try:
+            self.map_view.set_truth(truth)
+        except ValueError as exc:
+            self.report("warning", f"ground truth not shown: {truth_path_for(log_path)}: {exc}")
+            return
+        self.report("info", f"Ground truth available: {truth_path_for(log_path).name}")
+
+    # ------------------------------------------------------------------
+    # Foxglove
+    # ------------------------------------------------------------------
+    def _set_foxglove(self, on: bool) -> None:
+        """Start or stop serving to Foxglove, and the thread that publishes to it."""
+        if not on and self._foxglove_feeder is not None:
+            # first the publisher, so nothing is sent on channels being closed
+            self._foxglove_feeder.stop()
+            self._foxglove_feeder = None
+        self.foxglove.set_enabled(bool(on))
+        running = self.foxglove.running
+        if running and self._foxglove_feeder is None:
+            self._foxglove_feeder = _NewestOnly(self.foxglove.push, "irmap-foxglove")
+            if self.snapshot is not None:
+                self._foxglove_feeder.put(self.snapshot)
+        url = self.foxglove.server.url
+        self.foxglove_label.setVisible(running)
+        self.foxglove_label.setText(f"<b style='color:#6f3be8'>●</b> {url}" if running else "")
+        self.foxglove_label.setToolTip(f"Serving the live map to Foxglove on {url} "
+                                       "(Open connection → Foxglove WebSocket)" if running else "")
+
+    def _on_foxglove_status(self, text: str) -> None:
+        if "not started" not in text:  # the failure is reported as an error
+            self.report("info", text)
+            self.statusBar().showMessage(text, 6000)
+
+    def _on_foxglove_failed(self, text: str) -> None:
+        self.report("error", f"Foxglove server not started: {text}")
+
     # ------------------------------------------------------------------
     # view
     # ------------------------------------------------------------------
+    def _on_hovered(self, info: dict) -> None:
+        text = f"x {info['x_cm']:7.1f}  y {info['y_cm']:7.1f} cm"
+        if info.get("row") is not None:
+            text += f" · cell ({info['row']}, {info['col']})"
+        if info.get("inside"):
+            text += f" · p {info['p']:.2f} · n {info['count']}"
+        else:
+            text += " · outside the map"
+        self.cursor_label.setText(text)
+
     def fit_map(self) -> None:
         self._fitting = True
         try:
@@ -1028,6 +1230,7 @@ class MainWindow(QMainWindow):
 
     def _clear_views(self) -> None:
         self._last_scan_version = None
+        self._scan_pending = None
         self._start_auto_fit()
         if hasattr(self.map_view, "clear"):
             self.map_view.clear()
@@ -1060,6 +1263,8 @@ class MainWindow(QMainWindow):
                     return True
         elif et == QEvent.Type.ApplicationDeactivate and self.drive_pad.held:
             self.drive_pad.stop()  # keys released elsewhere never reach us
+        elif et == QEvent.Type.Leave and obj in self._hover_sources:
+            self.cursor_label.setText("")  # the mouse left the map: no stale read-out
         return super().eventFilter(obj, event)
 
     # ------------------------------------------------------------------
@@ -1105,6 +1310,7 @@ class MainWindow(QMainWindow):
         self._shut_down = True
         self.redraw_timer.stop()
         self.port_timer.stop()
+        self._set_foxglove(False)
         self.drive_pad.set_active(False)
         app = QApplication.instance()
         if app is not None:
@@ -1129,6 +1335,56 @@ class MainWindow(QMainWindow):
         if self._dialogs is not None:
             return self._dialogs.save_file(caption, default, filt) or ""
         return QFileDialog.getSaveFileName(self, caption, default, filt)[0]
+
+
+class _NewestOnly:
+    """A thread handing the newest item to a function; older ones not yet taken are dropped.
+
+    The GUI thread only stores a reference (:meth:`put`); the function runs
+    here. An exception it raises is kept in :attr:`error` (for the window to
+    report) and the thread goes on.
+
+    Parameters
+    ----------
+    fn : callable (item) -> object
+    name : str
+        The thread's name.
+    """
+
+    def __init__(self, fn, name: str):
+        self._fn = fn
+        self._cv = threading.Condition()
+        self._item = None
+        self._stopping = False
+        self.error = ""
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def put(self, item) -> None:
+        with self._cv:
+            self._item = item
+            self._cv.notify()
+
+    def stop(self, timeout_s: float = 5.0) -> bool:
+        """Stop after the current call; True when the thread has ended."""
+        with self._cv:
+            self._stopping = True
+            self._cv.notify()
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._item is None and not self._stopping:
+                    self._cv.wait()
+                if self._stopping:
+                    return
+                item, self._item = self._item, None
+            try:
+                self._fn(item)
+            except Exception as exc:  # a broken client must not end the publishing
+                self.error = str(exc) or type(exc).__name__
 
 
 class _blocked:

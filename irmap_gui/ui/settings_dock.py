@@ -72,6 +72,7 @@ class SettingsPanel(QWidget):
 
     settings_changed = Signal(object, object, object)
     calibration_loaded = Signal(str)
+    figures_requested = Signal()
     error_occurred = Signal(str)
 
     def __init__(self, parent=None, settings=None, *, file_dialog=None, debounce_ms: int = 350):
@@ -130,6 +131,11 @@ class SettingsPanel(QWidget):
         self.load_calibration_button.setIcon(self.style().standardIcon(QStyle.StandardPixmap.SP_DialogOpenButton))
         self.load_calibration_button.setToolTip("Use a calibration file (its corrector and σ coefficients)")
         self.load_calibration_button.clicked.connect(self._ask_calibration)
+        self.figures_button = QToolButton()
+        self.figures_button.setText("Figures…")
+        self.figures_button.setToolTip("Show the calibration's figures: the sensor characteristics "
+                                       "(Fig. 3) and the correction (Fig. 6)")
+        self.figures_button.clicked.connect(self.figures_requested.emit)
         self.paper_button = QToolButton()
         self.paper_button.setText("Paper")
         self.paper_button.setToolTip("Use the paper's published network and eq. 1")
@@ -162,6 +168,7 @@ class SettingsPanel(QWidget):
         cl.addWidget(self.calibration_label)
         row = QHBoxLayout()
         row.addWidget(self.load_calibration_button)
+        row.addWidget(self.figures_button)
         row.addWidget(self.paper_button)
         row.addStretch(1)
         cl.addLayout(row)
@@ -352,6 +359,8 @@ class SettingsPanel(QWidget):
         self._edited()
 
     def _show_calibration(self) -> None:
+        # the paper's network has no recorded stations to draw
+        self.figures_button.setEnabled(self._calibration is not None)
         if self._calibration is None:
             self.calibration_label.setText("Paper's network (eq. 2) and σ (eq. 1)")
             self.calibration_label.setToolTip("")

@@ -257,3 +257,265 @@ def test_irmap_gui_replays_a_log_and_saves_a_screenshot(tmp_path, short_log):
     missing = subprocess.run([sys.executable, "-m", "irmap_gui.ui.app", "--replay", str(tmp_path / "nope.irlog")],
                              env=env, capture_output=True, text=True, timeout=60)
     assert missing.returncode == 2 and "nope.irlog" in missing.stderr
+
+
+# --------------------------------------------------------------------------
+# File ▸ Serve to Foxglove
+
+
+def _foxglove_client_module():
+    """The minimal RFC 6455 client of the server's own tests (no extra package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "store" / "test_foxglove_live.py"
+    spec = importlib.util.spec_from_file_location("_foxglove_ws_client", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _refused(port):
+    import socket
+
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=2).close()
+    except OSError:
+        return True
+    return False
+
+
+def test_serve_to_foxglove_streams_the_windows_map_and_stops_on_close(qtbot, make_window, short_log):
+    import json
+    import struct
+
+    from irmap_gui.store import export_mcap as X
+
+    win = make_window(foxglove_port=0)
+    file_menu = win.menuBar().actions()[0].menu().actions()
+    assert win.act_foxglove in file_menu
+    assert not win.act_foxglove.isChecked() and not win.foxglove.running  # off by default
+    _opened(qtbot, win, short_log)
+    win.seek(80)
+    _at(qtbot, win, 80)
+    with qtbot.waitSignal(win.foxglove.status_changed, timeout=TIMEOUT_MS):
+        win.act_foxglove.setChecked(True)
+    assert win.foxglove.running and win._foxglove_feeder is not None
+    port = win.foxglove.server.port
+    assert port > 0 and f"ws://127.0.0.1:{port}" in win.foxglove_label.text()
+    assert win.foxglove_label.isVisibleTo(win)
+
+    # a client subscribing to /map while the replay is paused gets the window's map
+    client = _foxglove_client_module()
+    ws = client.MiniWS(port)
+    try:
+        got = client._text_messages(ws, {"serverInfo", "advertise"})
+        channels = {c["topic"]: c for m in got["advertise"] for c in m["channels"]}
+        ws.send_text(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 3, "channelId": channels[X.TOPIC_MAP]["id"]}]}))
+        import select
+
+        for _ in range(50):
+            # the window publishes from its redraw timer: keep its event loop running
+            qtbot.waitUntil(lambda: bool(select.select([ws.sock], [], [], 0)[0]), timeout=TIMEOUT_MS)
+            op, payload = ws.recv()
+            if op == 2:
+                break
+        assert op == 2 and payload[0] == 0x01
+        sub_id, log_time = struct.unpack_from("<IQ", payload, 1)
+        snap = win.snapshot
+        assert sub_id == 3 and snap.scan_index == 80
+        want = X.grid_message(snap.probability(), snap.cell_cm, snap.x0_cm, snap.y0_cm, log_time)
+        assert payload[13:] == want.encode()
+    finally:
+        ws.close()
+
+    with qtbot.waitSignal(win.foxglove.status_changed, timeout=TIMEOUT_MS) as b:
+        win.act_foxglove.setChecked(False)
+    assert "stopped" in b.args[0] and not win.foxglove.running and win._foxglove_feeder is None
+    qtbot.waitUntil(lambda: _refused(port), timeout=TIMEOUT_MS)
+    assert not win.foxglove_label.isVisibleTo(win)
+    assert win.message_log.messages()[-1] == ("info", "Foxglove server stopped")
+
+    # on again, then closing the window stops it
+    win.act_foxglove.setChecked(True)
+    assert win.foxglove.running
+    port = win.foxglove.server.port
+    assert not _refused(port)
+    feeder = win._foxglove_feeder
+    win.close()
+    assert not win.foxglove.running and not feeder._thread.is_alive()
+    qtbot.waitUntil(lambda: _refused(port), timeout=TIMEOUT_MS)
+
+
+def test_a_port_in_use_for_foxglove_is_reported_and_unchecked(qtbot, make_window):
+    import socket
+
+    blocker = socket.socket()
+    blocker.bind(("127.0.0.1", 0))
+    blocker.listen(1)
+    try:
+        port = blocker.getsockname()[1]
+        win = make_window(foxglove_port=port)
+        assert f"ws://127.0.0.1:{port}" in win.act_foxglove.text()
+        win.act_foxglove.setChecked(True)
+        assert not win.act_foxglove.isChecked() and not win.foxglove.running
+        assert win._foxglove_feeder is None
+        errors = [t for lvl, t in win.message_log.messages() if lvl == "error"]
+        assert len(errors) == 1 and str(port) in errors[0]
+    finally:
+        blocker.close()
+
+
+# --------------------------------------------------------------------------
+# File ▸ Open Calibration…
+
+
+def _calibration_file(tmp_path):
+    """A calibration fitted by the core from readings of the paper's sensor (inverse eq. 2, eq. 1)."""
+    from irmap_gui.core.calibration import CalibrationTable, fit_calibration
+    from irmap_gui.core.corrector import PAPER_CORRECTOR
+    from irmap_gui.core.spec import PB9_01
+
+    true = np.arange(20.0, 301.0, 20.0)
+    rng = np.random.default_rng(11)
+    readings = []
+    for d in true:
+        mean = PAPER_CORRECTOR.inverse_m(d / 100.0) * 100.0
+        readings.append(np.round(mean + rng.normal(0.0, float(PB9_01.sigma_cm(mean)), 40), 1))
+    cal, _ = fit_calibration(CalibrationTable.from_readings(true, readings), readings, restarts=1)
+    return cal, cal.save(tmp_path / "bench.json")
+
+
+def test_open_a_calibration_shows_its_figures_and_applies_it(qtbot, make_window, tmp_path):
+    from conftest import Dialogs
+    from PySide6.QtWidgets import QDialogButtonBox
+
+    cal, path = _calibration_file(tmp_path)
+    dialogs = Dialogs()
+    dialogs.answers.append(str(path))
+    win = make_window(dialogs=dialogs)
+    assert win.settings_panel.calibration is None  # the paper's network
+    assert not win.settings_panel.figures_button.isEnabled()
+    win.act_open_calibration.trigger()
+    viewer = win.calibration_viewer
+    assert viewer.isVisible() and "bench.json" in viewer.windowTitle()
+    _, y = viewer.characteristics.fig3a.means.getData()
+    np.testing.assert_allclose(y, cal.table.means_cm)
+    # only looking changes nothing
+    assert win.settings_panel.calibration is None and win.store.calibration_path() == ""
+    apply = viewer.findChild(QDialogButtonBox).button(QDialogButtonBox.StandardButton.Apply)
+    assert apply.text() == "Apply to the Mapper"
+    apply.click()
+    shown = viewer.calibration
+    # the worker maps with the very calibration shown
+    qtbot.waitUntil(lambda: win.worker._corrector is shown.corrector, timeout=TIMEOUT_MS)
+    assert not viewer.isVisible()
+    assert win.settings_panel.calibration_path == str(path)
+    assert win.store.calibration_path() == str(path)
+    assert tuple(win.settings_panel.spec().sigma_coeffs) == tuple(cal.sigma_coeffs)
+    # the dock's Figures… shows the calibration in use
+    assert win.settings_panel.figures_button.isEnabled()
+    win.settings_panel.figures_button.click()
+    again = win.calibration_viewer
+    assert again.isVisible() and again.calibration is shown
+    assert not again.apply_button.isVisibleTo(again)
+
+
+def test_a_damaged_calibration_file_is_reported_once_and_changes_nothing(qtbot, make_window, tmp_path):
+    cal, path = _calibration_file(tmp_path)
+    text = path.read_text()
+    path.write_text(text[: len(text) // 2])
+    win = make_window()
+    win.settings_panel.set_calibration(cal, "bench (in use)")
+    before = win.settings_panel.calibration
+    win.calibration_viewer = None
+    assert win.open_calibration(path) is None
+    assert win.open_calibration(path) is None  # again: the same line counts up
+    errors = [t for lvl, t in win.message_log.messages() if lvl == "error"]
+    assert len(errors) == 1 and str(path) in errors[0]
+    tree = win.message_log.tree
+    rows = [tree.topLevelItem(i).text(2) for i in range(tree.topLevelItemCount())]
+    assert [r for r in rows if str(path) in r] == [errors[0] + "  (×2)"]
+    assert win.settings_panel.calibration is before and win.calibration_viewer is None
+
+
+# --------------------------------------------------------------------------
+# polish: one set of view controls, the hover read-out, the ground truth
+
+
+def test_fit_and_follow_live_next_to_the_map_with_their_keys(qtbot, make_window):
+    win = make_window()
+    assert win.act_fit not in win.toolbar.actions() and win.act_follow not in win.toolbar.actions()
+    assert win.map_view.fit_button.isVisibleTo(win) and win.map_view.follow_box.isVisibleTo(win)
+    assert win.act_fit.shortcut().toString() == "F"
+    assert win.act_follow.shortcut().toString() == "Ctrl+F"
+    view = [a for a in win.menuBar().actions()[3].menu().actions()]
+    assert win.act_fit in view and win.act_follow in view
+    win.act_follow.trigger()
+    assert win.map_view.follow_box.isChecked()
+    win.map_view.follow_box.setChecked(False)
+    assert not win.act_follow.isChecked()
+
+
+def test_the_status_bar_reads_out_the_cell_under_the_mouse(qtbot, make_window, short_log):
+    win = make_window()
+    _opened(qtbot, win, short_log)
+    win.seek(50)
+    _at(qtbot, win, 50)
+    snap = win.snapshot
+    counts = np.asarray(snap.counts)
+    row, col = np.argwhere(counts == counts.max())[0]
+    x = snap.x0_cm + col * snap.cell_cm
+    y = snap.y0_cm - row * snap.cell_cm
+    win.map_view.hovered.emit(win.map_view.readout_at(x, y))
+    p = 1.0 / (1.0 + np.exp(-snap.log_odds[row, col]))
+    text = win.cursor_label.text()
+    assert f"cell ({row}, {col})" in text and f"n {counts.max()}" in text and f"p {p:.2f}" in text
+    assert f"x {x:7.1f}" in text
+    win.map_view.hovered.emit(win.map_view.readout_at(snap.x0_cm - 1e4, y))
+    assert "outside the map" in win.cursor_label.text()
+
+
+def test_a_logs_ground_truth_beside_it_is_offered(qtbot, make_window, short_log, tmp_path):
+    import shutil
+
+    from conftest import REPO
+    from irmap_gui.device.world import GroundTruth
+
+    log = tmp_path / "room.irlog"
+    shutil.copy(short_log, log)
+    shutil.copy(REPO / "sample_logs" / "lecture_room.truth.npz", tmp_path / "room.truth.npz")
+    win = make_window()
+    box = win.map_view.truth_box
+    assert not box.isEnabled()
+    _opened(qtbot, win, log)
+    qtbot.waitUntil(box.isEnabled, timeout=TIMEOUT_MS)
+    box.setChecked(True)
+    truth = GroundTruth.load(tmp_path / "room.truth.npz")
+    assert win.map_view.truth_image.isVisible()
+    assert win.map_view.truth_image.image.shape[:2] == truth.occupied.shape
+    # a log without one: the overlay goes
+    _opened(qtbot, win, short_log)
+    assert not box.isEnabled() and not win.map_view.truth_image.isVisible()
+    # a damaged one is named, and the map is shown without it
+    (tmp_path / "room.truth.npz").write_bytes(b"not a zip")
+    _opened(qtbot, win, log)
+    qtbot.waitUntil(lambda: any("room.truth.npz" in t for _, t in win.message_log.messages()
+                                if _ == "warning"), timeout=TIMEOUT_MS)
+    assert not box.isEnabled()
+
+
+def test_after_a_fast_replay_the_scan_view_shows_the_last_scan(qtbot, make_window, short_log):
+    from irmap_gui.store.replay import Replay
+
+    replay = Replay(short_log)
+    last = list(replay.iter_scans(replay.n_scans - 1, replay.n_scans))[0]
+    win = make_window()
+    _opened(qtbot, win, short_log)
+    win.replay_controls.set_speed(None)  # as fast as possible: the scan view is rate-limited
+    win.toggle_play()
+    _at(qtbot, win, replay.n_scans)
+    # the newest scan waits for its turn instead of being skipped
+    qtbot.waitUntil(lambda: win.scan_view._beams is not None and np.array_equal(
+        win.scan_view._beams[1], last.ranges_cm, equal_nan=True), timeout=TIMEOUT_MS)
