@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from irmap_gui.atomic import atomic_write
 from irmap_gui.core.scan import Pose
 from irmap_gui.core.spec import PB9_01, SensorSpec
 from irmap_gui.errors import FormatError
@@ -684,8 +685,7 @@ class GroundTruth:
         arrays = {name: getattr(self, name) for name in _TRUTH_MASKS}
         arrays.update({f"region_{k}": v for k, v in self.regions.items()})
         arrays["meta"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-        with open(path, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+        atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
 
     @classmethod
     def load(cls, path) -> "GroundTruth":

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from irmap_gui.atomic import atomic_write_text
 from irmap_gui.core.evaluate import P_FREE, P_OCCUPIED, dilate
 from irmap_gui.core.spec import PB9_01, SIGMA_PAPER
 from irmap_gui.errors import UserError
@@ -900,11 +901,7 @@ def write_report(out_dir, res: PaperResult, *, name: str = "paper-reproduction",
     if res.sweep:
         plot_sweep(fig_dir / "sweep_alpha_rmax.png", res)
     text = _markdown(res, rel, command)
-    md = out / f"{name}.md"
-    tmp = md.with_name(md.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(md)
-    return md
+    return atomic_write_text(out / f"{name}.md", text)
 
 
 def _markdown(res: PaperResult, rel: str, command: str) -> str:
