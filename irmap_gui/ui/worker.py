@@ -36,6 +36,7 @@ import numpy as np
 import shiboken6
 from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer, Signal, Slot
 
+from irmap_gui.atomic import atomic_write_bytes
 from irmap_gui.core.replay_mapper import CheckpointedMapper, ScanList
 from irmap_gui.core.scan import Pose, Scan
 from irmap_gui.core.snapshot import MapSnapshot
@@ -1430,7 +1431,7 @@ class MappingWorker(QObject):
             log_path = self._recordings_dir / f"{path.stem}.session.irlog"
             log_path.parent.mkdir(parents=True, exist_ok=True)
             if not log_path.exists() or log_path.read_bytes() != session.log_bytes:
-                log_path.write_bytes(session.log_bytes)
+                atomic_write_bytes(log_path, session.log_bytes)  # never a half-copied log
         except Exception as exc:
             self.error_occurred.emit(f"could not open the session {path}: {exc}")
             return
