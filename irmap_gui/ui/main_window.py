@@ -14,6 +14,7 @@ import math
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +98,7 @@ class MainWindow(QMainWindow):
     """
 
     snapshot_drawn = Signal(object)
-    #: (log path, GroundTruth or None, error message) from the loader thread
+    #: (key, GroundTruth or None, its name or the error) from the loader thread
     _truth_loaded = Signal(str, object, str)
 
     def __init__(self, worker_factory=None, *, settings_store: SettingsStore | None = None,
@@ -132,6 +133,9 @@ class MainWindow(QMainWindow):
         self._last_scan_version = None
         self._last_scan_drawn = 0.0
         self._scan_pending = None
+        self._truth_key = None
+        #: the ground truth offered to the map view (occupied, cell_cm, x0_cm, y0_cm), or None
+        self.truth = None
         self._auto_fit = True
         self._last_auto_fit = 0.0
         self._fitting = False
@@ -679,6 +683,8 @@ class MainWindow(QMainWindow):
         self._link_state = "connecting"
         self._clear_views()
         self._load_truth_for(None)
+        if spec.get("kind") == "virtual":
+            self._load_world_truth(spec.get("world") or "lecture_room")
         self.commands.open_port.emit(spec)
         self._update_mode("live")
 
@@ -1119,6 +1125,8 @@ class MainWindow(QMainWindow):
     # ------------------------------------------------------------------
     def _load_truth_for(self, log_path) -> None:
         """Forget the ground truth; load ``<stem>.truth.npz`` beside the log (off this thread)."""
+        self._truth_key = None
+        self.truth = None
         if hasattr(self.map_view, "set_truth"):
             self.map_view.set_truth(None)
         if log_path is None:
@@ -1126,30 +1134,60 @@ class MainWindow(QMainWindow):
         truth = truth_path_for(log_path)
         if not truth.is_file():
             return
-        key = str(log_path)
 
         def load():
             from irmap_gui.device.world import GroundTruth
 
+            return GroundTruth.load(truth), truth.name
+
+        self._load_truth_async(str(log_path), load)
+
+    def _load_world_truth(self, world: str) -> None:
+        """The virtual robot's world is known exactly: rasterise it on the mapper's cell size."""
+        settings, _err = self.settings_panel.validated()
+        cell = float(getattr(settings, "cell_cm", 0.0) or 5.0)
+
+        def load():
+            from irmap_gui.device.world import World
+
+            w = World.load(world)
+            xmin, xmax, ymin, ymax = w.bounds_cm()
+            x0, y0 = xmin - cell, ymax + cell  # one cell of margin around the walls
+            cols = int(math.ceil((xmax - x0) / cell)) + 2
+            rows = int(math.ceil((y0 - ymin) / cell)) + 2
+            occupied = w.rasterise(rows, cols, cell, x0, y0)
+            return _Truth(occupied, cell, x0, y0), f"the world {w.name!r}"
+
+        self._load_truth_async(f"virtual:{world}", load)
+
+    def _load_truth_async(self, key: str, load) -> None:
+        self._truth_key = key
+
+        def run():
             try:
-                self._truth_loaded.emit(key, GroundTruth.load(truth), "")
-            except (UserError, OSError, ValueError) as exc:
-                self._truth_loaded.emit(key, None, str(exc))
+                result = (*load(),)
+            except (UserError, OSError, ValueError, KeyError) as exc:
+                result = (None, str(exc))
+            try:
+                self._truth_loaded.emit(key, *result)
+            except RuntimeError:  # the window was closed meanwhile
+                pass
 
-        threading.Thread(target=load, name="irmap-truth", daemon=True).start()
+        threading.Thread(target=run, name="irmap-truth", daemon=True).start()
 
-    def _on_truth_loaded(self, log_path: str, truth, error: str) -> None:
-        if log_path != self._log_path or self._mode == "live":
-            return  # another log was opened meanwhile
-        if error:
-            self.report("warning", f"ground truth not shown: {error}")
+    def _on_truth_loaded(self, key: str, truth, text: str) -> None:
+        if key != self._truth_key:
+            return  # another log was opened or a link chosen meanwhile
+        if truth is None:
+            self.report("warning", f"ground truth not shown: {text}")
             return
         try:
             self.map_view.set_truth(truth)
         except ValueError as exc:
-            self.report("warning", f"ground truth not shown: {truth_path_for(log_path)}: {exc}")
+            self.report("warning", f"ground truth not shown: {text}: {exc}")
             return
-        self.report("info", f"Ground truth available: {truth_path_for(log_path).name}")
+        self.truth = truth
+        self.report("info", f"Ground truth available ({text}): tick Ground truth above the map")
 
     # ------------------------------------------------------------------
     # Foxglove
@@ -1335,6 +1373,16 @@ class MainWindow(QMainWindow):
         if self._dialogs is not None:
             return self._dialogs.save_file(caption, default, filt) or ""
         return QFileDialog.getSaveFileName(self, caption, default, filt)[0]
+
+
+@dataclass(frozen=True)
+class _Truth:
+    """What the map view's ground-truth overlay needs: the occupied cells and their grid frame."""
+
+    occupied: np.ndarray  # (H, W) bool, row 0 on top
+    cell_cm: float
+    x0_cm: float
+    y0_cm: float
 
 
 class _NewestOnly:

@@ -519,3 +519,36 @@ def test_after_a_fast_replay_the_scan_view_shows_the_last_scan(qtbot, make_windo
     # the newest scan waits for its turn instead of being skipped
     qtbot.waitUntil(lambda: win.scan_view._beams is not None and np.array_equal(
         win.scan_view._beams[1], last.ranges_cm, equal_nan=True), timeout=TIMEOUT_MS)
+
+
+def _dilated(mask):
+    """Cells within one cell (4-neighbourhood) of a True cell."""
+    out = mask.copy()
+    out[1:] |= mask[:-1]
+    out[:-1] |= mask[1:]
+    out[:, 1:] |= mask[:, :-1]
+    out[:, :-1] |= mask[:, 1:]
+    return out
+
+
+def test_the_virtual_robots_world_is_the_ground_truth_of_the_demo(qtbot, make_window):
+    win = make_window()
+    box = win.map_view.truth_box
+    win.connect_demo()
+    qtbot.waitUntil(box.isEnabled, timeout=TIMEOUT_MS)
+    wait_scans(qtbot, win, 25)
+    box.setChecked(True)
+    assert win.map_view.truth_image.isVisible()
+    # the truth is in the map's frame: the surely occupied cells of the map
+    # fall, through the truth's own grid frame, on its occupied cells
+    snap = win.snapshot
+    truth = win.truth
+    rows, cols = np.nonzero(snap.probability() > 0.9)
+    assert len(rows) > 20
+    x = snap.x0_cm + cols * snap.cell_cm
+    y = snap.y0_cm - rows * snap.cell_cm
+    tr = np.rint((truth.y0_cm - y) / truth.cell_cm).astype(int)
+    tc = np.rint((x - truth.x0_cm) / truth.cell_cm).astype(int)
+    h, w = truth.occupied.shape
+    assert tr.min() >= 0 and tc.min() >= 0 and tr.max() < h and tc.max() < w
+    assert _dilated(truth.occupied)[tr, tc].mean() > 0.9
