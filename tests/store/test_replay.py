@@ -150,8 +150,8 @@ def test_index_arrays_describe_the_scans(damaged_log):
     assert not rp.scan_host_times.flags.writeable
 
 
-def test_seeking_reads_only_from_the_nearest_checkpoint(damaged_log):
-    path, _ = damaged_log
+def _counting_replay():
+    """A Replay subclass that counts the log records it decodes (in ``processed``)."""
 
     class Counting(Replay):
         processed = 0
@@ -161,6 +161,13 @@ def test_seeking_reads_only_from_the_nearest_checkpoint(damaged_log):
             Counting.processed += 1
             return Replay._process(rec, index, dec, asm, frames_out)
 
+    return Counting
+
+
+def test_seeking_reads_only_from_the_nearest_checkpoint(damaged_log):
+    path, _ = damaged_log
+
+    Counting = _counting_replay()
     rp = Counting(path, checkpoint_every=4)
     total = Counting.processed
     Counting.processed = 0
@@ -338,14 +345,7 @@ def test_the_sample_log_replays_as_its_raw_bytes_decode(tmp_path):
 def test_sequential_scan_calls_continue_instead_of_seeking(damaged_log):
     path, _ = damaged_log
 
-    class Counting(Replay):
-        processed = 0
-
-        @staticmethod
-        def _process(rec, index, dec, asm, frames_out=None):
-            Counting.processed += 1
-            return Replay._process(rec, index, dec, asm, frames_out)
-
+    Counting = _counting_replay()
     rp = Counting(path, checkpoint_every=4)
     whole = Counting.processed
     Counting.processed = 0
