@@ -22,7 +22,7 @@ from PySide6.QtCore import QEvent, QObject, Qt, QThread, QTimer, Signal
 from PySide6.QtGui import QAction, QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
     QAbstractSpinBox, QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QLabel, QLineEdit,
-    QMainWindow, QMessageBox, QPlainTextEdit, QProgressBar, QScrollArea, QSizePolicy, QStyle,
+    QMainWindow, QMessageBox, QPlainTextEdit, QProgressBar, QScrollArea, QStyle,
     QTextEdit, QToolBar, QVBoxLayout, QWidget,
 )
 
