@@ -303,6 +303,8 @@ class MainWindow(QMainWindow):
                                      "p(occupied) and observation count")
         self.foxglove_label = QLabel()
         self.foxglove_label.setVisible(False)
+        for label in (self.cursor_label, self.pose_label):
+            label.setContentsMargins(0, 0, 12, 0)  # the two read-outs must not run together
         for w in (self.job_bar, self.cursor_label, self.pose_label, self.rec_label, self.foxglove_label,
                   self.link_label, self.fps_label):
             sb.addPermanentWidget(w)
@@ -553,7 +555,8 @@ class MainWindow(QMainWindow):
                 self._scan_pending = snap
             if snap.pose is not None:
                 p = snap.pose
-                self.pose_label.setText(f"x {p.x_cm:7.1f}  y {p.y_cm:7.1f} cm  θ {math.degrees(p.theta_rad):6.1f}°")
+                self.pose_label.setText(f"Robot  x {p.x_cm:7.1f}  y {p.y_cm:7.1f} cm  "
+                                        f"θ {math.degrees(p.theta_rad):6.1f}°")
             self._frames += 1
             self.snapshot_drawn.emit(snap)
         # the scan view at most at the scanner's own rate (one scan per
@@ -1222,7 +1225,7 @@ class MainWindow(QMainWindow):
     # view
     # ------------------------------------------------------------------
     def _on_hovered(self, info: dict) -> None:
-        text = f"x {info['x_cm']:7.1f}  y {info['y_cm']:7.1f} cm"
+        text = f"Cursor  x {info['x_cm']:7.1f}  y {info['y_cm']:7.1f} cm"
         if info.get("row") is not None:
             text += f" · cell ({info['row']}, {info['col']})"
         if info.get("inside"):
