@@ -320,3 +320,20 @@ def test_subnormal_gaussians_keep_their_precision():
             lik.append(sum(g[k] * H[k] * np.prod(1 - H[:k]) for k in range(r.size)))
         want.append(lik[0] / lik[1])
     np.testing.assert_allclose(got, np.array(want, dtype=np.float64), rtol=1e-12)
+
+
+def test_every_kernel_is_compiled_cached_exact_and_without_the_gil():
+    """The GUI's worker thread maps while the GUI thread draws: a kernel that
+    held the GIL would stall the display for the whole call."""
+    from numba.core.caching import NullCache
+    from numba.core.registry import CPUDispatcher
+
+    dispatchers = {name: obj for name, obj in vars(kernels).items() if isinstance(obj, CPUDispatcher)}
+    assert {"map_scans", "eq12_ratios", "trace_beam", "classify_readings"} <= dispatchers.keys()
+    for name, d in dispatchers.items():
+        opts = d.targetoptions
+        assert opts.get("nogil") is True, f"{name} holds the GIL"
+        assert not isinstance(d._cache, NullCache), f"{name} is not cached"
+        assert not opts.get("fastmath"), f"{name} uses fastmath"
+        assert not opts.get("parallel"), f"{name} starts threads"
+
