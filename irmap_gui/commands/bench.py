@@ -94,6 +94,53 @@ def _time_runs(settings, poses, ranges, repeats, progress=None, done=0):
     return rates, cpu_rates, mapper, done
 
 
+def _spin(seconds: float) -> float:
+    """Iterations per second of a plain Python loop run for ``seconds``."""
+    n = 0
+    t_end = time.perf_counter() + seconds
+    while time.perf_counter() < t_end:
+        n += 1
+    return n / seconds
+
+
+def python_share_while_mapping(mapper, poses, ranges, seconds: float = 0.5, batch: int = 16) -> float:
+    """How fast this thread runs Python while another maps, relative to alone.
+
+    A worker thread maps ``batch`` scans per ``Mapper.run`` call, over and
+    over, as the GUI's worker does; this thread meanwhile runs a Python loop
+    (standing for the GUI thread). Near 1.0: the kernels leave the GIL free
+    (on a machine with a core for each thread); a kernel that held it would
+    bring it down to about the share of time spent outside the kernel.
+
+    Returns
+    -------
+    float
+        Loop rate with the worker mapping / loop rate alone.
+    """
+    import threading
+
+    batch = max(1, min(batch, len(poses) // 2))
+    n = len(poses) - batch
+    alone = _spin(seconds)
+    stop = threading.Event()
+
+    def work():
+        i = 0
+        while not stop.is_set():
+            j = (i * batch) % n
+            mapper.run(poses[j:j + batch], ranges[j:j + batch])
+            i += 1
+
+    worker = threading.Thread(target=work, name="bench-mapper")
+    worker.start()
+    try:
+        busy = _spin(seconds)
+    finally:
+        stop.set()
+        worker.join()
+    return busy / alone
+
+
 def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: bool = True,
                   mapping: str = "bayes", correction: str = "nn") -> dict:
     """Time the mapper; return the figures (see ``docs/mapping.md``).
@@ -106,7 +153,9 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         ``scans_per_s_step`` (one ``Mapper.step`` call per scan),
         ``scans_per_s_cpu`` / ``scans_per_s_3501_cpu`` (by this process's CPU
         time, which other processes on the machine do not inflate), ``beams``,
-        ``grid``, ``beam_cells_per_scan``, ``first_step_s`` and the workload.
+        ``grid``, ``beam_cells_per_scan``, ``first_step_s``,
+        ``python_share_while_mapping`` (:func:`python_share_while_mapping`)
+        and the workload.
     """
     from irmap_gui.core.mapper import Mapper, MapperSettings
 
@@ -135,6 +184,8 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
     for i in range(n_step):
         mapper.step(poses[i], ranges[i])
     step_rate = n_step / (time.perf_counter() - t1)
+    mapper.reset()
+    python_share = python_share_while_mapping(mapper, poses, ranges)
     progress.update(done + 1)
     progress.close()
 
@@ -164,6 +215,7 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         "correction": small.correction,
         "ranges": "raw, uniform 10-300 cm, whole mm",
         "first_step_s": round(first_step_s, 3),
+        "python_share_while_mapping": round(python_share, 3),
         "numba": numba.__version__,
         "cpus": os.cpu_count(),
     }
@@ -198,6 +250,7 @@ def run(args) -> int:
               f"{res['scans_per_s_3501']:,.0f} on 3501x3501 ({res['ratio_3501']:.2f}x); "
               f"{res['beams']} beams, {res['beam_cells_per_scan']:.0f} beam-cells per scan; "
               f"one step per call: {res['scans_per_s_step']:,.0f} scans/s; "
-              f"by CPU time: {res['scans_per_s_cpu']:,.0f} / {res['scans_per_s_3501_cpu']:,.0f}")
+              f"by CPU time: {res['scans_per_s_cpu']:,.0f} / {res['scans_per_s_3501_cpu']:,.0f}; "
+              f"another thread's Python while mapping: {res['python_share_while_mapping']:.0%} of its speed alone")
     sys.stdout.flush()
     return 0

@@ -262,6 +262,7 @@ def test_bench_json_has_the_figures(capsys):
         assert res[key] > 0
     assert res["beams"] == 91 and res["grid"] == [351, 351] and res["grid_3501"] == [3501, 3501]
     assert 1000 < res["beam_cells_per_scan"] < 10000
+    assert 0.0 < res["python_share_while_mapping"] < 2.0
     assert main(["bench", "--scans", "3"]) == 2  # too few: a one-line error
     assert "at least 10" in capsys.readouterr().err
 
