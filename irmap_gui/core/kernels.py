@@ -445,7 +445,16 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_h
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _sort_by_distance(rows, cols, rs, n):
     """Stable insertion sort by centre distance (the traversal order is
-    nearly sorted, so this costs little); ties keep traversal order."""
+    nearly sorted, so this costs little); ties keep traversal order.
+
+    A beam's traversal order is as a rule already sorted: one branch-free
+    pass (which vectorises) checks it and skips the sort, whose result would
+    be the same order."""
+    unsorted = False
+    for i in range(1, n):
+        unsorted |= rs[i - 1] > rs[i]
+    if not unsorted:
+        return
     for i in range(1, n):
         ri = rs[i]
         ro = rows[i]

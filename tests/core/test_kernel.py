@@ -338,3 +338,24 @@ def test_every_kernel_is_compiled_cached_exact_and_without_the_gil():
         assert not opts.get("fastmath"), f"{name} uses fastmath"
         assert not opts.get("parallel"), f"{name} starts threads"
 
+
+
+@settings(max_examples=40, deadline=None)
+@given(keys=st.lists(st.integers(0, 6), min_size=0, max_size=40), presorted=st.booleans())
+def test_sort_by_distance_is_a_stable_sort(keys, presorted):
+    """Sorted input (the usual case, which skips the sort) and unsorted input
+    (with ties) both come out in numpy's stable order."""
+    rs = np.array(sorted(keys) if presorted else keys, dtype=np.float64) * 0.5
+    n = rs.size
+    rows = np.arange(n, dtype=np.int64)
+    cols = np.arange(n, dtype=np.int64) * 7
+    want = np.argsort(rs, kind="stable")
+    pad = 3  # slots past n stay as they are
+    rs_b = np.concatenate([rs, np.full(pad, -1.0)])
+    rows_b = np.concatenate([rows, np.full(pad, -1)])
+    cols_b = np.concatenate([cols, np.full(pad, -1)])
+    kernels._sort_by_distance(rows_b, cols_b, rs_b, n)
+    np.testing.assert_array_equal(rs_b[:n], rs[want])
+    np.testing.assert_array_equal(rows_b[:n], want)
+    np.testing.assert_array_equal(cols_b[:n], want * 7)
+    assert (rs_b[n:] == -1.0).all() and (rows_b[n:] == -1).all()
