@@ -154,8 +154,8 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         ``scans_per_s_cpu`` / ``scans_per_s_3501_cpu`` (by this process's CPU
         time, which other processes on the machine do not inflate), ``beams``,
         ``grid``, ``beam_cells_per_scan``, ``first_step_s``,
-        ``python_share_while_mapping`` (:func:`python_share_while_mapping`)
-        and the workload.
+        ``python_share_while_mapping`` (:func:`python_share_while_mapping`;
+        None when the process may use only one CPU) and the workload.
     """
     from irmap_gui.core.mapper import Mapper, MapperSettings
 
@@ -184,8 +184,13 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
     for i in range(n_step):
         mapper.step(poses[i], ranges[i])
     step_rate = n_step / (time.perf_counter() - t1)
-    mapper.reset()
-    python_share = python_share_while_mapping(mapper, poses, ranges)
+    # two threads on one CPU (e.g. under taskset -c 0) would share it
+    # whatever the GIL does: the figure needs a CPU for each
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    python_share = None
+    if cpus >= 2:
+        mapper.reset()
+        python_share = round(python_share_while_mapping(mapper, poses, ranges), 3)
     progress.update(done + 1)
     progress.close()
 
@@ -215,7 +220,7 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         "correction": small.correction,
         "ranges": "raw, uniform 10-300 cm, whole mm",
         "first_step_s": round(first_step_s, 3),
-        "python_share_while_mapping": round(python_share, 3),
+        "python_share_while_mapping": python_share,
         "numba": numba.__version__,
         "cpus": os.cpu_count(),
     }
@@ -250,7 +255,8 @@ def run(args) -> int:
               f"{res['scans_per_s_3501']:,.0f} on 3501x3501 ({res['ratio_3501']:.2f}x); "
               f"{res['beams']} beams, {res['beam_cells_per_scan']:.0f} beam-cells per scan; "
               f"one step per call: {res['scans_per_s_step']:,.0f} scans/s; "
-              f"by CPU time: {res['scans_per_s_cpu']:,.0f} / {res['scans_per_s_3501_cpu']:,.0f}; "
-              f"another thread's Python while mapping: {res['python_share_while_mapping']:.0%} of its speed alone")
+              f"by CPU time: {res['scans_per_s_cpu']:,.0f} / {res['scans_per_s_3501_cpu']:,.0f}"
+              + ("" if res["python_share_while_mapping"] is None else
+                 f"; another thread's Python while mapping: {res['python_share_while_mapping']:.0%} of its speed alone"))
     sys.stdout.flush()
     return 0

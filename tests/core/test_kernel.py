@@ -2,6 +2,7 @@
 updates equal to the sensor model, one kernel for step and run, determinism."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -262,7 +263,8 @@ def test_bench_json_has_the_figures(capsys):
         assert res[key] > 0
     assert res["beams"] == 91 and res["grid"] == [351, 351] and res["grid_3501"] == [3501, 3501]
     assert 1000 < res["beam_cells_per_scan"] < 10000
-    assert 0.0 < res["python_share_while_mapping"] < 2.0
+    share = res["python_share_while_mapping"]
+    assert share is None if len(os.sched_getaffinity(0)) < 2 else 0.0 < share < 2.0
     assert main(["bench", "--scans", "3"]) == 2  # too few: a one-line error
     assert "at least 10" in capsys.readouterr().err
 
