@@ -816,13 +816,12 @@ class MainWindow(QMainWindow):
                         f"(started {info['started'] or 'earlier'}, {info['size'] / 1024:.0f} kB).")
             box.setInformativeText("Everything received up to the crash is in it. Open it for replay?")
             open_b = box.addButton("Open", QMessageBox.ButtonRole.AcceptRole)
-            keep_b = box.addButton("Keep for Later", QMessageBox.ButtonRole.RejectRole)
+            box.addButton("Keep for Later", QMessageBox.ButtonRole.RejectRole)
             discard_b = box.addButton("Discard", QMessageBox.ButtonRole.DestructiveRole)
             box.setDefaultButton(open_b)
             box.exec()
             clicked = box.clickedButton()
             action = ("open" if clicked is open_b else "discard" if clicked is discard_b else "keep", info)
-            del keep_b
         if not action:
             return
         what, info = action

@@ -11,10 +11,10 @@ import dataclasses
 import math
 from pathlib import Path
 
-from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import (
     QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
-    QPushButton, QSizePolicy, QSpinBox, QStyle, QToolButton, QVBoxLayout, QWidget,
+    QPushButton, QSizePolicy, QStyle, QToolButton, QVBoxLayout, QWidget,
 )
 
 from irmap_gui.core.spec import PB9_01, MountPose
