@@ -1238,7 +1238,7 @@ class MappingWorker(QObject):
             self.recording_changed.emit(False, "")
             return
         self.recording_changed.emit(True, str(path))
-        self.message_logged.emit("info", f"recording to {path}")
+        self.message_logged.emit("info", f"Recording to {path}")
 
     @Slot()
     def do_stop_recording(self) -> None:
