@@ -45,11 +45,14 @@ class _Pipeline:
             self.done.set()
 
 
-def _at_most_a_torn_first_line(stats):
+def _at_most_a_torn_first_and_last_line(stats):
     # Opening a port while the robot streams (and pyserial flushing what was
-    # queued) can cut the first line: its tail has no '$'. Nothing else may fail.
-    assert stats.bad_frames <= 1, stats.as_dict()
-    assert set(stats.rejected) <= {"no_start"}, stats.as_dict()
+    # queued) can cut the first line: its tail has no '$'. Closing the port
+    # while it streams can cut the last one, which the end of the stream
+    # reports as truncated. Nothing else may fail, and each at most once.
+    assert stats.bad_frames <= 2, stats.as_dict()
+    assert set(stats.rejected) <= {"no_start", "truncated"}, stats.as_dict()
+    assert all(n == 1 for n in stats.rejected.values()), stats.as_dict()
 
 
 def _check_map(pipe):
@@ -77,7 +80,7 @@ def test_virtual_robot_to_serial_link_through_a_pty():
             link.close()
         assert robot.error is None
     assert any(a.command == "IDENT" and a.ok for a in pipe.acks)
-    _at_most_a_torn_first_line(link.decoder.stats)
+    _at_most_a_torn_first_and_last_line(link.decoder.stats)
     _check_map(pipe)
 
 
@@ -135,7 +138,7 @@ def test_simulate_pty_process_serves_frames_and_stops_on_sigterm(tmp_path):
             frames, dec = _read_frames(port, 60)
         types = {type(f).__name__ for f in frames}
         assert {"OdometryFrame", "ScanFrame", "AckFrame"} <= types
-        _at_most_a_torn_first_line(dec.stats)
+        _at_most_a_torn_first_and_last_line(dec.stats)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0
     finally:
