@@ -46,6 +46,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--cell-cm", type=float, metavar="CM", help="cell size (default 5)")
     p.add_argument("--scans", type=int, metavar="N", help="map only the first N scans")
     p.add_argument("--png", metavar="FILE", help="write the map as a colour PNG")
+    p.add_argument("--png-scale", metavar="K", type=int, default=1,
+                   help="with --png: K x K pixels per cell (1 to 16, default 1)")
     p.add_argument("--map-out", metavar="FILE.npz",
                    help="write log_odds, counts, cell_cm, x0_cm, y0_cm (numpy .npz, no pickles)")
     p.add_argument("--session", metavar="OUT.irmap", help="save the run as a session")
@@ -100,6 +102,8 @@ def run(args) -> int:
     from irmap_gui.store.replay import Replay
 
     png = _check_output("--png", args.png, ".png")
+    if not 1 <= args.png_scale <= 16:
+        raise UserError(f"--png-scale must be 1 to 16 pixels per cell, got {args.png_scale}")
     npz = _check_output("--map-out", args.map_out, ".npz")
     session_path = _check_output("--session", args.session)
     if args.scans is not None and args.scans < 0:
@@ -146,7 +150,10 @@ def run(args) -> int:
     if png is not None:
         from irmap_gui.core.render import render_map_rgb, save_png
 
-        save_png(png, render_map_rgb(grid.probability(), grid.counts))
+        rgb = render_map_rgb(grid.probability(), grid.counts)
+        if args.png_scale > 1:  # nearest neighbour: every cell stays one colour
+            rgb = rgb.repeat(args.png_scale, axis=0).repeat(args.png_scale, axis=1)
+        save_png(png, rgb)
         outputs["png"] = str(png)
     if npz is not None:
         _save_npz(npz, grid)

@@ -204,3 +204,22 @@ def test_a_device_of_another_kind_is_reported(capsys, tmp_path):
     assert "protocol version 2" in err and "181 beams" in err
     s = json.loads(out)
     assert s["scans"] == 0 and s["unusable_frames"] == {"beam_mismatch": 5}
+
+
+def test_png_scale_gives_k_by_k_pixels_per_cell(capsys, log_path, tmp_path):
+    from PIL import Image
+
+    path, _lines = log_path
+    one, three = tmp_path / "one.png", tmp_path / "three.png"
+    rc, _, err = run_cli(capsys, path, "--png", one, "--quiet")
+    assert rc == 0, err
+    assert run_cli(capsys, path, "--png", three, "--png-scale", 3, "--quiet")[0] == 0
+    a = np.asarray(Image.open(one).convert("RGB"))
+    b = np.asarray(Image.open(three).convert("RGB"))
+    assert b.shape == (3 * a.shape[0], 3 * a.shape[1], 3)
+    # nearest neighbour: every 3x3 block is its cell's colour
+    for dr in range(3):
+        for dc in range(3):
+            np.testing.assert_array_equal(b[dr::3, dc::3], a)
+    rc, _, err = run_cli(capsys, path, "--png", three, "--png-scale", 0, "--quiet")
+    assert rc == 2 and "--png-scale" in err
