@@ -29,6 +29,7 @@ record ``irmap``.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from pathlib import Path
 from typing import Callable, Sequence
@@ -51,13 +52,46 @@ FRAME_LASER = "laser"
 PATH_EVERY = 10
 
 
+_FG_QUIET = False
+
+
 def _fg():
     # foxglove-sdk is imported on first use: it starts a native runtime
     import foxglove
     import foxglove.channels
     import foxglove.messages
 
+    global _FG_QUIET
+    if not _FG_QUIET:
+        _quiet_sdk_logging(foxglove)
+        _FG_QUIET = True
     return foxglove
+
+
+def _quiet_sdk_logging(foxglove) -> None:
+    """Turn the SDK's own log messages off, before any sink starts.
+
+    The SDK forwards its log records to Python's ``logging`` from its native
+    server threads, taking the interpreter lock to do so. A record logged while
+    the server holds one of its locks, at the moment this process calls into
+    the server with the interpreter lock held (stop, close, a channel freed),
+    deadlocks the process for good. With the SDK's level at CRITICAL it logs
+    nothing (it never logs at CRITICAL), so its threads never take the lock.
+    Its messages were only about clients going away ("Broken pipe").
+
+    ``set_log_level`` also configures the root logger (a handler, a level):
+    that is put back as it was, since the level on the native side is
+    what filters.
+    """
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    try:
+        foxglove.set_log_level(logging.CRITICAL)
+    finally:
+        for h in list(root.handlers):
+            if h not in handlers:
+                root.removeHandler(h)
+        root.setLevel(level)
 
 
 def time_ns(t_s: float) -> int:

@@ -167,3 +167,61 @@ def test_port_in_use_is_an_oserror():
         blocker.close()
     with pytest.raises(ValueError):
         LiveFoxglove(port=70000)
+
+
+def _native_threads_in_python():
+    """Idents of threads not started by Python that have run Python code."""
+    import threading
+
+    return {t.ident for t in threading.enumerate() if isinstance(t, threading._DummyThread)}
+
+
+def test_a_client_reset_never_makes_the_servers_threads_call_into_python():
+    """The SDK's log records would reach Python from its own threads, under the
+    interpreter lock: a record logged while the server holds a lock of its own,
+    as this thread calls into the server, hangs the process for good. So the SDK
+    logs nothing, and its threads never run Python code."""
+    import logging
+
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    X._fg()
+    assert root.handlers == handlers and root.level == level  # the root logger is left alone
+
+    records = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            records.append(record)
+
+    keep = Keep(logging.DEBUG)
+    fg_logger = logging.getLogger("foxglove")
+    fg_logger.addHandler(keep)
+    before = _native_threads_in_python()
+    live = LiveFoxglove(port=0, map_period_s=0.0).start()
+    try:
+        ws = MiniWS(live.port)
+        got = _text_messages(ws, {"serverInfo", "advertise"})
+        channels = {c["topic"]: c for m in got["advertise"] for c in m["channels"]}
+        ws.send_text(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": channels[X.TOPIC_MAP]["id"]}]}))
+        wait_until(live.has_clients)
+        version = 1
+        assert live.publish(_snapshot(version, version))
+        # the client goes away with a reset, no closing handshake: the server
+        # meets errors receiving and sending, which it used to log
+        ws.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        ws.close()
+
+        def gone():
+            nonlocal version
+            version += 1
+            live.publish(_snapshot(version, version))
+            return not live.has_clients()
+
+        wait_until(gone)
+    finally:
+        live.stop()
+        fg_logger.removeHandler(keep)
+    assert records == []
+    assert _native_threads_in_python() == before

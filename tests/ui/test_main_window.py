@@ -9,6 +9,7 @@ import threading
 import numpy as np
 from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
+from shiboken6 import Shiboken
 
 from conftest import TIMEOUT_MS, straight_map, wait_scans
 from irmap_gui.core.mapper import MapperSettings
@@ -409,7 +410,8 @@ def test_open_a_calibration_shows_its_figures_and_applies_it(qtbot, make_window,
     shown = viewer.calibration
     # the worker maps with the very calibration shown
     qtbot.waitUntil(lambda: win.worker._corrector is shown.corrector, timeout=TIMEOUT_MS)
-    assert not viewer.isVisible()
+    # the viewer closed (and, deleted on close, may already be gone)
+    assert not Shiboken.isValid(viewer) or not viewer.isVisible()
     assert win.settings_panel.calibration_path == str(path)
     assert win.store.calibration_path() == str(path)
     assert tuple(win.settings_panel.spec().sigma_coeffs) == tuple(cal.sigma_coeffs)
