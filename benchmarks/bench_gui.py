@@ -69,12 +69,32 @@ class StallProbe:
 
 
 def run_for(app, seconds: float, until=None):
+    """Run the Qt event loop, as the app does, for `seconds` or until `until()` holds.
+
+    A real event loop, not ``processEvents`` in a loop with sleeps: the loop
+    waits in native code (the GIL released) and wakes at each timer's
+    deadline, which is what the app's ``exec()`` does; a polling loop
+    competes with the worker for the GIL at every turn and makes every timer
+    late.
+    """
+    from PySide6.QtCore import QEventLoop, QTimer
+
+    if until is not None and until():
+        return True
+    loop = QEventLoop()
     end = time.perf_counter() + seconds
-    while time.perf_counter() < end:
-        app.processEvents()
-        if until is not None and until():
-            return True
-        time.sleep(0.001)
+    check = QTimer()
+    check.setInterval(10)
+
+    def look():
+        if (until is not None and until()) or time.perf_counter() >= end:
+            loop.quit()
+
+    check.timeout.connect(look)
+    check.start()
+    QTimer.singleShot(max(0, int(seconds * 1000)), loop.quit)
+    loop.exec()
+    check.stop()
     return until() if until is not None else True
 
 

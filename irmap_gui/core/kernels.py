@@ -828,3 +828,48 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         region_out[1] = 0
         region_out[2] = 0
         region_out[3] = 0
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def observed_box(log_odds, counts, out):
+    """Bounding box of the cells that differ from an empty grid.
+
+    A cell differs when it was observed (count > 0) or its log-odds is not 0.
+    ``out`` receives ``(row0, row1, col0, col1)``, half-open; all zeros when
+    every cell is as in an empty grid.
+    """
+    H, W = log_odds.shape
+    r0 = H
+    r1 = -1
+    c0 = W
+    c1 = -1
+    for i in range(H):
+        first = -1
+        last = -1
+        for j in range(W):
+            if counts[i, j] != 0 or log_odds[i, j] != 0.0:
+                first = j
+                break
+        if first < 0:
+            continue
+        for j in range(W - 1, first - 1, -1):
+            if counts[i, j] != 0 or log_odds[i, j] != 0.0:
+                last = j
+                break
+        if i < r0:
+            r0 = i
+        r1 = i
+        if first < c0:
+            c0 = first
+        if last > c1:
+            c1 = last
+    if r1 < 0:
+        out[0] = 0
+        out[1] = 0
+        out[2] = 0
+        out[3] = 0
+    else:
+        out[0] = r0
+        out[1] = r1 + 1
+        out[2] = c0
+        out[3] = c1 + 1

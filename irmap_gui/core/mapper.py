@@ -428,22 +428,41 @@ class Mapper:
         self._has_local = False
         self._last_shift = None
 
-    def get_state(self) -> dict:
-        """The complete mapping state as plain values (arrays are copies)."""
-        return {
-            "log_odds": self.grid.log_odds.copy(),
-            "counts": self.grid.counts.copy(),
-            "cell_cm": self.grid.cell_cm,
-            "x0_cm": self.grid.x0_cm,
-            "y0_cm": self.grid.y0_cm,
+    def get_state(self, *, compact: bool = False) -> dict:
+        """The complete mapping state as plain values (arrays are copies).
+
+        With ``compact``, the arrays hold only the bounding box of the cells
+        that differ from an empty grid (``"shape"`` and ``"box"`` say where):
+        the same state, at a fraction of the memory and time when the mapped
+        part is small against the grid (a room in a 100 m map).
+        """
+        g = self.grid
+        state = {
+            "cell_cm": g.cell_cm,
+            "x0_cm": g.x0_cm,
+            "y0_cm": g.y0_cm,
             "stats": self.stats.as_dict(),
         }
+        if not compact:
+            state["log_odds"] = g.log_odds.copy()
+            state["counts"] = g.counts.copy()
+            return state
+        box = np.zeros(4, dtype=np.int64)
+        kernels.observed_box(g.log_odds, g.counts, box)
+        r0, r1, c0, c1 = (int(v) for v in box)
+        state["shape"] = tuple(int(v) for v in g.log_odds.shape)
+        state["box"] = (r0, r1, c0, c1)
+        state["log_odds"] = g.log_odds[r0:r1, c0:c1].copy()
+        state["counts"] = g.counts[r0:r1, c0:c1].copy()
+        return state
 
     def set_state(self, state: dict) -> None:
         """Restore :meth:`get_state`'s result (arrays are copied in)."""
         try:
             lo = np.array(state["log_odds"], dtype=np.float64)
             co = np.array(state["counts"])
+            if "box" in state or "shape" in state:
+                lo, co = _expand_box(state["shape"], state["box"], lo, co)
             cell = float(state["cell_cm"])
             x0 = float(state["x0_cm"])
             y0 = float(state["y0_cm"])
@@ -792,3 +811,22 @@ class Mapper:
 def settings_with(settings: MapperSettings, **changes) -> MapperSettings:
     """A validated copy of ``settings`` with some fields changed."""
     return replace(settings, **changes).validate()
+
+
+def _expand_box(shape, box, lo_box, co_box):
+    """Full (log_odds, counts) arrays from a compact state's box (see ``get_state``)."""
+    try:
+        H, W = (int(v) for v in shape)
+        r0, r1, c0, c1 = (int(v) for v in box)
+    except (TypeError, ValueError):
+        raise ValueError(f"mapper state: shape {shape!r} or box {box!r} is not a grid box") from None
+    if not (H >= 1 and W >= 1 and 0 <= r0 <= r1 <= H and 0 <= c0 <= c1 <= W):
+        raise ValueError(f"mapper state: box {box!r} does not fit a {H} x {W} grid")
+    if lo_box.shape != (r1 - r0, c1 - c0) or co_box.shape != lo_box.shape:
+        raise ValueError(f"mapper state: box {box!r} and its arrays {lo_box.shape}, "
+                         f"{co_box.shape} do not agree")
+    lo = np.zeros((H, W), dtype=np.float64)
+    co = np.zeros((H, W), dtype=co_box.dtype if co_box.dtype.kind in "ui" else np.uint32)
+    lo[r0:r1, c0:c1] = lo_box
+    co[r0:r1, c0:c1] = co_box
+    return lo, co

@@ -22,6 +22,7 @@ from typing import Callable, Iterator, Protocol
 
 import numpy as np
 
+from irmap_gui.core.mapper import Mapper
 from irmap_gui.core.scan import Scan
 
 
@@ -55,10 +56,14 @@ class ScanList:
 def _state_of(mapper):
     """A complete, independent copy of a mapper's state.
 
-    ``Mapper.get_state`` already hands out copies of its arrays, and
-    ``set_state`` copies them in again: copying once more would double the
-    cost, which for a 2001 x 2001 grid (48 MB of state) is tens of ms.
+    A :class:`~irmap_gui.core.mapper.Mapper` gives its compact state: only
+    the bounding box of the cells mapped so far, so a room mapped into a 100 m
+    grid costs a few MB per checkpoint instead of 48 MB and ~0.1 s (time the
+    GUI's frames and the mapping itself would wait for). Its arrays are copies
+    already, and ``set_state`` copies them in again: no third copy here.
     """
+    if isinstance(mapper, Mapper):
+        return ("state", mapper.get_state(compact=True))
     get = getattr(mapper, "get_state", None)
     if callable(get):
         return ("state", get())

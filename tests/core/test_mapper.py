@@ -349,6 +349,54 @@ def test_state_round_trip_and_copy_continue_bit_for_bit():
     assert not np.array_equal(state["log_odds"], a.grid.log_odds)
 
 
+def _brute_box(lo, co):
+    rows, cols = np.nonzero((co != 0) | (lo != 0.0))
+    if not len(rows):
+        return (0, 0, 0, 0)
+    return (rows.min(), rows.max() + 1, cols.min(), cols.max() + 1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 40), st.integers(0, 2**32 - 1), st.floats(0.0, 0.2))
+def test_observed_box_is_the_box_of_the_cells_unlike_an_empty_grid(h, w, seed, density):
+    rng = np.random.default_rng(seed)
+    lo = np.where(rng.random((h, w)) < density, rng.normal(size=(h, w)), 0.0)
+    co = np.where(rng.random((h, w)) < density, rng.integers(1, 9, (h, w)), 0).astype(np.uint32)
+    out = np.full(4, -7, np.int64)
+    kernels.observed_box(lo, co, out)
+    assert tuple(out) == _brute_box(lo, co)
+
+
+def test_a_compact_state_is_the_same_state_in_less_memory():
+    poses, ranges = _path(40, seed=6)
+    a = Mapper(MapperSettings(size_cm=6000.0, origin_cm=(-2000.0, 2000.0)))
+    a.run(poses[:20], ranges[:20])
+    full, compact = a.get_state(), a.get_state(compact=True)
+    assert compact["shape"] == a.grid.shape
+    assert compact["box"] == _brute_box(a.grid.log_odds, a.grid.counts)
+    assert compact["log_odds"].nbytes * 10 < full["log_odds"].nbytes
+    b = Mapper(a.settings)
+    b.set_state(compact)
+    np.testing.assert_array_equal(b.grid.log_odds, a.grid.log_odds)
+    np.testing.assert_array_equal(b.grid.counts, a.grid.counts)
+    assert (b.grid.x0_cm, b.grid.y0_cm) == (a.grid.x0_cm, a.grid.y0_cm) and b.stats == a.stats
+    for m in (a, b):
+        m.run(poses[20:], ranges[20:])
+    np.testing.assert_array_equal(b.grid.log_odds, a.grid.log_odds)
+    # an empty map: an empty box, and back to an empty map
+    e = Mapper(a.settings).get_state(compact=True)
+    assert e["box"] == (0, 0, 0, 0) and e["log_odds"].size == 0
+    b.set_state(e)
+    assert b.grid.shape == a.grid.shape and not b.grid.log_odds.any() and not b.grid.counts.any()
+    # a box that does not fit its grid or its arrays is refused, and the map kept
+    before = b.grid.log_odds.copy()
+    for bad in ({**compact, "box": (0, 10**6, 0, 5)}, {**compact, "box": (5, 2, 0, 5)},
+                {**compact, "box": (0, 3, 0, 3)}, {**compact, "shape": "big"}):
+        with pytest.raises(ValueError, match="box|shape"):
+            b.set_state(bad)
+    np.testing.assert_array_equal(b.grid.log_odds, before)
+
+
 def test_set_state_rejects_nonsense():
     m = Mapper()
     good = m.get_state()

@@ -79,11 +79,14 @@ def test_a_big_map_is_not_copied_per_frame(qapp, tmp_path, short_log):
 
 def test_checkpoints_stay_within_their_memory_budget_and_seek_exactly(short_log):
     replay = Replay(short_log)
-    one = Mapper().get_state()
-    per = one["log_odds"].nbytes + one["counts"].nbytes
-    cm = CheckpointedMapper(Mapper, ReplaySource(replay), interval=10, budget_bytes=int(per * 4.5))
+    # checkpoints hold the mapped box only: the whole log's is the largest
+    last = straight_map(short_log, len(replay))
+    rows, cols = np.nonzero(last.counts)
+    per = (np.ptp(rows) + 1) * (np.ptp(cols) + 1) * (last.log_odds.itemsize + last.counts.itemsize)
+    assert per < last.log_odds.nbytes + last.counts.nbytes
+    cm = CheckpointedMapper(Mapper, ReplaySource(replay), interval=10, budget_bytes=int(per * 2.5))
     cm.seek(len(replay))
-    assert cm.checkpoint_bytes <= per * 4.5 + 1
+    assert cm.checkpoint_bytes <= per * 2.5 + 1
     assert cm.interval > 10 and all(p % cm.interval == 0 for p in cm.checkpoint_positions)
     for k in (95, 17, 60, 3):
         cm.seek(k)
