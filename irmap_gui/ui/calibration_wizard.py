@@ -41,6 +41,7 @@ from irmap_gui.ui.calibration_panels import (
     CalibrationViewer, CharacteristicsPanel, CorrectionPanel, box_style, message_box, show_message,
 )
 from irmap_gui.ui.calibration_plots import DistributionPlot, LossCurvePlot, format_coefficient
+from irmap_gui.ui.gc_policy import collect_in_gui_thread
 from irmap_gui.ui.calibration_sources import (
     CalibrationSource, RecordedRunSource, VirtualRigSource, format_duration, plan_duration_s,
 )
@@ -1646,6 +1647,7 @@ class CalibrationWizard(QWizard):
                  spec: SensorSpec = PB9_01, rig_seed: int = 0, train_seed: int = 0,
                  train_restarts: int = 8, train_max_iter: int = 2000, unattended: bool = True):
         super().__init__(parent)
+        collect_in_gui_thread()  # its collection and training threads: see ui/gc_policy.py
         self.setWindowTitle("Calibrate the scanner")
         self.setWizardStyle(QWizard.WizardStyle.ClassicStyle)
         self.setOption(QWizard.WizardOption.NoBackButtonOnStartPage, True)

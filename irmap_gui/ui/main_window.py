@@ -33,6 +33,7 @@ from irmap_gui.store.foxglove_live import DEFAULT_PORT as FOXGLOVE_PORT
 from irmap_gui.ui.connection_panel import ConnectionPanel
 from irmap_gui.ui.drive_pad import DrivePad
 from irmap_gui.ui.foxglove_live_control import LiveFoxgloveControl
+from irmap_gui.ui.gc_policy import collect_in_gui_thread
 from irmap_gui.ui.replay_controls import REPLAY_SPEEDS, ReplayControls, format_time, speed_label
 from irmap_gui.ui.settings_dock import SettingsPanel, settings_from_dict, settings_to_dict
 from irmap_gui.ui.settings_store import SettingsStore
@@ -107,6 +108,7 @@ class MainWindow(QMainWindow):
                  redraw_hz: float = 33.0, check_recovery: bool = True,
                  foxglove_port: int = FOXGLOVE_PORT):
         super().__init__()
+        collect_in_gui_thread()  # before the worker starts: see ui/gc_policy.py
         # The worker thread runs Python most of the time; by default it would
         # keep the interpreter lock for up to 5 ms each time the GUI thread
         # asks for it, and a frame asks many times (PySide releases the lock

@@ -15,6 +15,17 @@ SAMPLE_LOG = REPO / "sample_logs" / "lecture_room.irlog"
 TIMEOUT_MS = 30000
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _collect_garbage_in_the_gui_thread(qapp):
+    """As in the app (ui/gc_policy.py), from the first UI test on: tests that
+    start workers without a window would otherwise let a worker thread
+    collect the GUI objects earlier tests left in cycles, and deadlock."""
+    from irmap_gui.ui.gc_policy import collect_in_gui_thread
+
+    collect_in_gui_thread()
+    yield
+
+
 @pytest.fixture
 def recordings_dir(tmp_path):
     d = tmp_path / "recordings"

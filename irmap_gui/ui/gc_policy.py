@@ -1,0 +1,90 @@
+"""Python's cyclic garbage collector runs in the GUI thread only.
+
+Left to itself, the collector runs in whichever thread happens to allocate
+when a generation's threshold is crossed: often the mapping worker's or the
+serial reader's. Collecting there frees the wrappers of GUI objects that died
+in reference cycles (a closed dialog, a replaced view) in the wrong thread.
+Shiboken then destroys their QObjects from that thread; a destructor that
+takes a Qt lock and then waits for the interpreter lock, while the GUI thread
+holds the interpreter lock and waits for the same Qt lock (deleting the
+objects it was handed), deadlocks the whole application, for good.
+
+So, as pyqtgraph recommends (``pyqtgraph.util.garbage_collector``), the
+automatic collector is turned off once a window exists and a timer in the GUI
+thread collects instead, generation by generation with the collector's own
+thresholds: the same collections, in the one thread where they are safe.
+"""
+
+from __future__ import annotations
+
+import gc
+
+from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer
+
+INTERVAL_MS = 500
+
+_collector: "GuiThreadCollector | None" = None
+
+
+class GuiThreadCollector(QObject):
+    """Collects garbage on a timer in the GUI thread (see the module docstring).
+
+    Parameters
+    ----------
+    parent : QObject
+        The application: the collector lives as long as it.
+    interval_ms : int
+        How often the generation counts are looked at.
+    """
+
+    def __init__(self, parent: QObject, interval_ms: int = INTERVAL_MS):
+        super().__init__(parent)
+        self.threshold = gc.get_threshold()
+        self.collections = 0
+        self.timer = QTimer(self)
+        self.timer.setInterval(int(interval_ms))
+        self.timer.timeout.connect(self.check)
+        gc.disable()
+        self.timer.start()
+
+    def check(self) -> None:
+        """Collect the generations whose counts are past their thresholds."""
+        c0, c1, c2 = gc.get_count()
+        t0, t1, t2 = self.threshold
+        if c0 <= t0:
+            return
+        generation = 0
+        if c1 > t1:
+            generation = 2 if c2 > t2 else 1
+        gc.collect(generation)
+        self.collections += 1
+
+
+def collect_in_gui_thread() -> GuiThreadCollector:
+    """Make the GUI thread the only one that collects garbage (idempotent).
+
+    Call it from the GUI thread once a ``QApplication`` exists, before any
+    worker thread starts: every window that starts threads does.
+
+    Raises
+    ------
+    RuntimeError
+        Without an application, or from another thread.
+    """
+    global _collector
+    app = QCoreApplication.instance()
+    if app is None:
+        raise RuntimeError("collect_in_gui_thread needs a QApplication")
+    if QThread.currentThread() is not app.thread():
+        raise RuntimeError("collect_in_gui_thread must be called from the GUI thread")
+    alive = _collector is not None
+    if alive:
+        try:
+            alive = _collector.timer.isActive()
+        except RuntimeError:  # its C++ object went with an earlier application
+            alive = False
+    if not alive:
+        _collector = GuiThreadCollector(app)
+    else:
+        gc.disable()  # something turned it on again
+    return _collector
