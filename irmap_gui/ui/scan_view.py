@@ -320,10 +320,10 @@ class ScanView(QtWidgets.QWidget):
         self.lost_crosses.setData(pos=ends)
 
         deg = np.degrees(angles)
-        self.raw_range.setData(deg, raw)
+        _set_curve(self.raw_range, deg, raw)
         if corrected is not None:
-            self.corrected_range.setData(deg, corrected)
-            self.correction_curve.setData(deg, corrected - raw)
+            _set_curve(self.corrected_range, deg, corrected)
+            _set_curve(self.correction_curve, deg, corrected - raw)
         else:
             self.corrected_range.setData([], [])
             self.correction_curve.setData([], [])
@@ -477,3 +477,12 @@ class ScanView(QtWidgets.QWidget):
         self.max_line.setValue(max_cm)
         self.range_plot.setXRange(math.degrees(a0), math.degrees(a1), padding=0.02)
         self.range_plot.setYRange(0.0, max_cm * 1.05, padding=0)
+
+
+def _set_curve(item, x, y) -> None:
+    """A curve with gaps at its NaNs; none at all when every value is NaN
+    (pyqtgraph would compute its bounds from nothing but NaN)."""
+    if np.isfinite(y).any():
+        item.setData(x, y)
+    else:
+        item.setData([], [])
