@@ -129,6 +129,56 @@ def exp_array(x, n, out, scale_bits):
             out[i] = math.exp(x[i])
 
 
+# fdlibm's log: log(1 + f) = f - f^2/2 + s (f^2/2 + R(s^2)), s = f / (2 + f)
+_LG1 = 6.666666666666735130e-01
+_LG2 = 3.999999999940941908e-01
+_LG3 = 2.857142874366239149e-01
+_LG4 = 2.222219843214978396e-01
+_LG5 = 1.818357216161805012e-01
+_LG6 = 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def log_array(x, n, out, bits):
+    """``out[:n] = log(x[:n])`` for positive normal finite ``x``, within 1 ulp
+    of ``math.log`` (fdlibm's algorithm, error < 1 ulp; glibc's is within
+    0.52 ulp, so the two differ by at most 1 ulp, in a few per cent of the
+    arguments near 1).
+
+    ``x = 2^k m`` with ``m`` in ``[sqrt(2)/2, sqrt(2))``, split off by integer
+    operations on the bits, and the polynomial of fdlibm's ``__ieee754_log``.
+    Unlike a call to libm both loops vectorise: about 1.5 ns per argument
+    instead of 4.
+
+    Parameters
+    ----------
+    x : (>= n,) float64
+        Arguments: positive, normal, finite (no check).
+    n : int
+    out : (>= n,) float64
+    bits : (>= n,) int64
+        Scratch.
+    """
+    xb = x.view(np.int64)
+    mf = bits.view(np.float64)
+    for i in range(n):
+        ix = xb[i]
+        hx = (ix >> 32) + (0x3ff00000 - 0x3fe6a09e)
+        out[i] = float((hx >> 20) - 0x3ff)
+        bits[i] = (((hx & 0x000fffff) + 0x3fe6a09e) << 32) | (ix & 0xffffffff)
+    for i in range(n):
+        f = mf[i] - 1.0
+        dk = out[i]
+        hfsq = 0.5 * f * f
+        s = f / (2.0 + f)
+        z = s * s
+        w = z * z
+        t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
+        t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+        out[i] = s * (hfsq + (t2 + t1)) + dk * _LN2_LO - hfsq + f + dk * _LN2_HI
+
+
 #: The Gaussians of eq. 12 are exp(x) 2^GAUSS_SCALE: with x <= 0 and
 #: x > -745.2 they lie in [2^-475, 2^601), all normal, and a beam's sums of at
 #: most 2^11 terms stay far below overflow.
@@ -793,13 +843,18 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                         sig4[l] = 1.0
                 eq12_ratios(beam_r, beam_li, p_cache, b4, n4, z4, sig4, alpha, r_max,
                           g4, h4, pd4, u4, e4, bits4, out4, True, product, local)
+        if bayes:
+            # the log of each cell's product (in [1e-280, 1e280]), vectorised
+            for t in range(nt):
+                tmp_e[t] = product[touched_list[t]]
+            log_array(tmp_e, nt, tmp_g, tmp_bits)
         # eq. 7: add the local map to the global one, clamp
         for t in range(nt):
             li = touched_list[t]
             i = touched_row[t]
             j = touched_col[t]
             if bayes:
-                ev = local[li] + math.log(product[li])
+                ev = local[li] + tmp_g[t]
                 local[li] = ev
                 x = log_odds[i, j] + ev
             elif mode == MODE_INVERSE:
