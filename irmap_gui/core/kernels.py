@@ -66,6 +66,7 @@ def _fold_ratio(li, ratio, product, local):
     would leave that range (and ratios of 0 or inf) goes into ``local[li]``
     as a log, so the scan's evidence of a cell is ``local + log(product)``
     with one ``log`` per cell instead of one per beam."""
+    li = np.uintp(li)  # >= 0: no wraparound
     v = product[li] * ratio
     if v > 1e-280 and v < 1e280:
         product[li] = v
@@ -282,7 +283,7 @@ def eq12_ratios(beam_r, beam_li, p, b4, n4, z4, sigma4, alpha, r_max, g, h, pdet
                 e[k, l] = -0.5 * d * d
                 rr = r / r_max
                 pd = 1.0 - rr * rr
-                pk = p[beam_li[b, k]]
+                pk = p[np.uintp(beam_li[b, k])]
                 pdet[k, l] = pd
                 h[k, l] = pk * pd + (1.0 - pk) * (alpha * pd)
             else:
@@ -399,13 +400,13 @@ def no_return_ratios(r, p, lis, n, alpha, r_max, out):
     for i in range(n):
         rr = r[i] / r_max
         pd = 1.0 - rr * rr
-        pi = p[lis[i]]
+        pi = p[np.uintp(lis[i])]
         if pi * pd + (1.0 - pi) * (alpha * pd) == 1.0:
             blocked += 1
     for j in range(n):
         rr = r[j] / r_max
         pd = 1.0 - rr * rr
-        pj = p[lis[j]]
+        pj = p[np.uintp(lis[j])]
         own = 1 if pj * pd + (1.0 - pj) * (alpha * pd) == 1.0 else 0
         if blocked - own > 0:
             out[j] = 1.0
@@ -475,9 +476,10 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_h
         dy = row + 0.5 - v0
         rc = math.sqrt(dx * dx + dy * dy) * cell
         if rc < r_max and row_lo <= row < row_hi and col_lo <= col < col_hi and n < m:
-            rows[n] = row
-            cols[n] = col
-            rs[n] = rc
+            un = np.uintp(n)
+            rows[un] = row
+            cols[un] = col
+            rs[un] = rc
             n += 1
         if t_max_c < t_max_r:
             t = t_max_c
@@ -718,7 +720,7 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         # clear the previous scan's local map (only what it touched)
         nt = state[0]
         for t in range(nt):
-            li = touched_list[t]
+            li = np.uintp(touched_list[t])
             local[li] = 0.0
             touched[li] = 0
         nt = 0
@@ -780,15 +782,21 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                 j = cols[k] + d_col
                 beam_li[b, k] = li
                 beam_r[b, k] = rs[k]
-                fresh = 1 - touched[li]
-                touched[li] = 1
-                touched_list[nt] = li
-                touched_row[nt] = i
-                touched_col[nt] = j
+                # indices >= 0 by construction: as unsigned, numba adds no
+                # negative-index wraparound to each access
+                uli = np.uintp(li)
+                unt = np.uintp(nt)
+                ui = np.uintp(i)
+                uj = np.uintp(j)
+                fresh = 1 - touched[uli]
+                touched[uli] = 1
+                touched_list[unt] = li
+                touched_row[unt] = i
+                touched_col[unt] = j
                 nt += fresh
-                c = counts[i, j]
+                c = counts[ui, uj]
                 if c < 4294967295:
-                    counts[i, j] = c + 1
+                    counts[ui, uj] = c + 1
                 if not bayes:
                     # 1 = free, 2 = occupied; occupied wins within a scan
                     v = 1.0
@@ -800,10 +808,10 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         if bayes:
             # p(o) of every touched cell from the map before the scan, once
             for t in range(nt):
-                tmp_e[t] = -log_odds[touched_row[t], touched_col[t]]
+                tmp_e[t] = -log_odds[np.uintp(touched_row[t]), np.uintp(touched_col[t])]
             exp_array(tmp_e, nt, tmp_g, tmp_bits)
             for t in range(nt):
-                li = touched_list[t]
+                li = np.uintp(touched_list[t])
                 p_cache[li] = 1.0 / (1.0 + tmp_g[t])
                 product[li] = 1.0
             # returns four at a time, grouped by length so the lanes are alike
@@ -846,13 +854,13 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         if bayes:
             # the log of each cell's product (in [1e-280, 1e280]), vectorised
             for t in range(nt):
-                tmp_e[t] = product[touched_list[t]]
+                tmp_e[t] = product[np.uintp(touched_list[t])]
             log_array(tmp_e, nt, tmp_g, tmp_bits)
         # eq. 7: add the local map to the global one, clamp
         for t in range(nt):
-            li = touched_list[t]
-            i = touched_row[t]
-            j = touched_col[t]
+            li = np.uintp(touched_list[t])
+            i = np.uintp(touched_row[t])
+            j = np.uintp(touched_col[t])
             if bayes:
                 ev = local[li] + tmp_g[t]
                 local[li] = ev
