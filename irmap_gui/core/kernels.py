@@ -19,6 +19,13 @@ factor common to both likelihoods that cancels in the ratio: it is exact
 the subnormal range, where they would lose precision and every operation on
 them would cost some hundred cycles.
 
+The arithmetic kernels (:func:`eq12_ratios`, :func:`exp_array`,
+:func:`gauss_array`, :func:`log_array`) are compiled with
+``fastmath={"contract"}`` and nothing else: ``a * b + c`` may become one
+fused multiply-add, rounded once instead of twice. No term is dropped or
+reordered; results change by ulps (the exp and log stay within 1 ulp of
+libm's).
+
 Compiled with ``error_model="numpy"``: a division needs no zero test (each
 division here is guarded or cannot see 0), which changes no result.
 """
@@ -82,7 +89,7 @@ _INV_LN2 = 1.44269504088896338700e+00
 _POW2 = np.ldexp(1.0, np.arange(-1022, 1024))
 
 
-@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")
 def exp_array(x, n, out, scale_bits):
     """``out[:n] = exp(x[:n])`` for ``x <= 709``, to within 1 ulp of ``math.exp``.
 
@@ -140,7 +147,7 @@ _LG6 = 1.531383769920937332e-01
 _LG7 = 1.479819860511658591e-01
 
 
-@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")
 def log_array(x, n, out, bits):
     """``out[:n] = log(x[:n])`` for positive normal finite ``x``, within 1 ulp
     of ``math.log`` (fdlibm's algorithm, error < 1 ulp; glibc's is within
@@ -186,7 +193,7 @@ def log_array(x, n, out, bits):
 GAUSS_SCALE = 600
 
 
-@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")
 def gauss_array(x, n, out):
     """``out[:n] = exp(x[:n]) * 2^GAUSS_SCALE`` for ``x <= 0``, exactly 0 where
     ``x <= EXP_UNDERFLOW`` (where ``math.exp`` itself gives 0).
@@ -225,7 +232,7 @@ def gauss_array(x, n, out):
         out[i] = y if x[i] > EXP_UNDERFLOW else 0.0
 
 
-@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")
 def eq12_ratios(beam_r, beam_li, p, b4, n4, z4, sigma4, alpha, r_max, g, h, pdet, u, e, bits, out,
               accumulate, product, local):
     """Likelihood ratios p(z|o_j)/p(z|not o_j) of up to four beams, O(n) per
