@@ -703,6 +703,8 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     rs = np.empty(m, np.float64)
     ratio = np.empty(m, np.float64)
     order = np.empty(nbeam, np.int64)
+    order_in = np.empty(nbeam, np.int64)
+    n_count = np.empty(m + 1, np.int64)
     b4 = np.empty(4, np.int64)
     n4 = np.empty(4, np.int64)
     z4 = np.empty(4, np.float64)
@@ -823,25 +825,35 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                 product[li] = 1.0
             # returns four at a time, grouped by length so the lanes are alike
             nret = 0
+            n_top = 0
             for b in range(nbeam):
                 n = beam_n[b]
                 if n == 0:
                     continue
                 if kind[s, b] == BEAM_RETURN:
-                    order[nret] = b
+                    order_in[nret] = b
                     nret += 1
+                    n_top = max(n_top, n)
                 else:
                     b_li = beam_li[b]
                     no_return_ratios(beam_r[b], p_cache, b_li, n, alpha, r_max, ratio)
                     for k in range(n):
                         _fold_ratio(b_li[k], ratio[k], product, local)
-            for i in range(1, nret):  # stable insertion sort by cell count
-                bi = order[i]
-                j = i - 1
-                while j >= 0 and beam_n[order[j]] > beam_n[bi]:
-                    order[j + 1] = order[j]
-                    j -= 1
-                order[j + 1] = bi
+            # stable counting sort by cell count (beam order within a count)
+            for v in range(n_top + 1):
+                n_count[v] = 0
+            for i in range(nret):
+                n_count[beam_n[order_in[i]]] += 1
+            start = 0
+            for v in range(n_top + 1):
+                c = n_count[v]
+                n_count[v] = start
+                start += c
+            for i in range(nret):
+                b = order_in[i]
+                v = beam_n[b]
+                order[n_count[v]] = b
+                n_count[v] += 1
             for grp in range(0, nret, 4):
                 for l in range(4):
                     if grp + l < nret:
