@@ -478,11 +478,16 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_h
         t_delta_r = inf
     n = 0
     m = rows.shape[0]
+    # the bounds as one unsigned comparison each, the two ends of the
+    # segment as one
+    n_row = np.uint64(row_hi - row_lo) if row_hi > row_lo else np.uint64(0)
+    n_col = np.uint64(col_hi - col_lo) if col_hi > col_lo else np.uint64(0)
+    t_stop = min(t_end, r_max + cell)
     while True:
         dx = col + 0.5 - u0
         dy = row + 0.5 - v0
         rc = math.sqrt(dx * dx + dy * dy) * cell
-        if rc < r_max and row_lo <= row < row_hi and col_lo <= col < col_hi and n < m:
+        if rc < r_max and np.uint64(row - row_lo) < n_row and np.uint64(col - col_lo) < n_col and n < m:
             un = np.uintp(n)
             rows[un] = row
             cols[un] = col
@@ -496,7 +501,7 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_h
             t = t_max_r
             row += step_r
             t_max_r += t_delta_r
-        if t > t_end or t > r_max + cell:
+        if t > t_stop:
             break
     return n
 
