@@ -35,7 +35,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 #: Below this argument ``math.exp`` returns exactly 0.0 in float64.
 EXP_UNDERFLOW = -745.2
@@ -82,11 +84,26 @@ def _fold_ratio(li, ratio, product, local):
         product[li] = 1.0
 
 
+@intrinsic
+def _pow2(typingctx, k):
+    """``2.0 ** k`` for an int64 ``k`` in [-1022, 1023], built from its bits
+    (``(k + 1023) << 52``): exact, and unlike a table lookup it vectorises
+    without a gather."""
+    if not isinstance(k, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        (v,) = args
+        v = context.cast(builder, v, signature.args[0], types.int64)
+        bits = builder.shl(builder.add(v, ir.Constant(ir.IntType(64), 1023)), ir.Constant(ir.IntType(64), 52))
+        return builder.bitcast(bits, ir.DoubleType())
+
+    return types.float64(k), codegen
+
+
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e+00
-#: 2^k for k = -1022 .. 1023 (numba freezes it into the compiled code).
-_POW2 = np.ldexp(1.0, np.arange(-1022, 1024))
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")
@@ -95,7 +112,7 @@ def exp_array(x, n, out, scale_bits):
 
     Cody-Waite reduction ``x = k ln2 + r`` (|r| <= ln2 / 2, ln2 in two parts)
     and the degree-13 Taylor polynomial of ``e^r`` (truncation below 1e-17),
-    scaled by ``2^k`` from a table. Unlike a call to libm this loop
+    scaled by ``2^k`` built from its bits. Unlike a call to libm this loop
     vectorises, which makes the Gaussians of eq. 8 about 3x cheaper. Below
     -708 (subnormal results) ``math.exp`` is used, and below -745.2 the
     result is exactly 0.0, as ``math.exp`` gives.
@@ -126,9 +143,7 @@ def exp_array(x, n, out, scale_bits):
         p = p * r + 0.5
         p = p * r + 1.0
         p = p * r + 1.0
-        # 2^k from a table: the bits trick would need an array view, whose
-        # allocation costs more than the lookup
-        y = p * _POW2[int(k) + 1022]
+        y = p * _pow2(int(k))
         out[i] = y if x[i] > EXP_UNDERFLOW else 0.0
     # only the rare subnormal results take a branch (a select above zeroes
     # the underflowed ones)
@@ -228,7 +243,7 @@ def gauss_array(x, n, out):
         p = p * r + 0.5
         p = p * r + 1.0
         p = p * r + 1.0
-        y = p * _POW2[int(k) + (GAUSS_SCALE + 1022)]
+        y = p * _pow2(int(k) + GAUSS_SCALE)
         out[i] = y if x[i] > EXP_UNDERFLOW else 0.0
 
 
