@@ -252,6 +252,28 @@ def test_vectorised_exp_is_within_one_ulp_of_libm():
     assert out[-1] == 0.0 and np.all(out[x == 0.0] == 1.0)
 
 
+def test_vectorised_log_is_within_one_ulp_of_libm_on_the_products_range():
+    """The merge's log of each cell's product of ratios, which lies in
+    [1e-280, 1e280]: within one ulp of math.log (and of an extended-precision
+    reference), exact at 1 and at powers of two."""
+    rng = np.random.default_rng(5)
+    x = np.concatenate([10.0 ** rng.uniform(-280.0, 280.0, 20000),
+                        1.0 + rng.uniform(-1e-3, 1e-3, 5000),  # near 1, where log is smallest
+                        rng.uniform(0.5, 2.0, 5000),
+                        [1.0, 2.0, 0.5, 1e-280, 1e280, np.nextafter(1.0, 2.0),
+                         np.nextafter(1.0, 0.0), math.sqrt(2.0), math.sqrt(0.5)]])
+    out = np.empty_like(x)
+    kernels.log_array(x, x.size, out, np.empty(x.size, np.int64))
+    want = np.array([math.log(v) for v in x])
+    ok = want != 0.0
+    assert np.max(np.abs(out[ok] - want[ok]) / np.spacing(np.abs(want[ok]))) <= 1.0
+    ref = np.log(x.astype(np.longdouble))
+    err = np.abs(out[ok].astype(np.longdouble) - ref[ok]) / np.spacing(np.abs(want[ok]))
+    assert float(err.max()) <= 1.0
+    assert out[x == 1.0][0] == 0.0
+    np.testing.assert_array_equal(out[-8:-6], [math.log(2.0), -math.log(2.0)])
+
+
 def test_bench_json_has_the_figures(capsys):
     import json
 
