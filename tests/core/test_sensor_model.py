@@ -90,7 +90,13 @@ def beams(draw):
     reach = min(z + 30.0, r_max)
     n = draw(st.integers(1, 90))
     r = np.sort(np.array(draw(st.lists(st.floats(0.0, reach), min_size=n, max_size=n))))
-    p = np.array(draw(st.lists(st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1.0, 1e-12, 1 - 1e-12, 0.5])),
+    # p(o) = 0 or at least 1e-30: the mapper's p(o) = 1 / (1 + e^-L) with the
+    # clamped |L| <= 50 is never below 1.9e-22; a p near the smallest normal
+    # numbers only tests ratios of ~1e307 at the edge of overflow, or the few
+    # bits subnormal numbers keep (the O(n) recursion and the brute force
+    # differed by 3e-8 relative at p = 2.2e-308, by 1e-5 at p = 2.2e-309)
+    p_occ = st.one_of(st.just(0.0), st.floats(1e-30, 1.0))
+    p = np.array(draw(st.lists(st.one_of(p_occ, st.sampled_from([0.0, 1.0, 1e-12, 1 - 1e-12, 0.5])),
                                min_size=n, max_size=n)))
     # alpha = 0 or a meaningful weight: a subnormal alpha * pdet would only
     # test the precision of subnormal numbers
