@@ -333,20 +333,30 @@ class ReplaySource:
     """A recorded log as a :class:`~irmap_gui.core.replay_mapper.ScanSource`.
 
     Sequential reads (the common case: playing, re-mapping) continue one open
-    iterator instead of seeking the file for every scan.
+    iterator instead of seeking the file for every scan. Decoded scans are
+    kept (they are immutable, about 1 kB each, the first ``cache_scans`` of
+    the log), so a re-map after a settings change and the scans after a
+    seek's checkpoint cost mapping only, not decoding the log again.
     """
 
-    def __init__(self, replay):
+    #: Scans kept decoded: about 100 MB for the longest logs.
+    CACHE_SCANS = 100_000
+
+    def __init__(self, replay, cache_scans: int = CACHE_SCANS):
         self.replay = replay
         self.path = Path(getattr(replay, "path", ""))
         self.host_times = np.asarray(replay.scan_host_times, dtype=float)
         self._iter = None
         self._next = None
+        self._cache: list[Scan | None] = [None] * max(0, min(len(self), int(cache_scans)))
 
     def __len__(self) -> int:
         return int(self.replay.n_scans)
 
     def scan(self, i: int) -> Scan:
+        cached = self._cache[i] if 0 <= i < len(self._cache) else None
+        if cached is not None:
+            return cached
         if self._iter is None or i != self._next:
             self.close()
             self._iter = self.replay.iter_scans(i)
@@ -356,6 +366,8 @@ class ReplaySource:
             self._iter = None
             raise IndexError(f"scan {i} could not be read from {self.path}") from None
         self._next = i + 1
+        if 0 <= i < len(self._cache):
+            self._cache[i] = s
         return s
 
     def close(self) -> None:

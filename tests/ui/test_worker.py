@@ -160,3 +160,43 @@ def test_a_failing_mapper_is_reported_once_and_the_worker_goes_on(qtbot, make_wi
     win.seek(30)
     qtbot.waitUntil(lambda: win.snapshot is not None and win.snapshot.scan_index == 30
                     and win.snapshot.counts.sum() > 0, timeout=TIMEOUT_MS)
+
+
+class _CountingReplay:
+    """A real log's Replay that counts the scans it decodes."""
+
+    def __init__(self, path):
+        self._replay = Replay(path)
+        self.path = path
+        self.n_scans = self._replay.n_scans
+        self.scan_host_times = self._replay.scan_host_times
+        self.decoded = 0
+
+    def iter_scans(self, start=0, stop=None):
+        for s in self._replay.iter_scans(start, stop):
+            self.decoded += 1
+            yield s
+
+
+def test_a_remap_and_a_seek_decode_no_scan_twice(short_log):
+    replay = _CountingReplay(short_log)
+    n = replay.n_scans
+    source = ReplaySource(replay)
+    cm = CheckpointedMapper(Mapper, source, interval=10)
+    cm.seek(n)
+    assert replay.decoded == n
+    first = [source.scan(i) for i in range(n)]
+    cm.reset()  # new settings: everything is mapped again
+    cm.seek(n)
+    for k in (57, 3, 99):
+        cm.seek(k)
+    assert replay.decoded == n  # all from the decoded scans
+    assert all(source.scan(i) is first[i] for i in range(n))
+    np.testing.assert_array_equal(cm.mapper.grid.log_odds, straight_map(short_log, 99).log_odds)
+    # beyond the kept scans, the log is read again, in order and correctly
+    few = ReplaySource(_CountingReplay(short_log), cache_scans=20)
+    for i in list(range(n)) + list(range(n)):
+        s = few.scan(i)
+        np.testing.assert_array_equal(s.ranges_cm, first[i].ranges_cm)
+        assert s.seq == first[i].seq
+    assert few.replay.decoded == n + (n - 20)
