@@ -20,10 +20,13 @@ def _collect_garbage_in_the_gui_thread(qapp):
     """As in the app (ui/gc_policy.py), from the first UI test on: tests that
     start workers without a window would otherwise let a worker thread
     collect the GUI objects earlier tests left in cycles, and deadlock."""
+    import gc
+
     from irmap_gui.ui.gc_policy import collect_in_gui_thread
 
     collect_in_gui_thread()
     yield
+    gc.collect()  # what is left, here and now, while the application still exists
 
 
 @pytest.fixture
