@@ -550,6 +550,127 @@ def _sort_by_distance(rows, cols, rs, n):
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def _trace_file(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_hi,
+                wr0, wc0, wsize, ncols, b, beam_li, beam_r, touched, touched_list, touched_g,
+                nt, counts_flat):
+    """:func:`trace_beam` and the filing of each cell fused in one pass
+    (MODE_BAYES): the same cells, in the same order, with the same distances,
+    written straight into row ``b`` of ``beam_li`` (window index) and
+    ``beam_r``; each cell is listed in the scan's touched list (window index
+    in ``touched_list``, flat grid index in ``touched_g``) when new, and its
+    ``counts`` incremented. The window and grid indices are stepped with the
+    traversal instead of computed from (row, col).
+
+    Returns ``(n, nt, row0, col0, row1, col1)``: the cells written, the new
+    length of the touched list and the (reference-lattice) row and column of
+    the first and the last cell written (rows and columns are monotone along
+    a beam, so their box holds every cell of it).
+    """
+    col = int(math.floor(u0))
+    row = int(math.floor(v0))
+    inf = math.inf
+    if du > 0.0:
+        step_c = 1
+        t_max_c = (col + 1.0 - u0) / du * cell
+        t_delta_c = cell / du
+    elif du < 0.0:
+        step_c = -1
+        t_max_c = (u0 - col) / (-du) * cell
+        t_delta_c = cell / (-du)
+    else:
+        step_c = 0
+        t_max_c = inf
+        t_delta_c = inf
+    if dv > 0.0:
+        step_r = 1
+        t_max_r = (row + 1.0 - v0) / dv * cell
+        t_delta_r = cell / dv
+    elif dv < 0.0:
+        step_r = -1
+        t_max_r = (v0 - row) / (-dv) * cell
+        t_delta_r = cell / (-dv)
+    else:
+        step_r = 0
+        t_max_r = inf
+        t_delta_r = inf
+    n = 0
+    m = beam_li.shape[1]
+    n_row = np.uint64(row_hi - row_lo) if row_hi > row_lo else np.uint64(0)
+    n_col = np.uint64(col_hi - col_lo) if col_hi > col_lo else np.uint64(0)
+    t_stop = min(t_end, r_max + cell)
+    # window index and flat grid index of (row, col), stepped with it
+    li = (row - wr0) * wsize + (col - wc0)
+    gi = (row - row_lo) * ncols + (col - col_lo)
+    dli_r = step_r * wsize
+    dgi_r = step_r * ncols
+    row0 = row
+    col0 = col
+    row1 = row
+    col1 = col
+    while True:
+        dx = col + 0.5 - u0
+        dy = row + 0.5 - v0
+        rc = math.sqrt(dx * dx + dy * dy) * cell
+        if rc < r_max and np.uint64(row - row_lo) < n_row and np.uint64(col - col_lo) < n_col and n < m:
+            if n == 0:
+                row0 = row
+                col0 = col
+            row1 = row
+            col1 = col
+            un = np.uintp(n)
+            beam_li[b, un] = li
+            beam_r[b, un] = rc
+            uli = np.uintp(li)
+            unt = np.uintp(nt)
+            fresh = 1 - touched[uli]
+            touched[uli] = 1
+            touched_list[unt] = li
+            touched_g[unt] = gi
+            nt += fresh
+            ugi = np.uintp(gi)
+            c = counts_flat[ugi]
+            if c < 4294967295:
+                counts_flat[ugi] = c + 1
+            n += 1
+        if t_max_c < t_max_r:
+            t = t_max_c
+            col += step_c
+            li += step_c
+            gi += step_c
+            t_max_c += t_delta_c
+        else:
+            t = t_max_r
+            row += step_r
+            li += dli_r
+            gi += dgi_r
+            t_max_r += t_delta_r
+        if t > t_stop:
+            break
+    return n, nt, row0, col0, row1, col1
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def _sort_row_by_distance(li, rs, n):
+    """:func:`_sort_by_distance` of one beam's row of ``beam_li`` and
+    ``beam_r``: the same stable order (the check first, the sort rarely)."""
+    unsorted = False
+    for i in range(1, n):
+        unsorted |= rs[i - 1] > rs[i]
+    if not unsorted:
+        return
+    for i in range(1, n):
+        ri = rs[i]
+        lo = li[i]
+        j = i - 1
+        while j >= 0 and rs[j] > ri:
+            rs[j + 1] = rs[j]
+            li[j + 1] = li[j]
+            j -= 1
+        rs[j + 1] = ri
+        li[j + 1] = lo
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def sensor_poses(poses, mount_x, mount_y, out):
     """World position and heading of the sensor for robot poses.
 
@@ -696,7 +817,9 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         On return they hold the last mapped scan's local map: its evidence
         in log-odds (MODE_BAYES), or 1 = miss / 2 = hit.
     touched_list, touched_row, touched_col : ((2 half + 1)^2 + 1,) int64
-        Window index and grid (row, col) of the touched cells of the last scan.
+        Window index and grid (row, col) of the touched cells of the last scan
+        (MODE_BAYES: ``touched_row`` holds the flat grid index
+        ``row * W + col`` instead, and ``touched_col`` is unused).
     p_cache, product : ((2 half + 1)^2,) float64
         Scratch: p(o) of each touched cell before the scan (computed once
         per cell and scan, after every beam has been traced), and the running
@@ -743,6 +866,8 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     cc1 = -1
     n_scans = 0
     bayes = mode == MODE_BAYES
+    lo_flat = log_odds.reshape(-1)
+    counts_flat = counts.reshape(-1)
     for s in range(nscan):
         if not active[s]:
             continue
@@ -778,6 +903,28 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             else:
                 sigma = 1.0
                 t_end = r_max
+            if bayes:
+                # traced and filed in one pass; touched_row holds the flat
+                # grid index of each listed cell
+                n, nt, i0, j0, i1, j1 = _trace_file(
+                    u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
+                    -d_col, ncols - d_col, wr0, wc0, wsize, ncols, b, beam_li, beam_r,
+                    touched, touched_list, touched_row, nt, counts_flat)
+                if n == 0:
+                    continue
+                for i in (i0 + d_row, i1 + d_row):
+                    if i < rr0:
+                        rr0 = i
+                    if i > rr1:
+                        rr1 = i
+                for j in (j0 + d_col, j1 + d_col):
+                    if j < cc0:
+                        cc0 = j
+                    if j > cc1:
+                        cc1 = j
+                _sort_row_by_distance(beam_li[b], beam_r[b], n)
+                beam_n[b] = n
+                continue
             n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
                            -d_col, ncols - d_col, rows, cols, rs)
             if n == 0:
@@ -795,8 +942,6 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                     cc0 = j
                 if j > cc1:
                     cc1 = j
-            if bayes:
-                _sort_by_distance(rows, cols, rs, n)
             # window index of each cell; the scan's touched cells listed once
             # (without a branch: the list slot is written, and kept if new)
             end_row = -1
@@ -837,7 +982,7 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         if bayes:
             # p(o) of every touched cell from the map before the scan, once
             for t in range(nt):
-                tmp_e[t] = -log_odds[np.uintp(touched_row[t]), np.uintp(touched_col[t])]
+                tmp_e[t] = -lo_flat[np.uintp(touched_row[t])]
             exp_array(tmp_e, nt, tmp_g, tmp_bits)
             for t in range(nt):
                 li = np.uintp(touched_list[t])
@@ -896,15 +1041,21 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                 tmp_e[t] = product[np.uintp(touched_list[t])]
             log_array(tmp_e, nt, tmp_g, tmp_bits)
         # eq. 7: add the local map to the global one, clamp
+        if bayes:
+            for t in range(nt):
+                li = np.uintp(touched_list[t])
+                gi = np.uintp(touched_row[t])
+                ev = local[li] + tmp_g[t]
+                local[li] = ev
+                lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
+            state[0] = nt
+            n_scans += 1
+            continue
         for t in range(nt):
             li = np.uintp(touched_list[t])
             i = np.uintp(touched_row[t])
             j = np.uintp(touched_col[t])
-            if bayes:
-                ev = local[li] + tmp_g[t]
-                local[li] = ev
-                x = log_odds[i, j] + ev
-            elif mode == MODE_INVERSE:
+            if mode == MODE_INVERSE:
                 if local[li] == 2.0:
                     x = log_odds[i, j] + hit_lo
                 else:
