@@ -561,10 +561,12 @@ def _trace_file(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_
     ``counts`` incremented. The window and grid indices are stepped with the
     traversal instead of computed from (row, col).
 
-    Returns ``(n, nt, row0, col0, row1, col1)``: the cells written, the new
-    length of the touched list and the (reference-lattice) row and column of
-    the first and the last cell written (rows and columns are monotone along
-    a beam, so their box holds every cell of it).
+    Returns ``(n, nt, row0, col0, row1, col1, unsorted)``: the cells written,
+    the new length of the touched list, the (reference-lattice) row and
+    column of the first and the last cell written (rows and columns are
+    monotone along a beam, so their box holds every cell of it), and whether
+    a cell came closer than the one before it (then the row needs
+    :func:`_sort_row_by_distance`; as a rule it does not).
     """
     col = int(math.floor(u0))
     row = int(math.floor(v0))
@@ -607,6 +609,8 @@ def _trace_file(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_
     col0 = col
     row1 = row
     col1 = col
+    r_prev = 0.0
+    unsorted = False
     while True:
         dx = col + 0.5 - u0
         dy = row + 0.5 - v0
@@ -620,6 +624,9 @@ def _trace_file(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_
             un = np.uintp(n)
             beam_li[b, un] = li
             beam_r[b, un] = rc
+            # the check that the cells come in order of distance, on the way
+            unsorted |= rc < r_prev
+            r_prev = rc
             uli = np.uintp(li)
             unt = np.uintp(nt)
             fresh = 1 - touched[uli]
@@ -646,18 +653,14 @@ def _trace_file(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_
             t_max_r += t_delta_r
         if t > t_stop:
             break
-    return n, nt, row0, col0, row1, col1
+    return n, nt, row0, col0, row1, col1, unsorted
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _sort_row_by_distance(li, rs, n):
     """:func:`_sort_by_distance` of one beam's row of ``beam_li`` and
-    ``beam_r``: the same stable order (the check first, the sort rarely)."""
-    unsorted = False
-    for i in range(1, n):
-        unsorted |= rs[i - 1] > rs[i]
-    if not unsorted:
-        return
+    ``beam_r`` (the caller has checked that it is needed): the same stable
+    order."""
     for i in range(1, n):
         ri = rs[i]
         lo = li[i]
@@ -906,7 +909,7 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             if bayes:
                 # traced and filed in one pass; touched_row holds the flat
                 # grid index of each listed cell
-                n, nt, i0, j0, i1, j1 = _trace_file(
+                n, nt, i0, j0, i1, j1, unsorted = _trace_file(
                     u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
                     -d_col, ncols - d_col, wr0, wc0, wsize, ncols, b, beam_li, beam_r,
                     touched, touched_list, touched_row, nt, counts_flat)
@@ -922,7 +925,8 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                         cc0 = j
                     if j > cc1:
                         cc1 = j
-                _sort_row_by_distance(beam_li[b], beam_r[b], n)
+                if unsorted:
+                    _sort_row_by_distance(beam_li[b], beam_r[b], n)
                 beam_n[b] = n
                 continue
             n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
