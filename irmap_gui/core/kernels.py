@@ -871,6 +871,10 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     bayes = mode == MODE_BAYES
     lo_flat = log_odds.reshape(-1)
     counts_flat = counts.reshape(-1)
+    last = -1
+    for s in range(nscan):
+        if active[s]:
+            last = s
     for s in range(nscan):
         if not active[s]:
             continue
@@ -1046,13 +1050,25 @@ def map_scans(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             log_array(tmp_e, nt, tmp_g, tmp_bits)
         # eq. 7: add the local map to the global one, clamp
         if bayes:
-            for t in range(nt):
-                li = np.uintp(touched_list[t])
-                gi = np.uintp(touched_row[t])
-                ev = local[li] + tmp_g[t]
-                local[li] = ev
-                lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
-            state[0] = nt
+            if s == last:
+                # the last scan's local map stays for the caller
+                for t in range(nt):
+                    li = np.uintp(touched_list[t])
+                    gi = np.uintp(touched_row[t])
+                    ev = local[li] + tmp_g[t]
+                    local[li] = ev
+                    lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
+                state[0] = nt
+            else:
+                # the others' are cleared on the way (nothing left to clear)
+                for t in range(nt):
+                    li = np.uintp(touched_list[t])
+                    gi = np.uintp(touched_row[t])
+                    ev = local[li] + tmp_g[t]
+                    local[li] = 0.0
+                    touched[li] = 0
+                    lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
+                state[0] = 0
             n_scans += 1
             continue
         for t in range(nt):
