@@ -482,7 +482,7 @@ def test_too_few_stations(qtbot, tmp_path, settings):
     rig_finished(wiz)
 
 
-def test_training_that_does_not_converge_and_a_cancelled_run(qtbot, tmp_path, settings):
+def test_training_that_does_not_converge_and_a_cancelled_run(qtbot, tmp_path, settings, monkeypatch):
     wiz = make_wizard(qtbot, tmp_path, settings, train_max_iter=2, train_restarts=1)
     go_to_collect(qtbot, wiz)
     collect_all(qtbot, wiz)
@@ -501,14 +501,29 @@ def test_training_that_does_not_converge_and_a_cancelled_run(qtbot, tmp_path, se
     page.use_anyway.setChecked(True)
     assert page.isComplete()
 
-    # a long run, stopped: nothing is produced, the way on is to train again
-    page.max_iter.setValue(5000)
-    page.restarts.setValue(100)
-    page.train.click()
-    assert page.running and not page.isComplete()
-    qtbot.waitUntil(lambda: len(page._points) > 0, timeout=WAIT_MS)
-    page.stop.click()
-    qtbot.waitUntil(lambda: not page.running, timeout=WAIT_MS)
+    # a long run, stopped: nothing is produced, the way on is to train again.
+    # The real training, held at each iteration until Stop is pressed, so it
+    # cannot end on its own first, however fast or slow the machine
+    import irmap_gui.core.calibration as calibration
+
+    real_fit = calibration.fit_calibration
+
+    def held_fit(*args, progress=None, cancel=None, **kw):
+        def held_progress(iteration, mse):
+            progress(iteration, mse)
+            cancel.wait(WAIT_MS / 1000)
+
+        return real_fit(*args, progress=held_progress, cancel=cancel, **kw)
+
+    with monkeypatch.context() as m:
+        m.setattr(calibration, "fit_calibration", held_fit)
+        page.max_iter.setValue(5000)
+        page.restarts.setValue(100)
+        page.train.click()
+        assert page.running and not page.isComplete()
+        qtbot.waitUntil(lambda: len(page._points) > 0, timeout=WAIT_MS)
+        page.stop.click()
+        qtbot.waitUntil(lambda: not page.running, timeout=WAIT_MS)
     assert page.calibration is None
     assert "training cancelled; the previous corrector stays in force" in page.result_box.text().lower()
     assert not page.isComplete()
