@@ -436,6 +436,41 @@ def no_return_ratios(r, p, lis, n, alpha, r_max, out):
             out[j] = (1.0 - pd) / (1.0 - alpha * pd)
 
 
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _dda_start(u0, v0, du, dv, cell):
+    """The start of the cell traversal (Amanatides and Woo) of :func:`trace_beam`
+    and :func:`_trace_file`: the start cell, and per axis the step, the ray
+    length to the first crossing and between crossings (cm)."""
+    col = int(math.floor(u0))
+    row = int(math.floor(v0))
+    inf = math.inf
+    if du > 0.0:
+        step_c = 1
+        t_max_c = (col + 1.0 - u0) / du * cell
+        t_delta_c = cell / du
+    elif du < 0.0:
+        step_c = -1
+        t_max_c = (u0 - col) / (-du) * cell
+        t_delta_c = cell / (-du)
+    else:
+        step_c = 0
+        t_max_c = inf
+        t_delta_c = inf
+    if dv > 0.0:
+        step_r = 1
+        t_max_r = (row + 1.0 - v0) / dv * cell
+        t_delta_r = cell / dv
+    elif dv < 0.0:
+        step_r = -1
+        t_max_r = (v0 - row) / (-dv) * cell
+        t_delta_r = cell / (-dv)
+    else:
+        step_r = 0
+        t_max_r = inf
+        t_delta_r = inf
+    return col, row, step_c, t_max_c, t_delta_c, step_r, t_max_r, t_delta_r
+
+
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_hi, rows, cols, rs):
     """Cells that the beam's line passes through from the sensor to ``t_end`` cm
@@ -464,33 +499,7 @@ def trace_beam(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_h
     n : int
         Number of cells written.
     """
-    col = int(math.floor(u0))
-    row = int(math.floor(v0))
-    inf = math.inf
-    if du > 0.0:
-        step_c = 1
-        t_max_c = (col + 1.0 - u0) / du * cell
-        t_delta_c = cell / du
-    elif du < 0.0:
-        step_c = -1
-        t_max_c = (u0 - col) / (-du) * cell
-        t_delta_c = cell / (-du)
-    else:
-        step_c = 0
-        t_max_c = inf
-        t_delta_c = inf
-    if dv > 0.0:
-        step_r = 1
-        t_max_r = (row + 1.0 - v0) / dv * cell
-        t_delta_r = cell / dv
-    elif dv < 0.0:
-        step_r = -1
-        t_max_r = (v0 - row) / (-dv) * cell
-        t_delta_r = cell / (-dv)
-    else:
-        step_r = 0
-        t_max_r = inf
-        t_delta_r = inf
+    col, row, step_c, t_max_c, t_delta_c, step_r, t_max_r, t_delta_r = _dda_start(u0, v0, du, dv, cell)
     n = 0
     m = rows.shape[0]
     # the bounds as one unsigned comparison each, the two ends of the
@@ -568,33 +577,7 @@ def _trace_file(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_
     a cell came closer than the one before it (then the row needs
     :func:`_sort_row_by_distance`; as a rule it does not).
     """
-    col = int(math.floor(u0))
-    row = int(math.floor(v0))
-    inf = math.inf
-    if du > 0.0:
-        step_c = 1
-        t_max_c = (col + 1.0 - u0) / du * cell
-        t_delta_c = cell / du
-    elif du < 0.0:
-        step_c = -1
-        t_max_c = (u0 - col) / (-du) * cell
-        t_delta_c = cell / (-du)
-    else:
-        step_c = 0
-        t_max_c = inf
-        t_delta_c = inf
-    if dv > 0.0:
-        step_r = 1
-        t_max_r = (row + 1.0 - v0) / dv * cell
-        t_delta_r = cell / dv
-    elif dv < 0.0:
-        step_r = -1
-        t_max_r = (v0 - row) / (-dv) * cell
-        t_delta_r = cell / (-dv)
-    else:
-        step_r = 0
-        t_max_r = inf
-        t_delta_r = inf
+    col, row, step_c, t_max_c, t_delta_c, step_r, t_max_r, t_delta_r = _dda_start(u0, v0, du, dv, cell)
     n = 0
     m = beam_li.shape[1]
     n_row = np.uint64(row_hi - row_lo) if row_hi > row_lo else np.uint64(0)
