@@ -107,6 +107,39 @@ def _time_runs(settings, poses, ranges, repeats, progress=None, done=0, spec=Non
     return rates, cpu_rates, mapper, done
 
 
+def time_threads(settings, poses, ranges, repeats, spec=None) -> dict:
+    """``Mapper.run`` with one thread and with two (``Mapper(threads=2)``),
+    taking turns so that a change in the machine's load falls on both; wall
+    clock (CPU time cannot show two cores at work). Returns the best
+    ``scans_per_s_1t`` and ``scans_per_s_2t``, their ratio ``two_vs_one``,
+    ``cpu_2t_vs_1t`` (the CPU time two threads spend over one's) and whether
+    the maps are ``bit_identical``."""
+    from irmap_gui.core.mapper import Mapper
+    from irmap_gui.core.spec import PB9_01
+
+    spec = PB9_01 if spec is None else spec
+    mappers = {t: Mapper(settings, spec=spec, threads=t) for t in (1, 2)}
+    for m in mappers.values():
+        m.run(poses[:64], ranges[:64])  # loads (or compiles) the kernels
+    wall = {1: math.inf, 2: math.inf}
+    cpu = {1: math.inf, 2: math.inf}
+    for _ in range(repeats):
+        for t, m in mappers.items():
+            m.reset()
+            m.grid.log_odds.fill(0.0)
+            m.grid.counts.fill(0)
+            t0 = time.perf_counter()
+            c0 = time.process_time()
+            m.run(poses, ranges)
+            wall[t] = min(wall[t], time.perf_counter() - t0)
+            cpu[t] = min(cpu[t], max(time.process_time() - c0, 1e-9))
+    n = len(poses)
+    return {"scans_per_s_1t": round(n / wall[1], 1), "scans_per_s_2t": round(n / wall[2], 1),
+            "two_vs_one": round(wall[1] / wall[2], 3), "cpu_2t_vs_1t": round(cpu[2] / cpu[1], 3),
+            "bit_identical": bool(np.array_equal(mappers[1].grid.log_odds, mappers[2].grid.log_odds)
+                                  and np.array_equal(mappers[1].grid.counts, mappers[2].grid.counts))}
+
+
 def _spin(seconds: float) -> float:
     """Iterations per second of a plain Python loop run for ``seconds``."""
     n = 0
@@ -155,7 +188,7 @@ def python_share_while_mapping(mapper, poses, ranges, seconds: float = 0.5, batc
 
 
 def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: bool = True,
-                  mapping: str = "bayes", correction: str = "nn", sensor="pb9-01") -> dict:
+                  mapping: str = "bayes", correction: str = "nn", sensor="pb9-01", threads: int = 1) -> dict:
     """Time the mapper; return the figures (see ``docs/mapping.md``).
 
     Returns
@@ -170,7 +203,9 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         second: ``scans_per_s`` times ``beam_cells_per_scan``, the figure to
         compare across scanners), ``sensor``, ``first_step_s``,
         ``python_share_while_mapping`` (:func:`python_share_while_mapping`;
-        None when the process may use only one CPU) and the workload.
+        None when the process may use only one CPU) and the workload; with
+        ``threads=2`` also ``two_threads`` (:func:`time_threads` on the
+        351 x 351 grid; the figures above stay one thread's).
     """
     from irmap_gui.core.mapper import Mapper, MapperSettings
     from irmap_gui.core.sensors import load_sensor, settings_for
@@ -183,6 +218,8 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         raise UserError(f"--scans must be at least 10, got {n_scans}")
     if repeats < 1:
         raise UserError(f"--repeats must be at least 1, got {repeats}")
+    if threads not in (1, 2):
+        raise UserError(f"--threads must be 1 or 2, got {threads}")
     t0 = time.perf_counter()
     first = Mapper(spec=spec)
     first.step((spec.r_max_cm + 30.0, -(spec.r_max_cm + 30.0), 0.0),
@@ -215,6 +252,7 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
     if cpus >= 2:
         mapper.reset()
         python_share = round(python_share_while_mapping(mapper, poses, ranges), 3)
+    two = time_threads(small, poses, ranges, repeats, spec) if threads == 2 else None
     progress.update(done + 1)
     progress.close()
 
@@ -247,6 +285,8 @@ def run_benchmark(n_scans: int = 10000, seed: int = 0, repeats: int = 5, quiet: 
         "ranges": f"raw, uniform {spec.min_range_cm:g}-{spec.r_max_cm:g} cm, whole mm",
         "first_step_s": round(first_step_s, 3),
         "python_share_while_mapping": python_share,
+        "threads": int(threads),
+        "two_threads": two,
         "numba": numba.__version__,
         "cpus": os.cpu_count(),
     }
@@ -275,6 +315,10 @@ def add_parser(subparsers) -> None:
                         "model on four workloads (paper path, scattered poses, lms200, urg-04lx), "
                         "single thread; prints scans/s, cells/s and the ratios (--scans default 2000, "
                         "--repeats default 3)")
+    p.add_argument("--threads", type=int, choices=(1, 2), default=1,
+                   help="2: also time Mapper.run on two threads (the geometry of the next scans "
+                        "traced while this one merges; the same map bit for bit), by wall clock, "
+                        "beside one thread's figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -287,13 +331,14 @@ def run(args) -> int:
         reps = 3 if args.repeats is None else args.repeats
         if n < 10 or reps < 1:
             raise UserError(f"--scans must be at least 10 and --repeats at least 1, got {n} and {reps}")
-        res = compare(n, args.seed, reps)
+        res = compare(n, args.seed, reps, threads=args.threads)
         print(json.dumps(res) if args.json else format_table(res))
         sys.stdout.flush()
         return EXIT_OK
     res = run_benchmark(10000 if args.scans is None else args.scans, args.seed,
                         5 if args.repeats is None else args.repeats, quiet=args.quiet or args.json,
-                        mapping=args.mapping, correction=args.correction, sensor=args.sensor)
+                        mapping=args.mapping, correction=args.correction, sensor=args.sensor,
+                        threads=args.threads)
     if args.json:
         print(json.dumps(res))
     else:
@@ -305,6 +350,9 @@ def run(args) -> int:
               f"one step per call: {res['scans_per_s_step']:,.0f} scans/s; "
               f"by CPU time: {res['scans_per_s_cpu']:,.0f} / {res['scans_per_s_3501_cpu']:,.0f}"
               + ("" if res["python_share_while_mapping"] is None else
-                 f"; another thread's Python while mapping: {res['python_share_while_mapping']:.0%} of its speed alone"))
+                 f"; another thread's Python while mapping: {res['python_share_while_mapping']:.0%} of its speed alone")
+              + ("" if res["two_threads"] is None else
+                 f"; two threads: {res['two_threads']['scans_per_s_2t']:,.0f} scans/s against one's "
+                 f"{res['two_threads']['scans_per_s_1t']:,.0f} ({res['two_threads']['two_vs_one']:.2f}x, wall clock)"))
     sys.stdout.flush()
     return EXIT_OK

@@ -19,7 +19,6 @@ import time
 
 import numpy as np
 
-from irmap_gui.core import kernels
 from irmap_gui.core.kernels import plain
 
 #: The implementations compared, in the order printed.
@@ -30,22 +29,15 @@ def reference_inputs(mapper, poses, ranges_cm):
     """What the plain references take for these scans, prepared by the
     mapper itself (corrected readings, beam kinds, sensor poses), so that
     both map the same readings."""
-    P = np.ascontiguousarray(poses, dtype=np.float64)
-    corrected, kind = mapper.classify(np.asarray(ranges_cm, dtype=np.float64))
-    if mapper.settings.no_return == "skip":
-        kind = np.where(kind == kernels.BEAM_NO_RETURN, kernels.BEAM_SKIP, kind).astype(np.int8)
-    pose4 = mapper._sensor_poses(P)
-    d_row, d_col = mapper._shift()
-    return (mapper.grid.cell_cm, mapper._ref[0], mapper._ref[1], d_row, d_col,
-            *(np.ascontiguousarray(a) for a in pose4), mapper._beam_cos, mapper._beam_sin,
-            np.ascontiguousarray(corrected), np.ascontiguousarray(kind))
+    lattice, sensor, beam_cos, beam_sin, z_cm, kind = mapper.kernel_inputs(poses, ranges_cm)
+    return (*lattice, *sensor, beam_cos, beam_sin, z_cm, kind)
 
 
 def run_reference(name: str, mapper, grid: np.ndarray, inputs) -> int:
     """Map ``inputs`` (:func:`reference_inputs`) into ``grid`` (in place; log-odds,
     or odds for ``plain_odds``) with the named reference and the mapper's
     model; returns the cells traced."""
-    m = mapper._model
+    m = mapper.kernel_model
     if name == "plain_hit_miss":
         return int(plain.plain_hit_miss(grid, *inputs, m.r_max, m.lo, m.hi, m.hit_lo, m.miss_lo))
     fn = {"plain_log_odds": plain.plain_log_odds, "plain_odds": plain.plain_odds}[name]
@@ -96,7 +88,7 @@ def _timed(fn):
     return time.perf_counter() - t0, time.process_time() - c0, out
 
 
-def compare(n_scans: int = 2000, seed: int = 0, repeats: int = 3) -> dict:
+def compare(n_scans: int = 2000, seed: int = 0, repeats: int = 3, threads: int = 1) -> dict:
     """Time every implementation on every workload (single thread, best of
     ``repeats``, the implementations taking turns so that a change in the
     machine's load falls on all of them). Returns ``{"workloads": [...]}``,
@@ -105,7 +97,10 @@ def compare(n_scans: int = 2000, seed: int = 0, repeats: int = 3) -> dict:
     (this process's CPU time), and ``ratios``: the mapper's cells per CPU
     second over each reference's (``mapper_vs_plain_log_odds``,
     ``mapper_vs_plain_odds``, ``inverse_vs_plain_hit_miss``); CPU time,
-    because other processes on a shared machine do not inflate it."""
+    because other processes on a shared machine do not inflate it. With
+    ``threads=2`` each workload also has ``two_threads``: the mapper on one
+    and on two threads by wall clock
+    (:func:`irmap_gui.commands.bench.time_threads`)."""
     from irmap_gui.core.mapper import Mapper
 
     results = []
@@ -156,8 +151,12 @@ def compare(n_scans: int = 2000, seed: int = 0, repeats: int = 3) -> dict:
         row["ratios"] = {"mapper_vs_plain_log_odds": round(cps["mapper"] / cps["plain_log_odds"], 3),
                          "mapper_vs_plain_odds": round(cps["mapper"] / cps["plain_odds"], 3),
                          "inverse_vs_plain_hit_miss": round(cps["mapper_inverse"] / cps["plain_hit_miss"], 3)}
+        if threads == 2:
+            from irmap_gui.commands.bench import time_threads
+
+            row["two_threads"] = time_threads(s, poses, ranges, repeats, spec)
         results.append(row)
-    return {"workloads": results, "repeats": int(repeats), "seed": int(seed), "threads": 1}
+    return {"workloads": results, "repeats": int(repeats), "seed": int(seed), "threads": int(threads)}
 
 
 def format_table(res: dict) -> str:
@@ -175,5 +174,13 @@ def format_table(res: dict) -> str:
         lines.append(f"| {w['workload']} | {w['beams']} | {w['cells_per_scan']:,.0f} | " + " | ".join(cells)
                      + f" | {r['mapper_vs_plain_log_odds']:.2f}x | {r['mapper_vs_plain_odds']:.2f}x"
                        f" | {r['inverse_vs_plain_hit_miss']:.2f}x |")
+    two = [w for w in res["workloads"] if w.get("two_threads")]
+    if two:
+        lines.append("\n| workload | mapper, 1 thread | 2 threads | 2 / 1 | CPU 2 / 1 | same map |")
+        lines.append("|---|---|---|---|---|---|")
+        for w in two:
+            t = w["two_threads"]
+            lines.append(f"| {w['workload']} | {t['scans_per_s_1t']:,.0f} | {t['scans_per_s_2t']:,.0f} | "
+                         f"{t['two_vs_one']:.2f}x | {t['cpu_2t_vs_1t']:.2f}x | {'yes' if t['bit_identical'] else 'NO'} |")
     return "\n".join(lines) + ("\n(scans/s and M cells traced per second, wall clock; ratios per traced cell "
-                               "by CPU time, same run)")
+                               "by CPU time, same run; two threads against one by wall clock)")

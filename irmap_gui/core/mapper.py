@@ -122,7 +122,7 @@ class Mapper:
     """
 
     def __init__(self, settings: MapperSettings | None = None, corrector=None,
-                 spec: SensorSpec = PB9_01):
+                 spec: SensorSpec = PB9_01, threads: int = 1):
         # no settings: the defaults with the profile's R_max (for the PB9-01, the defaults)
         if settings is None and spec.r_max_cm != MapperSettings.r_max_cm:
             settings = replace(MapperSettings(), r_max_cm=float(spec.r_max_cm))
@@ -161,6 +161,11 @@ class Mapper:
         self._max_cells = int(math.floor(s.max_size_cm / s.cell_cm + 1e-9)) + 1
         m_cells = int(2.0 * s.r_max_cm / s.cell_cm) + 8
         self._ws = kernels.Workspace(s.window_cells, spec.n_beams, m_cells)
+        if threads not in (1, 2):
+            raise ValueError(f"threads must be 1 or 2, got {threads!r}")
+        # run() of many bayes scans on two cores: the same map bit for bit
+        self.threads = threads
+        self._two = kernels.TwoThreads(spec.n_beams, m_cells, s.window_cells) if threads == 2 else None
         # eq. 2 compiled, with a table of every whole-millimetre reading up
         # to 2 R_max (readings from the wire are whole millimetres)
         self._nn = None
@@ -266,7 +271,7 @@ class Mapper:
 
     def copy(self) -> "Mapper":
         """An independent mapper with the same settings, corrector and state."""
-        m = Mapper(self.settings, self.corrector, self.spec)
+        m = Mapper(self.settings, self.corrector, self.spec, threads=self.threads)
         m.set_state(self.get_state())
         return m
 
@@ -494,15 +499,38 @@ class Mapper:
         g = self.grid
         d_row, d_col = self._shift()
         ws = self._ws
-        kernels.map_scans(g.log_odds, g.counts, (g.cell_cm, self._ref[0], self._ref[1], d_row, d_col),
-                          pose4, np.ascontiguousarray(active), self._beam_cos, self._beam_sin, z, kind,
-                          self._model, ws)
+        args = (g.log_odds, g.counts, (g.cell_cm, self._ref[0], self._ref[1], d_row, d_col),
+                pose4, np.ascontiguousarray(active), self._beam_cos, self._beam_sin, z, kind, self._model, ws)
+        two = self._two
+        if two is not None and self._mode == kernels.MODE_BAYES and n >= 2 * two.k_scans:
+            two.map(*args)
+        else:
+            kernels.map_scans(*args)
         self.stats.scans += int(ws.state[6])
         self._has_local = ws.state[6] > 0
         r = ws.region_out
         region = Region(int(r[0]), int(r[1]), int(r[2]), int(r[3]))
         self.last_region = region
         return region
+
+    @property
+    def kernel_model(self) -> kernels.KernelModel:
+        """The scan kernel's constants (sensor model, clamp, window, mode)."""
+        return self._model
+
+    def kernel_inputs(self, poses, ranges_cm) -> tuple:
+        """What the scan kernel maps for these scans (every pose taken as
+        valid), for other implementations of the same step to map the same:
+        ``(lattice, sensor, beam_cos, beam_sin, z_cm, kind)`` as
+        :func:`kernels.map_scans` takes them (the no-return rule applied)."""
+        P = np.ascontiguousarray(poses, dtype=np.float64)
+        corrected, kind = self.classify(ranges_cm)
+        if self.settings.no_return == "skip":
+            kind = np.where(kind == kernels.BEAM_NO_RETURN, kernels.BEAM_SKIP, kind).astype(np.int8)
+        lattice = (self.grid.cell_cm, self._ref[0], self._ref[1], *self._shift())
+        sensor = tuple(np.ascontiguousarray(a) for a in self._sensor_poses(P))
+        return (lattice, sensor, self._beam_cos, self._beam_sin, np.ascontiguousarray(corrected),
+                np.ascontiguousarray(kind))
 
     # -- the last scan's local map ---------------------------------------------
     def local_map(self):

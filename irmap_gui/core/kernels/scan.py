@@ -20,6 +20,155 @@ from irmap_gui.core.kernels.traversal import _sort_row_by_distance, _trace_file,
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def _trace_scan(u0, v0, cs, sn, beam_cos, beam_sin, z_row, kind_row, sig_a, sig_b, sig_c, extent,
+                r_max, cell, d_row, d_col, nrows, ncols, wr0, wc0, wsize, beam_n, beam_li, beam_r,
+                touched, touched_list, touched_row, counts_flat, box):
+    """The geometry of one scan (MODE_BAYES): every beam traced and filed
+    (:func:`_trace_file`), sorted by distance where needed, its cells counted
+    in ``counts_flat`` and listed once in ``touched_list`` (window index) and
+    ``touched_row`` (flat grid index), ``touched`` marking them; ``box``
+    (row0, row1, col0, col1, inclusive, grid indices) grows to hold them.
+    Reads nothing of the map's log-odds, so it can run ahead of the scans
+    before it (:mod:`.pipelined`). Returns the number of touched cells."""
+    nt = 0
+    for b in range(beam_cos.shape[0]):
+        beam_n[b] = 0
+        kb = kind_row[b]
+        if kb == BEAM_SKIP:
+            continue
+        # world direction = sensor heading rotated by the beam angle
+        wx = cs * beam_cos[b] - sn * beam_sin[b]
+        wy = sn * beam_cos[b] + cs * beam_sin[b]
+        if kb == BEAM_RETURN:
+            z = z_row[b]
+            sigma = (sig_a * z + sig_b) * z + sig_c
+            t_end = z + extent * sigma
+            if t_end > r_max:
+                t_end = r_max
+        else:
+            t_end = r_max
+        n, nt, i0, j0, i1, j1, unsorted = _trace_file(
+            u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
+            -d_col, ncols - d_col, wr0, wc0, wsize, ncols, b, beam_li, beam_r,
+            touched, touched_list, touched_row, nt, counts_flat)
+        if n == 0:
+            continue
+        for i in (i0 + d_row, i1 + d_row):
+            if i < box[0]:
+                box[0] = i
+            if i > box[1]:
+                box[1] = i
+        for j in (j0 + d_col, j1 + d_col):
+            if j < box[2]:
+                box[2] = j
+            if j > box[3]:
+                box[3] = j
+        if unsorted:
+            _sort_row_by_distance(beam_li[b], beam_r[b], n)
+        beam_n[b] = n
+    return nt
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def _weigh_scratch(m, nbeam):
+    """The scratch arrays of :func:`_weigh_scan` for beams of at most ``m`` cells."""
+    return (np.empty(m, np.float64), np.empty(nbeam, np.int64), np.empty(nbeam, np.int64),
+            np.empty(m + 1, np.int64), np.empty(4, np.int64), np.empty(4, np.int64),
+            np.empty(4, np.float64), np.empty(4, np.float64), np.empty((m, 4), np.float64),
+            np.empty((m, 4), np.float64), np.empty((m, 4), np.float64), np.empty((m, 4), np.float64),
+            np.empty((m, 4), np.float64), np.empty((m, 4), np.float64), np.empty((m, 4), np.int64))
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def _weigh_scan(z_row, kind_row, beam_n, beam_li, beam_r, touched_list, touched_row, nt, keep,
+                lo_flat, lo, hi, sig_a, sig_b, sig_c, alpha, r_max, local, touched,
+                p_cache, product, tmp_e, tmp_g, tmp_bits, scratch):
+    """Eq. 12 for one traced scan (:func:`_trace_scan`'s output) from the map
+    before it, and eq. 7: its evidence added to ``lo_flat``, clamped. With
+    ``keep`` the scan's local map stays in ``local``; otherwise ``local`` and
+    ``touched`` are cleared on the way."""
+    ratio, order, order_in, n_count, b4, n4, z4, sig4, g4, h4, pd4, u4, e4, out4, bits4 = scratch
+    nbeam = kind_row.shape[0]
+    # p(o) of every touched cell from the map before the scan, once
+    for t in range(nt):
+        tmp_e[t] = -lo_flat[np.uintp(touched_row[t])]
+    exp_array(tmp_e, nt, tmp_g, tmp_bits)
+    for t in range(nt):
+        li = np.uintp(touched_list[t])
+        p_cache[li] = 1.0 / (1.0 + tmp_g[t])
+        product[li] = 1.0
+    # returns four at a time, grouped by length so the lanes are alike
+    nret = 0
+    n_top = 0
+    for b in range(nbeam):
+        n = beam_n[b]
+        if n == 0:
+            continue
+        if kind_row[b] == BEAM_RETURN:
+            order_in[nret] = b
+            nret += 1
+            n_top = max(n_top, n)
+        else:
+            b_li = beam_li[b]
+            no_return_ratios(beam_r[b], p_cache, b_li, n, alpha, r_max, ratio)
+            for k in range(n):
+                _fold_ratio(b_li[k], ratio[k], product, local)
+    # stable counting sort by cell count (beam order within a count)
+    for v in range(n_top + 1):
+        n_count[v] = 0
+    for i in range(nret):
+        n_count[beam_n[order_in[i]]] += 1
+    start = 0
+    for v in range(n_top + 1):
+        c = n_count[v]
+        n_count[v] = start
+        start += c
+    for i in range(nret):
+        b = order_in[i]
+        v = beam_n[b]
+        order[n_count[v]] = b
+        n_count[v] += 1
+    for grp in range(0, nret, 4):
+        for l in range(4):
+            if grp + l < nret:
+                b = order[grp + l]
+                z = z_row[b]
+                b4[l] = b
+                n4[l] = beam_n[b]
+                z4[l] = z
+                sig4[l] = (sig_a * z + sig_b) * z + sig_c
+            else:
+                b4[l] = order[grp]
+                n4[l] = 0
+                z4[l] = 1.0
+                sig4[l] = 1.0
+        eq12_ratios(beam_r, beam_li, p_cache, b4, n4, z4, sig4, alpha, r_max,
+                    g4, h4, pd4, u4, e4, bits4, out4, True, product, local)
+    # the log of each cell's product (in [1e-280, 1e280]), vectorised
+    for t in range(nt):
+        tmp_e[t] = product[np.uintp(touched_list[t])]
+    log_array(tmp_e, nt, tmp_g, tmp_bits)
+    # eq. 7: add the local map to the global one, clamp
+    if keep:
+        # the last scan's local map stays for the caller
+        for t in range(nt):
+            li = np.uintp(touched_list[t])
+            gi = np.uintp(touched_row[t])
+            ev = local[li] + tmp_g[t]
+            local[li] = ev
+            lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
+    else:
+        # the others' are cleared on the way (nothing left to clear)
+        for t in range(nt):
+            li = np.uintp(touched_list[t])
+            gi = np.uintp(touched_row[t])
+            ev = local[li] + tmp_g[t]
+            local[li] = 0.0
+            touched[li] = 0
+            lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                       sensor_x, sensor_y, sensor_cos, sensor_sin, active,
                       beam_cos, beam_sin, z_cm, kind,
@@ -99,21 +248,13 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     rows = np.empty(m, np.int64)
     cols = np.empty(m, np.int64)
     rs = np.empty(m, np.float64)
-    ratio = np.empty(m, np.float64)
-    order = np.empty(nbeam, np.int64)
-    order_in = np.empty(nbeam, np.int64)
-    n_count = np.empty(m + 1, np.int64)
-    b4 = np.empty(4, np.int64)
-    n4 = np.empty(4, np.int64)
-    z4 = np.empty(4, np.float64)
-    sig4 = np.empty(4, np.float64)
-    g4 = np.empty((m, 4), np.float64)
-    h4 = np.empty((m, 4), np.float64)
-    pd4 = np.empty((m, 4), np.float64)
-    u4 = np.empty((m, 4), np.float64)
-    e4 = np.empty((m, 4), np.float64)
-    out4 = np.empty((m, 4), np.float64)
-    bits4 = np.empty((m, 4), np.int64)
+    scratch = _weigh_scratch(m, nbeam)
+    # the Bayes scans' changed box, inclusive (see _trace_scan)
+    box = np.empty(4, np.int64)
+    box[0] = nrows
+    box[1] = -1
+    box[2] = ncols
+    box[3] = -1
     inv_cell = 1.0 / cell
     rr0 = nrows
     rr1 = -1
@@ -145,6 +286,16 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         state[2] = wc0 + d_col
         cs = sensor_cos[s]
         sn = sensor_sin[s]
+        if bayes:
+            nt = _trace_scan(u0, v0, cs, sn, beam_cos, beam_sin, z_cm[s], kind[s], sig_a, sig_b, sig_c,
+                             extent, r_max, cell, d_row, d_col, nrows, ncols, wr0, wc0, wsize,
+                             beam_n, beam_li, beam_r, touched, touched_list, touched_row, counts_flat, box)
+            _weigh_scan(z_cm[s], kind[s], beam_n, beam_li, beam_r, touched_list, touched_row, nt,
+                        s == last, lo_flat, lo, hi, sig_a, sig_b, sig_c, alpha, r_max, local, touched,
+                        p_cache, product, tmp_e, tmp_g, tmp_bits, scratch)
+            state[0] = nt if s == last else 0
+            n_scans += 1
+            continue
         for b in range(nbeam):
             beam_n[b] = 0
             kb = kind[s, b]
@@ -162,29 +313,6 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             else:
                 sigma = 1.0
                 t_end = r_max
-            if bayes:
-                # traced and filed in one pass; touched_row holds the flat
-                # grid index of each listed cell
-                n, nt, i0, j0, i1, j1, unsorted = _trace_file(
-                    u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
-                    -d_col, ncols - d_col, wr0, wc0, wsize, ncols, b, beam_li, beam_r,
-                    touched, touched_list, touched_row, nt, counts_flat)
-                if n == 0:
-                    continue
-                for i in (i0 + d_row, i1 + d_row):
-                    if i < rr0:
-                        rr0 = i
-                    if i > rr1:
-                        rr1 = i
-                for j in (j0 + d_col, j1 + d_col):
-                    if j < cc0:
-                        cc0 = j
-                    if j > cc1:
-                        cc1 = j
-                if unsorted:
-                    _sort_row_by_distance(beam_li[b], beam_r[b], n)
-                beam_n[b] = n
-                continue
             n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
                            -d_col, ncols - d_col, rows, cols, rs)
             if n == 0:
@@ -239,90 +367,6 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                     if v > local[li]:
                         local[li] = v
             beam_n[b] = n
-        if bayes:
-            # p(o) of every touched cell from the map before the scan, once
-            for t in range(nt):
-                tmp_e[t] = -lo_flat[np.uintp(touched_row[t])]
-            exp_array(tmp_e, nt, tmp_g, tmp_bits)
-            for t in range(nt):
-                li = np.uintp(touched_list[t])
-                p_cache[li] = 1.0 / (1.0 + tmp_g[t])
-                product[li] = 1.0
-            # returns four at a time, grouped by length so the lanes are alike
-            nret = 0
-            n_top = 0
-            for b in range(nbeam):
-                n = beam_n[b]
-                if n == 0:
-                    continue
-                if kind[s, b] == BEAM_RETURN:
-                    order_in[nret] = b
-                    nret += 1
-                    n_top = max(n_top, n)
-                else:
-                    b_li = beam_li[b]
-                    no_return_ratios(beam_r[b], p_cache, b_li, n, alpha, r_max, ratio)
-                    for k in range(n):
-                        _fold_ratio(b_li[k], ratio[k], product, local)
-            # stable counting sort by cell count (beam order within a count)
-            for v in range(n_top + 1):
-                n_count[v] = 0
-            for i in range(nret):
-                n_count[beam_n[order_in[i]]] += 1
-            start = 0
-            for v in range(n_top + 1):
-                c = n_count[v]
-                n_count[v] = start
-                start += c
-            for i in range(nret):
-                b = order_in[i]
-                v = beam_n[b]
-                order[n_count[v]] = b
-                n_count[v] += 1
-            for grp in range(0, nret, 4):
-                for l in range(4):
-                    if grp + l < nret:
-                        b = order[grp + l]
-                        z = z_cm[s, b]
-                        b4[l] = b
-                        n4[l] = beam_n[b]
-                        z4[l] = z
-                        sig4[l] = (sig_a * z + sig_b) * z + sig_c
-                    else:
-                        b4[l] = order[grp]
-                        n4[l] = 0
-                        z4[l] = 1.0
-                        sig4[l] = 1.0
-                eq12_ratios(beam_r, beam_li, p_cache, b4, n4, z4, sig4, alpha, r_max,
-                          g4, h4, pd4, u4, e4, bits4, out4, True, product, local)
-        if bayes:
-            # the log of each cell's product (in [1e-280, 1e280]), vectorised
-            for t in range(nt):
-                tmp_e[t] = product[np.uintp(touched_list[t])]
-            log_array(tmp_e, nt, tmp_g, tmp_bits)
-        # eq. 7: add the local map to the global one, clamp
-        if bayes:
-            if s == last:
-                # the last scan's local map stays for the caller
-                for t in range(nt):
-                    li = np.uintp(touched_list[t])
-                    gi = np.uintp(touched_row[t])
-                    ev = local[li] + tmp_g[t]
-                    local[li] = ev
-                    lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
-                state[0] = nt
-            else:
-                # the others' are cleared on the way (nothing left to clear)
-                for t in range(nt):
-                    li = np.uintp(touched_list[t])
-                    gi = np.uintp(touched_row[t])
-                    ev = local[li] + tmp_g[t]
-                    local[li] = 0.0
-                    touched[li] = 0
-                    lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
-                state[0] = 0
-            n_scans += 1
-            continue
         for t in range(nt):
             li = np.uintp(touched_list[t])
             i = np.uintp(touched_row[t])
@@ -343,6 +387,10 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         state[0] = nt
         n_scans += 1
     state[6] = n_scans
+    rr0 = min(rr0, box[0])
+    rr1 = max(rr1, box[1])
+    cc0 = min(cc0, box[2])
+    cc1 = max(cc1, box[3])
     if rr1 >= rr0:
         region_out[0] = rr0
         region_out[1] = rr1 + 1
