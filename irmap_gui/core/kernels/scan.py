@@ -174,7 +174,7 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                       beam_cos, beam_sin, z_cm, kind,
                       sig_a, sig_b, sig_c, extent, alpha, r_max, lo, hi, half, mode,
                       hit_lo, miss_lo,
-                      local, touched, touched_list, touched_row, touched_col, p_cache, product,
+                      local, touched, touched_list, touched_row, p_cache, product,
                       tmp_e, tmp_g, tmp_bits, beam_n, beam_li, beam_r, state, region_out):
     """Map scans into the grid (in place): the whole mapping step.
 
@@ -220,10 +220,9 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         The local map, window-indexed; all zero where ``touched`` is unset.
         On return they hold the last mapped scan's local map: its evidence
         in log-odds (MODE_BAYES), or 1 = miss / 2 = hit.
-    touched_list, touched_row, touched_col : ((2 half + 1)^2 + 1,) int64
-        Window index and grid (row, col) of the touched cells of the last scan
-        (MODE_BAYES: ``touched_row`` holds the flat grid index
-        ``row * W + col`` instead, and ``touched_col`` is unused).
+    touched_list, touched_row : ((2 half + 1)^2 + 1,) int64
+        Window index and flat grid index ``row * W + col`` of the touched
+        cells of the last scan.
     p_cache, product : ((2 half + 1)^2,) float64
         Scratch: p(o) of each touched cell before the scan (computed once
         per cell and scan, after every beam has been traced), and the running
@@ -305,14 +304,7 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             wx = cs * beam_cos[b] - sn * beam_sin[b]
             wy = sn * beam_cos[b] + cs * beam_sin[b]
             z = z_cm[s, b]
-            if kb == BEAM_RETURN:
-                sigma = (sig_a * z + sig_b) * z + sig_c
-                t_end = z + extent * sigma if bayes else z
-                if t_end > r_max:
-                    t_end = r_max
-            else:
-                sigma = 1.0
-                t_end = r_max
+            t_end = min(z, r_max) if kb == BEAM_RETURN else r_max
             n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
                            -d_col, ncols - d_col, rows, cols, rs)
             if n == 0:
@@ -334,56 +326,50 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             # (without a branch: the list slot is written, and kept if new)
             end_row = -1
             end_col = -1
-            if kb == BEAM_RETURN and not bayes:
+            if kb == BEAM_RETURN:
                 # the cell containing the reading's end point (a hit)
                 end_col = int(math.floor(u0 + wx * z * inv_cell))
                 end_row = int(math.floor(v0 - wy * z * inv_cell))
             for k in range(n):
                 li = (rows[k] - wr0) * wsize + (cols[k] - wc0)
-                i = rows[k] + d_row
-                j = cols[k] + d_col
-                beam_li[b, k] = li
-                beam_r[b, k] = rs[k]
+                gi = (rows[k] + d_row) * ncols + (cols[k] + d_col)
                 # indices >= 0 by construction: as unsigned, numba adds no
                 # negative-index wraparound to each access
                 uli = np.uintp(li)
                 unt = np.uintp(nt)
-                ui = np.uintp(i)
-                uj = np.uintp(j)
+                ugi = np.uintp(gi)
                 fresh = 1 - touched[uli]
                 touched[uli] = 1
                 touched_list[unt] = li
-                touched_row[unt] = i
-                touched_col[unt] = j
+                touched_row[unt] = gi
                 nt += fresh
-                c = counts[ui, uj]
+                c = counts_flat[ugi]
                 if c < 4294967295:
-                    counts[ui, uj] = c + 1
-                if not bayes:
-                    # 1 = free, 2 = occupied; occupied wins within a scan
-                    v = 1.0
-                    if k == n - 1 and end_row == rows[k] and end_col == cols[k]:
-                        v = 2.0
-                    if v > local[li]:
-                        local[li] = v
+                    counts_flat[ugi] = c + 1
+                # 1 = free, 2 = occupied; occupied wins within a scan
+                v = 1.0
+                if k == n - 1 and end_row == rows[k] and end_col == cols[k]:
+                    v = 2.0
+                if v > local[uli]:
+                    local[uli] = v
             beam_n[b] = n
         for t in range(nt):
             li = np.uintp(touched_list[t])
-            i = np.uintp(touched_row[t])
-            j = np.uintp(touched_col[t])
+            gi = np.uintp(touched_row[t])
+            x = lo_flat[gi]
             if mode == MODE_INVERSE:
                 if local[li] == 2.0:
-                    x = log_odds[i, j] + hit_lo
+                    x = x + hit_lo
                 else:
-                    x = log_odds[i, j] + miss_lo
+                    x = x + miss_lo
             else:
                 # direct: every reading is plotted and stays plotted; a crossing
                 # beam frees only cells no reading has marked
-                if local[li] == 2.0 or log_odds[i, j] >= hi:
+                if local[li] == 2.0 or x >= hi:
                     x = hi
                 else:
                     x = lo
-            log_odds[i, j] = min(max(x, lo), hi)
+            lo_flat[gi] = min(max(x, lo), hi)
         state[0] = nt
         n_scans += 1
     state[6] = n_scans

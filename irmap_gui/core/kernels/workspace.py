@@ -5,7 +5,7 @@ out buffers as plain arrays (numba compiles one specialisation for them, and
 a typed container would cost a box and an unbox at every call). Here they are
 built once for a window size and beam count, held together, and spread into
 the compiled call by :func:`map_scans`, so a caller passes three objects where
-the kernel takes forty-two arguments.
+the kernel takes forty-one arguments.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ class Workspace:
     kernel's docstring says what each holds.
     """
 
-    __slots__ = ("local", "touched", "touched_list", "touched_row", "touched_col", "p_cache",
+    __slots__ = ("local", "touched", "touched_list", "touched_row", "p_cache",
                  "product", "tmp_e", "tmp_g", "tmp_bits", "beam_n", "beam_li", "beam_r",
                  "state", "region_out", "buffers")
 
@@ -63,7 +63,6 @@ class Workspace:
         # +1: the kernel's branch-free append writes one slot past the list
         self.touched_list = np.zeros(w2 + 1, dtype=np.int64)
         self.touched_row = np.zeros(w2 + 1, dtype=np.int64)
-        self.touched_col = np.zeros(w2 + 1, dtype=np.int64)
         self.p_cache = np.zeros(w2, dtype=np.float64)
         self.product = np.ones(w2, dtype=np.float64)
         self.tmp_e = np.zeros(w2, dtype=np.float64)
@@ -76,7 +75,7 @@ class Workspace:
         self.region_out = np.zeros(4, dtype=np.int64)
         # in the kernel's order, built once: a call spreads one tuple
         self.buffers = (self.local, self.touched, self.touched_list, self.touched_row,
-                        self.touched_col, self.p_cache, self.product, self.tmp_e, self.tmp_g,
+                        self.p_cache, self.product, self.tmp_e, self.tmp_g,
                         self.tmp_bits, self.beam_n, self.beam_li, self.beam_r, self.state,
                         self.region_out)
 
