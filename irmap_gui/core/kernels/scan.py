@@ -16,7 +16,7 @@ from irmap_gui.core.kernels.codes import (
 )
 from irmap_gui.core.kernels.eq12 import _fold_ratio, eq12_ratios, no_return_ratios
 from irmap_gui.core.kernels.fastmath import exp_array, log_array
-from irmap_gui.core.kernels.traversal import _sort_row_by_distance, _trace_file, trace_beam
+from irmap_gui.core.kernels.traversal import _sort_row_by_distance, _trace_file, _trace_mark
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
@@ -244,9 +244,6 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
     wsize = 2 * half + 1
     nscan, nbeam = z_cm.shape
     m = int(2.0 * r_max / cell) + 8
-    rows = np.empty(m, np.int64)
-    cols = np.empty(m, np.int64)
-    rs = np.empty(m, np.float64)
     scratch = _weigh_scratch(m, nbeam)
     # the Bayes scans' changed box, inclusive (see _trace_scan)
     box = np.empty(4, np.int64)
@@ -305,53 +302,29 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             wy = sn * beam_cos[b] + cs * beam_sin[b]
             z = z_cm[s, b]
             t_end = min(z, r_max) if kb == BEAM_RETURN else r_max
-            n = trace_beam(u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row,
-                           -d_col, ncols - d_col, rows, cols, rs)
-            if n == 0:
-                continue
-            # rows and columns are monotone along a beam: its cells lie in the
-            # box of the first and last in traversal order (before sorting)
-            for k in (0, n - 1):
-                i = rows[k] + d_row
-                j = cols[k] + d_col
-                if i < rr0:
-                    rr0 = i
-                if i > rr1:
-                    rr1 = i
-                if j < cc0:
-                    cc0 = j
-                if j > cc1:
-                    cc1 = j
-            # window index of each cell; the scan's touched cells listed once
-            # (without a branch: the list slot is written, and kept if new)
             end_row = -1
             end_col = -1
             if kb == BEAM_RETURN:
                 # the cell containing the reading's end point (a hit)
                 end_col = int(math.floor(u0 + wx * z * inv_cell))
                 end_row = int(math.floor(v0 - wy * z * inv_cell))
-            for k in range(n):
-                li = (rows[k] - wr0) * wsize + (cols[k] - wc0)
-                gi = (rows[k] + d_row) * ncols + (cols[k] + d_col)
-                # indices >= 0 by construction: as unsigned, numba adds no
-                # negative-index wraparound to each access
-                uli = np.uintp(li)
-                unt = np.uintp(nt)
-                ugi = np.uintp(gi)
-                fresh = 1 - touched[uli]
-                touched[uli] = 1
-                touched_list[unt] = li
-                touched_row[unt] = gi
-                nt += fresh
-                c = counts_flat[ugi]
-                if c < 4294967295:
-                    counts_flat[ugi] = c + 1
-                # 1 = free, 2 = occupied; occupied wins within a scan
-                v = 1.0
-                if k == n - 1 and end_row == rows[k] and end_col == cols[k]:
-                    v = 2.0
-                if v > local[uli]:
-                    local[uli] = v
+            # traced and marked in one pass; touched_row holds the flat grid index
+            n, nt, i0, j0, i1, j1 = _trace_mark(
+                u0, v0, wx, -wy, t_end, cell, r_max, -d_row, nrows - d_row, -d_col, ncols - d_col, m,
+                wr0, wc0, wsize, ncols, end_row, end_col, local, touched, touched_list, touched_row,
+                nt, counts_flat)
+            if n == 0:
+                continue
+            for i in (i0 + d_row, i1 + d_row):
+                if i < rr0:
+                    rr0 = i
+                if i > rr1:
+                    rr1 = i
+            for j in (j0 + d_col, j1 + d_col):
+                if j < cc0:
+                    cc0 = j
+                if j > cc1:
+                    cc1 = j
             beam_n[b] = n
         for t in range(nt):
             li = np.uintp(touched_list[t])

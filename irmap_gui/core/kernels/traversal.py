@@ -227,3 +227,77 @@ def _sort_row_by_distance(li, rs, n):
             j -= 1
         rs[j + 1] = ri
         li[j + 1] = lo
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def _trace_mark(u0, v0, du, dv, t_end, cell, r_max, row_lo, row_hi, col_lo, col_hi, m,
+                wr0, wc0, wsize, ncols, end_row, end_col, local, touched, touched_list, touched_g,
+                nt, counts_flat):
+    """:func:`trace_beam` and the fixed model's marks fused in one pass
+    (MODE_INVERSE, MODE_DIRECT): the same (at most ``m``) cells, each marked
+    1 (free) in ``local`` unless marked already, listed once in the scan's
+    touched list (window index in ``touched_list``, flat grid index in
+    ``touched_g``) and counted; the last cell is marked 2 (occupied) when it
+    is the cell ``(end_row, end_col)`` holding the reading's end.
+
+    Returns ``(n, nt, row0, col0, row1, col1)``: the cells, the new length of
+    the touched list, and the (reference-lattice) row and column of the
+    first and last cell (whose box holds the beam's cells).
+    """
+    col, row, step_c, t_max_c, t_delta_c, step_r, t_max_r, t_delta_r = _dda_start(u0, v0, du, dv, cell)
+    n = 0
+    n_row = np.uint64(row_hi - row_lo) if row_hi > row_lo else np.uint64(0)
+    n_col = np.uint64(col_hi - col_lo) if col_hi > col_lo else np.uint64(0)
+    t_stop = min(t_end, r_max + cell)
+    li = (row - wr0) * wsize + (col - wc0)
+    gi = (row - row_lo) * ncols + (col - col_lo)
+    dli_r = step_r * wsize
+    dgi_r = step_r * ncols
+    row0 = row
+    col0 = col
+    row1 = row
+    col1 = col
+    li1 = li
+    while True:
+        dx = col + 0.5 - u0
+        dy = row + 0.5 - v0
+        rc = math.sqrt(dx * dx + dy * dy) * cell
+        if rc < r_max and np.uint64(row - row_lo) < n_row and np.uint64(col - col_lo) < n_col and n < m:
+            if n == 0:
+                row0 = row
+                col0 = col
+            row1 = row
+            col1 = col
+            li1 = li
+            uli = np.uintp(li)
+            unt = np.uintp(nt)
+            fresh = 1 - touched[uli]
+            touched[uli] = 1
+            touched_list[unt] = li
+            touched_g[unt] = gi
+            nt += fresh
+            ugi = np.uintp(gi)
+            c = counts_flat[ugi]
+            if c < 4294967295:
+                counts_flat[ugi] = c + 1
+            if local[uli] < 1.0:
+                local[uli] = 1.0
+            n += 1
+        if t_max_c < t_max_r:
+            t = t_max_c
+            col += step_c
+            li += step_c
+            gi += step_c
+            t_max_c += t_delta_c
+        else:
+            t = t_max_r
+            row += step_r
+            li += dli_r
+            gi += dgi_r
+            t_max_r += t_delta_r
+        if t > t_stop:
+            break
+    # occupied wins within a scan
+    if n > 0 and row1 == end_row and col1 == end_col:
+        local[np.uintp(li1)] = 2.0
+    return n, nt, row0, col0, row1, col1
