@@ -102,6 +102,11 @@ class Mapper:
         The scanner's profile (default the PB9-01's): beam layout, eq. 1
         coefficients, default mounting, and which raw readings mean no
         return (made NaN before correction).
+    threads : {1, 2}
+        2: ``run`` maps a batch of ``bayes`` scans on two threads (a worker
+        traces the next scans while this thread merges), the same map bit
+        for bit (``docs/mapping.md``, Speed). Not a setting: no result
+        depends on it.
 
     Attributes
     ----------

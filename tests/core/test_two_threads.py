@@ -104,3 +104,20 @@ def test_threads_other_than_one_or_two_are_refused():
         Mapper(threads=3)
     m = Mapper(threads=2)
     assert m.copy().threads == 2
+
+
+def test_bench_reports_one_and_two_threads_apart(capsys):
+    import json
+
+    from irmap_gui.cli import main
+
+    assert main(["bench", "--compare", "--json", "--scans", "12", "--repeats", "1", "--threads", "2"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["threads"] == 2
+    for w in res["workloads"]:
+        t = w["two_threads"]
+        assert t["scans_per_s_1t"] > 0 and t["scans_per_s_2t"] > 0 and t["two_vs_one"] > 0
+        assert t["bit_identical"] is True
+    # one thread: no two-thread figures
+    assert main(["bench", "--compare", "--json", "--scans", "10", "--repeats", "1"]) == 0
+    assert "two_threads" not in json.loads(capsys.readouterr().out)["workloads"][0]

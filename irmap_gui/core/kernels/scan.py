@@ -19,7 +19,7 @@ from irmap_gui.core.kernels.fastmath import exp_array, log_array
 from irmap_gui.core.kernels.traversal import _sort_row_by_distance, _trace_file, _trace_mark
 
 
-@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _trace_scan(u0, v0, cs, sn, beam_cos, beam_sin, z_row, kind_row, sig_a, sig_b, sig_c, extent,
                 r_max, cell, d_row, d_col, nrows, ncols, wr0, wc0, wsize, beam_n, beam_li, beam_r,
                 touched, touched_list, touched_row, counts_flat, box):
@@ -69,7 +69,7 @@ def _trace_scan(u0, v0, cs, sn, beam_cos, beam_sin, z_row, kind_row, sig_a, sig_
     return nt
 
 
-@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _weigh_scratch(m, nbeam):
     """The scratch arrays of :func:`_weigh_scan` for beams of at most ``m`` cells."""
     return (np.empty(m, np.float64), np.empty(nbeam, np.int64), np.empty(nbeam, np.int64),
@@ -79,7 +79,7 @@ def _weigh_scratch(m, nbeam):
             np.empty((m, 4), np.float64), np.empty((m, 4), np.float64), np.empty((m, 4), np.int64))
 
 
-@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _weigh_scan(z_row, kind_row, beam_n, beam_li, beam_r, touched_list, touched_row, nt, keep,
                 lo_flat, lo, hi, sig_a, sig_b, sig_c, alpha, r_max, local, touched,
                 p_cache, product, tmp_e, tmp_g, tmp_bits, scratch):
