@@ -2,7 +2,13 @@
 added to the grid in one compiled call, and the grid's observed box.
 
 Call it through :func:`irmap_gui.core.kernels.map_scans`, which takes the
-scratch buffers as one :class:`~irmap_gui.core.kernels.workspace.Workspace`."""
+scratch buffers as one :class:`~irmap_gui.core.kernels.workspace.Workspace`.
+
+A ``bayes`` scan is :func:`_trace_scan` (its geometry, which reads nothing of
+the map's log-odds) then :func:`_weigh_scan` (eq. 12 from the map before the
+scan, and the merge); :mod:`.pipelined` runs the same two on two threads.
+Both are inlined (``inline="always"``), so each kernel compiles as one
+function, as fast to compile as before the split."""
 
 from __future__ import annotations
 
