@@ -429,21 +429,41 @@ class World:
         return points_in_polygon(xs, ys, self.regions[name])
 
     def rasterise(self, rows: int, cols: int, cell_cm: float, x0_cm: float, y0_cm: float) -> np.ndarray:
-        """Ground-truth occupancy on a grid.
+        """Ground-truth occupancy on a grid (``docs/evaluation.md``, *Thin walls*).
 
-        A cell is occupied when a wall or box edge passes through its square
-        (sampled every cell/8 along the segment) or its centre lies inside a
-        box.
+        A cell is occupied when a solid (a box or a thick wall) overlaps its
+        square (an edge passes through its inside, or its centre lies inside
+        the solid), or when a zero-thickness wall touches its square. The
+        segments are sampled every cell/8. A solid's face lying exactly on a
+        cell boundary occupies the cell on the solid's side only; a
+        zero-thickness wall on a boundary occupies the cells on both sides
+        (a line on the boundary belongs to both squares, and a scanner sees
+        it from either).
 
         Returns
         -------
         (rows, cols) ndarray of bool
         """
         occ = np.zeros((rows, cols), dtype=bool)
+        # points exactly on a cell boundary are moved by a hair to the side
+        # they belong to; the ends are pulled in, so that a segment ending on
+        # a boundary does not claim the cell beyond its end
+        eps = cell_cm * 1e-6
+        solid_edges = set()
+        for poly in self.solids:
+            p = np.asarray(poly, dtype=float)
+            # the inside lies left of each edge of a counter-clockwise polygon
+            side = 1.0 if _polygon_area(p) > 0 else -1.0
+            for a, b in zip(p, np.roll(p, -1, axis=0)):
+                solid_edges.add(_edge_key(a, b))
+                x, y, n = _samples(a, b, cell_cm, eps)
+                _mark(occ, x + side * n[0] * eps, y + side * n[1] * eps, cell_cm, x0_cm, y0_cm)
         for x1, y1, x2, y2 in self.segments:
-            n = max(2, int(math.ceil(math.hypot(x2 - x1, y2 - y1) / (cell_cm / 8.0))) + 1)
-            t = np.linspace(0.0, 1.0, n)
-            _mark(occ, x1 + t * (x2 - x1), y1 + t * (y2 - y1), cell_cm, x0_cm, y0_cm)
+            if _edge_key((x1, y1), (x2, y2)) in solid_edges:
+                continue
+            x, y, n = _samples((x1, y1), (x2, y2), cell_cm, eps)
+            for sgn in (-eps, eps):
+                _mark(occ, x + sgn * n[0], y + sgn * n[1], cell_cm, x0_cm, y0_cm)
         if self.solids:
             xs, ys = _cell_centres(rows, cols, cell_cm, x0_cm, y0_cm)
             for poly in self.solids:
@@ -573,6 +593,24 @@ def _mark(grid: np.ndarray, x, y, cell_cm, x0_cm, y0_cm) -> None:
     row = np.floor((y0_cm - np.asarray(y)) / cell_cm + 0.5).astype(np.int64)
     ok = (row >= 0) & (row < grid.shape[0]) & (col >= 0) & (col < grid.shape[1])
     grid[row[ok], col[ok]] = True
+
+
+def _samples(a, b, cell_cm, eps):
+    """Points along segment a-b at most cell/8 apart, the ends pulled in by ``eps``; and its left unit normal."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    e = b - a
+    length = math.hypot(*e)
+    if length == 0.0:
+        return a[:1], a[1:], np.zeros(2)
+    u = e / length
+    n = max(2, int(math.ceil(length / (cell_cm / 8.0))) + 1)
+    t = np.linspace(min(eps, length / 2), max(length - eps, length / 2), n)
+    return a[0] + t * u[0], a[1] + t * u[1], np.array([-u[1], u[0]])
+
+
+def _edge_key(a, b) -> frozenset:
+    return frozenset(((round(float(a[0]), 6), round(float(a[1]), 6)), (round(float(b[0]), 6), round(float(b[1]), 6))))
 
 
 def points_in_polygon(x, y, poly) -> np.ndarray:

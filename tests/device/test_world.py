@@ -164,6 +164,25 @@ def test_rasterise_hand_checked():
     assert np.array_equal(occ, expect)
 
 
+def test_rasterise_faces_on_cell_boundaries_are_symmetric():
+    # cell centres at multiples of 5: x = 7.5 and y = -7.5 are cell boundaries
+    # a 15 cm solid between boundaries (x 2.5..17.5, y -2.5..-17.5) covers exactly 3 x 3 cells,
+    # whichever side a face is on (a half-open rule would add a column east and a row south)
+    w = World.from_dict(_world(walls=[], boxes=[{"center": [10, -10], "size": [15, 15]}]))
+    occ = w.rasterise(rows=6, cols=6, cell_cm=5.0, x0_cm=0.0, y0_cm=0.0)
+    expect = np.zeros((6, 6), bool)
+    expect[1:4, 1:4] = True
+    assert np.array_equal(occ, expect)
+    # a zero-thickness wall on the boundary x = 12.5 belongs to the squares on both sides
+    w = World.from_dict(_world(walls=[{"points": [[12.5, 0], [12.5, -20]]}]))
+    occ = w.rasterise(rows=6, cols=6, cell_cm=5.0, x0_cm=0.0, y0_cm=0.0)
+    assert occ[0:5, 2].all() and occ[0:5, 3].all() and occ.sum() == 10
+    # ... and on a cell centre to that column alone
+    w = World.from_dict(_world(walls=[{"points": [[10, 0], [10, -20]]}]))
+    occ = w.rasterise(rows=6, cols=6, cell_cm=5.0, x0_cm=0.0, y0_cm=0.0)
+    assert occ[0:5, 2].all() and occ.sum() == 5
+
+
 def test_observed_truth_in_a_square_room():
     w = World.from_dict(_world())  # 400 x 400 room
     pose = Pose(200.0, -200.0, 0.0)  # sensor at (212, -200), facing +x
