@@ -1,20 +1,24 @@
-"""The sensor model's extent behind the reading (``MapperSettings.extent_sigma``), on every world.
+"""The sensor model behind the reading and the clamp (``MapperSettings.extent_sigma``,
+``bayes_clamp_high``), on every world.
 
     python benchmarks/bench_extent.py [--logs DIR] [--scans N] [--seed S] [--worlds W,...]
-                                      [--extents K,...] [--json]
+                                      [--extents K,...] [--clamp-highs H,...] [--json]
 
 Records (once, into ``--logs``, default ``/tmp/irmap-bench-extent``) one run a
-world with ``irmap simulate --world W --log ... --seed 1 --scans 400``, for
-``office_thin``, ``corridor_doors``, ``cluttered_lab`` and ``loop_ring``; the
-lecture room is the bundled ``sample_logs/lecture_room.irlog`` (the log
-``irmap evaluate`` and the report score). Each log is mapped through the
-offline pipeline (what ``irmap evaluate`` does: odometry poses, truth seen
-from the true poses, one-cell tolerance) with ``bayes``/``nn`` at every
-extent ``k`` (a return traced to ``z + k sigma(z)``), and with ``direct`` and
-``inverse`` (``nn``) for reference, which the extent does not affect. Prints
-precision, recall, F1 and the surface holes (``surface_free_rate``: true
-surface cells the map calls free) per world and setting, then the mean of
-each over the worlds. Asserts nothing: about two minutes on one core.
+world with ``irmap simulate --world W --log ... --seed S`` (``--scans`` 0, the
+default, records the world's own number of scans), for ``office_thin``,
+``corridor_doors``, ``cluttered_lab`` and ``loop_ring``; the lecture room is
+the bundled ``sample_logs/lecture_room.irlog`` (the log ``irmap evaluate``
+and the report score). Each log is mapped through the offline pipeline (what
+``irmap evaluate`` does: odometry poses, truth seen from the true poses,
+one-cell tolerance) with ``bayes``/``nn`` at every extent ``k`` (a return
+traced to ``z + k sigma(z)``; 0: no cell beyond the one holding the reading)
+and every upper bound of the Bayesian map's log-odds (``bayes_clamp_high``;
+``octomap``: ``clamp_logodds``' 3.476, as before), and with ``direct`` and
+``inverse`` (``nn``) for reference, which neither affects. Prints precision,
+recall, F1 and the surface holes (``surface_free_rate``: true surface cells
+the map calls free) per world and setting, then the mean of each over the
+worlds. Asserts nothing: one to two minutes on one core.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLDS = ("lecture_room", "office_thin", "corridor_doors", "cluttered_lab", "loop_ring")
-EXTENTS = (1.0, 1.5, 2.0, 2.5, 3.0)
+EXTENTS = (0.0, 1.0, 2.0, 3.0)
+CLAMP_HIGHS = ("octomap", "20", "50")
 MEASURES = ("precision", "recall", "f1", "surface_free_rate")
 
 
@@ -36,15 +41,15 @@ def record(logs: Path, world: str, scans: int, seed: int) -> Path:
 
     path = logs / f"{world}-s{seed}-n{scans}.irlog"
     if not path.is_file():
-        rc = main(["simulate", "--world", world, "--log", str(path), "--seed", str(seed),
-                   "--scans", str(scans), "--quiet"])
+        rc = main(["simulate", "--world", world, "--log", str(path), "--seed", str(seed), "--quiet"]
+                  + (["--scans", str(scans)] if scans else []))
         if rc != 0:
             raise SystemExit(f"irmap simulate failed for {world}")
     return path
 
 
 def score_log(path: Path, configs) -> list[dict]:
-    """Scores of one log mapped with each ``(mapping, extent)`` of ``configs``."""
+    """Scores of one log mapped with each ``(mapping, extent, clamp high)`` of ``configs``."""
     from dataclasses import replace
 
     from irmap_gui.core.mapper import Mapper, MapperSettings
@@ -59,46 +64,53 @@ def score_log(path: Path, configs) -> list[dict]:
     poses = [Pose(*map(float, row)) for row in true] if true is not None else [s.pose for s in scans]
     cache: dict = {}
     rows = []
-    for mapping, k in configs:
+    for mapping, k, high in configs:
         settings = replace(MapperSettings(), mapping=mapping, correction="nn", r_max_cm=spec.r_max_cm,
-                           pose="odometry", extent_sigma=k).validate()
+                           pose="odometry", extent_sigma=k, bayes_clamp_high=high).validate()
         mapper = Mapper(settings, spec=spec)
         map_scans(mapper, scans)
         s = score_map(mapper.grid, world, poses, spec, 1, cache)
-        rows.append({"mapping": mapping, "extent_sigma": k, "scans": len(scans),
+        rows.append({"mapping": mapping, "extent_sigma": k, "bayes_clamp_high": high, "scans": len(scans),
                      **{m: round(float(s[m]), 4) for m in MEASURES}})
     return rows
 
 
 def _label(r) -> str:
-    return f"bayes k={r['extent_sigma']:g}" if r["mapping"] == "bayes" else f"{r['mapping']}"
+    if r["mapping"] != "bayes":
+        return r["mapping"]
+    high = r["bayes_clamp_high"]
+    return f"bayes k={r['extent_sigma']:g} high={'octomap' if high is None else f'{high:g}'}"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", default="/tmp/irmap-bench-extent", help="where the simulated logs are kept")
-    ap.add_argument("--scans", type=int, default=400, help="scans a simulated run (default 400)")
+    ap.add_argument("--scans", type=int, default=0, help="scans a simulated run (default 0: the world's own)")
     ap.add_argument("--seed", type=int, default=1, help="simulator seed (default 1)")
     ap.add_argument("--worlds", default=",".join(WORLDS), help="comma list of " + ", ".join(WORLDS))
     ap.add_argument("--extents", default=",".join(f"{k:g}" for k in EXTENTS),
                     help="comma list of extents k (sigma)")
+    ap.add_argument("--clamp-highs", default=",".join(CLAMP_HIGHS),
+                    help="comma list of the Bayesian map's upper log-odds bounds ('octomap': 3.476)")
     ap.add_argument("--json", action="store_true", help="one JSON object instead of a table")
     args = ap.parse_args(argv)
     logs = Path(args.logs)
     logs.mkdir(parents=True, exist_ok=True)
     extents = [float(v) for v in args.extents.split(",")]
-    configs = [("bayes", k) for k in extents] + [("direct", 2.0), ("inverse", 2.0)]
+    highs = [None if v == "octomap" else float(v) for v in args.clamp_highs.split(",")]
+    configs = ([("bayes", k, h) for h in highs for k in extents]
+               + [("direct", 2.0, None), ("inverse", 2.0, None)])
     report = {}
     for world in args.worlds.split(","):
         report[world] = score_log(record(logs, world, args.scans, args.seed), configs)
         if not args.json:
             for r in report[world]:
-                print(f"{world:<15} {_label(r):<13} " + "  ".join(f"{m} {r[m]:.4f}" for m in MEASURES),
+                print(f"{world:<15} {_label(r):<26} " + "  ".join(f"{m} {r[m]:.4f}" for m in MEASURES),
                       flush=True)
     mean = []
-    for i, (mapping, k) in enumerate(configs):
+    for i, (mapping, k, high) in enumerate(configs):
         rows = [report[w][i] for w in report]
-        mean.append({"mapping": mapping, "extent_sigma": k,
+        mean.append({"mapping": mapping, "extent_sigma": k, "bayes_clamp_high": high,
                      **{m: round(sum(r[m] for r in rows) / len(rows), 4) for m in MEASURES}})
     report["mean"] = mean
     if args.json:

@@ -2,6 +2,7 @@
 
     python benchmarks/bench_thin_walls.py [--logs DIR] [--seed S] [--scans N] [--worlds W,...]
                                           [--png DIR] [--json]
+    python benchmarks/bench_thin_walls.py --deskew [--logs DIR] [--seed S] [--worlds W,...] [--json]
 
 Records (once, into ``--logs``, default ``/tmp/irmap-bench-thin``) one standard
 run a world with ``irmap simulate --world W --seed S`` (``--scans`` 0 = the
@@ -28,6 +29,18 @@ rest, and by region. ``--png DIR`` writes one picture a world and mapping
 (``DIR/WORLD-MAPPING.png``, 3 pixels a cell, row 0 on top): black correct
 occupied, red false positive in view, magenta behind/outside, orange glass
 or pillars, blue missed, white free, grey unknown. Asserts nothing.
+
+``--deskew`` measures per-beam poses within a sweep instead (``bayes``/``nn``,
+F1 / precision / recall per world): ``scan`` maps every beam of a scan from
+the pose at its time stamp, as the mapper does; ``beam`` maps each beam as a
+scan of its own from the same pose (so that the next two differ by the poses
+alone: a beam then reads the map after the beams before it, not the map
+before the scan); ``deskewed`` maps each beam alone from the robot's pose at
+its own moment of the sweep (``core/pose/deskew``: beam times from the
+sensor's ``sweep_s``, poses interpolated along the odometry of the scans'
+stamps); ``no sweep`` maps, as ``scan``, a run of the same seed recorded with
+the world's ``sweep_s`` 0 (no bending: the ceiling a deskew can reach). The
+lecture room is left out (its bundled log has no sweep-free twin).
 """
 
 from __future__ import annotations
@@ -175,6 +188,57 @@ def study(path: Path, png_dir: Path | None, world_name: str, mapping_overrides=N
     return result
 
 
+def map_beam_by_beam(scans, spec, deskewed: bool, mapping: str = "bayes"):
+    """A map with each beam mapped as a scan of its own (module docstring, ``--deskew``)."""
+    from irmap_gui.core.mapper import Mapper, MapperSettings
+    from irmap_gui.core.pose import deskew
+
+    settings = replace(MapperSettings(), mapping=mapping, correction="nn", r_max_cm=spec.r_max_cm,
+                       pose="odometry").validate()
+    mapper = Mapper(settings, spec=spec)
+    scans = [s for s in scans if s.pose is not None]
+    t = np.array([s.t_s for s in scans])
+    poses = np.array([[s.pose.x_cm, s.pose.y_cm, s.pose.theta_rad] for s in scans])
+    along = deskew.PoseInterpolator(t, poses)
+    n = spec.n_beams
+    eye = np.full((n, n), np.nan)
+    for k, scan in enumerate(scans):
+        if deskewed:
+            period = t[k] - t[k - 1] if k else 0.16
+            times = deskew.beam_times(t[k], n, min(spec.sweep_s, period), getattr(spec, "sweep_direction", 1))
+            beam_pose = deskew.beam_poses(along, times)
+        else:
+            beam_pose = np.repeat(poses[k][None, :], n, axis=0)
+        ranges = eye.copy()
+        np.fill_diagonal(ranges, scan.ranges_cm)
+        mapper.run(beam_pose, ranges)
+    return mapper.grid
+
+
+def deskew_study(logs: Path, worlds, seed: int) -> dict:
+    from irmap_gui.pipeline.offline import score_map
+
+    out = {}
+    for w in worlds:
+        if w == "lecture_room":
+            continue
+        rows = {}
+        scans, spec, world, poses = load_run(record(logs, w, 0, seed))
+        scans0, spec0, world0, poses0 = load_run(record(logs, w, 0, seed, sweep=False))
+        cache: dict = {}
+        for m in MAPPINGS:
+            grids = {"scan": map_log(scans, spec, mapping=m)}
+            if m == "bayes":
+                grids["beam"] = map_beam_by_beam(scans, spec, False, m)
+            grids["deskewed"] = map_beam_by_beam(scans, spec, True, m)
+            for name, g in grids.items():
+                rows[f"{m} {name}"] = score_map(g, world, poses, spec, 1, cache)
+            rows[f"{m} no sweep"] = score_map(map_log(scans0, spec0, mapping=m), world0, poses0, spec0, 1, {})
+        out[w] = {k: {m: round(float(v[m]), 4) for m in ("precision", "recall", "f1", "surface_free_rate")}
+                  for k, v in rows.items()}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", default="/tmp/irmap-bench-thin")
@@ -183,9 +247,22 @@ def main(argv=None) -> int:
     ap.add_argument("--worlds", default=",".join(WORLDS))
     ap.add_argument("--png", default=None, help="write pictures into this directory")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--deskew", action="store_true", help="measure per-beam poses within a sweep instead")
     args = ap.parse_args(argv)
     logs = Path(args.logs)
     logs.mkdir(parents=True, exist_ok=True)
+    if args.deskew:
+        report = deskew_study(logs, args.worlds.split(","), args.seed)
+        if args.json:
+            print(json.dumps(report, indent=1))
+            return 0
+        print("| world | mapping, poses | F1 | precision | recall | holes |")
+        print("|---|---|---|---|---|---|")
+        for w, rows in report.items():
+            for name, r in rows.items():
+                print(f"| {w} | {name} | {r['f1']:.3f} | {r['precision']:.3f} | {r['recall']:.3f} | "
+                      f"{r['surface_free_rate']:.3f} |")
+        return 0
     png = Path(args.png) if args.png else None
     if png is not None:
         png.mkdir(parents=True, exist_ok=True)

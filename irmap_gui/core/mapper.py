@@ -150,7 +150,7 @@ class Mapper:
         self._beam_sin = np.ascontiguousarray(np.sin(angles))
         self.n_beams = int(spec.n_beams)
         self._mode = _MODE[s.mapping]
-        self._lo, self._hi = (float(v) for v in s.clamp_logodds)
+        self._lo, self._hi = s.clamp_for_mapping
         self._hit = logit(s.inverse_hit)
         self._miss = logit(s.inverse_miss)
         self._half = s.window_half

@@ -122,9 +122,17 @@ class MapperSettings:
     extent_sigma : float
         ``bayes`` only: a return's beam updates the cells up to
         ``z + extent_sigma * sigma(z)`` (below R_max), i.e. how far behind
-        the reading eq. 12 is applied; in [0.5, 4]. Default 2 (measured on
+        the reading eq. 12 is applied; in [0, 4] (0: no cell beyond the one
+        that contains the reading). Default 2 (measured on
         every bundled world: docs/mapping.md, "How far behind the reading").
         Sessions saved without it load with 2.
+    bayes_clamp_high : float or None
+        ``bayes`` only: the upper bound of a cell's log-odds, in place of
+        ``clamp_logodds``' high one (which ``direct`` and ``inverse`` keep);
+        None takes ``clamp_logodds``' high one. Default 50: in practice no
+        upper bound, as in the paper's eq. 7 (measured on every bundled
+        world: docs/mapping.md, "The clamp"). Sessions saved without it load
+        with None, the map they were saved with.
     """
 
     cell_cm: float = 5.0
@@ -143,6 +151,7 @@ class MapperSettings:
     inverse_miss: float = OCTOMAP_MISS
     max_size_cm: float = 20000.0
     extent_sigma: float = 2.0
+    bayes_clamp_high: float | None = 50.0
 
     # -- derived -------------------------------------------------------------
     @property
@@ -160,6 +169,14 @@ class MapperSettings:
     def window_cells(self) -> int:
         """Cells per side of the local map (121 at the defaults)."""
         return 2 * self.window_half + 1
+
+    @property
+    def clamp_for_mapping(self) -> tuple[float, float]:
+        """(low, high) log-odds bounds the chosen mapping clamps each cell to."""
+        lo, hi = (float(v) for v in self.clamp_logodds)
+        if self.mapping == "bayes" and self.bayes_clamp_high is not None:
+            hi = float(self.bayes_clamp_high)
+        return lo, hi
 
     def validate(self) -> "MapperSettings":
         """Check every field; raise :class:`SettingsError` naming the first bad one."""
@@ -184,7 +201,7 @@ class MapperSettings:
         cell = num("cell_cm", 0.1, 100.0)
         num("r_max_cm", 1.0, 10000.0)
         num("alpha", 0.0, 1.0, hi_open=True)
-        num("extent_sigma", 0.5, 4.0)
+        num("extent_sigma", 0.0, 4.0)
         size = num("size_cm", 0.0)
         if size < cell:
             raise SettingsError("size_cm", f"MapperSettings.size_cm = {size:g} is smaller than one cell ({cell:g} cm)")
@@ -212,6 +229,8 @@ class MapperSettings:
         if not (math.isfinite(lo) and math.isfinite(hi) and -50.0 <= lo < 0.0 < hi <= 50.0):
             raise SettingsError("clamp_logodds", "MapperSettings.clamp_logodds must satisfy -50 <= low < 0 < high <= 50, "
                              f"got {self.clamp_logodds!r}")
+        if self.bayes_clamp_high is not None:
+            num("bayes_clamp_high", 0.0, 50.0, lo_open=True)
         if self.mapping not in MAPPINGS:
             raise SettingsError("mapping", f"MapperSettings.mapping must be one of {', '.join(MAPPINGS)}; got {self.mapping!r}")
         if self.correction not in CORRECTIONS:
@@ -246,7 +265,9 @@ class MapperSettings:
     @classmethod
     def from_dict(cls, d) -> "MapperSettings":
         """Settings from :meth:`to_dict`'s form, validated; missing fields take
-        the defaults, unknown ones are an error (they would be dropped silently).
+        the defaults (but a missing ``bayes_clamp_high`` is None: the map such
+        settings were saved with), unknown ones are an error (they would be
+        dropped silently).
 
         Raises
         ------
@@ -260,6 +281,8 @@ class MapperSettings:
         if unknown:
             raise SettingsError(unknown[0], f"mapper settings: unknown field(s) {', '.join(unknown)}")
         kw = dict(d)
+        # saved before the Bayesian map had its own upper bound: it had clamp_logodds'
+        kw.setdefault("bayes_clamp_high", None)
         for name in ("origin_cm", "clamp_logodds"):
             if name in kw:
                 try:

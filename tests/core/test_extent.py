@@ -1,6 +1,7 @@
 """``MapperSettings.extent_sigma``: how far behind a reading the Bayesian mapping reaches."""
 
 import hashlib
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -18,14 +19,14 @@ BEAM = 45  # the centre beam
 Z = 250.0  # sigma 6.6 cm: 1, 2 and 3 sigma end in different cells
 
 
-@pytest.mark.parametrize("value", [0.4, 4.1, math.nan, math.inf, "2", True])
+@pytest.mark.parametrize("value", [-0.1, 4.1, math.nan, math.inf, "2", True])
 def test_the_extent_is_validated(value):
     with pytest.raises(SettingsError) as info:
         MapperSettings(extent_sigma=value).validate()
     assert info.value.field == "extent_sigma"
 
 
-@pytest.mark.parametrize("value", [0.5, 1, 2.0, 4.0])
+@pytest.mark.parametrize("value", [0.0, 0.5, 1, 2.0, 4.0])
 def test_an_extent_in_range_is_kept_through_a_dict(value):
     s = MapperSettings(extent_sigma=value).validate()
     assert MapperSettings.from_dict(s.to_dict()).extent_sigma == value
@@ -48,7 +49,7 @@ def _one_beam(extent):
 
 def test_a_smaller_extent_updates_fewer_cells_behind_the_reading():
     updated = {}
-    for k in (1.0, 2.0, 3.0):
+    for k in (0.0, 1.0, 2.0, 3.0):
         m = _one_beam(k)
         rows, cols, r = m.beam_cells(START, BEAM, Z)
         changed = np.argwhere(m.grid.counts > 0)
@@ -65,7 +66,7 @@ def test_a_smaller_extent_updates_fewer_cells_behind_the_reading():
         assert r.max() <= Z + k * sigma + m.settings.cell_cm
         assert r.max() >= Z + k * sigma - m.settings.cell_cm
         updated[k] = {c for c, d in zip(zip(rows.tolist(), cols.tolist()), r) if d > Z}
-    assert updated[1.0] < updated[2.0] < updated[3.0]
+    assert updated[0.0] < updated[1.0] < updated[2.0] < updated[3.0]
 
 
 def test_two_sigma_maps_a_replay_bit_for_bit_as_before():
@@ -75,9 +76,10 @@ def test_two_sigma_maps_a_replay_bit_for_bit_as_before():
 
     replay = Replay(SAMPLE_LOG)
     d = MapperSettings().to_dict()
-    del d["extent_sigma"]  # as a session saved before the field existed
+    del d["extent_sigma"], d["bayes_clamp_high"]  # as a session saved before the fields existed
     maps = []
-    for settings in (MapperSettings(), MapperSettings(extent_sigma=2.0), MapperSettings.from_dict(d)):
+    old = MapperSettings(bayes_clamp_high=None)  # the clamp of that time
+    for settings in (old, replace(old, extent_sigma=2.0), MapperSettings.from_dict(d)):
         m = Mapper(settings)
         for scan in replay.iter_scans(0, 150):
             if scan.pose is not None:
