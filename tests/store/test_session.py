@@ -414,3 +414,24 @@ def test_a_session_saved_before_the_extent_existed_loads_with_two_sigma(tmp_path
 
     _rewrite(new, old, drop_extent)
     assert S.load_session(old).mapper_settings().extent_sigma == 2.0
+
+
+def test_a_session_saved_before_the_bayesian_upper_bound_maps_with_the_old_clamp(tmp_path):
+    from dataclasses import replace
+
+    from irmap_gui.core.settings import MapperSettings
+
+    new = tmp_path / "new.irmap"
+    S.save_session(new, replace(make_session(), settings=MapperSettings().to_dict()))
+    assert S.load_session(new).mapper_settings().bayes_clamp_high == 50.0
+    old = tmp_path / "old.irmap"
+
+    def drop_bound(m):
+        d = json.loads(m[S.M_SETTINGS])
+        del d["bayes_clamp_high"]
+        m[S.M_SETTINGS] = json.dumps(d).encode()
+
+    _rewrite(new, old, drop_bound)
+    s = S.load_session(old).mapper_settings()
+    assert s.bayes_clamp_high is None
+    assert s.clamp_for_mapping == tuple(MapperSettings().clamp_logodds)
