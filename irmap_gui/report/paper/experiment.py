@@ -106,6 +106,8 @@ class PaperResult:
     inputs : dict
         Log paths, scans, seed, restarts.
     seconds : float
+    worlds : WorldsResult or None
+        The worlds and drift sections (:func:`~irmap_gui.report.paper.worlds.reproduce_worlds`).
     """
 
     calibration: object
@@ -126,6 +128,11 @@ class PaperResult:
     inputs: dict
     seconds: float = 0.0
     world: object = field(default=None, repr=False)
+    worlds: object = None
+
+    def all_claims(self) -> list:
+        """The lecture room's claims, then those of the worlds and drift sections (if run)."""
+        return list(self.claims) + (self.worlds.claims() if self.worlds is not None else [])
 
     def map(self, corrector: str, mapping: str, no_return: str = DEFAULT_NO_RETURN) -> MapRun:
         """The :class:`MapRun` of one combination."""
@@ -149,7 +156,8 @@ class PaperResult:
                       **{k: m.scores[k] for k in _SCORE_KEYS}, "f1_exact": m.f1_exact,
                       "cabinet": m.cabinet} for m in self.maps],
             "sweep": self.sweep,
-            "claims": [dataclasses.asdict(c) for c in self.claims],
+            "claims": [dataclasses.asdict(c) for c in self.all_claims()],
+            **(self.worlds.summary() if self.worlds is not None else {}),
             "seconds": self.seconds,
         }
 
@@ -423,6 +431,6 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
         world=world,
     )
     res.training.pop("history_mse_m2", None)
-    res.claims = judge(res)
+    res.claims = [dataclasses.replace(c, world=world.name, pose=resolved) for c in judge(res)]
     res.seconds = time.monotonic() - t0
     return res

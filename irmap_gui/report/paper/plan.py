@@ -4,6 +4,8 @@ The constants are set once here and printed in the report; the margins are
 explained in :mod:`irmap_gui.report.paper`'s docstring.
 """
 
+from dataclasses import dataclass
+
 from irmap_gui.core.settings import MAPPINGS_SIMPLEST_FIRST
 
 #: Seed of the corrector's training restarts.
@@ -34,3 +36,53 @@ BEHIND_CM = 60.0
 #: The α × R_max sweep of the report.
 SWEEP_ALPHAS = (0.02, 0.05, 0.1, 0.2, 0.4)
 SWEEP_R_MAX_CM = (150.0, 200.0, 250.0, 300.0)
+
+# -- beyond the lecture room: the bundled worlds and drifting odometry ----------------------
+
+#: The worlds simulated at report time beside the lecture room's bundled run
+#: (``resources/worlds``, ``docs/worlds.md``), each with its standard run.
+WORLDS = ("office_thin", "corridor_doors", "cluttered_lab", "loop_ring")
+#: Seed of the worlds' simulated runs (``docs/worlds.md``'s standard runs).
+WORLD_SEED = 1
+#: Seed of the drift runs (the figures of issue 11 and ``benchmarks/bench_pose.py``).
+DRIFT_SEED = 7
+#: Odometry error levels of the drift section: (label, distance scale error, heading drift deg/m).
+DRIFT_LEVELS = (("exact", 0.0, 0.0), ("0.5 %, 0.25 °/m", 0.005, 0.25),
+                ("2 %, 1 °/m", 0.02, 1.0), ("5 %, 2 °/m", 0.05, 2.0))
+#: Pose sources compared under drift (``MapperSettings.pose``).
+DRIFT_POSES = ("odometry", "match", "slam")
+#: The drift level at which the claims are judged again, with ``match`` poses.
+JUDGED_DRIFT = (0.02, 1.0)
+JUDGED_DRIFT_POSE = "match"
+#: The loop world and the drift of its before / after pictures.
+LOOP_WORLD = "loop_ring"
+LOOP_DRIFT = (0.02, 1.0)
+#: Claim 1 on a world's run: readings binned by true distance (cm), bins with fewer
+#: readings than this are left out, and readings further than this from the truth
+#: (cm; mirrored beams, mixed edges) are not range errors of the nonlinearity.
+RANGE_BIN_CM = 10.0
+RANGE_BIN_MIN = 30
+RANGE_OUTLIER_CM = 40.0
+
+
+@dataclass(frozen=True)
+class WorldsPlan:
+    """What ``irmap paper`` runs beyond the lecture room's bundled run.
+
+    Attributes
+    ----------
+    worlds : tuple of str
+        Worlds simulated and judged (default :data:`WORLDS`; empty for none).
+    scans : int or None
+        At most this many scans per simulated run (default: each world's
+        standard run); a test's small configuration.
+    drift : bool
+        Also the drift section (lecture room at :data:`DRIFT_LEVELS`, the loop world).
+    drift_levels, drift_poses : tuple
+    """
+
+    worlds: tuple = WORLDS
+    scans: int | None = None
+    drift: bool = True
+    drift_levels: tuple = DRIFT_LEVELS
+    drift_poses: tuple = DRIFT_POSES

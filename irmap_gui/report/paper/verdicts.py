@@ -32,24 +32,38 @@ class Claim:
     Attributes
     ----------
     number : int
-        1, 2 or 3 (``../shared`` design notes §1 order).
+        1, 2 or 3 (``../shared`` design notes §1 order); 4 is the project's own
+        line, the paper's model against the fixed inverse model (:func:`claim_bayes_inverse`).
     title : str
         The claim in the paper's words.
-    holds : bool
+    holds : bool or None
+        None when the claim is not judged (``judged`` False).
     margin : str
         The rule that decides ``holds``.
     line : str
         One sentence: holds or does not, and by how much.
     measured : dict
         The numbers the rule was applied to.
+    world, pose : str
+        The world of the run and where its map poses came from (``MapperSettings.pose``).
+    odom_scale, odom_drift_deg_per_m : float
+        The run's odometry error (``irmap simulate --odom-scale/--odom-drift``).
+    judged : bool
+        False when the world has nothing to judge the claim on (claim 3 without
+        a glossy surface); such a claim never makes ``irmap paper`` fail.
     """
 
     number: int
     title: str
-    holds: bool
+    holds: bool | None
     margin: str
     line: str
     measured: dict
+    world: str = "lecture_room"
+    pose: str = "odometry"
+    odom_scale: float = 0.0
+    odom_drift_deg_per_m: float = 0.0
+    judged: bool = True
 
 
 def cabinet_masks(world, truth, poses) -> tuple[np.ndarray, np.ndarray]:
@@ -154,12 +168,20 @@ def judge(res: PaperResult) -> list[Claim]:
     )
 
     b, d = res.map("trained", "bayes"), res.map("trained", "direct")
+    c2 = claim_bayes_direct(b, d)
+
+    c3 = claim_cabinet(d, {rule: res.map("trained", "bayes", rule) for rule in NO_RETURN_RULES})
+    return [c1, c2, c3]
+
+
+def claim_bayes_direct(b, d) -> Claim:
+    """Claim 2 from the Bayesian and the direct :class:`MapRun` of one run (margins: module docstring of :mod:`irmap_gui.report.paper`)."""
     gain_f1 = b.scores["f1"] - d.scores["f1"]
     gain_precision = b.scores["precision"] - d.scores["precision"]
     gain_exact = b.f1_exact - d.f1_exact
     holes_b, holes_d = b.scores["surface_free_rate"], d.scores["surface_free_rate"]
     holds2 = gain_f1 >= CLAIM2_F1_GAIN and gain_precision >= CLAIM2_PRECISION_GAIN
-    c2 = Claim(
+    return Claim(
         2, "Probabilistic processing gives a far better map than direct mapping (Fig. 10 vs Fig. 12).",
         holds2,
         f"at `irmap evaluate`'s one-cell tolerance, F1(bayes) − F1(direct) ≥ {CLAIM2_F1_GAIN:g} and "
@@ -180,11 +202,14 @@ def judge(res: PaperResult) -> list[Claim]:
          "holes_bayes": holes_b, "holes_direct": holes_d},
     )
 
+
+def claim_cabinet(d, bayes: dict) -> Claim:
+    """Claim 3 at cabinet B from the direct :class:`MapRun` and the Bayesian one of each no-return rule (``bayes[rule]``), their ``cabinet`` measures taken."""
     dc = d.cabinet
     d_b_f1 = d.scores["regions"]["B"]["f1"]
     per_rule = {}
     for rule in NO_RETURN_RULES:
-        m = res.map("trained", "bayes", rule)
+        m = bayes[rule]
         bc, b_f1 = m.cabinet, m.scores["regions"]["B"]["f1"]
         per_rule[rule] = {
             "holds": bc["wrongly_free"] < dc["wrongly_free"] and b_f1 >= d_b_f1,
@@ -200,7 +225,7 @@ def judge(res: PaperResult) -> list[Claim]:
                 f"{dc['face_recall']:.3f}): {'holds' if r['holds'] else 'does not hold'}")
 
     holds3 = default["holds"]
-    c3 = Claim(
+    return Claim(
         3, "The method is robust to the faults of specular reflection at the glossy cabinet B.", holds3,
         "fewer cells wrongly freed in and behind B than direct mapping, and region B's F1 at the "
         "one-cell tolerance (the face found, without phantom cells) at least as high; judged with "
@@ -213,4 +238,87 @@ def judge(res: PaperResult) -> list[Claim]:
         {"direct_wrongly_free": dc["wrongly_free"], "direct_face_recall": dc["face_recall"],
          "direct_region_b_f1": d_b_f1, "by_rule": per_rule},
     )
-    return [c1, c2, c3]
+
+
+def claim_range_error(e: dict) -> Claim:
+    """Claim 1 on a run's own readings (:func:`~irmap_gui.report.paper.worlds.range_errors`),
+    by the held-out run's margins."""
+    rms_ratio = e["corrected_rms_cm"] / e["raw_rms_cm"] if e["raw_rms_cm"] else math.inf
+    max_ratio = e["corrected_max_cm"] / e["raw_max_cm"] if e["raw_max_cm"] else math.inf
+    holds = bool(rms_ratio < CLAIM1_RMS_FRACTION and max_ratio < CLAIM1_MAX_FRACTION)
+    return Claim(
+        1, "The NN correction greatly reduces the range error due to nonlinearity.", holds,
+        f"over the run's readings binned by true distance ({e['n_bins']} bins of "
+        f"{e['n_readings']} readings, median error per bin), RMS after correction < "
+        f"{CLAIM1_RMS_FRACTION:.2g} × raw RMS and maximum < {CLAIM1_MAX_FRACTION:.2g} × raw maximum",
+        (f"{'Holds' if holds else 'Does not hold'}: the trained corrector brings the range error "
+         f"from {e['raw_rms_cm']:.2f} to {e['corrected_rms_cm']:.2f} cm RMS ({rms_ratio:.1%} of "
+         f"raw) and the maximum from {e['raw_max_cm']:.2f} to {e['corrected_max_cm']:.2f} cm "
+         f"({max_ratio:.1%})."),
+        {"rms_ratio": rms_ratio, "max_ratio": max_ratio, **e},
+    )
+
+
+def claim_bayes_inverse(b, inv) -> Claim:
+    """The project's line: the paper's model (bayes) at least as good as the fixed inverse
+    model in F1 at the one-cell tolerance (``b``, ``inv``: maps with ``scores``)."""
+    fb, fi = b.scores["f1"], inv.scores["f1"]
+    holds = bool(fb >= fi)
+    reason = "" if holds else (
+        f" (precision {b.scores['precision']:.3f} against {inv.scores['precision']:.3f}, recall "
+        f"{b.scores['recall']:.3f} against {inv.scores['recall']:.3f}, holes "
+        f"{b.scores['surface_free_rate']:.1%} against {inv.scores['surface_free_rate']:.1%})")
+    return Claim(
+        4, "The paper's model maps at least as well as the fixed inverse model one would use "
+           "otherwise.", holds,
+        "F1(bayes) ≥ F1(inverse) at `irmap evaluate`'s one-cell tolerance (inverse: OctoMap's "
+        "hit 0.7 / miss 0.4)",
+        (f"{'Holds' if holds else 'Does not hold'}: F1 {fb:.3f} against {fi:.3f} "
+         f"({fb - fi:+.4f}){reason}."),
+        {"f1_bayes": fb, "f1_inverse": fi, "gain_f1": fb - fi,
+         "precision_bayes": b.scores["precision"], "precision_inverse": inv.scores["precision"],
+         "recall_bayes": b.scores["recall"], "recall_inverse": inv.scores["recall"]},
+    )
+
+
+def claim_glossy(direct: dict, bayes: dict, n_surfaces: int) -> Claim:
+    """Claim 3 at a world's glossy surfaces (not the lecture room's cabinet B).
+
+    ``direct``, ``bayes[rule]``: :func:`cabinet_scores` over the glossy faces
+    (:func:`~irmap_gui.report.paper.worlds.glossy_masks`) with ``region_f1``,
+    the F1 over the faces' cells; the rule of claim 3 applied to them.
+    """
+    per_rule = {}
+    for rule in NO_RETURN_RULES:
+        m = bayes[rule]
+        per_rule[rule] = {"holds": bool(m["wrongly_free"] < direct["wrongly_free"]
+                                        and m["region_f1"] >= direct["region_f1"]),
+                          "wrongly_free_bayes": m["wrongly_free"],
+                          "region_f1_bayes": m["region_f1"], "face_recall_bayes": m["face_recall"]}
+    default = per_rule[DEFAULT_NO_RETURN]
+
+    def part(rule, r):
+        return (f"with no_return = {rule}, {r['wrongly_free_bayes']} cells wrongly freed "
+                f"(direct {direct['wrongly_free']}) and F1 over the faces "
+                f"{r['region_f1_bayes']:.3f} (direct {direct['region_f1']:.3f}): "
+                f"{'holds' if r['holds'] else 'does not hold'}")
+
+    holds = default["holds"]
+    return Claim(
+        3, "The method is robust to the faults of specular reflection at the glossy surfaces.",
+        holds,
+        f"at the world's {n_surfaces} glossy surface segments, fewer cells wrongly freed within "
+        f"{BEHIND_CM:g} cm of them than direct mapping, and the F1 over their faces (cells within "
+        "15 cm) at least as high; judged with the default no_return = "
+        f"{DEFAULT_NO_RETURN}, reported for {ALTERNATIVE_NO_RETURN} too",
+        (f"{'Holds' if holds else 'Does not hold'} with the default no-return rule: "
+         f"{part(DEFAULT_NO_RETURN, default)}; "
+         f"{part(ALTERNATIVE_NO_RETURN, per_rule[ALTERNATIVE_NO_RETURN])}."),
+        {"direct_wrongly_free": direct["wrongly_free"], "direct_region_f1": direct["region_f1"],
+         "direct_face_recall": direct["face_recall"], "by_rule": per_rule},
+    )
+
+
+def claim_not_judged(number: int, title: str, why: str) -> Claim:
+    """A claim the run has nothing to judge it on: shown, never failing the report."""
+    return Claim(number, title, None, "—", f"Not judged: {why}.", {}, judged=False)
