@@ -244,11 +244,12 @@ def test_cli_names_a_missing_log(tmp_path):
 
 @pytest.mark.slow
 def test_cli_json_verdicts(tmp_path):
-    code, out, err = irmap("paper", "--json", "--no-sweep", "--quiet", "--out", tmp_path / "unused")
+    code, out, err = irmap("paper", "--json", "--no-sweep", "--quiet", "--out", tmp_path / "unused",
+                           "--worlds", "none", "--no-drift")
     assert code == 0, err
     rep = json.loads(out)
     assert [c["number"] for c in rep["claims"]] == [1, 2, 3]
-    assert all(c["holds"] for c in rep["claims"])
+    assert all(c["holds"] and c["judged"] and c["world"] == "lecture_room" for c in rep["claims"])
     assert len(rep["maps"]) == 11 and rep["sweep"] == []
     assert not (tmp_path / "unused").exists()  # --json writes no files
 

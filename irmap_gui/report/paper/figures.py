@@ -208,3 +208,68 @@ def plot_sweep(path, res: PaperResult) -> Path:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside right center", fontsize=7.5)
     return save_figure(fig, path)
+
+
+def _world_box(world, poses, margin_cm: float = 40.0):
+    if world is not None and "interior" in world.regions:
+        pts = np.asarray(world.regions["interior"], dtype=float)
+        xmin, ymin = pts.min(axis=0)
+        xmax, ymax = pts.max(axis=0)
+    elif world is not None:
+        xmin, xmax, ymin, ymax = world.bounds_cm()
+    else:
+        xmin, xmax = poses[:, 0].min(), poses[:, 0].max()
+        ymin, ymax = poses[:, 1].min(), poses[:, 1].max()
+    return xmin - margin_cm, xmax + margin_cm, ymin - margin_cm, ymax + margin_cm
+
+
+def plot_runs(path, panels, *, columns: int | None = None, title: str = "",
+              panel_width_in: float = 4.2) -> Path:
+    """Maps of simulated runs side by side (application colours), one panel each.
+
+    Parameters
+    ----------
+    panels : list of (WorldRun, map label, title)
+        The run, which of its maps (``bayes``, ``direct``, ...) and the panel's title;
+        each panel shows its F1 and, where the run's poses are not the odometry's
+        or drift, its trajectory error, the true path (green) and the map poses (red).
+    columns : int, optional
+        Panels per row (default: all in one row).
+    """
+    from irmap_gui.core.render import render_map_rgb
+
+    cols = columns or len(panels)
+    rows = math.ceil(len(panels) / cols)
+    run0 = panels[0][0]
+    xmin, xmax, ymin, ymax = _world_box(run0.world_obj, run0.true_poses)
+    aspect = (ymax - ymin) / max(xmax - xmin, 1.0)
+    fig = agg_figure((panel_width_in * cols,
+                      (panel_width_in - 0.35) * aspect * rows + 0.45 * rows + (0.35 if title else 0.1)))
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)).ravel()
+    for ax in axes[len(panels):]:
+        ax.axis("off")
+    for ax, (run, label, text) in zip(axes, panels):
+        m = run.maps[label]
+        if m.prob is None:
+            raise ValueError("the run keeps no map grids (keep_maps=True)")
+        ax.imshow(render_map_rgb(m.prob, m.counts), extent=_extent(run.frame),
+                  interpolation="nearest", origin="upper")
+        T, P = run.true_poses, run.poses
+        moved = run.pose != "odometry" or run.odom_scale or run.odom_drift_deg_per_m
+        if moved:
+            ax.plot(T[:, 0], T[:, 1], color="#2ca02c", lw=0.7, alpha=0.8)
+        ax.plot(P[:, 0], P[:, 1], color="#d62728", lw=0.6, alpha=0.6)
+        note = f"F1 {m.scores['f1']:.3f}, precision {m.scores['precision']:.3f}"
+        ape = run.trajectory.get("ape_rmse_cm")
+        if moved and ape is not None:
+            note += f"\nAPE {ape:.1f} cm"
+        ax.text(0.01, 0.01, note, transform=ax.transAxes, fontsize=7.5, va="bottom",
+                bbox=dict(fc="white", ec="0.7", alpha=0.9))
+        ax.set_title(text, fontsize=9)
+        ax.set_xlim(xmin, xmax)
+        ax.set_ylim(ymin, ymax)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)

@@ -103,6 +103,10 @@ def write_report(out_dir, res: PaperResult, *, name: str = "paper-reproduction",
         for rule in NO_RETURN_RULES])
     if res.sweep:
         plot_sweep(fig_dir / "sweep_alpha_rmax.png", res)
+    if res.worlds is not None:
+        from irmap_gui.report.paper.markdown_worlds import write_world_figures
+
+        write_world_figures(fig_dir, res)
     text = _markdown(res, rel, command, partial(doc_link, out_dir=out, root=_repo_root()))
     return atomic_write_text(out / f"{name}.md", text)
 
@@ -152,6 +156,15 @@ def _markdown(res: PaperResult, rel: str, command: str, link) -> str:
         add(f"{cl.number}. **{cl.title}** {cl.line}  ")
         add(f"   *Margin:* {cl.margin}.")
     add("")
+    if res.worlds is not None:
+        from irmap_gui.report.paper.markdown_worlds import summary_line
+
+        add("These are the verdicts on the lecture room's bundled run, as the paper ran it. "
+            "With every bundled world and drifting odometry, simulated at report time "
+            "([the claims on every bundled world](#the-claims-on-every-bundled-world), [under "
+            "drifting odometry](#under-drifting-odometry)): "
+            + summary_line(list(res.claims) + res.worlds.claims()))
+        add("")
 
     add("## Calibration: Figs. 3(a), 3(b), 3(c) and 6")
     add("")
@@ -366,12 +379,19 @@ def _markdown(res: PaperResult, rel: str, command: str, link) -> str:
         add("")
         add(_sweep_comment(res))
         add("")
+    if res.worlds is not None:
+        from irmap_gui.report.paper.markdown_worlds import worlds_markdown
+
+        L.extend(worlds_markdown(res, rel))
     add("## How to read and rerun")
     add("")
     add(f"- `{command}` rewrites this file and `{rel}/`; `irmap paper --json` prints the numbers "
-        "and verdicts without drawing; the exit status is 1 when a claim does not hold; `--seed`, `--restarts`, `--no-sweep`, and `--run`, "
+        "and verdicts without drawing (each claim with its `world`, `pose`, `odom_scale`, "
+        "`odom_drift_deg_per_m` and `judged`); the exit status is 1 when a judged claim does "
+        "not hold on any world; `--seed`, `--restarts`, `--no-sweep`, and `--run`, "
         "`--calibration-run`, `--holdout-run` for other logs (a run in another world needs a "
-        "region `B`).")
+        "region `B`); `--worlds NAMES` (or `none`), `--scans N` and `--no-drift` limit the "
+        "runs beyond the lecture room.")
     add("- Map colours are the application's (`core/render.py`); error pictures use the colours "
         f"of {link('evaluation.md', 'docs/evaluation.md#error-pictures')}.")
     add("- `tests/cli/test_paper.py` runs the same pipeline on the bundled logs and fails when a "

@@ -340,6 +340,8 @@ def _judge_run(run: WorldRun, true) -> list:
                 raise ValueError("judging claim 3 needs the maps' grids (keep=True)")
             m.cabinet = cabinet_scores(m.prob, truth, cabinet, behind)
         c3 = claim_cabinet(maps["direct"], {"skip": maps["bayes"], "pass": maps["bayes_pass"]})
+        if not maps["direct"].cabinet["face_cells"]:
+            c3 = claim_not_judged(3, c3.title, "the run does not see cabinet B")
     elif glossy is not None:
         face, near = glossy
         measures = {}
@@ -353,6 +355,8 @@ def _judge_run(run: WorldRun, true) -> list:
         c3 = claim_glossy(measures["direct"], {"skip": measures["bayes"],
                                                "pass": measures["bayes_pass"]},
                           int(world.glossy.sum()))
+        if not measures["direct"]["face_cells"]:
+            c3 = claim_not_judged(3, c3.title, "the run does not see the glossy surfaces")
     else:
         c3 = claim_not_judged(3, "The method is robust to the faults of specular reflection.",
                               "the world has no glossy surface")
@@ -394,7 +398,8 @@ def reproduce_worlds(res, simulate, plan: WorldsPlan | None = None, *, spec=None
     def log(world, seed, scale, drift):
         key = (world, seed, scale, drift)
         if key not in logs:
-            say(f"simulating {world} (seed {seed}, odometry {scale:.1%} long, {drift:g} °/m)")
+            say(f"simulating {world} (seed {seed}, " + ("exact odometry)" if not scale and not drift
+                else f"odometry {scale:.1%} long, {drift:g} °/m)"))
             logs[key] = simulate(world, seed, plan.scans, scale, drift)
         return logs[key]
 
@@ -406,10 +411,10 @@ def reproduce_worlds(res, simulate, plan: WorldsPlan | None = None, *, spec=None
                               keep=keep_maps, seed=WORLD_SEED))
     drift, judged, loop = [], None, []
     if plan.drift:
-        for _label, scale, deg in plan.drift_levels:
+        for label, scale, deg in plan.drift_levels:
             path = log("lecture_room", DRIFT_SEED, scale, deg)
             for pose in plan.drift_poses:
-                say(f"lecture room, odometry {scale:.1%} / {deg:g} °/m, pose {pose}")
+                say(f"mapping the lecture room, odometry {label}, pose {pose}")
                 is_judged = (scale, deg) == JUDGED_DRIFT and pose == JUDGED_DRIFT_POSE
                 run = map_run(path, spec=spec, corrector=corrector, pose=pose, judged=is_judged,
                               keep=keep_maps, odom_scale=scale, odom_drift=deg, seed=DRIFT_SEED)
@@ -426,7 +431,7 @@ def reproduce_worlds(res, simulate, plan: WorldsPlan | None = None, *, spec=None
         scale, deg = LOOP_DRIFT
         path = log(LOOP_WORLD, DRIFT_SEED, scale, deg)
         for pose in plan.drift_poses:
-            say(f"{LOOP_WORLD}, odometry {scale:.1%} / {deg:g} °/m, pose {pose}")
+            say(f"mapping {LOOP_WORLD}, odometry {scale:.1%} / {deg:g} °/m, pose {pose}")
             loop.append(map_run(path, spec=spec, corrector=corrector, pose=pose, judged=False,
                                 keep=keep_maps, odom_scale=scale, odom_drift=deg,
                                 seed=DRIFT_SEED))
