@@ -98,6 +98,18 @@ def test_worlds_section_states_every_verdict(small):
     assert "| `corridor_doors` |" in text and "not judged" in text and "**fails**" in text
 
 
+def test_world_figures_are_drawn(small, tmp_path):
+    from PIL import Image
+
+    from irmap_gui.report.paper.markdown_worlds import write_world_figures
+
+    write_world_figures(tmp_path, SimpleNamespace(worlds=small))
+    for name in ("corridor_doors", "cluttered_lab"):
+        with Image.open(tmp_path / f"world_{name}.png") as im:
+            assert im.format == "PNG" and im.size[0] > 600
+    assert not (tmp_path / "drift_maps.png").exists()  # no drift runs in this plan
+
+
 def test_range_error_of_exact_readings_is_zero():
     from irmap_gui.device.world import World, beam_directions, cast_rays, sensor_pose
     from irmap_gui.core.scan import Pose

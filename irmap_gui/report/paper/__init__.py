@@ -51,7 +51,8 @@ __all__ = [
     "ALTERNATIVE_NO_RETURN", "BEHIND_CM", "CLAIM1_MAX_FRACTION", "CLAIM1_RMS_FRACTION",
     "CLAIM2_F1_GAIN", "CLAIM2_PRECISION_GAIN", "CORRECTORS", "DEFAULT_NO_RETURN",
     "DEFAULT_RESTARTS", "DEFAULT_SEED", "MAPPINGS", "NO_RETURN_RULES", "SWEEP_ALPHAS",
-    "SWEEP_R_MAX_CM", "WorldRun", "WorldsResult", "exit_claims_hold", "reproduce_worlds", "Claim", "MapRun", "PaperInputs", "PaperResult", "bundled_logs",
+    "SWEEP_R_MAX_CM", "Claim", "MapRun", "PaperInputs", "PaperResult", "WorldRun",
+    "WorldsResult", "bundled_logs", "exit_claims_hold", "reproduce_worlds",
     "cabinet_masks", "cabinet_scores", "judge", "load_inputs", "plot_cabinet", "plot_map_zoom",
     "plot_maps", "plot_sweep", "reproduce", "write_report",
 ]

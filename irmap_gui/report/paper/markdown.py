@@ -123,7 +123,8 @@ def _markdown(res: PaperResult, rel: str, command: str, link) -> str:
     add("# Reproducing the paper's experiment")
     add("")
     add("This report is generated, figures and numbers, by one command from the bundled "
-        "sample logs:")
+        "sample logs" + (" and runs of every bundled world simulated at report time with fixed "
+                         "seeds" if res.worlds is not None else "") + ":")
     add("")
     add("```sh")
     add(command)
@@ -382,7 +383,7 @@ def _markdown(res: PaperResult, rel: str, command: str, link) -> str:
     if res.worlds is not None:
         from irmap_gui.report.paper.markdown_worlds import worlds_markdown
 
-        L.extend(worlds_markdown(res, rel))
+        L.extend(worlds_markdown(res, rel, link))
     add("## How to read and rerun")
     add("")
     add(f"- `{command}` rewrites this file and `{rel}/`; `irmap paper --json` prints the numbers "

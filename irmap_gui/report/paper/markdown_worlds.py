@@ -111,8 +111,10 @@ def write_world_figures(fig_dir, res: PaperResult) -> None:
                         "the loop is closed (green: true path, red: the map's poses)")
 
 
-def worlds_markdown(res: PaperResult, rel: str) -> list:
-    """The Markdown lines of the worlds and drift sections."""
+def worlds_markdown(res: PaperResult, rel: str, link=None) -> list:
+    """The Markdown lines of the worlds and drift sections (``link(text, target)``: a link to
+    a project document, :func:`.markdown.doc_link`)."""
+    link = link or (lambda text, target: text)
     w = res.worlds
     L: list = []
     add = L.append
@@ -120,15 +122,17 @@ def worlds_markdown(res: PaperResult, rel: str) -> list:
     if w.worlds or w.lecture_room:
         add("## The claims on every bundled world")
         add("")
-        add(f"Each world of `resources/worlds` (`docs/worlds.md`) is simulated at report time "
-            f"with seed {WORLD_SEED} and its standard run (`irmap simulate --world W --log RUN "
-            f"--seed {WORLD_SEED}`" + (f", at most {w.plan.scans} scans" if w.plan.scans else "")
+        add("Each world of `resources/worlds` (" + link("worlds.md", "docs/worlds.md")
+            + f") is simulated at report time with seed {WORLD_SEED} and its standard run "
+            f"(`irmap simulate --world W --log RUN --seed {WORLD_SEED}`"
+            + (f", at most {w.plan.scans} scans" if w.plan.scans else "")
             + "), exact odometry, and mapped with the corrector trained above (the same "
             "scanner); the maps are scored against the world's ground truth seen from the run's "
             "true poses, at the one-cell tolerance. The lecture room's row is the bundled run "
-            "above (its claim 1 on the held-out calibration run). Per world: **claim 1** on the run's own readings, each compared with the true "
-            "distance along its beam (cast in the world from the true pose at the beam's time "
-            "within the sweep), binned by true distance in "
+            "above (its claim 1 on the held-out calibration run). Per world: **claim 1** on the "
+            "run's own readings, each compared with the true distance along its beam (cast in "
+            "the world from the true pose at the beam's time within the sweep), binned by true "
+            "distance in "
             f"{RANGE_BIN_CM:g} cm bins (the median error of a bin, as a calibration station's "
             f"mean; bins of at least {RANGE_BIN_MIN} readings; beams on glossy or glass surfaces "
             f"and readings more than {RANGE_OUTLIER_CM:g} cm off, mirrored or grazing an edge, "
@@ -181,9 +185,10 @@ def worlds_markdown(res: PaperResult, rel: str) -> list:
             "made wrong (`irmap simulate --odom-scale FRACTION --odom-drift DEG_PER_M`: distance "
             "read too long, heading drifting counter-clockwise), mapped with the paper's model "
             "and the trained corrector at the poses of each pose source (`--pose`, "
-            "`docs/pose.md`): the odometry as logged, scan-to-map matching (`match`), matching "
-            "and loop closure (`slam`). F1 against the truth seen from the true poses; APE "
-            "(RMSE, unaligned) and RPE (per metre) against the true poses, with `evo`.")
+            + link("pose.md", "docs/pose.md")
+            + "): the odometry as logged, scan-to-map matching (`match`), matching and loop "
+            "closure (`slam`). F1 against the truth seen from the true poses; APE (RMSE, "
+            "unaligned) and RPE (per metre) against the true poses, with `evo`.")
         add("")
         if w.drift:
             add(f"![Drift]({rel}/drift_maps.png)")

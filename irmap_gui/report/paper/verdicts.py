@@ -175,7 +175,10 @@ def judge(res: PaperResult) -> list[Claim]:
 
 
 def claim_bayes_direct(b, d) -> Claim:
-    """Claim 2 from the Bayesian and the direct :class:`MapRun` of one run (margins: module docstring of :mod:`irmap_gui.report.paper`)."""
+    """Claim 2 from the Bayesian and the direct :class:`MapRun` of one run.
+
+    The margins are those of :mod:`irmap_gui.report.paper`'s docstring.
+    """
     gain_f1 = b.scores["f1"] - d.scores["f1"]
     gain_precision = b.scores["precision"] - d.scores["precision"]
     gain_exact = b.f1_exact - d.f1_exact
@@ -204,7 +207,8 @@ def claim_bayes_direct(b, d) -> Claim:
 
 
 def claim_cabinet(d, bayes: dict) -> Claim:
-    """Claim 3 at cabinet B from the direct :class:`MapRun` and the Bayesian one of each no-return rule (``bayes[rule]``), their ``cabinet`` measures taken."""
+    """Claim 3 at cabinet B from the direct :class:`MapRun` and the Bayesian one of each
+    no-return rule (``bayes[rule]``), their ``cabinet`` measures taken."""
     dc = d.cabinet
     d_b_f1 = d.scores["regions"]["B"]["f1"]
     per_rule = {}
