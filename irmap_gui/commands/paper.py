@@ -73,9 +73,11 @@ def _worlds_plan(args):
         w.strip() for w in args.worlds.split(",") if w.strip())
     for name in names:
         try:
-            World.load(name)
+            world = World.load(name)
         except FileNotFoundError as exc:
             raise UserError(f"--worlds: {str(exc).strip(chr(39) + chr(34))}") from None
+        if not world.path:
+            raise UserError(f"--worlds: world {name!r} has no path for the robot to drive")
     if args.scans is not None and args.scans < 10:
         raise UserError(f"--scans must be at least 10, got {args.scans}")
     return WorldsPlan(worlds=names, scans=args.scans, drift=not args.no_drift)

@@ -165,3 +165,17 @@ def test_cli_exit_status_follows_the_judged_claims_of_every_world(tmp_path):
     failing = [c for c in claims if c["judged"] and not c["holds"]]
     assert code == (1 if failing else 0), err.getvalue()
     assert failing  # corridor_doors: inverse beats bayes on so short a run too
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["--worlds", "nowhere"], "unknown world 'nowhere'"),
+    (["--worlds", "calibration_rig"], "no path"),
+    (["--scans", "3"], "--scans"),
+])
+def test_cli_refuses_bad_world_options_before_running(argv, said):
+    from irmap_gui.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        code = main(["paper", "--json", *argv])
+    assert code == 2 and said in err.getvalue() and "Traceback" not in err.getvalue()

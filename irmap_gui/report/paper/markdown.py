@@ -397,7 +397,10 @@ def _markdown(res: PaperResult, rel: str, command: str, link) -> str:
         f"of {link('evaluation.md', 'docs/evaluation.md#error-pictures')}.")
     add("- `tests/cli/test_paper.py` runs the same pipeline on the bundled logs and fails when a "
         "claim stops holding by its margin, and checks that a broken pipeline (no correction; "
-        "false stops almost as likely as detections, α = 0.95) is reported as not holding.")
+        "false stops almost as likely as detections, α = 0.95) is reported as not holding"
+        + ("; `tests/report/test_paper_worlds.py` judges the worlds and the drift on short runs "
+           "and checks that a failing judged claim on any world makes the exit status 1."
+           if res.worlds is not None else "."))
     add("")
     return "\n".join(L)
 

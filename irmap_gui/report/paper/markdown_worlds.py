@@ -260,10 +260,10 @@ def _drift_comment(runs) -> str:
     same = [lv for lv in levels if (*lv, "match") in by and (*lv, "slam") in by
             and _same_poses(by[(*lv, "match")], by[(*lv, "slam")])]
     if same:
-        text.append("`slam` gives the same poses as `match` at "
-                    + ", ".join(_drift_label(*lv) for lv in same)
-                    + ": the run does not come back to where it was long enough for a loop "
-                    "closure to be accepted.")
+        where = ("every level" if len(same) == len(levels) else
+                 "; ".join(_drift_label(*lv) for lv in same))
+        text.append(f"`slam` gives the same poses as `match` at {where}: no loop closure was "
+                    "accepted on this run.")
     return " ".join(text)
 
 
