@@ -134,10 +134,10 @@ def run(args) -> int:
 
     res = reproduce(inputs, seed=args.seed, restarts=args.restarts, sweep=not args.no_sweep,
                     keep_maps=not args.json, progress=say, on_map=on_map, pose=args.pose)
-    if plan.worlds or plan.drift:
-        with tempfile.TemporaryDirectory(prefix="irmap-paper-") as tmp:
-            res.worlds = reproduce_worlds(res, _simulator(Path(tmp)), plan,
-                                          keep_maps=not args.json, progress=say)
+    # always: the lecture room's own bayes >= inverse line is judged here too
+    with tempfile.TemporaryDirectory(prefix="irmap-paper-") as tmp:
+        res.worlds = reproduce_worlds(res, _simulator(Path(tmp)), plan, keep_maps=not args.json,
+                                      progress=say)
     res.seconds = time.monotonic() - t0
     claims = res.all_claims()
     held = all(c.holds for c in claims if c.judged)

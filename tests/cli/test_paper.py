@@ -248,7 +248,7 @@ def test_cli_json_verdicts(tmp_path):
                            "--worlds", "none", "--no-drift")
     assert code == 0, err
     rep = json.loads(out)
-    assert [c["number"] for c in rep["claims"]] == [1, 2, 3]
+    assert [c["number"] for c in rep["claims"]] == [1, 2, 3, 4]  # 4: bayes >= inverse
     assert all(c["holds"] and c["judged"] and c["world"] == "lecture_room" for c in rep["claims"])
     assert len(rep["maps"]) == 11 and rep["sweep"] == []
     assert not (tmp_path / "unused").exists()  # --json writes no files

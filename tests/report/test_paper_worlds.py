@@ -144,27 +144,65 @@ def test_drift_section_judges_match_on_drifting_odometry(tmp_path):
     assert j is got.drift[1]
     assert [(c.world, c.pose, c.odom_scale, c.odom_drift_deg_per_m) for c in j.claims] == [
         ("lecture_room", "match", 0.02, 1.0)] * 4
-    assert j.claims[2].judged  # cabinet B
+    # so short a run does not reach cabinet B: claim 3 is shown, not judged
+    assert not j.claims[2].judged and "cabinet B" in j.claims[2].line
     assert [r.pose for r in got.loop] == ["odometry", "match"]
     assert all(r.trajectory["ape_rmse_cm"] is not None for r in got.drift + got.loop)
 
 
-@pytest.mark.slow
-def test_cli_exit_status_follows_the_judged_claims_of_every_world(tmp_path):
-    from irmap_gui.cli import main
+def _fake_reproduce(bayes_f1, inverse_f1):
+    """``reproduce`` replaced by a lecture-room result with chosen F1s (no training, no maps)."""
+    from irmap_gui.report.paper import MapRun, PaperResult
 
+    def scores(f1):
+        return {"f1": f1, "precision": 0.9, "recall": 0.9, "free_accuracy": 0.9,
+                "coverage": 0.9, "surface_free_rate": 0.1}
+
+    def reproduce(inputs, **kwargs):
+        lecture = _lecture()
+        return PaperResult(
+            calibration=lecture.calibration, holdout_table=None, errors={}, errors_training={},
+            training={}, sigma_coeffs=(0.0, 0.0, 0.0),
+            maps=[MapRun("trained", "bayes", "skip", scores(bayes_f1), bayes_f1, {}),
+                  MapRun("trained", "inverse", "skip", scores(inverse_f1), inverse_f1, {})],
+            sweep=[], claims=[], poses=np.zeros((0, 3)), truth=None, cabinet_mask=None,
+            behind_mask=None, grid_frame={}, settings={}, inputs=lecture.inputs)
+
+    return reproduce
+
+
+def _cli(monkeypatch, bayes_f1, inverse_f1, *argv):
+    from irmap_gui.cli import main
+    from irmap_gui.report import paper
+
+    monkeypatch.setattr(paper, "load_inputs", lambda *a, **k: None)
+    monkeypatch.setattr(paper, "reproduce", _fake_reproduce(bayes_f1, inverse_f1))
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(["paper", "--json", "--no-sweep", "--restarts", "1", "--worlds",
-                     "corridor_doors", "--scans", str(SCANS), "--no-drift"])
-    rep = json.loads(out.getvalue())
+        code = main(["paper", "--json", *argv])
+    return code, json.loads(out.getvalue()) if out.getvalue() else None, err.getvalue()
+
+
+def test_cli_exit_status_is_1_when_a_judged_claim_fails(monkeypatch):
+    code, rep, err = _cli(monkeypatch, 0.99, 0.98, "--worlds", "none", "--no-drift")
+    assert code == 0, err
+    assert [(c["world"], c["number"], c["holds"]) for c in rep["claims"]] == [
+        ("lecture_room", 4, True)]
+    code, rep, err = _cli(monkeypatch, 0.97, 0.98, "--worlds", "none", "--no-drift")
+    assert code == 1 and rep["claims"][0]["holds"] is False
+
+
+def test_cli_judges_each_world_and_tags_its_claims(monkeypatch):
+    code, rep, err = _cli(monkeypatch, 0.99, 0.98, "--worlds", "cluttered_lab", "--scans",
+                          str(SCANS), "--no-drift")
     claims = rep["claims"]
-    assert {c["world"] for c in claims} == {"lecture_room", "corridor_doors"}
+    assert [c["world"] for c in claims] == ["lecture_room"] + ["cluttered_lab"] * 4
     for c in claims:
         assert {"world", "pose", "odom_scale", "odom_drift_deg_per_m", "judged"} <= set(c)
+    assert [c["judged"] for c in claims[1:]] == [True, True, False, True]
     failing = [c for c in claims if c["judged"] and not c["holds"]]
-    assert code == (1 if failing else 0), err.getvalue()
-    assert failing  # corridor_doors: inverse beats bayes on so short a run too
+    assert code == (1 if failing else 0), err
+    assert [r["world"] for r in rep["worlds"]] == ["cluttered_lab"] and rep["drift"] == []
 
 
 @pytest.mark.parametrize("argv, said", [
