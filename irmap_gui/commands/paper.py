@@ -21,7 +21,6 @@ from irmap_gui.commands.outputs import add_overwrite_argument, check_output_fold
 from irmap_gui.commands.progress import Progress
 from irmap_gui.errors import EXIT_CHECK_FAILED, EXIT_OK, UserError
 from irmap_gui.jsonable import dumps
-from irmap_gui.report.paper.plan import WORLDS
 
 
 def add_parser(subparsers) -> None:
@@ -50,9 +49,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--restarts", type=int, default=8, help="training restarts (default 8)")
     p.add_argument("--no-sweep", action="store_true", dest="no_sweep",
                    help="skip the alpha x R_max sweep")
-    p.add_argument("--worlds", metavar="NAMES", default=",".join(WORLDS),
+    # the default is the report's plan, read when the command runs: building the parser
+    # must not import the report (matplotlib, scipy)
+    p.add_argument("--worlds", metavar="NAMES",
                    help="comma-separated worlds simulated and judged beside the lecture room "
-                        f"(default: {','.join(WORLDS)}; 'none' for none)")
+                        "(default: office_thin, corridor_doors, cluttered_lab, loop_ring, the "
+                        "bundled worlds of docs/worlds.md; 'none' for none)")
     p.add_argument("--scans", type=int, metavar="N",
                    help="at most N scans per simulated run (default: each world's standard run)")
     p.add_argument("--no-drift", action="store_true", dest="no_drift",
@@ -69,8 +71,14 @@ def _worlds_plan(args):
     from irmap_gui.device.world import World
     from irmap_gui.report.paper.plan import WorldsPlan
 
-    names = () if args.worlds.strip() == "none" else tuple(
-        w.strip() for w in args.worlds.split(",") if w.strip())
+    from irmap_gui.report.paper.plan import WORLDS
+
+    if args.worlds is None:
+        names = WORLDS
+    elif args.worlds.strip() == "none":
+        names = ()
+    else:
+        names = tuple(w.strip() for w in args.worlds.split(",") if w.strip())
     for name in names:
         try:
             world = World.load(name)

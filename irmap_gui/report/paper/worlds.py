@@ -27,7 +27,7 @@ import numpy as np
 from irmap_gui.report.paper.plan import (BEHIND_CM, DRIFT_SEED, JUDGED_DRIFT, JUDGED_DRIFT_POSE,
                                          LOOP_DRIFT, LOOP_WORLD, RANGE_BIN_CM, RANGE_BIN_MIN,
                                          RANGE_OUTLIER_CM, WORLD_SEED, WorldsPlan)
-from irmap_gui.report.paper.verdicts import (Claim, cabinet_masks, cabinet_scores,
+from irmap_gui.report.paper.verdicts import (cabinet_masks, cabinet_scores,
                                              claim_bayes_direct, claim_bayes_inverse,
                                              claim_cabinet, claim_glossy, claim_range_error,
                                              claim_not_judged)
