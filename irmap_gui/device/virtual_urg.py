@@ -54,7 +54,12 @@ class VirtualUrg:
     clock_start_ms : int
         The time stamp counter at power-on (to test its 24-bit wrap).
     follow_path : bool
-        The robot drives the world's path.
+        The robot drives the world's path, setting off at its start pose when
+        the host first asks for a scan (``MD``/``MS``/``GD``/``GS``), as a run
+        starts when its recording does: a run recorded without odometry then
+        begins where the world says it starts, the frame its map is scored
+        in (a robot that drove off at power-on began its log wherever the
+        host's connection found it).
     """
 
     def __init__(self, world, seed: int = 0, *, layout: scip.UrgLayout = scip.URG_04LX,
@@ -63,6 +68,9 @@ class VirtualUrg:
         self.layout = layout
         self.spec = scip.urg_spec(layout)
         self.robot = VirtualRobot(self.world, seed=seed, follow_path=follow_path)
+        self._set_off = self.robot.mode == "path"
+        if self._set_off:
+            self.robot.mode = "idle"
         self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0C]))
         self.scip2 = not scip1
         self.laser = False
@@ -222,6 +230,7 @@ class VirtualUrg:
             return
         self._reply(line, "00")
         self.laser = True
+        self._start_path()
         p.update(chars=scip.CHARS[cmd], cmd=cmd, tag=line[2 + 13:], sent=0)
         self._stream = p
         self._next_scan_ms = self.robot.t_ms + int(round(self.layout.scan_period_s * 1000))
@@ -231,9 +240,17 @@ class VirtualUrg:
         if p is None or not self.laser:
             self._reply(line, status if p is None else "10")
             return
+        self._start_path()
         values = self._values(p)
         self._out += scip.encode_scan_reply(line, "00", self.timestamp(), values,
                                             scip.CHARS[cmd])
+
+    def _start_path(self) -> None:
+        # once: a host driving the robot itself (DRIVE on the odometry port) keeps it
+        if self._set_off:
+            self._set_off = False
+            if self.robot.mode == "idle":
+                self.robot.mode = "path"
 
     # -- scans -----------------------------------------------------------------
     def _ranges_mm(self) -> np.ndarray:

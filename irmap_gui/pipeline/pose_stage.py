@@ -215,7 +215,10 @@ class PoseStage:
         if self._tracker is None:
             from irmap_gui.core.pose.tracker import PoseTracker
 
-            self._tracker = PoseTracker(mapper, self.tracker_settings(), self._start, map_scans=False)
+            # the start pose is for a first scan without odometry; one with odometry
+            # keeps it, or the whole map lies off by where the run began
+            start = self._start if scan.pose is None else None
+            self._tracker = PoseTracker(mapper, self.tracker_settings(), start, map_scans=False)
         tr = self._tracker
         tr.mapper = mapper
         step = tr.step(None if scan.pose is None else odo, scan.ranges_cm, scan.t_s)
