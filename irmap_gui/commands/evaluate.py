@@ -67,8 +67,9 @@ def add_parser(subparsers) -> None:
                    help="bundled world name or world file (default: the 'world' named in the log's header)")
     p.add_argument("--mapping", default="bayes", metavar="M",
                    help="bayes, direct, inverse, a comma list, or 'all' (default bayes)")
-    p.add_argument("--correction", default="nn", metavar="C",
-                   help="nn, raw, a comma list, or 'all' (default nn)")
+    p.add_argument("--correction", default=None, metavar="C",
+                   help="nn, raw, a comma list, or 'all' (default: the sensor profile's, nn for "
+                        "the PB9-01 or with --calibration, raw for a laser whose log names it)")
     p.add_argument("--calibration", metavar="FILE",
                    help="a calibration file: its corrector and eq. 1 coefficients replace the paper's")
     add_pose_argument(p)
@@ -135,13 +136,14 @@ def _world_name(args, replay) -> str:
 
 def run(args) -> int:
     from irmap_gui.core.mapper import Mapper
+    from irmap_gui.core.sensors import default_correction
     from irmap_gui.device.world import World
     from irmap_gui.core.scan import Pose
     from irmap_gui.pipeline.offline import (has_odometry, map_scans, score_map, trajectory_errors,
                                             true_poses_for, truth_for, truth_path_for)
 
     mappings = _choices(args.mapping, MAPPINGS, "--mapping")
-    corrections = _choices(args.correction, CORRECTIONS, "--correction")
+    corrections = _choices(args.correction or "nn", CORRECTIONS, "--correction")
     if args.tolerance < 0:
         raise UserError(f"--tolerance must be >= 0, got {args.tolerance}")
     spec = sensor_from_args(args)
@@ -152,6 +154,8 @@ def run(args) -> int:
         cal = Calibration.load(args.calibration)
         corrector = cal.corrector
         spec = cal.apply_to(spec)
+    if args.correction is None:
+        corrections = [default_correction(spec, corrector is not None)]
     combos = [(m, c) for m in mappings for c in corrections]
     settings = {combo: _settings(args, *combo, spec=spec) for combo in combos}  # fail early on bad options
     if args.error_png:
@@ -161,8 +165,10 @@ def run(args) -> int:
 
     scans, replay = _load_scans(args.log, spec, quiet=args.quiet, pose=args.pose,
                                 options=source_options(args))
-    if replay.spec != spec:  # the scanner the log describes: its R_max where none was given
+    if replay.spec != spec:  # the scanner the log describes: its R_max and corrector where none was given
         spec = replay.spec
+        if args.correction is None:
+            combos = [(m, default_correction(spec, corrector is not None)) for m in mappings]
         settings = {combo: _settings(args, *combo, spec=spec) for combo in combos}
     try:
         world = World.load(_world_name(args, replay))

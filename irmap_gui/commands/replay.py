@@ -40,8 +40,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--mapping", choices=MAPPINGS, default="bayes",
                    help="bayes: the paper's sensor model (default); direct: readings written "
                         "straight into the grid; inverse: fixed hit/miss log-odds (OctoMap)")
-    p.add_argument("--correction", choices=CORRECTIONS, default="nn",
-                   help="nn: correct readings with the network (default); raw: use them as read")
+    p.add_argument("--correction", choices=CORRECTIONS, default=None,
+                   help="nn: correct readings with the network; raw: use them as read (default: "
+                        "the sensor profile's, nn for the PB9-01 or with --calibration, raw for "
+                        "a laser whose log names it)")
     p.add_argument("--calibration", metavar="FILE",
                    help="a calibration file (irmap calibrate): its corrector and sigma coefficients")
     add_pose_argument(p)
@@ -68,10 +70,12 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _settings(args, spec=PB9_01):
+def _settings(args, spec=PB9_01, calibrated: bool = False):
     from irmap_gui.core.mapper import MapperSettings
+    from irmap_gui.core.sensors import default_correction
 
-    changes = {"mapping": args.mapping, "correction": args.correction, "r_max_cm": spec.r_max_cm}
+    correction = args.correction or default_correction(spec, calibrated)
+    changes = {"mapping": args.mapping, "correction": correction, "r_max_cm": spec.r_max_cm}
     if getattr(args, "pose", "auto") != "auto":
         changes["pose"] = args.pose
     for opt, name in (("alpha", "alpha"), ("r_max_cm", "r_max_cm"), ("cell_cm", "cell_cm")):
@@ -111,7 +115,7 @@ def run(args) -> int:
     if args.scans is not None and args.scans < 0:
         raise UserError(f"--scans must be >= 0, got {args.scans}")
     spec, corrector, calibration = sensor_from_args(args), None, None
-    settings = _settings(args, spec)
+    settings = _settings(args, spec, bool(args.calibration))
     if args.calibration:
         from irmap_gui.core.calibration import Calibration
 
@@ -124,7 +128,9 @@ def run(args) -> int:
     bar = Progress(size, "reading log", quiet=args.quiet)
     replay = open_replay(args.log, spec, progress=lambda done, total: bar.update(done),
                          **source_options(args))
-    spec = replay.spec  # the scanner the log describes
+    if replay.spec != spec:  # the scanner the log describes: its R_max and corrector where none was given
+        spec = replay.spec
+        settings = _settings(args, spec, calibration is not None)
     bar.close()
     for p in replay.problems:
         print(f"irmap replay: warning: {p}", file=sys.stderr)
@@ -204,6 +210,7 @@ def run(args) -> int:
         "scans_per_s": n / seconds if seconds > 0 else float("inf"),
         "mapping": settings.mapping,
         "correction": settings.correction,
+        "r_max_cm": settings.r_max_cm,
         "calibration": str(args.calibration) if args.calibration else None,
         "pose": stage.resolved_pose,
         "pose_stats": stage.stats.as_dict(),

@@ -206,6 +206,7 @@ def spec_from_dict(d, path="<profile>") -> SensorSpec:
     sw = _obj(d.get("sweep", {}), "sweep", path, {"direction", "time_s"})
     kw["sweep"] = _str(sw.get("direction", "ccw"), "sweep.direction", path, SWEEPS)
     kw["sweep_time_s"] = _num(sw.get("time_s", period), "sweep.time_s", path, 0.0, period)
+    kw["sweep_s"] = kw["sweep_time_s"]  # what the pose stage deskews over: this scanner's, not the PB9-01's
 
     sg = _obj(d["sigma"], "sigma", path, {"coeffs", "source"}, ("coeffs",))
     c = sg["coeffs"]
@@ -327,6 +328,13 @@ def default_corrector(spec: SensorSpec):
     return IDENTITY_CORRECTOR
 
 
+def default_correction(spec: SensorSpec, calibrated: bool = False) -> str:
+    """The mapper's ``correction`` for a scanner when none is asked for: ``nn``
+    where the profile names a corrector (the PB9-01's network) or a
+    calibration gives one, ``raw`` for a scanner whose readings need none."""
+    return "nn" if calibrated or spec.corrector != "identity" else "raw"
+
+
 def settings_for(spec: SensorSpec, settings=None):
     """Mapper settings for a scanner: ``settings`` (default ``MapperSettings()``) with the
     profile's R_max. For the PB9-01 the default settings are unchanged."""
@@ -338,5 +346,5 @@ def settings_for(spec: SensorSpec, settings=None):
     return dataclasses.replace(s, r_max_cm=float(spec.r_max_cm)).validate()
 
 
-__all__ = ["DEFAULT_SENSOR", "IDENTITY_CORRECTOR", "default_corrector", "PB9_01", "SensorProfileError", "load_sensor", "settings_for",
+__all__ = ["DEFAULT_SENSOR", "IDENTITY_CORRECTOR", "default_correction", "default_corrector", "PB9_01", "SensorProfileError", "load_sensor", "settings_for",
            "spec_from_dict", "spec_to_dict", "with_sigma"]

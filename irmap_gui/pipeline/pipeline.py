@@ -308,9 +308,12 @@ class Pipeline(LiveLink, LoopClosing):
         self._source.close()
 
     def _make_mapper(self):
+        from irmap_gui.core.corrector import PAPER_CORRECTOR
         from irmap_gui.core.mapper import Mapper
 
-        return Mapper(self._settings, corrector=self._corrector, spec=self._spec)
+        # the paper's network only for a scanner whose profile names it; a calibration's always
+        paper_only = self._corrector is PAPER_CORRECTOR and self._spec.corrector != "paper"
+        return Mapper(self._settings, corrector=None if paper_only else self._corrector, spec=self._spec)
 
     def _make_stage(self, has_odometry: bool):
         from irmap_gui.pipeline.pose_stage import PoseStage
@@ -611,8 +614,13 @@ class Pipeline(LiveLink, LoopClosing):
     def _duration(self) -> float:
         return float(self._play_times[-1]) if len(self._play_times) else 0.0
 
-    def open_log(self, path) -> None:
-        """Replay a recorded ``.irlog`` (it ends a live link)."""
+    def open_log(self, path, *, sensor_defaults: bool = True) -> None:
+        """Replay a recorded ``.irlog`` (it ends a live link).
+
+        ``sensor_defaults``: a log that names its own scanner maps to that
+        scanner's R_max unless R_max was set to another (a session's own
+        settings are kept: it opens its log without).
+        """
         path = Path(path)
         self._close_link("opened a log", user=True)
         self._stop_recording()
@@ -627,6 +635,19 @@ class Pipeline(LiveLink, LoopClosing):
         file_spec = getattr(source, "spec", None)  # the scanner the log describes
         self._spec_from_log = file_spec is not None and file_spec is not self._app_spec
         self._spec = file_spec or self._app_spec
+        if sensor_defaults:
+            # the log's scanner maps to its own range unless R_max was set to another;
+            # the next log that names none maps to the app's again
+            from dataclasses import replace
+
+            r_max = self._settings.r_max_cm
+            if r_max == getattr(self, "_log_r_max", None):
+                r_max = self._app_spec.r_max_cm
+            if self._spec_from_log and r_max == self._app_spec.r_max_cm:
+                r_max = float(self._spec.r_max_cm)
+            self._log_r_max = r_max if self._spec_from_log else None
+            if r_max != self._settings.r_max_cm:
+                self._settings = replace(self._settings, r_max_cm=float(r_max))
         problems = [str(p) for p in (getattr(source, "problems", None) or [])]
         for p in problems[:20]:
             self._emit("message_logged", "warning", p)
@@ -779,7 +800,7 @@ class Pipeline(LiveLink, LoopClosing):
         if cal is not None:
             self._corrector = cal.corrector
             self._spec = cal.apply_to(self._spec)
-        self.open_log(log_path)
+        self.open_log(log_path, sensor_defaults=False)
         if self._mode != "replay":
             return
         self._target = min(int(session.scan_index), len(self._source))

@@ -22,6 +22,11 @@ from irmap_gui.errors import UserError
 #: The sigma(d) polynomial used for a scanner a file describes only by its
 #: layout: a flat 1.25 cm, about the LMS200's (the CARMEN datasets' scanner).
 LASER_SIGMA = (0.0, 0.0, 1.25)
+#: R_max (cm) of a scanner a file describes only by its layout: the LMS200
+#: profile's mapping range, or the scanner's own maximum where that is shorter.
+LOG_R_MAX_CM = 800.0
+#: The profile name of such a scanner.
+LOG_SENSOR_NAME = "log"
 
 
 class LogReadError(UserError):
@@ -55,11 +60,15 @@ def spec_from_layout(model: str, n_beams: int, first_rad: float, step_rad: float
     if not (math.isfinite(step_rad) and step_rad > 0):
         raise ValueError(f"beam step {step_rad!r} rad must be a positive number")
     centre = first_rad + step_rad * (n_beams - 1) / 2.0
+    # a laser: its readings need no corrector, and it maps to its own range
+    # (not the PB9-01's defaults, which a bare SensorSpec has)
     return SensorSpec(model=model, n_beams=int(n_beams), angular_step_deg=math.degrees(step_rad),
                       min_range_cm=float(min_range_cm), max_range_cm=float(max_range_cm),
                       scan_period_s=float(period_s),
                       mount=MountPose(mount.x_cm, mount.y_cm, mount.theta_rad + centre),
-                      sigma_coeffs=LASER_SIGMA)
+                      sigma_coeffs=LASER_SIGMA, name=LOG_SENSOR_NAME, corrector="identity",
+                      r_max_cm=min(float(max_range_cm), LOG_R_MAX_CM),
+                      sweep_s=float(period_s), sweep_time_s=float(period_s))
 
 
 def first_beam_rad(spec: SensorSpec) -> float:
@@ -201,17 +210,35 @@ def sensor_summary(spec: SensorSpec) -> dict:
 
 
 def spec_to_dict(spec: SensorSpec) -> dict:
-    """Every field of a spec as JSON (an ``.irlog`` header's ``sensor``): read back exactly."""
+    """Every field of a spec as JSON (an ``.irlog`` header's ``sensor``): read back exactly.
+
+    The fields of the first version, and under ``profile`` the whole sensor
+    profile (docs/sensors.md): its name, R_max, default corrector and reading
+    rules, which a replay of the file maps with.
+    """
+    from irmap_gui.core.sensors import spec_to_dict as profile_dict
+
     return {"model": spec.model, "n_beams": spec.n_beams,
             "angular_step_deg": spec.angular_step_deg, "min_range_cm": spec.min_range_cm,
             "max_range_cm": spec.max_range_cm, "scan_period_s": spec.scan_period_s,
             "mount": {"x_cm": spec.mount.x_cm, "y_cm": spec.mount.y_cm,
                       "theta_rad": spec.mount.theta_rad},
-            "sigma_coeffs": list(spec.sigma_coeffs)}
+            "sigma_coeffs": list(spec.sigma_coeffs), "profile": profile_dict(spec)}
 
 
 def spec_from_dict(d: dict, where: str) -> SensorSpec:
-    """The spec :func:`spec_to_dict` wrote; ``where`` names the file in the error."""
+    """The spec :func:`spec_to_dict` wrote; ``where`` names the file in the error.
+
+    A header of the first version (no ``profile``) gives the spec it gave then.
+    """
+    if isinstance(d, dict) and "profile" in d:
+        from irmap_gui.core.sensors import SensorProfileError
+        from irmap_gui.core.sensors import spec_from_dict as from_profile
+
+        try:
+            return from_profile(d["profile"], f"{where}: field 'sensor.profile'")
+        except SensorProfileError as exc:
+            raise LogReadError(str(exc)) from None
     try:
         m = d["mount"]
         spec = SensorSpec(model=str(d["model"]), n_beams=int(d["n_beams"]),
