@@ -50,6 +50,11 @@ def test_recorded_urg_run_with_odometry_maps_the_lecture_room(tmp_path):
     (res,) = ev["results"]
     assert res["settings"]["r_max_cm"] == 560.0       # the profile's R_max
     assert res["f1"] > 0.8, res
+    # matched: the first scan at its own odometry pose, not the world's start
+    ev = json.loads(_cli("evaluate", str(log), "--world", "lecture_room", "--pose", "match",
+                         "--json", "--quiet"))
+    (res,) = ev["results"]
+    assert res["correction"] == "raw" and res["f1"] > 0.85, res
     # convert reads it too; its 682 beams are more than the robot's wire format carries
     conv = subprocess.run([sys.executable, "-m", "irmap_gui.cli", "convert", str(log), "-o",
                            str(tmp_path / "conv.irlog")], capture_output=True, timeout=120)
