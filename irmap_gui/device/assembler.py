@@ -270,7 +270,8 @@ class ScanAssembler:
             ours = np.rad2deg(self.spec.beam_angles_rad)
             theirs = np.rad2deg(frame.beam_angles_rad)
             worst = float(np.max(np.abs(ours - theirs)))
-            if worst > 0.05:
+            # the wire's whole milli-degrees: each step may be half of one off, summed over a wide fan
+            if worst > max(0.05, 0.0005 * frame.n_beams):
                 self.problems.append(
                     f"the device's beams (from {theirs[0]:.2f} deg in {frame.step_mdeg / 1000:.3f} "
                     f"deg steps) differ from the sensor spec (from {ours[0]:.2f} deg in "

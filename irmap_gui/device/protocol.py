@@ -36,8 +36,11 @@ NO_RETURN_MM = 0
 #: Largest range the wire can carry (mm).
 MAX_RANGE_MM = 65535
 #: Most beams an ``ID`` frame may announce; a decoder's own limit is its sensor's
-#: beam count (:class:`FrameDecoder`).
-MAX_BEAMS = 400
+#: beam count (:class:`FrameDecoder`). A scan too wide for one frame comes as
+#: ``$SCANP`` parts (:func:`encode_scan_frames`).
+MAX_BEAMS = 4096
+#: Beams per ``$SCANP`` part: the widest part (every range 5 digits) fits a frame.
+PART_BEAMS = 160
 
 _U32 = 2**32 - 1
 _I32 = 2**31 - 1
@@ -66,6 +69,7 @@ REJECT_REASONS = (
     "bad_fields",          # wrong field count, syntax or value range
     "too_many_beams",      # a SCAN with more beams than the sensor has
     "truncated",           # a frame cut off by the end of the stream
+    "bad_part",            # a SCANP that does not continue the scan its parts so far began
 )
 
 
@@ -229,6 +233,41 @@ class ScanFrame:
 
 
 @dataclass(frozen=True)
+class ScanPartFrame:
+    """``$SCANP``: beams ``first .. first + len(ranges_mm) - 1`` of a scan of
+    ``total`` beams, for a scan too wide for one frame. The decoder joins the
+    parts of one scan (in order, same ``seq``, ``t_ms`` and ``total``) into a
+    :class:`ScanFrame`."""
+
+    seq: int
+    t_ms: int
+    first: int
+    total: int
+    ranges_mm: tuple
+
+    TYPE = "SCANP"
+
+    def __post_init__(self):
+        object.__setattr__(self, "ranges_mm", tuple(self.ranges_mm))
+
+    def validate(self) -> "ScanPartFrame":
+        _check_int("seq", self.seq, 0, _U32)
+        _check_int("t_ms", self.t_ms, 0, _U32)
+        _check_int("total", self.total, 1, MAX_BEAMS)
+        _check_int("first", self.first, 0, self.total - 1)
+        if not self.ranges_mm or self.first + len(self.ranges_mm) > self.total:
+            raise ProtocolError("bad_fields", f"a part of {len(self.ranges_mm)} ranges from beam "
+                                f"{self.first} does not fit a scan of {self.total}")
+        for i, r in enumerate(self.ranges_mm):
+            _check_int(f"range[{self.first + i}]", r, 0, MAX_RANGE_MM)
+        return self
+
+    def encode(self) -> bytes:
+        self.validate()
+        return encode_frame("SCANP", (self.seq, self.t_ms, self.first, self.total, *self.ranges_mm))
+
+
+@dataclass(frozen=True)
 class OdometryFrame:
     """``$ODO``: the robot's pose from wheel odometry at device time ``t_ms``.
 
@@ -336,6 +375,19 @@ def encode_scan(seq: int, t_ms: int, ranges_mm) -> bytes:
     return ScanFrame(seq, t_ms, tuple(ranges_mm)).encode()
 
 
+def encode_scan_frames(seq: int, t_ms: int, ranges_mm) -> bytes:
+    """One scan as one ``$SCAN`` where it fits a frame, else as ``$SCANP`` parts
+    of at most :data:`PART_BEAMS` beams, in order."""
+    r = tuple(ranges_mm)
+    try:
+        return encode_scan(seq, t_ms, r)
+    except ProtocolError as exc:
+        if exc.reason != "too_long":
+            raise
+    return b"".join(ScanPartFrame(seq, t_ms, k, len(r), r[k:k + PART_BEAMS]).encode()
+                    for k in range(0, len(r), PART_BEAMS))
+
+
 def encode_odometry(t_ms, x_mm, y_mm, theta_mdeg, left_ticks=0, right_ticks=0) -> bytes:
     return OdometryFrame(t_ms, x_mm, y_mm, theta_mdeg, left_ticks, right_ticks).encode()
 
@@ -389,6 +441,7 @@ _INT = rb"(?:0|-?[1-9][0-9]{0,9})"
 _TEXT = rb"[\x20-\x23\x25-\x29\x2b\x2d-\x7e]"  # printable ASCII without $ * ,
 _FIELD_RE = {
     b"SCAN": re.compile(rb"(%s),(%s)((?:,(?:0|[1-9][0-9]{0,4}))+)" % (_UINT, _UINT)),
+    b"SCANP": re.compile(rb"(%s),(%s),(%s),(%s)((?:,(?:0|[1-9][0-9]{0,4}))+)" % ((_UINT,) * 4)),
     b"ODO": re.compile(rb"(%s),(%s),(%s),(%s),(%s),(%s)" % (_UINT, _INT, _INT, _INT, _INT, _INT)),
     b"ID": re.compile(rb"(%s{1,32}),(%s{1,32}),(%s),(%s),(%s),(%s),(%s)"
                       % (_TEXT, _TEXT, _UINT, _UINT, _INT, _UINT, _UINT)),
@@ -417,6 +470,14 @@ def _parse_payload(payload: bytes, max_beams: int = MAX_BEAMS) -> Frame:
                 raise ProtocolError("too_many_beams", f"SCAN frame: {len(ranges)} beams, "
                                     f"more than the sensor's {max_beams}")
             return ScanFrame(seq, t, ranges)
+        elif ftype == b"SCANP":
+            seq, t, first, total = map(int, m.groups()[:4])
+            frame = ScanPartFrame(seq, t, first, total, tuple(map(int, m.group(5)[1:].split(b","))))
+            frame.validate()
+            if total > max_beams:
+                raise ProtocolError("too_many_beams", f"SCANP frame: a scan of {total} beams, "
+                                    f"more than the sensor's {max_beams}")
+            return frame
         elif ftype == b"ODO":
             v = tuple(map(int, m.groups()))
             if v[0] > _U32 or max(v[1:]) > _I32 or min(v[1:]) < -_I32:
@@ -570,17 +631,39 @@ class FrameDecoder:
         self._noise_is_cr = False  # ... and they are a single '\r' so far
         self._noise_head = b""     # the first bytes of that noise, for messages
         self._line_rejected = False  # the line already counted a rejection (too_long)
+        self._part: tuple | None = None  # (seq, t_ms, total, ranges so far) of a scan in parts
 
     # -- state (for replay checkpoints) ------------------------------------
     def get_state(self) -> tuple:
-        """The decoder's position inside a line (stats excluded)."""
+        """The decoder's position inside a line and a scan in parts (stats excluded)."""
         return (bytes(self._cand), self._in_cand, self._noise, self._noise_is_cr,
-                self._noise_head, self._line_rejected, self.max_beams)
+                self._noise_head, self._line_rejected, self.max_beams, self._part)
 
     def set_state(self, state: tuple) -> None:
         (cand, self._in_cand, self._noise, self._noise_is_cr, self._noise_head,
-         self._line_rejected, self.max_beams) = state
+         self._line_rejected, self.max_beams) = state[:7]
+        self._part = state[7] if len(state) > 7 else None
         self._cand = bytearray(cand)
+
+    def _join(self, part: ScanPartFrame):
+        """A ``SCANP``: the whole :class:`ScanFrame` once its last part came, else None."""
+        p = self._part
+        if part.first == 0:
+            if p is not None:
+                self._reject("bad_part", f"scan {p[0]} ended after {len(p[3])} of {p[2]} beams",
+                             b"$SCANP")
+            p = (part.seq, part.t_ms, part.total, ())
+        elif p is None or (p[0], p[1], p[2], len(p[3])) != (part.seq, part.t_ms, part.total, part.first):
+            self._part = None
+            self._reject("bad_part", f"SCANP of scan {part.seq} from beam {part.first} continues "
+                         "no scan begun before it", b"$SCANP")
+            return None
+        ranges = p[3] + part.ranges_mm
+        if len(ranges) < part.total:
+            self._part = (p[0], p[1], p[2], ranges)
+            return None
+        self._part = None
+        return ScanFrame(part.seq, part.t_ms, ranges)
 
     # -- decoding ----------------------------------------------------------
     def _reject(self, reason: str, message: str, head: bytes) -> None:
@@ -648,10 +731,13 @@ class FrameDecoder:
                 except ProtocolError as exc:
                     self._reject(exc.reason, str(exc), cand)
                 else:
+                    if isinstance(frame, ScanPartFrame):
+                        frame = self._join(frame)
                     if isinstance(frame, IdentityFrame):
                         self.max_beams = frame.n_beams  # the device's own layout from now on
-                    self.stats.frames[frame.TYPE] += 1
-                    out.append(frame)
+                    if frame is not None:
+                        self.stats.frames[frame.TYPE] += 1
+                        out.append(frame)
             self.stats.garbage_bytes += self._noise
         elif self._line_rejected:
             self.stats.garbage_bytes += self._noise
@@ -686,9 +772,14 @@ class FrameDecoder:
     def end_of_stream(self) -> None:
         """The stream ended (disconnect, end of log): a pending frame is ``truncated``.
 
-        A pending line without ``$`` counts as ``no_start``.
+        A pending line without ``$`` counts as ``no_start``; a scan whose
+        parts stopped short, as ``truncated``.
         """
         self._finish_line(None)
+        if self._part is not None:
+            p, self._part = self._part, None
+            self._reject("truncated", f"scan {p[0]} cut off after {len(p[3])} of {p[2]} beams",
+                         b"$SCANP")
 
 
 def decode_all(data: bytes, **decoder_kw) -> tuple[list[Frame], DecoderStats]:

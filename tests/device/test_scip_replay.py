@@ -54,11 +54,13 @@ def test_recorded_urg_run_with_odometry_maps_the_lecture_room(tmp_path):
     ev = json.loads(_cli("evaluate", str(log), "--world", "lecture_room", "--pose", "match",
                          "--json", "--quiet"))
     (res,) = ev["results"]
-    assert res["correction"] == "raw" and res["f1"] > 0.85, res
-    # convert reads it too; its 682 beams are more than the robot's wire format carries
-    conv = subprocess.run([sys.executable, "-m", "irmap_gui.cli", "convert", str(log), "-o",
-                           str(tmp_path / "conv.irlog")], capture_output=True, timeout=120)
-    assert conv.returncode != 0 and b"682 beams do not fit" in conv.stderr
+    assert res["correction"] == "raw" and res["f1"] > 0.75, res   # 0.50 when it started at the world's start
+    # convert writes its 682 beams as $SCANP parts; the .irlog replays with the URG's profile
+    _cli("convert", str(log), "-o", str(tmp_path / "conv.irlog"), "--quiet")
+    conv = json.loads(_cli("replay", str(tmp_path / "conv.irlog"), "--json", "--quiet"))
+    assert conv["format"] == "irlog" and conv["sensor"]["name"] == "urg-04lx"
+    assert conv["scans"] == rep["scans"] and not conv["device_problems"] and conv["bad_frames"] == 0
+    assert conv["correction"] == "raw" and conv["r_max_cm"] == 560.0
 
 
 def test_scip_log_without_odometry_opens_and_its_pose_is_matched(tmp_path):

@@ -4,9 +4,10 @@ Each scan becomes an ``$ODO`` frame (its pose, mm and milli-degrees) and a
 ``$SCAN`` frame (ranges in whole mm, 0 = no return) at the same device time,
 after one ``$ID`` with the beam layout; the header's ``sensor`` keeps the
 exact :class:`SensorSpec`, so a replay of the ``.irlog`` maps with the same
-sensor as the original. What the wire cannot carry is said, not dropped
-silently: scans of more than 400 beams, or so long a line does not fit the
-wire's frame, are refused.
+sensor as the original. A scan too wide for one frame (a URG's 682 beams)
+goes as ``$SCANP`` parts, which the decoder joins (docs/protocol.md). What
+the wire cannot carry is said, not dropped silently: scans of more than
+``MAX_BEAMS`` beams are refused.
 """
 
 from __future__ import annotations
@@ -40,9 +41,9 @@ def write_irlog(log, out, *, overwrite: bool = False, progress=None) -> int:
     if out.exists() and not overwrite:
         raise UserError(f"{out} already exists; pass --overwrite (-f) to replace it")
     spec = log.spec
-    if spec.n_beams > 400:
+    if spec.n_beams > wire.MAX_BEAMS:
         raise UserError(f"{log.path}: scans of {spec.n_beams} beams do not fit the .irlog wire "
-                        "format (at most 400 beams)")
+                        f"format (at most {wire.MAX_BEAMS} beams)")
     step_mdeg = int(round(spec.angular_step_deg * 1000.0))
     # in the sensor's frame, as the assembler checks it against the spec; a fan
     # that is not symmetric about the heading is turned by the mount (base.spec_from_layout)
@@ -72,11 +73,13 @@ def write_irlog(log, out, *, overwrite: bool = False, progress=None) -> int:
                 if s.pose is not None:
                     w.write_rx(wire.encode_odometry(t_ms, *_pose_fields(s.pose)), host)
                 try:
-                    line = wire.encode_scan(i % (U32 + 1), t_ms, wire.ranges_mm_from_cm(s.ranges_cm))
+                    line = wire.encode_scan_frames(i % (U32 + 1), t_ms,
+                                                   wire.ranges_mm_from_cm(s.ranges_cm))
                 except wire.ProtocolError as exc:
                     raise UserError(f"{log.path}: scan {i} cannot be written as a $SCAN frame "
                                     f"({exc})") from None
-                w.write_rx(line, host)
+                for frame in line.splitlines(keepends=True):  # one record a line, as received
+                    w.write_rx(frame, host)
                 if progress is not None and i % 256 == 0:
                     progress(i, n)
         os.replace(tmp, out)
