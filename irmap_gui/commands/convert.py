@@ -35,12 +35,14 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from irmap_gui.core.spec import PB9_01
     from irmap_gui.pipeline.sources import open_log_source
     from irmap_gui.store.readers import sensor_summary
     from irmap_gui.store.readers.to_irlog import write_irlog
 
     out = check_output_file("--output", args.output, args.overwrite, ".irlog")
-    log = open_log_source(args.log, **source_options(args))
+    # an .irlog whose header names no sensor is the PB9-01's
+    log = open_log_source(args.log, PB9_01, **source_options(args))
     for p in log.problems:
         print(f"irmap convert: warning: {p}", file=sys.stderr)
     for msg in log.device_problems:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from irmap_gui.commands.outputs import OVERWRITE_HINT, add_overwrite_argument
 from irmap_gui.commands.progress import Progress
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device import protocol
 from irmap_gui.device.assembler import ScanAssembler
 from irmap_gui.device.combine import WholeLines
@@ -132,7 +133,7 @@ def run(args) -> int:
         state["recorder"] = None
         stop("the log cannot be written")
 
-    checker = ScanAssembler()  # only to check the device's identity against the PB9-01
+    checker = ScanAssembler(PB9_01)  # only to check the device's identity against the PB9-01
 
     def on_frames(frames, host_t):
         for f in frames:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irmap_gui.core.scan import Pose, Scan
-from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.core.spec import SensorSpec
 from irmap_gui.device.protocol import (
     PROTOCOL_VERSION,
     IdentityFrame,
@@ -124,7 +124,7 @@ class ScanAssembler:
     (disconnect, end of log) call :meth:`flush` to get the scans still waiting.
     """
 
-    def __init__(self, spec: SensorSpec = PB9_01, *, max_wait_ms: int = 500,
+    def __init__(self, spec: SensorSpec, *, max_wait_ms: int = 500,
                  max_pending: int = 8, hold_ms: int = 250,
                  max_speed_cm_s: float = MAX_SPEED_CM_S, max_turn_deg_s: float = MAX_TURN_DEG_S,
                  max_time_jump_ms: int = MAX_TIME_JUMP_MS):

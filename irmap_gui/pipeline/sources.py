@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from irmap_gui.core.scan import Scan
-from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.core.spec import SensorSpec
 
 #: The bundled virtual robots: world name -> label shown to the user.
 VIRTUAL_ROBOTS = {
@@ -74,7 +74,7 @@ class ScanList:
         pass
 
 
-def open_log_source(path, spec: SensorSpec = PB9_01, *, sensor: SensorSpec | None = None,
+def open_log_source(path, spec: SensorSpec, *, sensor: SensorSpec | None = None,
                     scan_topic: str | None = None, odom_topic: str | None = None,
                     progress=None, cancel=None):
     """Any supported log as a :class:`ScanSource` (raises the store's clear errors).

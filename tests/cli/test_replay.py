@@ -12,6 +12,7 @@ from irmap_gui import cli
 from irmap_gui.core.calibration import Calibration, CalibrationTable
 from irmap_gui.core.corrector import PAPER_CORRECTOR
 from irmap_gui.core.mapper import Mapper, MapperSettings
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device import protocol as P
 from irmap_gui.device.assembler import ScanAssembler
 from irmap_gui.store.irlog import LineRecorder, LogWriter
@@ -84,7 +85,7 @@ def test_map_out_holds_the_grid_of_the_live_path(capsys, log_path, tmp_path):
         log_odds, counts = z["log_odds"], z["counts"]
         frame = (float(z["cell_cm"]), float(z["x0_cm"]), float(z["y0_cm"]))
     # the same bytes through decoder + assembler + mapper, without the log or replay
-    dec, asm = P.FrameDecoder(), ScanAssembler()
+    dec, asm = P.FrameDecoder(), ScanAssembler(PB9_01)
     mapper = Mapper(MapperSettings())
     for f in dec.feed(b"".join(lines)):
         for s in asm.push(f):

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.assembler import ScanAssembler, interpolate_pose, wrap_angle
 from irmap_gui.device.protocol import IdentityFrame, OdometryFrame, ScanFrame
 
@@ -22,7 +23,7 @@ def odo(t_ms, x_mm=0, y_mm=0, th_mdeg=0):
 
 
 def test_pose_is_interpolated_at_the_scan_time():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     assert a.push(odo(0, 0, 0, 0)) == []
     assert a.push(scan(1, 100), host_t_s=12.5) == []  # waits for the odometry after it
     (s,) = a.push(odo(200, 100, 200, 90000))
@@ -33,7 +34,7 @@ def test_pose_is_interpolated_at_the_scan_time():
 
 
 def test_odometry_at_the_scan_time_gives_the_scan_at_once():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     a.push(odo(160, 3300, -3300, 0))
     (s,) = a.push(scan(0, 160))
     assert (s.pose.x_cm, s.pose.y_cm, s.pose.theta_rad) == (330.0, -330.0, 0.0)
@@ -41,7 +42,7 @@ def test_odometry_at_the_scan_time_gives_the_scan_at_once():
 
 @pytest.mark.parametrize("th1_mdeg", [-170000, 190000, 190000 + 360000])
 def test_heading_takes_the_shortest_arc(th1_mdeg):
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     a.push(odo(0, th_mdeg=170000))
     a.push(scan(1, 25))
     (s,) = a.push(odo(100, th_mdeg=th1_mdeg))
@@ -63,7 +64,7 @@ def test_interpolation_matches_an_independent_reference(steps, fracs):
     scan_t = sorted({int(round(t[0] + f * (t[-1] - t[0]))) for f in fracs})
     # many scans between two odometry frames: let them all wait (the default bound is 8)
     # (the sense checks off: the steps here are arbitrary, not a robot's)
-    a = ScanAssembler(max_pending=64, max_wait_ms=10**6, max_speed_cm_s=math.inf,
+    a = ScanAssembler(PB9_01, max_pending=64, max_wait_ms=10**6, max_speed_cm_s=math.inf,
                       max_turn_deg_s=math.inf)
     out = []
     frames = [(int(ti), odo(int(ti), int(xi), int(yi), int(hi))) for ti, xi, yi, hi in zip(t, x, y, th)]
@@ -89,7 +90,7 @@ def test_interpolate_pose_is_exact_at_the_ends():
 
 
 def test_waiting_is_bounded_then_the_nearest_pose_is_held_or_none():
-    a = ScanAssembler(max_wait_ms=500, hold_ms=250)
+    a = ScanAssembler(PB9_01, max_wait_ms=500, hold_ms=250)
     a.push(odo(0, 1000, 0, 0))
     out = []
     for k, t in enumerate([160, 320, 480, 640, 800]):
@@ -103,7 +104,7 @@ def test_waiting_is_bounded_then_the_nearest_pose_is_held_or_none():
 
 
 def test_pending_scans_are_bounded_in_number():
-    a = ScanAssembler(max_wait_ms=10**9, max_pending=3)
+    a = ScanAssembler(PB9_01, max_wait_ms=10**9, max_pending=3)
     a.push(odo(0))
     out = []
     for k in range(10):
@@ -113,13 +114,13 @@ def test_pending_scans_are_bounded_in_number():
 
 
 def test_without_any_odometry_scans_pass_at_once_without_pose():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     (s,) = a.push(scan(0, 100))
     assert s.pose is None and a.stats.without_pose == 1
 
 
 def test_sequence_gaps_and_out_of_order_scans_are_counted():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     a.push(odo(0))
     seqs = []
     for k in (1, 2, 5, 5, 4, 6):
@@ -130,14 +131,14 @@ def test_sequence_gaps_and_out_of_order_scans_are_counted():
 
 
 def test_sequence_wraps_at_2_to_the_32():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     a.push(odo(10))
     got = [s.seq for k in (2**32 - 2, 2**32 - 1, 0, 1) for s in a.push(scan(k, 10))]
     assert got == [2**32 - 2, 2**32 - 1, 0, 1] and a.stats.dropped == 0
 
 
 def test_device_restart_clears_odometry():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     a.push(odo(50000, 5000, 0, 0))
     a.push(scan(300, 50000))
     assert a.push(odo(160, 0, 0, 0)) == []  # time went far back: the next frame decides
@@ -146,7 +147,7 @@ def test_device_restart_clears_odometry():
 
 
 def test_beam_count_is_checked_against_the_identity_and_the_sensor():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     a.push(IdentityFrame("PB9-01", "1.0", 1, 91, -80100, 1780, 160))
     assert a.push(ScanFrame(0, 0, (1,) * 90)) == []
     assert a.stats.unusable["beam_mismatch"] == 1
@@ -158,13 +159,13 @@ def test_beam_count_is_checked_against_the_identity_and_the_sensor():
 
 
 def test_no_return_becomes_nan():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     (s,) = a.push(ScanFrame(0, 0, (0,) + (1500,) * 90))
     assert np.isnan(s.ranges_cm[0]) and s.ranges_cm[1] == 150.0
 
 
 def test_a_beam_layout_that_disagrees_with_the_spec_is_noted():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     a.push(IdentityFrame("PB9-01", "1.0", 1, 91, -80100, 1780, 160))
     assert a.problems == []
     a.push(IdentityFrame("PB9-01", "1.0", 1, 91, -90000, 2000, 160))
@@ -184,7 +185,7 @@ frame_st = st.one_of(
 @settings(max_examples=150, deadline=None)
 @given(st.lists(frame_st, max_size=60))
 def test_every_scan_frame_is_emitted_once_or_counted(frames):
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     out = []
     for f in frames:
         out += a.push(f)
@@ -226,15 +227,15 @@ def robot_stream(n, jump=None, wild_t_at=None):
 
 
 def test_odometry_jumping_99_m_every_frame_maps_nothing_and_is_counted():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     out = run(a, robot_stream(40, jump=lambda k: 99_000 * (1 if k % 2 else -1)))
     assert out == [] and a.stats.unusable["pose_jump"] == 40 and a.stats.scans == 0
 
 
 def test_plausible_odometry_passes_and_one_glitch_costs_one_scan():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     assert len(run(a, robot_stream(40))) == 40 and a.stats.unusable["pose_jump"] == 0
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     out = run(a, robot_stream(40, jump=lambda k: 99_000 if k == 80 else 0))  # scan 9's odometry
     assert [s.seq for s in out] == [k for k in range(40) if k != 9]
     assert a.stats.unusable["pose_jump"] == 1
@@ -243,13 +244,13 @@ def test_plausible_odometry_passes_and_one_glitch_costs_one_scan():
 
 
 def test_odometry_that_is_re_zeroed_once_is_followed_after_one_scan():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     out = run(a, robot_stream(40, jump=lambda k: -5_000_000 if k >= 88 else 0))
     assert a.stats.unusable["pose_jump"] == 1 and len(out) == 39  # not every scan after it
 
 
 def test_a_turn_faster_than_720_deg_per_s_is_rejected():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     frames = [odo(0), odo(20, 0, 0, 10_000), scan(0, 20),      # 500 deg/s: a robot can
               odo(40, 0, 0, 30_000), scan(1, 40), odo(60, 0, 0, 30_000)]  # 1000 deg/s: not
     out = run(a, frames)
@@ -257,7 +258,7 @@ def test_a_turn_faster_than_720_deg_per_s_is_rejected():
 
 
 def test_one_wild_time_stamp_costs_only_its_own_scan():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     out = run(a, robot_stream(40, wild_t_at=10))
     assert [s.seq for s in out] == [k for k in range(40) if k != 10]
     assert all(s.pose is not None for s in out)
@@ -266,7 +267,7 @@ def test_one_wild_time_stamp_costs_only_its_own_scan():
 
 
 def test_a_wild_odometry_time_stamp_is_not_a_restart():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     frames = robot_stream(20)
     frames.insert(30, OdometryFrame(2**32 - 1, 0, 0, 0, 0, 0))
     out = run(a, frames)
@@ -275,7 +276,7 @@ def test_a_wild_odometry_time_stamp_is_not_a_restart():
 
 
 def test_a_real_gap_in_device_time_is_kept():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     frames = robot_stream(10)
     later = [odo(60_000 + 20 * k, 2000) for k in range(3)] + [scan(10, 60_020), odo(60_060, 2000)]
     out = run(a, frames + later)
@@ -284,6 +285,6 @@ def test_a_real_gap_in_device_time_is_kept():
 
 
 def test_a_wild_time_stamp_at_the_end_of_the_stream_is_dropped():
-    a = ScanAssembler()
+    a = ScanAssembler(PB9_01)
     out = run(a, robot_stream(5) + [scan(5, 2**32 - 1)])
     assert len(out) == 5 and a.stats.unusable["time_jump"] == 1

@@ -13,6 +13,7 @@ import serial
 
 from irmap_gui.core.evaluate import evaluate_map
 from irmap_gui.core.mapper import Mapper
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device import protocol
 from irmap_gui.device.assembler import ScanAssembler
 from irmap_gui.device.link import SerialLink
@@ -26,7 +27,7 @@ class _Pipeline:
     """What the app does with a link's frames: assemble scans with poses, map them."""
 
     def __init__(self, n_scans):
-        self.asm = ScanAssembler()
+        self.asm = ScanAssembler(PB9_01)
         self.mapper = Mapper()
         self.scans = []
         self.acks = []

@@ -7,6 +7,7 @@ import sys
 
 import pytest
 
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.scip_link import ScipLink
 from irmap_gui.device.virtual_urg import start_pty
 from tests.polling import wait_until
@@ -81,7 +82,7 @@ def test_scip_log_without_odometry_opens_and_its_pose_is_matched(tmp_path):
     finally:
         runner.stop()
         rec.close()
-    src = open_log_source(log)
+    src = open_log_source(log, PB9_01)
     assert src.format == "scip2" and src.spec.name == "urg-04lx" and len(src) >= 20
     assert all(s.pose is None for s in src.iter_scans())
     assert src.summary()["scans_without_pose"] == len(src)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from irmap_gui.core.mapper import Mapper, MapperSettings
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device import protocol as P
 from irmap_gui.device.virtual_urg import VirtualUrg
 from irmap_gui.pipeline.sources import open_log_source
@@ -66,7 +67,7 @@ def test_a_converted_urg_log_replays_and_maps_like_the_original(tmp_path):
     log = ReadLog(tmp_path / "urg.log", "scip2", urg.spec, scans, [])
     out = tmp_path / "urg.irlog"
     assert write_irlog(log, out) == 25
-    back = open_log_source(out)
+    back = open_log_source(out, PB9_01)
     assert back.spec == urg.spec and len(back) == 25 and not back.device_problems
     assert back.bad_frames == 0
     got, want = list(back.iter_scans()), rounded_scans(log)

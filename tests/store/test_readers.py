@@ -15,6 +15,7 @@ sys.path.insert(0, __import__("os").path.dirname(__file__))
 import readers_data as rd  # noqa: E402
 
 from irmap_gui.core.mapper import Mapper, MapperSettings  # noqa: E402
+from irmap_gui.core.spec import PB9_01  # noqa: E402
 from irmap_gui.device import protocol as wire  # noqa: E402
 from irmap_gui.pipeline.sources import open_log_source  # noqa: E402
 from irmap_gui.store.irlog import LogWriter  # noqa: E402
@@ -73,7 +74,7 @@ def _same_map(a, b):
 def test_every_format_gives_the_map_of_the_equivalent_irlog(kind, files, run, tmp_path):
     path = files[kind]
     assert detect_format(path) == ("carmen" if kind.startswith("carmen") else kind)
-    log = open_log_source(path)
+    log = open_log_source(path, PB9_01)
     assert len(log) == N and not log.problems
     spec = log.spec
     assert spec.n_beams == rd.N_BEAMS
@@ -89,13 +90,13 @@ def test_every_format_gives_the_map_of_the_equivalent_irlog(kind, files, run, tm
     assert np.array_equal(np.isnan(s.ranges_cm), no_return)
     np.testing.assert_allclose(s.ranges_cm[~no_return], run.ranges_m[5][~no_return] * 100, atol=1e-4)
 
-    irlog = open_log_source(_equivalent_irlog(tmp_path / "eq.irlog", run, spec))
+    irlog = open_log_source(_equivalent_irlog(tmp_path / "eq.irlog", run, spec), PB9_01)
     assert irlog.spec == spec and len(irlog) == N and not irlog.device_problems
     reference = _map(irlog.iter_scans(), spec)
     _same_map(_map(rounded_scans(log), spec), reference)
     # and the converter's .irlog replays the same scans
     write_irlog(log, tmp_path / "conv.irlog")
-    conv = open_log_source(tmp_path / "conv.irlog")
+    conv = open_log_source(tmp_path / "conv.irlog", PB9_01)
     assert conv.spec == spec and not conv.device_problems
     _same_map(_map(conv.iter_scans(), spec), reference)
 
@@ -136,20 +137,20 @@ def test_topic_choice_with_two_laserscan_topics(run, tmp_path):
     mc = rd.write_mcap(tmp_path / "two.mcap", run, scan_topics=("/scan", "/scan_rear"))
     for p in (bag, mc):
         with pytest.raises(LogReadError, match=r"several LaserScan topics \(/scan, /scan_rear\).*--scan-topic"):
-            open_log_source(p)
-        front = open_log_source(p, scan_topic="/scan")
-        rear = open_log_source(p, scan_topic="/scan_rear")
+            open_log_source(p, PB9_01)
+        front = open_log_source(p, PB9_01, scan_topic="/scan")
+        rear = open_log_source(p, PB9_01, scan_topic="/scan_rear")
         assert len(front) == len(rear) == N
         assert np.nanmax(rear.scan(0).ranges_cm) == pytest.approx(100.0)
         assert np.nanmax(front.scan(0).ranges_cm) > 200
         with pytest.raises(LogReadError, match="no LaserScan topic '/nope'"):
-            open_log_source(p, scan_topic="/nope")
+            open_log_source(p, PB9_01, scan_topic="/nope")
 
 
 def test_tf_gives_the_pose(run, tmp_path):
     for p in (rd.write_bag(tmp_path / "tfbag", run, odom="tf"),
               rd.write_mcap(tmp_path / "tf.mcap", run, odom="tf")):
-        log = open_log_source(p)
+        log = open_log_source(p, PB9_01)
         assert log.meta["odom_topic"] == "/tf"
         assert log.scan(7).pose.y_cm == pytest.approx(run.poses[7][1] * 100)
 

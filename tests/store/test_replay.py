@@ -58,7 +58,7 @@ def write_log(path, chunks_with_events, t0=1000.0, dt=0.08):
 
 def live_scans(chunks_with_events):
     """What the live path gives for the same bytes (decoder + assembler)."""
-    dec, asm = P.FrameDecoder(), ScanAssembler()
+    dec, asm = P.FrameDecoder(), ScanAssembler(PB9_01)
     out = []
     for item in chunks_with_events:
         if isinstance(item, dict):
@@ -341,7 +341,7 @@ def test_a_connected_event_logged_after_the_first_bytes_changes_nothing(tmp_path
     # live: a new decoder and assembler for each connection
     expected = []
     for part in (first, second):
-        dec, asm = P.FrameDecoder(), ScanAssembler()
+        dec, asm = P.FrameDecoder(), ScanAssembler(PB9_01)
         for line in part:
             for f in dec.feed(line):
                 expected += asm.push(f)
