@@ -46,7 +46,7 @@ from irmap_gui.pipeline.live import LiveLink
 from irmap_gui.core.region import union_box
 from irmap_gui.pipeline.loop_job import LoopClosing
 from irmap_gui.pipeline.patches import MapPatch, local_map, region_tuple
-from irmap_gui.pipeline.sources import ScanList, open_log_source
+from irmap_gui.pipeline.sources import ScanList, log_settings, open_log_source
 from irmap_gui.store.recorder import default_recordings_dir
 from irmap_gui.store.replay import check_speed, replay_clock
 
@@ -636,18 +636,9 @@ class Pipeline(LiveLink, LoopClosing):
         self._spec_from_log = file_spec is not None and file_spec is not self._app_spec
         self._spec = file_spec or self._app_spec
         if sensor_defaults:
-            # the log's scanner maps to its own range unless R_max was set to another;
-            # the next log that names none maps to the app's again
-            from dataclasses import replace
-
-            r_max = self._settings.r_max_cm
-            if r_max == getattr(self, "_log_r_max", None):
-                r_max = self._app_spec.r_max_cm
-            if self._spec_from_log and r_max == self._app_spec.r_max_cm:
-                r_max = float(self._spec.r_max_cm)
-            self._log_r_max = r_max if self._spec_from_log else None
-            if r_max != self._settings.r_max_cm:
-                self._settings = replace(self._settings, r_max_cm=float(r_max))
+            self._settings, self._log_r_max = log_settings(self._settings, self._app_spec, self._spec,
+                                                           self._spec_from_log,
+                                                           getattr(self, "_log_r_max", None))
         problems = [str(p) for p in (getattr(source, "problems", None) or [])]
         for p in problems[:20]:
             self._emit("message_logged", "warning", p)

@@ -91,6 +91,27 @@ def open_log_source(path, spec: SensorSpec, *, sensor: SensorSpec | None = None,
                          odom_topic=odom_topic, progress=progress, cancel=cancel)
 
 
+def log_settings(settings, app_spec: SensorSpec, spec: SensorSpec, spec_from_log: bool,
+                 taken_r_max: float | None):
+    """The mapper settings for a log just opened, and the R_max taken from it.
+
+    A log that names its own scanner maps to that scanner's R_max unless R_max
+    was set to something else than the app's sensor's; ``taken_r_max`` (what
+    this returned for the log before) is undone for the next log, so one that
+    names no scanner maps to the app's R_max again.
+    """
+    import dataclasses
+
+    r_max = settings.r_max_cm
+    if r_max == taken_r_max:
+        r_max = app_spec.r_max_cm
+    if spec_from_log and r_max == app_spec.r_max_cm:
+        r_max = float(spec.r_max_cm)
+    if r_max != settings.r_max_cm:
+        settings = dataclasses.replace(settings, r_max_cm=float(r_max))
+    return settings, (r_max if spec_from_log else None)
+
+
 def start_virtual_robot(world: str, *, seed: int = 0, speed: float = 1.0, start=None,
                         odom_scale: float = 0.0, odom_drift: float = 0.0):
     """Start the virtual robot of ``world`` on a pseudo-terminal.
