@@ -46,7 +46,7 @@ from irmap_gui.pipeline.live import LiveLink
 from irmap_gui.core.region import union_box
 from irmap_gui.pipeline.loop_job import LoopClosing
 from irmap_gui.pipeline.patches import MapPatch, local_map, region_tuple
-from irmap_gui.pipeline.sources import ScanList, open_log_source
+from irmap_gui.pipeline.sources import ScanList, log_settings, open_log_source
 from irmap_gui.store.recorder import default_recordings_dir
 from irmap_gui.store.replay import check_speed, replay_clock
 
@@ -308,9 +308,12 @@ class Pipeline(LiveLink, LoopClosing):
         self._source.close()
 
     def _make_mapper(self):
+        from irmap_gui.core.corrector import PAPER_CORRECTOR
         from irmap_gui.core.mapper import Mapper
 
-        return Mapper(self._settings, corrector=self._corrector, spec=self._spec)
+        # the paper's network only for a scanner whose profile names it; a calibration's always
+        paper_only = self._corrector is PAPER_CORRECTOR and self._spec.corrector != "paper"
+        return Mapper(self._settings, corrector=None if paper_only else self._corrector, spec=self._spec)
 
     def _make_stage(self, has_odometry: bool):
         from irmap_gui.pipeline.pose_stage import PoseStage
@@ -611,8 +614,13 @@ class Pipeline(LiveLink, LoopClosing):
     def _duration(self) -> float:
         return float(self._play_times[-1]) if len(self._play_times) else 0.0
 
-    def open_log(self, path) -> None:
-        """Replay a recorded ``.irlog`` (it ends a live link)."""
+    def open_log(self, path, *, sensor_defaults: bool = True) -> None:
+        """Replay a recorded ``.irlog`` (it ends a live link).
+
+        ``sensor_defaults``: a log that names its own scanner maps to that
+        scanner's R_max unless R_max was set to another (a session's own
+        settings are kept: it opens its log without).
+        """
         path = Path(path)
         self._close_link("opened a log", user=True)
         self._stop_recording()
@@ -627,6 +635,10 @@ class Pipeline(LiveLink, LoopClosing):
         file_spec = getattr(source, "spec", None)  # the scanner the log describes
         self._spec_from_log = file_spec is not None and file_spec is not self._app_spec
         self._spec = file_spec or self._app_spec
+        if sensor_defaults:
+            self._settings, self._log_r_max = log_settings(self._settings, self._app_spec, self._spec,
+                                                           self._spec_from_log,
+                                                           getattr(self, "_log_r_max", None))
         problems = [str(p) for p in (getattr(source, "problems", None) or [])]
         for p in problems[:20]:
             self._emit("message_logged", "warning", p)
@@ -779,7 +791,7 @@ class Pipeline(LiveLink, LoopClosing):
         if cal is not None:
             self._corrector = cal.corrector
             self._spec = cal.apply_to(self._spec)
-        self.open_log(log_path)
+        self.open_log(log_path, sensor_defaults=False)
         if self._mode != "replay":
             return
         self._target = min(int(session.scan_index), len(self._source))

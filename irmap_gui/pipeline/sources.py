@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from irmap_gui.core.scan import Scan
-from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.core.spec import SensorSpec
 
 #: The bundled virtual robots: world name -> label shown to the user.
 VIRTUAL_ROBOTS = {
@@ -74,7 +74,7 @@ class ScanList:
         pass
 
 
-def open_log_source(path, spec: SensorSpec = PB9_01, *, sensor: SensorSpec | None = None,
+def open_log_source(path, spec: SensorSpec, *, sensor: SensorSpec | None = None,
                     scan_topic: str | None = None, odom_topic: str | None = None,
                     progress=None, cancel=None):
     """Any supported log as a :class:`ScanSource` (raises the store's clear errors).
@@ -89,6 +89,27 @@ def open_log_source(path, spec: SensorSpec = PB9_01, *, sensor: SensorSpec | Non
 
     return open_log_file(path, sensor, default_spec=spec, scan_topic=scan_topic,
                          odom_topic=odom_topic, progress=progress, cancel=cancel)
+
+
+def log_settings(settings, app_spec: SensorSpec, spec: SensorSpec, spec_from_log: bool,
+                 taken_r_max: float | None):
+    """The mapper settings for a log just opened, and the R_max taken from it.
+
+    A log that names its own scanner maps to that scanner's R_max unless R_max
+    was set to something else than the app's sensor's; ``taken_r_max`` (what
+    this returned for the log before) is undone for the next log, so one that
+    names no scanner maps to the app's R_max again.
+    """
+    import dataclasses
+
+    r_max = settings.r_max_cm
+    if r_max == taken_r_max:
+        r_max = app_spec.r_max_cm
+    if spec_from_log and r_max == app_spec.r_max_cm:
+        r_max = float(spec.r_max_cm)
+    if r_max != settings.r_max_cm:
+        settings = dataclasses.replace(settings, r_max_cm=float(r_max))
+    return settings, (r_max if spec_from_log else None)
 
 
 def start_virtual_robot(world: str, *, seed: int = 0, speed: float = 1.0, start=None,
