@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from irmap_gui.core import kernels
+from irmap_gui.core import numpy_fallback
 from irmap_gui.core.corrector import PAPER_CORRECTOR, Corrector
 from irmap_gui.core.grid import GROW_BLOCK, OccupancyGrid
 from irmap_gui.core.region import EMPTY_REGION, Region  # noqa: F401  (re-exported)
@@ -26,6 +26,24 @@ from irmap_gui.core.settings import (  # noqa: F401  (the mapper's names, re-exp
 )
 from irmap_gui.core.spec import PB9_01, SensorSpec
 
+
+
+
+class _Kernels:
+    """The kernels the mapper calls: numba's, imported on first use, or, while
+    they compile in the background (the GUI's first start), the same functions
+    in plain numpy (:mod:`irmap_gui.core.numpy_fallback`). Resolved at each
+    call, so a mapper goes on with the compiled ones once they are ready."""
+
+    def __getattr__(self, name):
+        if name in numpy_fallback.CODES or numpy_fallback.active():
+            return getattr(numpy_fallback, name)
+        from irmap_gui.core import kernels as compiled
+
+        return getattr(compiled, name)
+
+
+kernels = _Kernels()
 
 _MODE = {"bayes": kernels.MODE_BAYES, "direct": kernels.MODE_DIRECT,
          "inverse": kernels.MODE_INVERSE}

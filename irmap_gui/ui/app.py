@@ -110,8 +110,12 @@ def _main(args, t_start: float, print_status) -> int:
     app.setApplicationVersion(__version__)
     app.setWindowIcon(QIcon.fromTheme("applications-science"))
 
+    from irmap_gui.core import numpy_fallback
     from irmap_gui.ui.main_window import MainWindow
 
+    # until the compiled kernels are ready (built in the background, or loaded
+    # from numba's cache), the mappers use the plain ones: nothing waits
+    numpy_fallback.use_until_compiled()
     window = MainWindow(check_recovery=args.screenshot is None and args.quit_after is None)
     if args.size:
         window.resize(*args.size)
@@ -126,10 +130,10 @@ def _main(args, t_start: float, print_status) -> int:
     if os.environ.get("IRMAP_GUI_TIMING"):
         print(f"irmap-gui: window visible after {t_visible:.2f} s", file=sys.stderr)
 
-    # the kernels compile in the background; the demo's robot starts once the mapper is ready
-    window.start_mapper_warmup(then=(lambda: window.connect_demo("lecture_room")) if args.demo else None,
-                               demo_world="lecture_room" if args.demo else "")
+    # the kernels compile in the background while the plain ones map
+    window.start_mapper_warmup()
     if args.demo:
+        window.connect_demo("lecture_room")
         window.map_view.set_follow(False)
     elif args.replay is not None:
         window.open_log(args.replay)
@@ -160,7 +164,14 @@ def _main(args, t_start: float, print_status) -> int:
     rc = app.exec()
     if print_status is not None and "line" not in status:  # the window was closed first
         print_status(script_status.line())
-    window.shutdown()
+    if not window.shutdown():
+        # the mapping thread did not stop in time: Qt aborts when a running
+        # QThread is destroyed, so leave without tearing the objects down
+        print("irmap-gui: the mapping thread did not stop; leaving without waiting for it",
+              file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status["code"] or int(rc) or 1)
     return status["code"] or int(rc)
 
 

@@ -2,16 +2,18 @@
 
 numba compiles the scan kernel on its first call, 15-50 s on a 2-core
 machine with an empty cache (``NUMBA_CACHE_DIR``), well under a second from
-the cache afterwards. Done on the first scan, that call stalled the mapping
-thread with a connected robot streaming into it (the window said
-"Connected" over an empty map). Here it is done before there is anything to
-map, in a plain thread (the GUI thread never waits for it), and the window
-says so: *preparing the mapper (first start only)*, with the step and the
-seconds so far. The demo connects once the mapper is ready, so its scans
-wait for the mapper rather than the other way round.
+the cache afterwards. Nobody waits for it: until it is ready the mappers
+call the same kernels written in plain numpy
+(:mod:`irmap_gui.core.numpy_fallback`, some ten times slower, the same map
+to ulps), so the demo's robot connects at once and its scans are mapped
+from the first one; the compiled kernels take over at the next call once
+this thread has built them. The window says so meanwhile: *preparing the
+mapper (first start only)*, with the step and the seconds so far.
 
-All mappings share the one scan kernel (the mode is an argument), so one
-mapper's first scan compiles what every mode needs.
+The compile runs in a plain daemon thread, not a ``QThread``: quitting
+while it runs must not wait for it (nor abort on a ``QThread`` destroyed
+while running); numba writes its cache files whole (a temporary file
+renamed), so an interrupted compile leaves none half-written.
 """
 
 from __future__ import annotations
@@ -34,20 +36,28 @@ def compile_mapper(mapping: str = "bayes", progress=None) -> float:
     t0 = time.perf_counter()
     if progress is not None:
         progress(0)
+    from irmap_gui.core import numpy_fallback
     from irmap_gui.core.mapper import Mapper, MapperSettings
     from irmap_gui.core.spec import PB9_01
 
-    mapper = Mapper(MapperSettings(mapping=mapping))
-    if progress is not None:
-        progress(1)
-    ranges = np.linspace(30.0, 250.0, PB9_01.n_beams)
-    ranges[::7] = np.nan  # no-return beams too: their branch compiles as well
-    mapper.step((0.0, 0.0, 0.0), ranges)
+    with numpy_fallback.compiling_here():
+        from irmap_gui.core import kernels  # noqa: F401  (numba's import, in this thread)
+
+        mapper = Mapper(MapperSettings(mapping=mapping))
+        if progress is not None:
+            progress(1)
+        ranges = np.linspace(30.0, 250.0, PB9_01.n_beams)
+        ranges[::7] = np.nan  # no-return beams too: their branch compiles as well
+        mapper.step((0.0, 0.0, 0.0), ranges)
+        mapper.get_state(compact=True)  # the checkpoints' observed box
     return time.perf_counter() - t0
 
 
 class MapperWarmup(QObject):
     """Runs :func:`compile_mapper` in a daemon thread; its signals arrive queued in the GUI thread.
+
+    Once the compile is over the mappers switch from the plain kernels to the
+    compiled ones (:func:`irmap_gui.core.numpy_fallback.compiled_ready`).
 
     Signals
     -------
@@ -61,9 +71,12 @@ class MapperWarmup(QObject):
     finished = Signal(float, str)
 
     def __init__(self, mapping: str = "bayes", parent=None):
-        super().__init__(parent)
+        # no Qt parent: the thread holds this object for as long as it runs,
+        # so a compile that outlives the window still has a sender to emit
+        # from (its receivers are gone, the signal goes nowhere)
+        super().__init__()
+        self.owner = parent
         self.mapping = mapping
-        self.done = False
         self._thread = threading.Thread(target=self._run, name="irmap-mapper-warmup", daemon=True)
 
     def start(self) -> None:
@@ -72,8 +85,17 @@ class MapperWarmup(QObject):
     def _run(self) -> None:
         t0 = time.perf_counter()
         try:
-            seconds = compile_mapper(self.mapping, self.step.emit)
-        except Exception as exc:  # the mapper will say it again on the first scan
-            self.finished.emit(time.perf_counter() - t0, f"could not prepare the mapper: {exc}")
+            seconds = compile_mapper(self.mapping, self._emit_step)
+        except Exception as exc:  # the plain kernels go on mapping
+            self._emit_finished(time.perf_counter() - t0, f"could not prepare the mapper: {exc}")
             return
-        self.finished.emit(seconds, "")
+        from irmap_gui.core import numpy_fallback
+
+        numpy_fallback.compiled_ready()
+        self._emit_finished(seconds, "")
+
+    def _emit_step(self, k: int) -> None:
+        self.step.emit(k)
+
+    def _emit_finished(self, seconds: float, error: str) -> None:
+        self.finished.emit(seconds, error)
