@@ -2,15 +2,15 @@
 
 The other GUI tests use Qt's offscreen platform, which needs none of the
 system libraries of the X11 (xcb) plugin: this one is what notices a missing
-one. Where ``CI`` is set, not being able to run it is a failure, not a skip.
+one. The X server is pytest-xvfb's (``xvfb`` fixture: one Xvfb for the
+session, its ``DISPLAY`` set for every test; ``--no-xvfb`` turns it off). Where
+``CI`` is set, not being able to run it is a failure, not a skip.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import select
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,8 +18,6 @@ from pathlib import Path
 import pytest
 
 from irmap_gui.ui import platform_check
-
-pytestmark = pytest.mark.slow
 
 
 def _cannot_run(reason: str):
@@ -29,38 +27,20 @@ def _cannot_run(reason: str):
 
 
 @pytest.fixture
-def x_display():
-    """A fresh Xvfb on a free display number; its name (":N")."""
-    xvfb = shutil.which("Xvfb")
+def x_display(xvfb):
+    """pytest-xvfb's X server; its name (":N")."""
     if xvfb is None:
-        _cannot_run("Xvfb is not installed (apt-get install xvfb)")
-    read_fd, write_fd = os.pipe()
-    # -displayfd: Xvfb picks a free display and writes its number once it accepts clients
-    proc = subprocess.Popen([xvfb, "-displayfd", str(write_fd), "-screen", "0", "1280x1024x24",
-                             "-nolisten", "tcp"], pass_fds=(write_fd,),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    os.close(write_fd)
-    number = b""
-    try:
-        while not number.endswith(b"\n"):
-            ready, _, _ = select.select([read_fd], [], [], 60.0)
-            chunk = os.read(read_fd, 16) if ready else b""
-            if not chunk:
-                proc.kill()
-                err = proc.communicate(timeout=10)[1].decode(errors="replace")
-                _cannot_run(f"Xvfb did not start: {err.strip()[-300:]}")
-            number += chunk
-    finally:
-        os.close(read_fd)
-    try:
-        yield f":{int(number)}"
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        _cannot_run("no Xvfb for the session: pytest-xvfb is off (--no-xvfb) or Xvfb is not "
+                    "installed (apt-get install xvfb)")
+    return f":{xvfb.display}"
+
+
+def test_the_other_tests_stay_on_the_offscreen_platform(qapp):
+    """pytest-xvfb sets DISPLAY for the whole session; the conftest's choice of
+    Qt's offscreen platform still holds for every test in this process."""
+    if os.environ.get("QT_QPA_PLATFORM", "offscreen") != "offscreen":
+        pytest.skip(f"QT_QPA_PLATFORM={os.environ['QT_QPA_PLATFORM']} chosen by hand")
+    assert qapp.platformName() == "offscreen"
 
 
 def _irmap_gui() -> list[str]:
@@ -68,6 +48,7 @@ def _irmap_gui() -> list[str]:
     return [str(script)] if script.is_file() else [sys.executable, "-m", "irmap_gui.ui.app"]
 
 
+@pytest.mark.slow
 def test_the_demo_maps_scans_on_a_real_x_server(x_display, tmp_path):
     missing = platform_check.missing_libraries()
     if missing:
@@ -78,9 +59,8 @@ def test_the_demo_maps_scans_on_a_real_x_server(x_display, tmp_path):
     env.update(DISPLAY=x_display, IRMAP_NO_USER_SETTINGS="1",
                IRMAP_RECORDINGS_DIR=str(tmp_path / "recordings"))
     png = tmp_path / "demo.png"
-    # 30 s: on a fresh clone the mapper's kernels may still compile (about 15 s
-    # on an idle 2-core machine) before the first scan is mapped
-    proc = subprocess.run(_irmap_gui() + ["--demo", "--quit-after", "30", "--screenshot", str(png),
+    # the plain kernels map while the compiled ones are built: a few seconds suffice
+    proc = subprocess.run(_irmap_gui() + ["--demo", "--quit-after", "12", "--screenshot", str(png),
                                           "--size", "1024x700"],
                           env=env, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
