@@ -546,7 +546,7 @@ class Pipeline(LiveLink, LoopClosing):
 
     def _scan_view(self, raw_cm: np.ndarray, pose):
         """The last scan's corrected readings and world points, as the mapper mapped them."""
-        from irmap_gui.core import kernels
+        from irmap_gui.core.mapper import kernels  # no numba import while the plain kernels map
 
         cm = self._cm
         mapper = cm.mapper
