@@ -16,13 +16,17 @@ commit before a change), so both see the same load.
 Until the compiled kernels are ready (compiled in a background thread, or
 loaded from the cache) the mapper runs the plain numpy ones
 (``core/numpy_fallback.py``), and ``--demo`` connects at once: the first map
-no longer waits for the compile. Measured on the project's 2-core machine at
-load 7-9, alternating with the tree before that change, median of 3
-(window / first map pixels): cold 2.8 / 4.9 s (before: 6.3 s / over 40 s,
-the runs 27.7 s, none in 40 s, 48.5 s), warm 2.5 / 4.0 s (before:
+no longer waits for the compile. Measured on the project's 2-core machine,
+alternating with the tree before that change (``--compare-with``), median of
+3 (window / first map pixels), at load 3-4: cold 1.5 / 2.3 s (before:
+3.5 / 26.2 s), warm 1.2 / 1.9 s (before: 3.0 / 3.9 s); at load 7-9, without the last fix
+below: cold
+2.8 / 4.9 s (before: 6.3 s / over 40 s), warm 2.5 / 4.0 s (before:
 4.9 / 6.2 s). The window now imports no numba and builds its mapper without
 a compiled call (before: numba's import, about 1.2 s at load, and the
-compiled eq. 2 table loaded or compiled in the GUI thread).
+compiled eq. 2 table loaded or compiled in the GUI thread), and the mapping
+thread imports no numba at its first scan either (that held the first map
+back 0.5-2 s).
 
 Where a cold compile's time goes (numba's ``numba:compile`` events, an empty
 cache, a 2-core machine at load 9), in the background thread now: building
@@ -34,7 +38,7 @@ the first ``Mapper`` 2.8 s, its first scan 41 s, of which
 1.2 s, ``sensor_poses`` 1.1 s. Every mapping shares that one kernel (the mode
 is an argument), so compiling the mode in use first saves nothing.
 From the window to the first map (warm, load 8): the virtual robot's link
-0.6 s, the first frames of the window's plots 0.6-0.8 s of GUI-thread time.
+0.6 s, then the first frame 0.4 s after the first scan.
 """
 
 from __future__ import annotations

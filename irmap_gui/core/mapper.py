@@ -27,8 +27,6 @@ from irmap_gui.core.settings import (  # noqa: F401  (the mapper's names, re-exp
 from irmap_gui.core.spec import PB9_01, SensorSpec
 
 
-
-
 class _Kernels:
     """The kernels the mapper calls: numba's, imported on first use, or, while
     they compile in the background (the GUI's first start), the same functions

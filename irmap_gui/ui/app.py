@@ -164,7 +164,8 @@ def _main(args, t_start: float, print_status) -> int:
     rc = app.exec()
     if print_status is not None and "line" not in status:  # the window was closed first
         print_status(script_status.line())
-    if not window.shutdown():
+    window.shutdown()  # at once if finish() did it: then this asks the thread itself
+    if window.worker_thread.isRunning():
         # the mapping thread did not stop in time: Qt aborts when a running
         # QThread is destroyed, so leave without tearing the objects down
         print("irmap-gui: the mapping thread did not stop; leaving without waiting for it",
