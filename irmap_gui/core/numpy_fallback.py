@@ -101,7 +101,7 @@ class Workspace:
     """:class:`irmap_gui.core.kernels.Workspace`, buffer for buffer (the compiled
     kernel takes this one, and these functions take that one)."""
 
-    __slots__ = ("local", "touched", "touched_list", "touched_row", "touched_col", "p_cache",
+    __slots__ = ("local", "touched", "touched_list", "touched_row", "p_cache",
                  "product", "tmp_e", "tmp_g", "tmp_bits", "beam_n", "beam_li", "beam_r",
                  "state", "region_out", "buffers")
 
@@ -111,7 +111,6 @@ class Workspace:
         self.touched = np.zeros(w2, dtype=np.uint8)
         self.touched_list = np.zeros(w2 + 1, dtype=np.int64)
         self.touched_row = np.zeros(w2 + 1, dtype=np.int64)
-        self.touched_col = np.zeros(w2 + 1, dtype=np.int64)
         self.p_cache = np.zeros(w2, dtype=np.float64)
         self.product = np.ones(w2, dtype=np.float64)
         self.tmp_e = np.zeros(w2, dtype=np.float64)
@@ -123,7 +122,7 @@ class Workspace:
         self.state = np.zeros(8, dtype=np.int64)
         self.region_out = np.zeros(4, dtype=np.int64)
         self.buffers = (self.local, self.touched, self.touched_list, self.touched_row,
-                        self.touched_col, self.p_cache, self.product, self.tmp_e, self.tmp_g,
+                        self.p_cache, self.product, self.tmp_e, self.tmp_g,
                         self.tmp_bits, self.beam_n, self.beam_li, self.beam_r, self.state,
                         self.region_out)
 
@@ -404,8 +403,9 @@ def map_scans(log_odds, counts, lattice, sensor, active, beam_cos, beam_sin, z_c
         counts_flat[t_gi] = np.minimum(c, _COUNT_MAX).astype(counts_flat.dtype)
         touched[t_li] = 1
         ws.touched_list[:nt] = t_li
+        # the flat grid index of each touched cell, in every mode (the kernel's)
+        ws.touched_row[:nt] = t_gi
         if bayes:
-            ws.touched_row[:nt] = t_gi
             ws.p_cache[t_li] = 1.0 / (1.0 + np.exp(-lo_flat[t_gi]))
             ev = np.zeros(local.shape)
             for kb, z, sigma, li, _gi, rs, _hit in beams:
@@ -426,9 +426,6 @@ def map_scans(log_odds, counts, lattice, sensor, active, beam_cos, beam_sin, z_c
                 state[0] = 0
             n_scans += 1
             continue
-        rows_g, cols_g = np.divmod(t_gi, ncols)
-        ws.touched_row[:nt] = rows_g
-        ws.touched_col[:nt] = cols_g
         local[t_li] = 1.0
         hits = [bm[6] for bm in beams if bm[6] >= 0]
         if hits:
