@@ -111,6 +111,10 @@ class PoseStats:
         Of ``(x_cm, y_cm, theta_rad)``.
     loop_closures : int
         Loop edges found by :meth:`PoseStage.optimise`.
+    skipped : int
+        Scans the motion filter passed unmatched (the odometry's increment
+        chained onto the last corrected pose); ``as_dict`` has it only for
+        a matching mode, so an ``odometry`` run's stats read as before.
     """
 
     mode: str = "odometry"
@@ -123,6 +127,7 @@ class PoseStats:
     mean_score: float = math.nan
     last_covariance: np.ndarray | None = None
     loop_closures: int = 0
+    skipped: int = 0
 
     def as_dict(self) -> dict:
         def num(v):
@@ -130,11 +135,14 @@ class PoseStats:
 
         cov = None if self.last_covariance is None else \
             [[round(float(v), 6) for v in row] for row in np.asarray(self.last_covariance)]
-        return {"mode": self.mode, "scans": self.scans, "matched": self.matched,
-                "fallbacks": dict(sorted(self.fallbacks.items())),
-                "last_verdict": self.last_verdict, "last_reason": self.last_reason,
-                "last_score": num(self.last_score), "mean_score": num(self.mean_score),
-                "last_covariance": cov, "loop_closures": self.loop_closures}
+        d = {"mode": self.mode, "scans": self.scans, "matched": self.matched,
+             "fallbacks": dict(sorted(self.fallbacks.items())),
+             "last_verdict": self.last_verdict, "last_reason": self.last_reason,
+             "last_score": num(self.last_score), "mean_score": num(self.mean_score),
+             "last_covariance": cov, "loop_closures": self.loop_closures}
+        if self.mode != "odometry":
+            d["skipped"] = self.skipped
+        return d
 
 
 #: The stage's tuning, chosen on benchmarks/bench_pose.py's runs (docs/pose.md):
@@ -224,7 +232,9 @@ class PoseStage:
         if self.resolved_pose == "slam":
             self._ranges.append(np.asarray(scan.ranges_cm, dtype=float))
         m = step.match
-        if m is None or m.verdict != "ok":
+        if step.skipped:
+            st.skipped += 1
+        elif m is None or m.verdict != "ok":
             key = "first_scan" if m is None else m.verdict
             st.fallbacks[key] = st.fallbacks.get(key, 0) + 1
         else:

@@ -64,6 +64,37 @@ class TrackerSettings:
     velocity_smoothing : float
         Without odometry the predicted motion is an exponential average of
         the corrected motions, the last one weighted ``1 - velocity_smoothing``.
+    min_travel_cm, min_turn_deg : float
+        The motion filter (slam_toolbox's ``minimum_travel_distance`` and
+        ``minimum_travel_heading``, Cartographer's motion filter): with
+        odometry, a scan is matched only once the odometry has moved at
+        least this far, or turned at least this much, since the last matched
+        scan; in between the odometry's increment is chained onto the last
+        corrected pose and the scan is not matched. Over a few centimetres
+        odometry is far better than a match, whose own error would otherwise
+        be added scan after scan; and most scans cost no match. 0 and 0:
+        every scan is matched.
+    calibrate_odometry : bool
+        Learn the odometry's systematic errors as the run goes, and take
+        them out of every increment before it predicts: a distance scale
+        and a heading error per metre driven and per radian turned, fitted
+        (least squares, forgetting over ``calibration_length_cm`` of travel)
+        to the corrected increments against the odometry's. A scale error
+        or a steady heading drift is not random: the filter would otherwise
+        correct it only after the match has seen it, scan after scan, a lag
+        the map keeps.
+    calibration_length_cm : float
+        Travel (cm; a radian turned counts as ``calibration_turn_cm``) over
+        which old increments are forgotten.
+    calibration_turn_cm : float
+        How much travel a radian turned counts as in the forgetting.
+    calibration_prior_cm : float
+        The weight of the prior that the odometry is exact: as much as this
+        much travel (and a radian turned) showing no error.
+    hit_skipped : bool
+        Count the end points of the scans the motion filter passes (at their
+        chained poses) in the hit map too; False leaves them out, and their
+        range correction with them.
     """
 
     matcher: MatcherSettings = field(default_factory=MatcherSettings)
@@ -78,6 +109,13 @@ class TrackerSettings:
     match_cov_scale: float = 1.0
     min_score_without_odometry: float = 0.3
     velocity_smoothing: float = 0.8
+    min_travel_cm: float = 0.0
+    min_turn_deg: float = 0.0
+    hit_skipped: bool = True
+    calibrate_odometry: bool = False
+    calibration_length_cm: float = 300.0
+    calibration_turn_cm: float = 30.0
+    calibration_prior_cm: float = 100.0
 
     def validate(self) -> "TrackerSettings":
         self.matcher.validate()
@@ -96,6 +134,14 @@ class TrackerSettings:
         if not (0.0 <= self.min_score_without_odometry <= 1.0):
             raise ValueError("tracker min_score_without_odometry must be in [0, 1], "
                              f"got {self.min_score_without_odometry!r}")
+        for name in ("calibration_length_cm", "calibration_turn_cm", "calibration_prior_cm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"tracker {name} must be > 0, got {v!r}")
+        for name in ("min_travel_cm", "min_turn_deg"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"tracker {name} must be >= 0, got {v!r}")
         if self.map_source not in MAP_SOURCES:
             raise ValueError(f"tracker map_source must be one of {MAP_SOURCES}, got {self.map_source!r}")
         return self
@@ -116,17 +162,24 @@ class TrackStep:
         The prediction from odometry.
     odometry : (3,) ndarray or None
     match : MatchResult or None
-        None for the first scan (nothing to match against).
+        None for the first scan (nothing to match against) and for a scan
+        the motion filter passed.
+    skipped : bool
+        The motion filter passed the scan: its pose is the odometry's
+        increment chained onto the last corrected pose, unmatched.
     """
 
     pose: np.ndarray
     prior: np.ndarray
     odometry: np.ndarray | None
     match: MatchResult | None
+    skipped: bool = False
 
     @property
     def fallback(self) -> str:
-        """'' when the match was used in full, otherwise its verdict."""
+        """'' when the match was used in full (or the motion filter passed the scan), otherwise its verdict."""
+        if self.skipped:
+            return ""
         if self.match is None:
             return "first_scan"
         return "" if self.match.verdict == "ok" else self.match.verdict
@@ -149,8 +202,9 @@ class PoseTracker:
     Attributes
     ----------
     stats : dict
-        ``scans``, ``matched`` (match used in full), ``fallbacks`` (a Counter
-        of verdicts), ``last_reason``, ``last_score``, ``last_covariance``.
+        ``scans``, ``matched`` (match used in full), ``skipped`` (passed by
+        the motion filter), ``fallbacks`` (a Counter of verdicts),
+        ``last_reason``, ``last_score``, ``last_covariance``.
     """
 
     def __init__(self, mapper, settings: TrackerSettings | None = None, start_pose=None, *,
@@ -171,7 +225,11 @@ class PoseTracker:
         self.last_odometry = None
         self.last_t = None
         self._last_increment = np.zeros(3)
-        self.stats = {"scans": 0, "matched": 0, "fallbacks": Counter(), "last_reason": "",
+        self._matched_odometry = None  # odometry at the last matched scan, for the motion filter
+        self._calib = OdometryCalibration(self.settings.calibration_length_cm,
+                                          self.settings.calibration_turn_cm,
+                                          self.settings.calibration_prior_cm)
+        self.stats = {"scans": 0, "matched": 0, "skipped": 0, "fallbacks": Counter(), "last_reason": "",
                       "last_score": math.nan, "last_covariance": None}
 
     def points(self, raw_cm, increment=None, dt_s=None) -> np.ndarray:
@@ -211,15 +269,20 @@ class PoseTracker:
                 self.mapper.step(tuple(pose), raw_cm)
             self.hits.add(pose, self.points(raw_cm))
             self.stats["fallbacks"]["first_scan"] += 1
+            self._matched_odometry = odo
             self._remember(pose, odo, t_s, np.zeros(3))
             return TrackStep(pose, pose.copy(), odo, None)
         have_odo = odo is not None and self.last_odometry is not None
+        raw_inc = None
         if have_odo:
-            inc = se2.between(self.last_odometry, odo)
+            raw_inc = se2.between(self.last_odometry, odo)
+            inc = self._calib.apply(raw_inc) if self.settings.calibrate_odometry else raw_inc
         else:
             inc = self._last_increment
         prior = se2.compose(self.last_pose, inc)
         dt = None if (t_s is None or self.last_t is None) else t_s - self.last_t
+        if have_odo and self._below_motion(odo):
+            return self._skip(prior, odo, raw_cm, inc, dt, t_s)
         pts = self.points(raw_cm, inc, dt)
         grid = self.hits.grid if self.settings.map_source == "hits" else self.mapper.grid
         res = match_points(grid, pts, prior, self.settings.matcher)
@@ -249,8 +312,33 @@ class PoseTracker:
         if self.map_scans:
             self.mapper.step(tuple(pose), raw_cm)
         self.hits.add(pose, pts)
-        self._remember(pose, odo, t_s, se2.between(self.last_pose, pose))
+        corrected_inc = se2.between(self.last_pose, pose)
+        if raw_inc is not None and self.settings.calibrate_odometry:
+            self._calib.add(raw_inc, corrected_inc)
+        self._matched_odometry = odo
+        self._remember(pose, odo, t_s, corrected_inc)
         return TrackStep(pose, prior, odo, res)
+
+    def _below_motion(self, odo) -> bool:
+        """The motion filter: has the odometry moved too little since the last matched scan?"""
+        s = self.settings
+        if (s.min_travel_cm <= 0.0 and s.min_turn_deg <= 0.0) or self._matched_odometry is None:
+            return False
+        d = se2.between(self._matched_odometry, odo)
+        return math.hypot(d[0], d[1]) < s.min_travel_cm and abs(math.degrees(d[2])) < s.min_turn_deg
+
+    def _skip(self, prior, odo, raw_cm, inc, dt, t_s) -> TrackStep:
+        """A scan the motion filter passes: the odometry's increment chained on, no match."""
+        pose = np.asarray(prior, dtype=float).copy()
+        pose[2] = float(se2.wrap(pose[2]))
+        self.covariance = self.covariance + self._process_noise(inc)
+        self.stats["skipped"] += 1
+        if self.map_scans:
+            self.mapper.step(tuple(pose), raw_cm)
+        if self.settings.hit_skipped:
+            self.hits.add(pose, self.points(raw_cm, inc, dt))
+        self._remember(pose, odo, t_s, inc)
+        return TrackStep(pose, prior, odo, None, skipped=True)
 
     def _process_noise(self, inc) -> np.ndarray:
         """Covariance (world frame) the odometry adds over an increment."""
@@ -295,6 +383,69 @@ class PoseTracker:
         # a few scans, or one match's error along a corridor is repeated each scan
         a = self.settings.velocity_smoothing
         self._last_increment = a * np.asarray(self._last_increment) + (1.0 - a) * np.asarray(increment)
+
+
+class OdometryCalibration:
+    """The odometry's systematic errors, fitted to corrected increments.
+
+    The model: a true increment is the odometry's with its translation times
+    ``scale`` and its heading change plus ``turn`` times itself and ``drift``
+    (rad/cm) times the distance. Fitted with exponential forgetting over
+    ``length_cm`` of travel (a radian turned counting as ``turn_cm``),
+    around a prior of exact odometry worth ``prior_cm`` of travel (and a
+    radian of turning). The distance scale is a ratio of sums, so a whole
+    window's corrected increments telescope: it compares the corrected path
+    with the odometry's, not one match with one increment.
+    """
+
+    def __init__(self, length_cm: float = 300.0, turn_cm: float = 30.0, prior_cm: float = 100.0):
+        self.length_cm = float(length_cm)
+        self.turn_cm = float(turn_cm)
+        self.prior_cm = float(prior_cm)
+        self._ds_sum = 0.0  # odometry's distance over the window
+        self._along_sum = 0.0  # corrected distance along it
+        self._A = np.zeros((2, 2))  # heading residual on (turned rad, driven cm)
+        self._b = np.zeros(2)
+        self._step = np.array([0.02, 1.0])  # typical |turn| and distance of an increment, for the prior's weight
+        self.scale, self.turn, self.drift = 1.0, 0.0, 0.0
+
+    def apply(self, inc) -> np.ndarray:
+        """The odometry increment with the fitted errors taken out."""
+        inc = np.asarray(inc, dtype=float)
+        ds = math.hypot(inc[0], inc[1])
+        return np.array([inc[0] * self.scale, inc[1] * self.scale,
+                         inc[2] * (1.0 + self.turn) + self.drift * ds])
+
+    def add(self, odo_inc, true_inc) -> None:
+        """One raw odometry increment and the corrected increment over the same scans."""
+        o = np.asarray(odo_inc, dtype=float)
+        t = np.asarray(true_inc, dtype=float)
+        ds = math.hypot(o[0], o[1])
+        f = math.exp(-(ds + self.turn_cm * abs(o[2])) / self.length_cm)
+        self._ds_sum *= f
+        self._along_sum *= f
+        self._A *= f
+        self._b *= f
+        if ds > 0.0:
+            self._ds_sum += ds
+            self._along_sum += (t[0] * o[0] + t[1] * o[1]) / ds
+            self._step[1] = 0.98 * self._step[1] + 0.02 * ds
+        if abs(o[2]) > 1e-3:
+            self._step[0] = 0.98 * self._step[0] + 0.02 * abs(o[2])
+        u = np.array([o[2], ds])
+        self._A += np.outer(u, u)
+        self._b += u * float(se2.wrap(t[2] - o[2]))
+        P = self.prior_cm
+        self.scale = (self._along_sum + P) / (self._ds_sum + P)
+        # the prior: exact odometry over a radian turned and prior_cm driven, in steps of the usual size
+        A = self._A + np.diag([1.0 * self._step[0], P * self._step[1]])
+        sol = _solve2(A, self._b)
+        self.turn, self.drift = float(sol[0]), float(sol[1])
+
+
+def _solve2(A, b) -> np.ndarray:
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return np.array([A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]]) / det
 
 
 def _inv3(M) -> np.ndarray:

@@ -71,3 +71,45 @@ def test_deskew_in_the_tracker_and_settings_checked(run):
         tracker.TrackerSettings(sweep_direction=0).validate()
     with pytest.raises(ValueError, match="map_source"):
         tracker.TrackerSettings(map_source="x").validate()
+
+
+def test_the_motion_filter_passes_exact_odometry_through(run):
+    truth, ranges = run
+    n = 120
+    s = tracker.TrackerSettings(min_travel_cm=1e6, min_turn_deg=1e6)
+    corrected, steps, tr = tracker.track_run(truth[:n], ranges[:n], Mapper(), s)
+    # never far enough to match: every pose is the odometry's, chained increment by increment
+    assert np.allclose(corrected[:, :2], truth[:n, :2], atol=1e-6)
+    assert np.allclose(se2.wrap(corrected[:, 2] - truth[:n, 2]), 0.0, atol=1e-9)
+    assert tr.stats["skipped"] == n - 1 and tr.stats["matched"] == 0
+    assert all(st.skipped and st.match is None and st.fallback == "" for st in steps[1:])
+    # a few centimetres: some scans are matched, most are not, and the path stays close
+    s = tracker.TrackerSettings(min_travel_cm=15.0, min_turn_deg=5.0)
+    corrected, steps, tr = tracker.track_run(truth[:n], ranges[:n], Mapper(), s)
+    st = tr.stats
+    assert 0 < st["matched"] + sum(st["fallbacks"].values()) - 1 < st["skipped"]
+    assert st["scans"] == st["matched"] + st["skipped"] + sum(st["fallbacks"].values())
+    assert _errors(corrected, truth[:n])[0] < 5.0
+    with pytest.raises(ValueError, match="min_travel_cm"):
+        tracker.TrackerSettings(min_travel_cm=-1.0).validate()
+
+
+def test_odometry_calibration_learns_a_scale_and_a_drift():
+    rng = np.random.default_rng(0)
+    cal = tracker.OdometryCalibration(length_cm=400.0, prior_cm=50.0)
+    assert np.allclose(cal.apply([3.0, 0.0, 0.1]), [3.0, 0.0, 0.1])  # exact until shown otherwise
+    drift = math.radians(2.0) / 100.0  # the odometry turns 2 deg/m too little
+    err = np.zeros(3)
+    for k in range(600):
+        true = np.array([2.5, 0.0, 0.0 if k % 50 else 0.3])
+        odo = np.array([true[0] * 1.05, 0.0, true[2] * 1.05 - drift * true[0]])  # 5 % long
+        # the corrected poses' errors (0.5 cm, 0.5 deg) do not add up: increments telescope
+        new = rng.normal(0.0, [0.5, 0.5, math.radians(0.5)])
+        cal.add(odo, true + new - err)
+        err = new
+    assert cal.scale == pytest.approx(1 / 1.05, abs=0.01)
+    assert 1.0 < math.degrees(cal.drift) * 100 < 2.2  # shrunk a little towards exact odometry by the prior
+    back = cal.apply([2.5 * 1.05, 0.0, -drift * 2.5])
+    assert back[0] == pytest.approx(2.5, abs=0.03) and abs(back[2]) < 0.5 * drift * 2.5
+    with pytest.raises(ValueError, match="calibration_length_cm"):
+        tracker.TrackerSettings(calibration_length_cm=0.0).validate()
