@@ -1,9 +1,11 @@
 """The pose stage against the issue's goals, on simulated logs with measured drift.
 
-    python benchmarks/bench_pose.py [--logs DIR] [--cases NAME,...] [--modes M,...] [--json]
+    python benchmarks/bench_pose.py [--logs DIR] [--seed N] [--cases NAME,...] [--modes M,...] [--json]
 
-Records (once, into ``--logs``, default ``/tmp/irmap-bench-pose``) with
-``irmap simulate --log ... --seed 7``:
+Records (once, into ``--logs``, default ``/tmp/irmap-bench-pose``, or
+``/tmp/irmap-bench-pose-sN`` for another seed) with
+``irmap simulate --log ... --seed 7`` (``--seed``: a second look, since one
+seed's figures move by a few hundredths with any change of tuning):
 
 - ``exact``: the lecture room, exact odometry;
 - ``drift2``: 2 % long, 1 deg/m (``--odom-scale 0.02 --odom-drift 1``);
@@ -37,7 +39,10 @@ CASES = {
 MODES = ("odometry", "match", "slam")
 
 
-def record(logs: Path, case: str) -> Path:
+SEED = 7
+
+
+def record(logs: Path, case: str, seed: int = SEED) -> Path:
     from irmap_gui.cli import main
 
     world, extra = CASES[case]
@@ -45,12 +50,12 @@ def record(logs: Path, case: str) -> Path:
     if path.is_file():
         return path
     if extra is None:  # the exact run without its odometry
-        src = record(logs, "exact")
+        src = record(logs, "exact", seed)
         path.write_text("".join(line for line in src.read_text().splitlines(keepends=True)
                                 if "$ODO" not in line))
         (logs / f"{case}.truth.npz").write_bytes((logs / "exact.truth.npz").read_bytes())
         return path
-    rc = main(["simulate", "--world", world, "--log", str(path), "--seed", "7", "--quiet", *extra])
+    rc = main(["simulate", "--world", world, "--log", str(path), "--seed", str(seed), "--quiet", *extra])
     if rc != 0:
         raise SystemExit(f"irmap simulate failed for {case}")
     return path
@@ -83,24 +88,26 @@ def run_case(path: Path, mode: str, limit: int | None = None) -> dict:
             **{k: (None if v is None else round(v, 2))
                for k, v in trajectory_errors(run.poses, mapped_true).items()},
             "ms_per_scan": round(1000 * seconds / max(len(scans), 1), 3),
-            "matched": st["matched"], "fallbacks": st["fallbacks"], "mean_score": st["mean_score"],
+            "matched": st["matched"], "skipped": st.get("skipped", 0), "fallbacks": st["fallbacks"], "mean_score": st["mean_score"],
             "loop_closures": st["loop_closures"]}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--logs", default="/tmp/irmap-bench-pose", help="where the simulated logs are kept")
+    ap.add_argument("--logs", default=None, help="where the simulated logs are kept")
+    ap.add_argument("--seed", type=int, default=SEED, help=f"the simulator's seed (default {SEED})")
     ap.add_argument("--cases", default=",".join(CASES), help="comma list of " + ", ".join(CASES))
     ap.add_argument("--modes", default=",".join(MODES), help="comma list of " + ", ".join(MODES))
     ap.add_argument("--json", action="store_true", help="one JSON object instead of a table")
     args = ap.parse_args(argv)
-    logs = Path(args.logs)
+    logs = Path(args.logs or ("/tmp/irmap-bench-pose" if args.seed == SEED
+                              else f"/tmp/irmap-bench-pose-s{args.seed}"))
     logs.mkdir(parents=True, exist_ok=True)
     report = {}
-    warm = record(logs, "exact")  # numba compilation and caches, before any timing
+    warm = record(logs, "exact", args.seed)  # numba compilation and caches, before any timing
     run_case(warm, "match", limit=20)
     for case in args.cases.split(","):
-        path = record(logs, case)
+        path = record(logs, case, args.seed)
         rows = []
         for mode in args.modes.split(","):
             if mode == "odometry" and case == "no_odometry":
@@ -110,7 +117,7 @@ def main(argv=None) -> int:
                 r = rows[-1]
                 print(f"{case:<12} {mode:<9} F1 {r['f1']:.4f}  APE {r['ape_rmse_cm']} cm  "
                       f"RPE {r['rpe_percent']} %  {r['ms_per_scan']:.2f} ms/scan  "
-                      f"matched {r['matched']}/{r['scans']} {r['fallbacks']} closures {r['loop_closures']}",
+                      f"matched {r['matched']}/{r['scans']} skipped {r['skipped']} {r['fallbacks']} closures {r['loop_closures']}",
                       flush=True)
         base = next((r["ms_per_scan"] for r in rows if r["mode"] == "odometry"), None)
         for r in rows:

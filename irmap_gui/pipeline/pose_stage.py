@@ -152,6 +152,14 @@ class PoseStats:
 STAGE_MATCH_PRIOR_WEIGHT = 0.5
 STAGE_MATCH_COV_SCALE = 1.0
 STAGE_DESKEW = False
+#: The motion filter (match once the odometry has moved 5 cm or turned 3 deg
+#: since the last match; chain it in between, and leave those scans out of
+#: the hit map) and the online fit of the odometry's scale and heading
+#: errors: together they took the 5 %, 2 deg/m run from F1 0.81 to 0.91 at
+#: half the matches (docs/pose.md).
+STAGE_MIN_TRAVEL_CM = 5.0
+STAGE_MIN_TURN_DEG = 3.0
+STAGE_CALIBRATE_ODOMETRY = True
 
 
 def stage_tracker_settings(spec=PB9_01, *, deskew: bool = STAGE_DESKEW):
@@ -164,6 +172,8 @@ def stage_tracker_settings(spec=PB9_01, *, deskew: bool = STAGE_DESKEW):
 
     return TrackerSettings(matcher=MatcherSettings(prior_weight=STAGE_MATCH_PRIOR_WEIGHT),
                            match_cov_scale=STAGE_MATCH_COV_SCALE,
+                           min_travel_cm=STAGE_MIN_TRAVEL_CM, min_turn_deg=STAGE_MIN_TURN_DEG,
+                           hit_skipped=False, calibrate_odometry=STAGE_CALIBRATE_ODOMETRY,
                            sweep_s=float(getattr(spec, "sweep_s", 0.0)) if deskew else 0.0,
                            scan_period_s=float(spec.scan_period_s))
 

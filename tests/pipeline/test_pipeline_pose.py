@@ -47,7 +47,8 @@ def test_matching_corrects_a_drifting_replay(tmp_path, drift_log):
     assert truth is not None
     odo = _replayed(tmp_path / "a", drift_log, "odometry")
     match = _replayed(tmp_path / "b", drift_log, "match")
-    assert match.pose_stage.resolved_pose == "match" and match.pose_stage.stats.matched > 100
+    st = match.pose_stage.stats  # the motion filter matches about every other scan
+    assert match.pose_stage.resolved_pose == "match" and st.matched > 50 and st.matched + st.skipped > 150
     ape_odo = ape_rmse_cm(odo.trajectory()[:, 1:4], truth)
     ape_match = ape_rmse_cm(match.trajectory()[:, 1:4], truth)
     assert ape_match < 0.5 * ape_odo, (ape_match, ape_odo)

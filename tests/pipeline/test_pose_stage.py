@@ -52,6 +52,7 @@ def test_odometry_is_a_bit_identical_pass_through(scans):
         staged.step(out.pose, out.ranges_cm)
     assert np.array_equal(plain.grid.log_odds, staged.grid.log_odds)
     assert stats.scans == len(scans) and stats.matched == 0
+    assert "skipped" not in stats.as_dict()  # an odometry run's stats read as they always did
     assert np.array_equal(stage.corrected_trajectory, stage.odometry_trajectory)
 
 
@@ -64,11 +65,12 @@ def test_match_corrects_and_reports(scans):
         assert out.seq == sc.seq and np.array_equal(out.ranges_cm, sc.ranges_cm, equal_nan=True)
         m.step(out.pose, out.ranges_cm)
     assert stats.fallbacks.get("first_scan") == 1
-    assert stats.matched + sum(stats.fallbacks.values()) == len(scans)
-    assert stats.matched > len(scans) // 2
+    assert stats.matched + stats.skipped + sum(stats.fallbacks.values()) == len(scans)
+    # the motion filter: some scans matched, the rest chained on the odometry
+    assert stats.matched > len(scans) // 5 and stats.skipped > 0
     assert 0.5 < stats.mean_score <= 1.0
     d = stats.as_dict()
-    assert d["mode"] == "match" and len(d["last_covariance"]) == 3
+    assert d["mode"] == "match" and len(d["last_covariance"]) == 3 and d["skipped"] == stats.skipped
     # exact odometry: the matcher stays near it
     err = np.abs(stage.corrected_trajectory - stage.odometry_trajectory)
     assert err[:, :2].max() < 15.0 and err[:, 2].max() < np.radians(3)
@@ -108,3 +110,21 @@ def test_no_odometry_scans_get_poses(scans):
     assert stats.mode == "match" and np.isnan(stage.odometry_trajectory).all()
     truth = np.array([(sc.pose.x_cm, sc.pose.y_cm, sc.pose.theta_rad) for sc in scans])
     assert np.abs(stage.corrected_trajectory[:, :2] - truth[:, :2]).max() < 30.0
+
+
+def test_the_stage_filters_motion_and_learns_the_odometry(scans):
+    from irmap_gui.pipeline.pose_stage import STAGE_MIN_TRAVEL_CM, stage_tracker_settings
+
+    ts = stage_tracker_settings(PB9_01)
+    assert ts.min_travel_cm == STAGE_MIN_TRAVEL_CM > 0 and ts.calibrate_odometry and not ts.hit_skipped
+    s = replace(MapperSettings(), pose="match")
+    stage = PoseStage(s, has_odometry=True)
+    m = Mapper(s)
+    for sc in scans:
+        out, _ = stage.correct(sc, m)
+        m.step(out.pose, out.ranges_cm)
+    cal = stage._tracker.calibration
+    # exact odometry: what is learnt stays near exact, and the path near the odometry's
+    assert abs(cal.scale - 1.0) < 0.05 and abs(np.degrees(cal.drift) * 100) < 3.0
+    err = np.hypot(*(stage.corrected_trajectory - stage.odometry_trajectory)[:, :2].T)
+    assert float(np.sqrt(np.mean(err ** 2))) < 5.0

@@ -319,6 +319,11 @@ class PoseTracker:
         self._remember(pose, odo, t_s, corrected_inc)
         return TrackStep(pose, prior, odo, res)
 
+    @property
+    def calibration(self) -> "OdometryCalibration":
+        """The odometry's errors learnt so far (exact unless ``calibrate_odometry``)."""
+        return self._calib
+
     def _below_motion(self, odo) -> bool:
         """The motion filter: has the odometry moved too little since the last matched scan?"""
         s = self.settings
