@@ -42,7 +42,8 @@ def test_match_beats_drifting_odometry(drift_log, capsys):
         assert isinstance(r["ape_rmse_cm"], float) and isinstance(r["rpe_percent"], float)
     assert b["ape_rmse_cm"] < 0.6 * a["ape_rmse_cm"]
     assert b["f1"] > a["f1"]
-    assert b["pose_stats"]["matched"] > 100
+    st = b["pose_stats"]  # the motion filter matches about every other scan
+    assert st["matched"] > 50 and st["matched"] + st["skipped"] > 150
 
 
 def test_no_odometry_auto_matches(drift_log, tmp_path, capsys):
@@ -64,7 +65,7 @@ def test_replay_json_reports_pose(drift_log, capsys):
     rep = json.loads(capsys.readouterr().out)
     assert rep["pose"] == "match"
     st = rep["pose_stats"]
-    assert st["scans"] == 60 and st["matched"] + sum(st["fallbacks"].values()) == 60
+    assert st["scans"] == 60 and st["matched"] + st["skipped"] + sum(st["fallbacks"].values()) == 60
     assert 0 < st["mean_score"] <= 1
 
 
