@@ -79,7 +79,9 @@ class TrackerSettings:
         them out of every increment before it predicts: a distance scale
         and a heading error per metre driven and per radian turned, fitted
         (least squares, forgetting over ``calibration_length_cm`` of travel)
-        to the corrected increments against the odometry's. A scale error
+        to the corrected motion from one matched scan to the next against
+        the odometry's over the same span (the scans the motion filter
+        passed lie inside it). A scale error
         or a steady heading drift is not random: the filter would otherwise
         correct it only after the match has seen it, scan after scan, a lag
         the map keeps.
@@ -225,7 +227,9 @@ class PoseTracker:
         self.last_odometry = None
         self.last_t = None
         self._last_increment = np.zeros(3)
-        self._matched_odometry = None  # odometry at the last matched scan, for the motion filter
+        # odometry and pose at the last matched scan: the motion filter's and the calibration's span
+        self._matched_odometry = None
+        self._matched_pose = None
         self._calib = OdometryCalibration(self.settings.calibration_length_cm,
                                           self.settings.calibration_turn_cm,
                                           self.settings.calibration_prior_cm)
@@ -269,7 +273,7 @@ class PoseTracker:
                 self.mapper.step(tuple(pose), raw_cm)
             self.hits.add(pose, self.points(raw_cm))
             self.stats["fallbacks"]["first_scan"] += 1
-            self._matched_odometry = odo
+            self._matched_odometry, self._matched_pose = odo, pose
             self._remember(pose, odo, t_s, np.zeros(3))
             return TrackStep(pose, pose.copy(), odo, None)
         have_odo = odo is not None and self.last_odometry is not None
@@ -312,11 +316,12 @@ class PoseTracker:
         if self.map_scans:
             self.mapper.step(tuple(pose), raw_cm)
         self.hits.add(pose, pts)
-        corrected_inc = se2.between(self.last_pose, pose)
-        if raw_inc is not None and self.settings.calibrate_odometry:
-            self._calib.add(raw_inc, corrected_inc)
-        self._matched_odometry = odo
-        self._remember(pose, odo, t_s, corrected_inc)
+        if (raw_inc is not None and self.settings.calibrate_odometry and self._matched_odometry is not None
+                and self._matched_pose is not None):
+            # the whole span since the last match: the scans the filter passed in between are in it
+            self._calib.add(se2.between(self._matched_odometry, odo), se2.between(self._matched_pose, pose))
+        self._matched_odometry, self._matched_pose = odo, pose
+        self._remember(pose, odo, t_s, se2.between(self.last_pose, pose))
         return TrackStep(pose, prior, odo, res)
 
     @property
