@@ -156,7 +156,7 @@ STAGE_DESKEW = False
 #: since the last match; chain it in between, and leave those scans out of
 #: the hit map) and the online fit of the odometry's scale and heading
 #: errors: together they took the 5 %, 2 deg/m run from F1 0.81 to 0.91 and
-#: the mean over the benchmark's drifting runs of two seeds from 0.86 to 0.90,
+#: the mean over the benchmark's eight match runs (two seeds) from 0.86 to 0.90,
 #: at half the matches (docs/pose.md).
 STAGE_MIN_TRAVEL_CM = 5.0
 STAGE_MIN_TURN_DEG = 3.0
