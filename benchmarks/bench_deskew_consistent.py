@@ -3,7 +3,8 @@
     python benchmarks/bench_deskew_consistent.py [--logs DIR] [--cases exact,drift2,drift5] [--limit N] [--json]
 
 Uses the simulated lecture-room runs of benchmarks/bench_pose.py (seed 7,
-recorded there if missing, into ``--logs``, default ``/tmp/irmap-bench-pose``)
+or ``--seed``; recorded there if missing, into ``--logs``, default
+``/tmp/irmap-bench-pose``: give another directory for another seed)
 and, for the heading study, a twin of ``exact`` recorded with the world's
 ``sensor.sweep_s`` 0 (no bending).
 
@@ -171,7 +172,7 @@ def part2(path: Path, limit, deskewed: bool):
             "straight_deg": m(err, straight), "straight_along_cm": m(lag, straight)}
 
 
-def record_nosweep(logs: Path) -> Path:
+def record_nosweep(logs: Path, seed: int = 7) -> Path:
     from irmap_gui.cli import main
     from irmap_gui.resources import world_path
 
@@ -182,7 +183,7 @@ def record_nosweep(logs: Path) -> Path:
     data.setdefault("sensor", {})["sweep_s"] = 0.0
     world = logs / "lecture_room-nosweep.json"
     world.write_text(json.dumps(data))
-    if main(["simulate", "--world", str(world), "--log", str(path), "--seed", "7", "--quiet"]) != 0:
+    if main(["simulate", "--world", str(world), "--log", str(path), "--seed", str(seed), "--quiet"]) != 0:
         raise SystemExit("irmap simulate failed for the sweep-free twin")
     return path
 
@@ -194,6 +195,7 @@ def main(argv=None) -> int:
     ap.add_argument("--logs", default="/tmp/irmap-bench-pose")
     ap.add_argument("--cases", default="exact,drift2,drift5,nosweep",
                     help="bench_pose.py's cases, and nosweep: exact's sweep-free twin")
+    ap.add_argument("--seed", type=int, default=7, help="the simulator's seed, for logs recorded here")
     ap.add_argument("--limit", type=int, default=None, help="first N scans only")
     ap.add_argument("--skip", default="", help="part1 or part2: leave it out")
     ap.add_argument("--json", action="store_true")
@@ -202,16 +204,16 @@ def main(argv=None) -> int:
     logs.mkdir(parents=True, exist_ok=True)
     report = {}
     if "part2" not in args.skip:
-        exact = record(logs, "exact")
+        exact = record(logs, "exact", args.seed)
         report["heading"] = {"not deskewed": part2(exact, args.limit, False),
                              "both deskewed (true motion)": part2(exact, args.limit, True),
-                             "no sweep": part2(record_nosweep(logs), args.limit, False)}
+                             "no sweep": part2(record_nosweep(logs, args.seed), args.limit, False)}
         if not args.json:
             for k, v in report["heading"].items():
                 print(f"heading  {k:<28} {v}", flush=True)
     if "part1" not in args.skip:
         for case in args.cases.split(","):
-            path = record_nosweep(logs) if case == "nosweep" else record(logs, case)
+            path = record_nosweep(logs, args.seed) if case == "nosweep" else record(logs, case, args.seed)
             report[case] = part1(path, args.limit)
             if not args.json:
                 for k, v in report[case].items():
