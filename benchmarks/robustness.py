@@ -1,6 +1,8 @@
 """Robustness probes, the long run: damaged sessions, garbage logs, decoder fuzz.
 
     python benchmarks/robustness.py [--budget S] [--sessions N] [--log-mb MB]
+    nice -n 10 python benchmarks/robustness.py --fuzz-only --budget 3600
+
 
 Prints one table of figures and exits 1 when a goal is missed (an unhandled
 exception, a silently wrong load, an intact log byte not recovered, memory
@@ -19,10 +21,20 @@ the same probes runs in the test suite (``tests/robustness/``).
 - **garbage logs**: a ``--log-mb`` log of bad lines (short lines, random
   bytes, millions of TX/EV records, over-long lines) replayed in a fresh
   process; its peak resident memory and its warning lines.
-- **decoder fuzz**: ``FrameDecoder`` (random chunkings of mutated frames
-  and random bytes), the log record parser, the irlog reader, the session
-  loader and the calibration reader, with hypothesis, for what is left of
-  ``--budget`` seconds.
+- **decoder fuzz** (``tests/robustness/fuzz.py``), for ``--budget``
+  seconds: every decoder and log reader (the irmap ``FrameDecoder``, the
+  SCIP 2.0 ``ScipDecoder``, the CARMEN, ROS 2 bag, MCAP and recorded-SCIP
+  readers) fed random bytes and mutations and splices of valid input by a
+  fast mutation loop (the budget less atheris's share and a tenth; each
+  stream decoded whole and in random chunks, which must agree), under
+  ``atheris`` (coverage-guided, from the valid inputs; ``--atheris-share``
+  of the budget, a tenth by default, when it is installed), and the log record parser,
+  irlog reader, session loader and calibration reader with hypothesis (the
+  rest). One row per decoder: inputs, unhandled exceptions, chunking
+  differences, hangs (an input over 2 s). ``--fuzz-only`` runs just this.
+- **peak memory per format** (``--fuzz-only`` skips it): the load and the
+  replay of an irlog, a session, a CARMEN log, a ROS 2 bag and an MCAP file
+  of ``--mem-mb`` MB each, in a fresh process; goal 2 x the file + 200 MB.
 """
 
 from __future__ import annotations
@@ -131,12 +143,51 @@ def _fuzz(budget_s: float, tmp: Path) -> list[tuple[str, int, int]]:
         cal_path.write_bytes(mutate(cal_text.encode(), rng))
         Calibration.load(cal_path)
 
-    run("FrameDecoder (mutated frames, chunked)", decoder, (), 0.4)
-    run("irlog record parser", record, (ValueError,), 0.15)
-    run("irlog reader", irlog, (FormatError,), 0.15)
-    run("session loader + recovery", session, (S.SessionError,), 0.15)
-    run("calibration reader", calibration, (FormatError,), 0.15)
+    run("irlog record parser", record, (ValueError,), 0.25)
+    run("irlog reader", irlog, (FormatError,), 0.25)
+    run("session loader + recovery", session, (S.SessionError,), 0.25)
+    run("calibration reader", calibration, (FormatError,), 0.25)
     return results
+
+
+def _decoder_fuzz(budget_s: float, tmp: Path, nice: int = 0, atheris_share: float = 0.1) -> list:
+    """The mutation loop and atheris over every decoder and reader (``fuzz.Result`` rows)."""
+    import fuzz
+
+    def progress(results):
+        n = sum(r.inputs for r in results)
+        print(f"  ... {n:,} decoder inputs so far", file=sys.stderr, flush=True)
+
+    results = fuzz.run_loop(tmp, seconds=(0.9 - atheris_share) * budget_s, seed=11, save_dir=tmp / "findings",
+                            progress=progress)
+    if fuzz.atheris_available():
+        names = [r.name for r in results]
+        each = max(int(atheris_share * budget_s / len(names)), 5)
+        for name in names:
+            results.append(fuzz.run_atheris(name, seconds=each, nice=nice))
+    else:
+        print("atheris is not installed (no wheel for this Python?): mutation loop only",
+              file=sys.stderr)
+    return results
+
+
+def _fuzz_rows(budget_s: float, tmp: Path, nice: int = 0, atheris_share: float = 0.1) -> list:
+    rows = []
+    total = 0
+    for r in _decoder_fuzz(budget_s, tmp, nice, atheris_share):
+        total += r.inputs
+        bad = r.unhandled + r.chunking + r.hangs
+        fig = (f"{r.inputs:>10,} inputs, {r.unhandled} unhandled, {r.chunking} chunking, "
+               f"{r.hangs} hangs ({r.engine})")
+        rows.append((f"fuzz: {r.name}", fig, bad == 0))
+        for ex in r.examples:
+            print(f"  {r.name}: {ex}", file=sys.stderr)
+    rows.append(("fuzz: decoder inputs in total", f"{total:,}", True))
+    probes.base_session(tmp)
+    for name, n_in, bad in _fuzz(0.1 * budget_s, tmp):
+        rows.append((f"fuzz: {name}", f"{n_in:>10,} inputs, {bad} unhandled (hypothesis)",
+                     bad == 0))
+    return rows
 
 
 class _Rows(list):
@@ -164,10 +215,19 @@ def main(argv=None) -> int:
     ap.add_argument("--sessions", type=int, default=10_000,
                     help="damaged sessions (default 10,000)")
     ap.add_argument("--log-mb", type=int, default=200, help="garbage log size (default 200)")
+    ap.add_argument("--mem-mb", type=int, default=50,
+                    help="size of each format's file in the memory probe (default 50)")
+    ap.add_argument("--fuzz-only", action="store_true", help="the decoder fuzz alone")
+    ap.add_argument("--nice", type=int, default=0, help="niceness of the atheris children")
+    ap.add_argument("--atheris-share", type=float, default=0.1,
+                    help="share of --budget for atheris, when installed (default 0.1)")
     args = ap.parse_args(argv)
     rows = _Rows()
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
+        if args.fuzz_only:
+            rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share)
+            return 0 if all(ok for _, _, ok in rows) else 1
         t0 = time.perf_counter()
         n = max(args.sessions - 312, 0)
         c = probes.damage_sweep(tmp / "sweep", n_truncations=n // 3, n_flips=n - n // 3,
@@ -205,9 +265,7 @@ def main(argv=None) -> int:
                 ("  warning lines (goal <= 100)", str(r["warning_lines"]),
                  r["warning_lines"] <= 100),
             ]
-        probes.base_session(tmp)
-        for name, n_in, bad in _fuzz(args.budget, tmp):
-            rows.append((f"fuzz: {name}", f"{n_in} inputs, {bad} unhandled", bad == 0))
+        rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share)
     return 0 if all(ok for _, _, ok in rows) else 1
 
 
