@@ -44,7 +44,14 @@ def run_close_loops(poses, points, cell_cm: float):
 
 
 class LoopClosing:
-    """The loop-closure half of the pipeline (state set up in ``Pipeline.__init__``)."""
+    """The loop-closure half of the pipeline (its state: :meth:`_init_loop_closing`)."""
+
+    def _init_loop_closing(self) -> None:
+        """One optimisation at a time, in its own thread; called by ``Pipeline.__init__``."""
+        self._opt_lock = threading.Lock()
+        self._opt_thread: threading.Thread | None = None
+        self._opt_result = None      # (stage, n, poses, closures) or (stage, exc)
+        self._opt_done_n = 0         # scans covered by the last optimisation started
 
     @property
     def optimising(self) -> bool:
@@ -62,19 +69,18 @@ class LoopClosing:
         stage = self._cm.pose_stage
         if stage is None or stage.resolved_pose != "slam" or self.optimising:
             return False
-        tracker = getattr(stage, "_tracker", None)
-        n = min(self._cm.frontier, len(stage._ranges))
-        if tracker is None or n < 2:
-            return False
         # a snapshot: the stage goes on correcting scans while the thread works
-        poses = stage.tracked_trajectory[:n].copy()
-        ranges = list(stage._ranges[:n])
+        snap = stage.loop_snapshot(self._cm.frontier)
+        if snap is None or len(snap[1]) < 2:
+            return False
+        poses, ranges, points_of = snap
+        n = len(ranges)
         cell_cm = float(self._settings.cell_cm)
         self._opt_done_n = n
 
         def work():
             try:
-                points = [tracker.points(r) for r in ranges]
+                points = [points_of(r) for r in ranges]
                 optimised, closures = run_close_loops(poses, points, cell_cm)
                 result = (stage, n, np.asarray(optimised, dtype=float).reshape(-1, 3), list(closures))
             except Exception as exc:  # said in the messages, by the pump
@@ -99,6 +105,12 @@ class LoopClosing:
             self.optimise_poses()
 
     def _take_optimised(self) -> None:
+        """Hand the optimised poses to the mapper; the re-map is a job of the pump's.
+
+        The map starts again from scan 0 and the pump maps towards where it
+        was slice by slice, under each pump's deadline, as any re-map
+        (``Pipeline._advance``): never the whole log in one pump.
+        """
         with self._opt_lock:
             result, self._opt_result = self._opt_result, None
         if result is None:
@@ -114,19 +126,12 @@ class LoopClosing:
         stage.stats.loop_closures = len(closures)
         target = max(self._target, self._cm.position)
         self._cm.set_poses(poses)
-        self._seek_gen = None
-        self._target = target
-        self._dirty_full = True
-        self._grid_sig = None
-        if closures:
-            for c in closures[:20]:
-                self._emit("message_logged", "info", f"loop closure: {_closure_text(c)}")
+        for c in closures[:20]:
+            self._emit("message_logged", "info", f"loop closure: {_closure_text(c)}")
         self._emit("message_logged", "info",
                    f"loop closure: {len(closures)} closure(s) found over {n} scans; "
                    f"re-mapping with the optimised poses")
-        if target > 0:
-            self._job = ("remap", target)
-            self._emit("job_progress", "remap", 0, target)
+        self._start_remap(target)
 
 
 def _closure_text(c) -> str:

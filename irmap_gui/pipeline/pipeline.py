@@ -21,16 +21,14 @@ Outputs:
 Poses: every scan, live or replayed, goes through the pose stage
 (:mod:`irmap_gui.pipeline.pose_stage`, the settings' ``pose``) before the
 mapper; see :mod:`irmap_gui.pipeline.checkpoints` for why seeks stay exact.
-With ``slam``, the loop-closure optimisation runs in a thread of its own
-(:meth:`Pipeline.optimise_poses`; by itself at the end of a replay and every
-:data:`~irmap_gui.pipeline.loop_job.SLAM_LIVE_EVERY` live scans); when it is done the pump re-maps from
-the log with the optimised poses and says so in a ``message_logged`` event.
+With ``slam``, loop closure (:mod:`irmap_gui.pipeline.loop_job`) optimises in
+a thread of its own and hands the poses back for a re-map, pump by pump.
+Sessions: :mod:`irmap_gui.pipeline.session_io`.
 """
 
 from __future__ import annotations
 
 import collections
-import os
 import sys
 import threading
 import time
@@ -38,7 +36,6 @@ from pathlib import Path
 
 import numpy as np
 
-from irmap_gui.atomic import atomic_write_bytes
 from irmap_gui.core.spec import PB9_01, SensorSpec
 from irmap_gui.pipeline import stats as st
 from irmap_gui.pipeline.checkpoints import CheckpointedMapper
@@ -46,6 +43,7 @@ from irmap_gui.pipeline.live import LiveLink
 from irmap_gui.core.region import union_box
 from irmap_gui.pipeline.loop_job import LoopClosing
 from irmap_gui.pipeline.patches import MapPatch, local_map, region_tuple
+from irmap_gui.pipeline.session_io import SessionFiles
 from irmap_gui.pipeline.sources import ScanList, open_log_source
 from irmap_gui.store.recorder import default_recordings_dir
 from irmap_gui.store.replay import check_speed, replay_clock
@@ -56,9 +54,14 @@ REPLAY_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, None)
 #: Rest (ms) the pump asks for when there is nothing to do.
 IDLE_REST_MS = 10
 
+#: Least time (s) between whole-map patches while a re-map or seek job runs:
+#: a map mapped again from scan 0 grows many times a second, and each growth
+#: would be a whole-map redraw for the GUI.
+JOB_FULL_PATCH_S = 0.1
 
 
-class Pipeline(LiveLink, LoopClosing):
+
+class Pipeline(LiveLink, LoopClosing, SessionFiles):
     """Acquisition and mapping, driven by method calls from one thread.
 
     Parameters
@@ -162,11 +165,8 @@ class Pipeline(LiveLink, LoopClosing):
         self._traj = np.full((0, 4), np.nan)  # t_s, x_cm, y_cm, theta_rad per scan
         self._odo_traj = np.full((0, 4), np.nan)  # t_s, x_cm, y_cm, theta_rad of the source's pose per scan
 
-        # loop closure (slam): one optimisation at a time, in its own thread
-        self._opt_lock = threading.Lock()
-        self._opt_thread: threading.Thread | None = None
-        self._opt_result = None      # (stage, n, poses, closures) or (stage, exc)
-        self._opt_done_n = 0         # scans covered by the last optimisation started
+        self._init_loop_closing()  # slam (see LoopClosing)
+        self._stored_map = False     # a session's map as saved, no log behind it (SessionFiles)
 
         # replay
         self._playing = False
@@ -329,6 +329,7 @@ class Pipeline(LiveLink, LoopClosing):
         self._seek_gen = None
         self._target = 0
         self._dirty_full = True
+        self._stored_map = False
 
     # -- the pump -------------------------------------------------------------
     def pump(self, deadline: float | None = None) -> int:
@@ -488,6 +489,9 @@ class Pipeline(LiveLink, LoopClosing):
     def _publish(self, force: bool = False) -> None:
         if not (self._meta_dirty or self._dirty is not None or self._dirty_full) and not force:
             return
+        if not force and self._job is not None and self._dirty_full \
+                and self._now() - self._last_publish < JOB_FULL_PATCH_S:
+            return  # the job's next whole map comes soon enough (and its last one is forced)
         with self._mail_lock:
             prev, self._mailbox = self._mailbox, None
         g = self._cm.mapper.grid
@@ -716,77 +720,6 @@ class Pipeline(LiveLink, LoopClosing):
     def set_loop(self, on: bool) -> None:
         self._loop = bool(on)
 
-    # -- sessions -------------------------------------------------------------
-    def _log_path(self) -> Path | None:
-        if self._recorder is not None:
-            return self._recorder.path
-        path = getattr(self._source, "path", None)
-        if path is not None:
-            return Path(path)
-        return self._last_recording
-
-    def save_session(self, path, calibration=None) -> None:
-        """Save the map, its log and settings as an ``.irmap`` session.
-
-        ``calibration`` is a Calibration, the path of its file, or None.
-        """
-        from irmap_gui.store.session import save_session, session_from_run
-
-        log = self._log_path()
-        if log is None or not Path(log).exists():
-            self._emit("error_occurred", "nothing to save: the map has no log behind it "
-                                         "(record while connected, or open a log)")
-            return
-        try:
-            cal = calibration if not isinstance(calibration, (str, os.PathLike)) else None
-            if isinstance(calibration, (str, os.PathLike)) and str(calibration):
-                from irmap_gui.core.calibration import Calibration
-
-                cal = Calibration.load(calibration)
-            # with a pose stage on, the session keeps both: the odometry and the poses the map is made at
-            stage = self._cm.pose_stage
-            corrected = stage is not None and stage.active
-            as_irlog = getattr(self._source, "irlog_bytes", None)  # a CARMEN log, bag, MCAP file
-            session = session_from_run(as_irlog() if as_irlog else Path(log), self._cm.mapper,
-                                       self.odometry_trajectory() if corrected else self.trajectory(),
-                                       corrected_trajectory=self.trajectory() if corrected else None,
-                                       settings=self._settings, calibration=cal,
-                                       scan_index=self._cm.position)
-            out = save_session(Path(path), session)
-        except Exception as exc:  # the store's messages name the file and the member
-            self._emit("error_occurred", f"could not save the session {path}: {exc}")
-            return
-        self._emit("session_saved", str(out))
-
-    def open_session(self, path) -> None:
-        """Open an ``.irmap`` session: its log replayed with its settings, at its scan."""
-        from irmap_gui.core.mapper import MapperSettings
-        from irmap_gui.store.session import calibration_from_dict, load_session
-
-        path = Path(path)
-        try:
-            session = load_session(path)
-            settings = MapperSettings.from_dict(session.settings) if session.settings else MapperSettings()
-            cal = calibration_from_dict(session.calibration, path) if session.calibration else None
-            log_path = self._recordings_dir / f"{path.stem}.session.irlog"
-            log_path.parent.mkdir(parents=True, exist_ok=True)
-            if not log_path.exists() or log_path.read_bytes() != session.log_bytes:
-                atomic_write_bytes(log_path, session.log_bytes)  # never a half-copied log
-        except Exception as exc:
-            self._emit("error_occurred", f"could not open the session {path}: {exc}")
-            return
-        self._settings = settings
-        if cal is not None:
-            self._corrector = cal.corrector
-            self._spec = cal.apply_to(self._spec)
-        self.open_log(log_path)
-        if self._mode != "replay":
-            return
-        self._target = min(int(session.scan_index), len(self._source))
-        self._job = ("seek", self._target)
-        self._emit("session_loaded", {"path": str(path), "settings": settings, "calibration": cal,
-                                      "scan_index": int(session.scan_index)})
-
     # -- settings -------------------------------------------------------------
     def apply_settings(self, settings, corrector=None, spec=None) -> None:
         """New mapper settings (and corrector, spec): re-map everything loaded up to where we were."""
@@ -796,6 +729,10 @@ class Pipeline(LiveLink, LoopClosing):
             self._emit("error_occurred", f"mapper settings rejected: {exc}")
             return
         self._settings = settings
+        if self.stored_map_only:  # nothing to map again: the map stays as the session saved it
+            self._emit("message_logged", "warning", "the map is kept as the session saved it: "
+                                                    "its log cannot make it again with new settings")
+            return
         if corrector is not None:
             self._corrector = corrector
         if spec is not None:
@@ -810,6 +747,10 @@ class Pipeline(LiveLink, LoopClosing):
         except Exception as exc:
             self._emit("error_occurred", f"mapper settings rejected: {exc}")
             return
+        self._start_remap(target)
+
+    def _start_remap(self, target: int) -> None:
+        """The map was reset: map again up to ``target``, slice by slice (a ``remap`` job)."""
         self._seek_gen = None
         self._target = target
         self._dirty_full = True

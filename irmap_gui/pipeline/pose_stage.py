@@ -273,3 +273,14 @@ class PoseStage:
         self.closures = list(closures)
         self._stats.loop_closures = len(self.closures)
         return self._optimised.copy()
+
+    def loop_snapshot(self, n: int):
+        """(poses (n, 3), ranges, points_of) of the first ``n`` scans for a loop closure elsewhere, or None.
+
+        ``points_of(ranges)`` gives a scan's end points as the matcher sees
+        them; the lists are copies, so the stage may go on meanwhile.
+        """
+        if self.resolved_pose != "slam" or self._tracker is None:
+            return None
+        n = min(int(n), len(self._ranges))
+        return self.tracked_trajectory[:n].copy(), list(self._ranges[:n]), self._tracker.points

@@ -13,7 +13,7 @@ from irmap_gui.cli import main
 from irmap_gui.core.pose.trajectory_error import ape_rmse_cm
 from irmap_gui.core.settings import MapperSettings
 from irmap_gui.pipeline.offline import load_scans, true_poses_for
-from irmap_gui.pipeline.pipeline import Pipeline
+from irmap_gui.pipeline.pipeline import JOB_FULL_PATCH_S, Pipeline
 
 
 @pytest.fixture(scope="module")
@@ -193,3 +193,58 @@ def test_the_virtual_robot_gets_the_odometry_errors_asked_for(tmp_path):
     assert world.robot["odometry_scale"] == 0.02 and world.robot["odometry_drift_deg_per_m"] == 1.0
     assert plain == "lecture_room"  # exact odometry: the bundled world as it is
     p.close()
+
+
+def test_the_remap_after_a_loop_closure_is_spread_over_pumps_and_gives_the_same_map(tmp_path, drift_log,
+                                                                                  monkeypatch):
+    import irmap_gui.pipeline.loop_job as lj
+
+    def shifted(poses, points, cell_cm):
+        out = np.asarray(poses, dtype=float).copy()
+        out[:, 1] -= 7.0
+        return out, []
+
+    monkeypatch.setattr(lj, "run_close_loops", shifted)
+
+    class Clock:  # every look at the clock costs a millisecond: pumps end by the work they did
+        t = 0.0
+
+        def __call__(self):
+            self.t += 0.001
+            return self.t
+
+    def remapped(slice_s, name):
+        clock = Clock()
+        p = Pipeline(replace(MapperSettings(), pose="slam"), recordings_dir=tmp_path / name,
+                     clock=clock, slice_s=slice_s)
+        p.open_log(drift_log)
+        p.seek(p.n_scans)
+        _run_to(p, p.n_scans)
+        assert p.optimising
+        p._opt_thread.join(30)
+        pumps, mapped, whole_maps = 0, [], 0
+        t_start = clock.t
+        while True:
+            steps = p._steps
+            p.pump()
+            pumps += 1
+            mapped.append(p._steps - steps)
+            patch = p.take_patch()
+            whole_maps += patch is not None and patch.grid_changed
+            if not p.optimising and p.idle and p.position == p.n_scans:
+                break
+            assert pumps < 10_000
+        assert any("re-mapping with the optimised poses" in e[2] for e in p.take_events()
+                   if e[0] == "message_logged")
+        # whole-map patches (each a whole redraw in the GUI) at most every JOB_FULL_PATCH_S
+        assert whole_maps <= (clock.t - t_start) / JOB_FULL_PATCH_S + 2, (whole_maps, clock.t - t_start)
+        grid = p.mapper.grid.log_odds.copy(), p.trajectory().copy()
+        p.close()
+        return pumps, max(mapped), grid
+
+    pumps, most, (grid, traj) = remapped(0.016, "chunked")
+    assert pumps > 10 and most < 30  # 200 scans, a few each pump: never the whole log at once
+    one_pump, most_one, (grid_one, traj_one) = remapped(1e9, "whole")
+    assert one_pump <= 3 and most_one == 200  # the same re-map with no deadline: one pump
+    np.testing.assert_array_equal(grid, grid_one)
+    np.testing.assert_array_equal(traj, traj_one)
