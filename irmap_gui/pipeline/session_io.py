@@ -15,6 +15,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 from irmap_gui.atomic import atomic_write_bytes
 
 
@@ -115,13 +117,20 @@ class SessionFiles:
         self._new_source(None)
         self._mode = "idle"
         self._playing = False
+        from irmap_gui.core.grid import OccupancyGrid
+
         try:
-            self._cm.mapper.set_state({"log_odds": session.log_odds, "counts": session.counts,
-                                       "cell_cm": session.cell_cm, "x0_cm": session.x0_cm,
-                                       "y0_cm": session.y0_cm})
+            # the saved grid as it is: nothing will be mapped into it, so it need
+            # not lie on the lattice of the settings' origin
+            g = OccupancyGrid(session.shape, session.cell_cm, session.x0_cm, session.y0_cm)
         except ValueError as exc:
             self._emit("error_occurred", f"could not show the map of the session {path}: {exc}")
             return False
+        g.log_odds = np.array(session.log_odds, dtype=np.float64)
+        g.counts = np.array(session.counts, dtype=np.uint32)
+        mapper = self._cm.mapper
+        mapper.grid = g
+        mapper.grid_generation = getattr(mapper, "grid_generation", 0) + 1
         self._stored_map = True  # cleared by the next source
         self._grid_sig = None
         self._dirty_full = True

@@ -175,7 +175,10 @@ class FilesMixin:
         if settings is not None:
             self.settings_panel.set_settings(settings, emit=False)
         self.settings_panel.set_calibration(info.get("calibration"), "from the session")
-        self.report("info", f"Opened session {self._session_path}")
+        if info.get("warning"):  # said in the messages already (message_logged)
+            self.report("info", f"Opened session {self._session_path}: its map as saved, nothing to replay")
+        else:
+            self.report("info", f"Opened session {self._session_path}")
 
     def export_dialog(self) -> None:
         snap = self.mirror.frozen()
