@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import binascii
+import dataclasses
 import mmap
 import os
 import struct
@@ -17,10 +18,10 @@ from irmap_gui.store.session.archive import (_CHUNK, _READ_ERRORS, _describe, _l
                                              _parse_json, _read_member, _read_npy)
 from irmap_gui.store.session.loaders import _manifest_from_json
 from irmap_gui.store.session.model import (
-    M_CALIBRATION, M_COUNTS, M_GRID, M_LOG, M_LOG_ODDS, M_MANIFEST, M_SETTINGS, M_TRAJECTORY,
-    M_VIEW, MAX_LOG_BYTES, MAX_MEMBERS, MAX_TOTAL_BYTES, MEMBERS_V1, REQUIRED_V1, Manifest,
+    M_CALIBRATION, M_CORRECTED, M_COUNTS, M_GRID, M_LOG, M_LOG_ODDS, M_MANIFEST, M_SENSOR,
+    M_SETTINGS, M_TRAJECTORY, M_VIEW, MAX_LOG_BYTES, MAX_MEMBERS, MAX_TOTAL_BYTES, MEMBERS_V1, REQUIRED_V1, Manifest,
     Session, SessionError,
-    _check_json_value, _validate_grid_frame)
+    _check_json_value, _check_trajectory, _validate_grid_frame)
 
 @dataclass(eq=False)
 class RecoveredSession:
@@ -36,6 +37,14 @@ class RecoveredSession:
         As in :class:`Session`, or None.
     grid_frame : (cell_cm, x0_cm, y0_cm) or None
     log_odds, counts, trajectory : ndarray or None
+    corrected_trajectory : ndarray or None
+        The poses the map was made at (a session mapped with a pose stage).
+    sensor : dict or None
+        The sensor profile (validated); None when the session held none
+        (a PB9-01 session) or it was lost (``problems`` then says so).
+    lost_parts : list of str
+        Optional members the file had that could not be recovered (then
+        :meth:`session` gives None: the session would not be what was saved).
     """
 
     log_bytes: bytes | None = None
@@ -49,19 +58,23 @@ class RecoveredSession:
     counts: np.ndarray | None = None
     trajectory: np.ndarray | None = None
     view: dict | None = None
+    corrected_trajectory: np.ndarray | None = None
+    sensor: dict | None = None
+    lost_parts: list = dataclasses.field(default_factory=list)
 
     def session(self) -> Session | None:
         """A complete, validated Session if every required part survived, else None."""
         need = (self.log_bytes, self.manifest, self.settings, self.grid_frame,
                 self.log_odds, self.counts, self.trajectory)
-        if any(v is None for v in need) or not self.log_complete:
+        if any(v is None for v in need) or not self.log_complete or self.lost_parts:
             return None
         s = Session(log_bytes=self.log_bytes, log_odds=self.log_odds, counts=self.counts,
                     cell_cm=self.grid_frame[0], x0_cm=self.grid_frame[1],
                     y0_cm=self.grid_frame[2], trajectory=self.trajectory,
                     scan_index=self.scan_index or 0, settings=self.settings,
                     calibration=self.calibration, view=self.view or {},
-                    manifest=self.manifest)
+                    manifest=self.manifest, corrected_trajectory=self.corrected_trajectory,
+                    sensor=self.sensor)
         try:
             s.validate()
         except SessionError:
@@ -279,6 +292,7 @@ def recover_session(path) -> tuple[RecoveredSession, list[str]]:
 
 def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
     pieces: dict[str, tuple[bytes, bool]] = {}  # name -> (data, intact)
+    declared: set[str] = set()                   # members the file names, intact or not
     known_log: list[tuple[int, int]] = []        # (size, CRC) of the log from any header
     try:
         f.seek(0)
@@ -287,6 +301,7 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
             if len(infos) > MAX_MEMBERS:
                 raise zipfile.BadZipFile(f"{len(infos)} members, more than a session holds")
             for info in infos:
+                declared.add(info.filename)
                 if info.filename not in MEMBERS_V1 or info.filename in pieces:
                     problems.append(str(SessionError(path, "unexpected or repeated member, "
                                                      "ignored", info.filename)))
@@ -309,8 +324,10 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
                                          f"({_describe(exc)}); reading members one by one")))
 
     # anything not read intact through the directory: try the local headers
-    if any(n not in pieces for n in (M_MANIFEST, M_LOG)) or len(pieces) < len(REQUIRED_V1):
+    if any(n not in pieces for n in (M_MANIFEST, M_LOG)) or len(pieces) < len(REQUIRED_V1) \
+            or any(n not in pieces for n in declared if n in MEMBERS_V1):
         for name, data, complete, crc_ok, over in _scan_local_members(buf):
+            declared.add(name)
             if name in pieces and pieces[name][1]:
                 continue
             if crc_ok:
@@ -363,6 +380,23 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
             return v
         return parse
 
+    def trajectory(name):
+        def parse(data):
+            t = _read_npy(data, path, name, np.float64, 2)
+            _check_trajectory(t, path, name)
+            return t
+        return parse
+
+    def sensor(data):
+        from irmap_gui.core.sensors import SensorProfileError, spec_from_dict
+
+        d = obj(M_SENSOR)(data)
+        try:
+            spec_from_dict(d, M_SENSOR)
+        except SensorProfileError as exc:
+            raise SessionError(path, f"invalid sensor profile: {exc}", M_SENSOR) from None
+        return d
+
     mf = part(M_MANIFEST, lambda d: _manifest_from_json(_parse_json(d, path, M_MANIFEST), path))
     if mf is not None:
         out.manifest, out.scan_index = mf
@@ -373,8 +407,14 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
                                                                  path))
     out.log_odds = part(M_LOG_ODDS, lambda d: _read_npy(d, path, M_LOG_ODDS, np.float64, 2))
     out.counts = part(M_COUNTS, lambda d: _read_npy(d, path, M_COUNTS, np.uint32, 2))
-    out.trajectory = part(M_TRAJECTORY,
-                          lambda d: _read_npy(d, path, M_TRAJECTORY, np.float64, 2))
+    out.trajectory = part(M_TRAJECTORY, trajectory(M_TRAJECTORY))
+    out.corrected_trajectory = part(M_CORRECTED, trajectory(M_CORRECTED))
+    out.sensor = part(M_SENSOR, sensor)
+    # an optional part the file had but that did not survive: the session is not
+    # whole without it (without its sensor profile it would pass for a PB9-01 one)
+    out.lost_parts = sorted(n for n, v in ((M_CALIBRATION, out.calibration), (M_SENSOR, out.sensor),
+                                           (M_CORRECTED, out.corrected_trajectory), (M_VIEW, out.view))
+                            if n in declared and v is None)
     if (out.log_odds is not None and out.counts is not None
             and out.log_odds.shape != out.counts.shape):
         problems.append(str(SessionError(path, "counts do not match the map's shape", M_COUNTS)))
