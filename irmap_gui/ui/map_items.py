@@ -184,3 +184,80 @@ class PathLegend(pg.LegendItem):
             self.addItem(item, label)
         self.setZValue(40)
         self.setVisible(False)
+
+
+_TRAJECTORY_PEN = dict(color=(231, 41, 138), width=2)  # magenta: apart from every layer's colours
+#: The odometry's path, drawn under the corrected one when a pose stage corrects it.
+_ODOMETRY_PEN = dict(color=(255, 160, 0), width=1.5, style=QtCore.Qt.PenStyle.DashLine)
+#: Above this many points on screen the trajectory is drawn without antialiasing.
+_TRAJECTORY_ANTIALIAS_MAX = 4000
+
+
+class PathsLayer:
+    """The paths on the map: the trajectory the map is made at and, when a pose stage corrects it, the odometry's.
+
+    Each is thinned to the view (:func:`~irmap_gui.ui.map_geometry.thin_polyline`)
+    and drawn again only when its points or the view changed. Two paths come
+    with a legend that says which is which.
+
+    Parameters
+    ----------
+    view_box : pg.ViewBox
+        Where the curves go.
+    """
+
+    def __init__(self, view_box):
+        # connect="finite": a NaN pose breaks the line instead of spoiling it
+        self.trajectory_curve = pg.PlotCurveItem(pen=pg.mkPen(**_TRAJECTORY_PEN), antialias=True,
+                                                 connect="finite")
+        self.trajectory_curve.setZValue(10)
+        view_box.addItem(self.trajectory_curve)
+        self.odometry_curve = pg.PlotCurveItem(pen=pg.mkPen(**_ODOMETRY_PEN), antialias=True,
+                                               connect="finite")
+        self.odometry_curve.setZValue(9)
+        view_box.addItem(self.odometry_curve)
+        self.legend = PathLegend(view_box, [(self.trajectory_curve, "corrected path"),
+                                            (self.odometry_curve, "odometry")])
+        self._keys = [None, None]
+
+    @staticmethod
+    def paths_of(snap) -> tuple[np.ndarray, np.ndarray]:
+        """A snapshot's (trajectory, odometry) paths as (N, 2) cm arrays; empty where it has none."""
+        from irmap_gui.ui.map_geometry import points_of
+
+        paths = (None, None) if snap is None else (snap.trajectory, snap.odometry_trajectory)
+        return tuple(points_of(p) if p is not None else np.zeros((0, 2)) for p in paths)
+
+    def clear(self) -> None:
+        self.trajectory_curve.setData([], [])
+        self.odometry_curve.setData([], [])
+        self.legend.setVisible(False)
+        self._keys = [None, None]
+
+    def draw(self, trajectory, odometry, rect, px_per_cm) -> None:
+        """Draw the (N, 2) paths in cm (``odometry`` empty for one path) for the view ``rect``."""
+        for k, (curve, traj) in enumerate(((self.trajectory_curve, trajectory),
+                                           (self.odometry_curve, odometry))):
+            self._keys[k] = self._draw_path(curve, traj, self._keys[k], rect, px_per_cm)
+        # two paths only when the poses are corrected: then say which is which
+        self.legend.setVisible(len(odometry) > 0)
+
+    @staticmethod
+    def _draw_path(curve, traj, drawn_key, rect, px):
+        """Draw ``traj`` thinned to the view; returns the key of what is drawn."""
+        from irmap_gui.ui.map_geometry import thin_polyline
+
+        if len(traj) == 0:
+            if drawn_key is not None:
+                curve.setData([], [])
+            return None
+        rect = rect if px else None
+        # the key holds the array itself, so its identity cannot be reused
+        key = (traj, None if rect is None else rect.getRect())
+        if drawn_key is not None and drawn_key[0] is traj and drawn_key[1] == key[1]:
+            return drawn_key  # drawn already for this path and view
+        shown = thin_polyline(traj, rect, 1.0 / px if px else 0.0)
+        # antialiased strokes cost ~5x more: smooth lines only while they are cheap
+        curve.opts["antialias"] = len(shown) <= _TRAJECTORY_ANTIALIAS_MAX
+        curve.setData(shown[:, 0], shown[:, 1])
+        return key

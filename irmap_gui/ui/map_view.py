@@ -31,8 +31,8 @@ from irmap_gui.ui.map_geometry import (
     check_snapshot, diff_box, grid_rect, growth_shift, is_frozen, observed_box, points_of, union_box,
 )
 from irmap_gui.ui.map_items import (  # noqa: F401  (the robot's outline: public here too)
-    ROBOT_FILL, ROBOT_HEADING_CM, ROBOT_OUTLINE_CM, CellGridItem, MapViewBox, PathLegend, RobotItem, ScaleBar,
-    arrow_symbol,
+    ROBOT_FILL, ROBOT_HEADING_CM, ROBOT_OUTLINE_CM, CellGridItem, MapViewBox, PathLegend, PathsLayer, RobotItem,
+    ScaleBar, arrow_symbol,
 )
 from irmap_gui.ui.map_levels import PooledImage
 from irmap_gui.ui.map_readout import MapReadout
@@ -55,11 +55,6 @@ _ROBOT_MIN_PX = 14.0
 #: Opacity of the global map under the evidence of the last scan.
 _UNDERLAY_OPACITY = 0.35
 
-_TRAJECTORY_PEN = dict(color=(231, 41, 138), width=2)  # magenta: apart from every layer's colours
-#: The odometry's path, drawn under the corrected one when a pose stage corrects it.
-_ODOMETRY_PEN = dict(color=(255, 160, 0), width=1.5, style=QtCore.Qt.PenStyle.DashLine)
-#: Above this many points on screen the trajectory is drawn without antialiasing.
-_TRAJECTORY_ANTIALIAS_MAX = 4000
 #: Tint of truly occupied cells: green, apart from the map's greys and blues.
 _TRUTH_RGBA = (0, 200, 70, 150)
 _SCAN_BRUSH = (228, 26, 28, 230)
@@ -103,7 +98,6 @@ class MapView(QtWidgets.QWidget):
         self._layer = "global"
         self._follow = False
         self._hover_world: tuple[float, float] | None = None
-        self._trajectory_key = None
         self._marker_key = None
         self._observed = None  # box of observed cells of the grid drawn (for fit)
         self._global: PooledImage | None = None  # p(occupied) colours, with pooled levels
@@ -203,18 +197,10 @@ class MapView(QtWidgets.QWidget):
         self.view_box.addItem(self.cell_grid)
         self.view_box.addItem(self.local_outline)
 
-        # connect="finite": a NaN pose breaks the line instead of spoiling it
-        self.trajectory_curve = pg.PlotCurveItem(pen=pg.mkPen(**_TRAJECTORY_PEN), antialias=True,
-                                                 connect="finite")
-        self.trajectory_curve.setZValue(10)
-        self.view_box.addItem(self.trajectory_curve)
-        self.odometry_curve = pg.PlotCurveItem(pen=pg.mkPen(**_ODOMETRY_PEN), antialias=True,
-                                               connect="finite")
-        self.odometry_curve.setZValue(9)
-        self.view_box.addItem(self.odometry_curve)
-        self._odometry_key = None
-        self.path_legend = PathLegend(self.view_box, [(self.trajectory_curve, "corrected path"),
-                                                      (self.odometry_curve, "odometry")])
+        self.paths = PathsLayer(self.view_box)
+        self.trajectory_curve = self.paths.trajectory_curve
+        self.odometry_curve = self.paths.odometry_curve
+        self.path_legend = self.paths.legend
         self.scan_scatter = pg.ScatterPlotItem(
             size=5, pen=pg.mkPen(255, 255, 255, 160, width=0.8), brush=pg.mkBrush(*_SCAN_BRUSH))
         self.scan_scatter.setZValue(20)
@@ -414,9 +400,7 @@ class MapView(QtWidgets.QWidget):
         self.image.clear()
         self.local_image.clear()
         self.local_outline.setVisible(False)
-        self.trajectory_curve.setData([], [])
-        self.odometry_curve.setData([], [])
-        self.path_legend.setVisible(False)
+        self.paths.clear()
         self.scan_scatter.setData([])
         self.robot.setVisible(False)
         self.robot_marker.setData([])
@@ -707,32 +691,8 @@ class MapView(QtWidgets.QWidget):
         self._update_robot_marker()
 
     def _draw_trajectory(self) -> None:
-        snap = self._snap
-        traj = points_of(snap.trajectory) if snap is not None else np.zeros((0, 2))
-        odo = snap.odometry_trajectory if snap is not None else None
-        odo = points_of(odo) if odo is not None else np.zeros((0, 2))
-        self._trajectory_key = self._draw_path(self.trajectory_curve, traj, self._trajectory_key)
-        self._odometry_key = self._draw_path(self.odometry_curve, odo, self._odometry_key)
-        # two paths only when the poses are corrected: then say which is which
-        self.path_legend.setVisible(len(odo) > 0)
-
-    def _draw_path(self, curve, traj, drawn_key):
-        """Draw ``traj`` thinned to the view; returns the key of what is drawn."""
-        if len(traj) == 0:
-            if drawn_key is not None:
-                curve.setData([], [])
-            return None
         px = self._pixels_per_cm()
-        rect = self.view_box.viewRect() if px else None
-        # the key holds the array itself, so its identity cannot be reused
-        key = (traj, None if rect is None else rect.getRect())
-        if drawn_key is not None and drawn_key[0] is traj and drawn_key[1] == key[1]:
-            return drawn_key  # drawn already for this path and view
-        shown = thin_polyline(traj, rect, 1.0 / px if px else 0.0)
-        # antialiased strokes cost ~5x more: smooth lines only while they are cheap
-        curve.opts["antialias"] = len(shown) <= _TRAJECTORY_ANTIALIAS_MAX
-        curve.setData(shown[:, 0], shown[:, 1])
-        return key
+        self.paths.draw(*PathsLayer.paths_of(self._snap), self.view_box.viewRect() if px else None, px)
 
     def _update_robot_marker(self) -> None:
         pose = self._snap.pose if self._snap is not None else None
@@ -764,12 +724,8 @@ class MapView(QtWidgets.QWidget):
         else:
             rect = grid_rect(snap.shape, snap.cell_cm, snap.x0_cm, snap.y0_cm).normalized()
             return rect
-        extra = []
-        for path in (snap.trajectory, snap.odometry_trajectory):
-            traj = points_of(path) if path is not None else np.zeros((0, 2))
-            traj = traj[np.all(np.isfinite(traj), axis=1)]
-            if len(traj):
-                extra.append(traj)
+        extra = [t[np.all(np.isfinite(t), axis=1)] for t in PathsLayer.paths_of(snap)]
+        extra = [t for t in extra if len(t)]
         if snap.pose is not None and snap.pose.is_finite():
             extra.append(np.array([[snap.pose.x_cm, snap.pose.y_cm]]))
         if extra:
