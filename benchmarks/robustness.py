@@ -34,7 +34,8 @@ the same probes runs in the test suite (``tests/robustness/``).
   differences, hangs (an input over 2 s). ``--fuzz-only`` runs just this.
 - **peak memory per format** (``--fuzz-only`` skips it): the load and the
   replay of an irlog, a session, a CARMEN log, a ROS 2 bag and an MCAP file
-  of ``--mem-mb`` MB each, in a fresh process; goal 2 x the file + 200 MB.
+  of ``--mem-mb`` MB each, in a fresh process; goal 2 x the file + 200 MB
+  (``--memory-only`` runs just this).
 """
 
 from __future__ import annotations
@@ -171,6 +172,22 @@ def _decoder_fuzz(budget_s: float, tmp: Path, nice: int = 0, atheris_share: floa
     return results
 
 
+def _memory_rows(tmp: Path, mb: float) -> list:
+    """Peak memory of a load and replay of each format (``tests/robustness/memory.py``)."""
+    import memory
+
+    rows = []
+    for r in memory.memory_probe(memory.make_files(tmp, mb)):
+        name = f"peak memory: {r['format']} of {r['file_bytes'] / 2**20:.1f} MB"
+        if r["unhandled"]:
+            rows.append((name, r["error"].strip().splitlines()[-1][:66], False))
+            continue
+        rows.append((name, f"{r['peak_rss'] / 2**20:.0f} MB (imports {r['baseline_rss'] / 2**20:.0f} MB, "
+                     f"{r['scans']} scans; goal {r['goal_bytes'] / 2**20:.0f} MB)",
+                     r["peak_rss"] <= r["goal_bytes"]))
+    return rows
+
+
 def _fuzz_rows(budget_s: float, tmp: Path, nice: int = 0, atheris_share: float = 0.1) -> list:
     rows = []
     total = 0
@@ -218,6 +235,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mem-mb", type=int, default=50,
                     help="size of each format's file in the memory probe (default 50)")
     ap.add_argument("--fuzz-only", action="store_true", help="the decoder fuzz alone")
+    ap.add_argument("--memory-only", action="store_true", help="the peak memory per format alone")
     ap.add_argument("--nice", type=int, default=0, help="niceness of the atheris children")
     ap.add_argument("--atheris-share", type=float, default=0.1,
                     help="share of --budget for atheris, when installed (default 0.1)")
@@ -225,6 +243,9 @@ def main(argv=None) -> int:
     rows = _Rows()
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
+        if args.memory_only:
+            rows += _memory_rows(tmp / "memory", args.mem_mb)
+            return 0 if all(ok for _, _, ok in rows) else 1
         if args.fuzz_only:
             rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share)
             return 0 if all(ok for _, _, ok in rows) else 1
@@ -265,6 +286,7 @@ def main(argv=None) -> int:
                 ("  warning lines (goal <= 100)", str(r["warning_lines"]),
                  r["warning_lines"] <= 100),
             ]
+        rows += _memory_rows(tmp / "memory", args.mem_mb)
         rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share)
     return 0 if all(ok for _, _, ok in rows) else 1
 

@@ -1,6 +1,8 @@
 """The fast part of the robustness probes (the long part: benchmarks/robustness.py)."""
 
 import sys
+
+import pytest
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -92,3 +94,16 @@ def test_the_decoders_own_chunking_check_would_see_a_difference():
     finally:
         FrameDecoder.feed = orig
     t.run(data, random.Random(1))
+
+
+@pytest.mark.slow
+def test_every_format_loads_and_replays_within_the_memory_goal(tmp_path):
+    import memory
+
+    rows = memory.memory_probe(memory.make_files(tmp_path, 0.5))
+    assert [r["format"] for r in rows] == ["irlog", "session", "CARMEN", "ROS 2 bag", "MCAP"]
+    for r in rows:
+        assert r["unhandled"] == 0, r
+        assert r["scans"] > 200, r
+        assert r["peak_rss"] <= r["goal_bytes"], r
+        assert r["peak_rss"] - r["baseline_rss"] < 60 << 20, r
