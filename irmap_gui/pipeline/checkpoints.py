@@ -180,7 +180,13 @@ class CheckpointedMapper:
 
     def mapped_poses(self) -> list:
         """The pose (Pose or None) each scan of ``[0, frontier)`` is mapped at."""
-        return list(self._poses)
+        return [self._pose_at(i) for i in range(len(self._poses))]
+
+    def _pose_at(self, i: int):
+        p = self._poses[i]
+        if p.__class__ is list:  # optimised, not mapped since (set_poses)
+            p = self._poses[i] = Pose(*p)
+        return p
 
     def reset(self, make_mapper: Callable[[], object] | None = None, make_stage=False) -> None:
         """Start again from an empty map (new settings: every checkpoint is stale).
@@ -237,16 +243,19 @@ class CheckpointedMapper:
         The map starts again from scan 0 (every checkpoint is stale); the
         caller seeks back to where it was.
         """
-        poses = [tuple(float(v) for v in row) for row in poses]
-        n = min(len(poses), len(self._poses))
+        arr = np.asarray(poses, dtype=float).reshape(-1, 3)
+        n = min(len(arr), len(self._poses))
         if n == 0:
             return
         last_stage = self._stage_pose(n - 1)
-        for i in range(n):
-            self._poses[i] = Pose(*poses[i]) if all(math.isfinite(v) for v in poses[i]) else self._poses[i]
-        if last_stage is not None and all(math.isfinite(v) for v in poses[n - 1]):
+        # in bulk, and each kept as [x, y, theta] until it is mapped (_pose_at): this
+        # runs in one pump, for every scan of a long log
+        rows = arr[:n].tolist()
+        ok = np.isfinite(arr[:n]).all(axis=1).tolist()
+        self._poses[:n] = [r if f else old for r, f, old in zip(rows, ok, self._poses[:n])]
+        if last_stage is not None and ok[n - 1]:
             # the stage goes on in its own frame: later poses follow the last optimised one
-            self._carry = _compose(poses[n - 1], _inverse(last_stage))
+            self._carry = _compose(tuple(rows[n - 1]), _inverse(last_stage))
         self.mapper = self._make_mapper()
         self.position = 0
         self._forget_last()
@@ -273,7 +282,7 @@ class CheckpointedMapper:
             return scan
         i = self.position
         if i < len(self._poses):
-            return replace(scan, pose=self._poses[i])
+            return replace(scan, pose=self._pose_at(i))
         try:
             pose = st.correct(scan, self.mapper)[0].pose
         except Exception:
