@@ -36,12 +36,24 @@ def sessions_equal(a, b) -> bool:
             and (a.cell_cm, a.x0_cm, a.y0_cm) == (b.cell_cm, b.x0_cm, b.y0_cm)
             and a.scan_index == b.scan_index and a.settings == b.settings
             and a.calibration == b.calibration and a.view == b.view
-            and a.manifest == b.manifest)
+            and a.manifest == b.manifest and a.sensor == b.sensor
+            and (a.corrected_trajectory is None) == (b.corrected_trajectory is None)
+            and (a.corrected_trajectory is None
+                 or np.array_equal(a.corrected_trajectory, b.corrected_trajectory)))
 
 
 def base_session(tmp: Path, seed: int = 5):
     """A saved session, its bytes and where the log's data lies in them."""
+    import dataclasses
+
+    from irmap_gui.core.sensors import load_sensor, spec_to_dict
+
     s = make_session(seed=seed, shape=(20, 24), n_poses=40)
+    # every member a session can hold: the sensor profile and corrected poses too
+    corrected = s.trajectory.copy()
+    corrected[:, 1:3] += 4.25
+    s = dataclasses.replace(s, corrected_trajectory=corrected,
+                            sensor=spec_to_dict(load_sensor("urg-04lx")))
     path = tmp / "base.irmap"
     S.save_session(path, s)
     blob = path.read_bytes()
@@ -81,6 +93,10 @@ def _one(path: Path, original, damage: tuple[int, int], log_span, counts: dict,
         counts["unhandled"] += 1
         counts.setdefault("examples", []).append(f"recover: {type(exc).__name__}: {exc}"[:200])
         return
+    whole = rec.session()
+    if whole is not None and not sessions_equal(whole, original):
+        counts["wrong_loads"] += 1  # a recovered "whole" session that is not what was saved
+        counts.setdefault("examples", []).append(f"wrong recovered session, damage at {damage}")
     log = bytes(original.log_bytes)
     lo, hi = damage
     if truncated_at is not None:

@@ -89,3 +89,33 @@ def test_a_pb9_session_without_those_parts_still_recovers_whole(tmp_path):
     rec, _ = S.recover_session(path)
     assert rec.sensor is None and rec.corrected_trajectory is None and rec.lost_parts == []
     assert rec.session() is not None
+
+
+def test_a_damaged_name_in_the_directory_does_not_lose_that_member_silently(saved, tmp_path):
+    from irmap_gui.store.session.model import M_CALIBRATION
+
+    path, s = saved
+    data = bytearray(path.read_bytes())
+    at = data.rfind(M_CALIBRATION.encode())  # its name in the central directory (written last)
+    data[at + 14] ^= 0x01
+    bad = tmp_path / "name.irmap"
+    bad.write_bytes(bytes(data))
+    rec, problems = S.recover_session(bad)
+    assert not rec.directory_whole and any("unexpected" in p for p in problems)
+    assert rec.calibration == s.calibration  # found by its local header instead
+    whole = rec.session()
+    assert whole is not None and whole.calibration == s.calibration
+    _equal(whole, s)
+
+
+def test_a_file_cut_inside_a_late_member_never_passes_for_a_whole_session(saved, tmp_path):
+    path, s = saved
+    data = path.read_bytes()
+    with zipfile.ZipFile(path) as zf:
+        at = zf.getinfo(M_CORRECTED).header_offset
+    for cut in (at + 10, at + 45, at + 200):  # in its header, its name, its data
+        p = tmp_path / f"cut{cut}.irmap"
+        p.write_bytes(data[:cut])
+        rec, _ = S.recover_session(p)
+        assert rec.session() is None, cut
+        assert rec.log_complete and rec.sensor == s.sensor

@@ -45,6 +45,11 @@ class RecoveredSession:
     lost_parts : list of str
         Optional members the file had that could not be recovered (then
         :meth:`session` gives None: the session would not be what was saved).
+    directory_whole : bool
+        The archive's directory was read, names only a session's members, and
+        each of them was recovered intact. Without it, :meth:`session` also
+        asks for the view (the member written last): a file cut short may
+        have lost members nobody names any more.
     """
 
     log_bytes: bytes | None = None
@@ -61,12 +66,17 @@ class RecoveredSession:
     corrected_trajectory: np.ndarray | None = None
     sensor: dict | None = None
     lost_parts: list = dataclasses.field(default_factory=list)
+    directory_whole: bool = False
 
     def session(self) -> Session | None:
         """A complete, validated Session if every required part survived, else None."""
         need = (self.log_bytes, self.manifest, self.settings, self.grid_frame,
                 self.log_odds, self.counts, self.trajectory)
         if any(v is None for v in need) or not self.log_complete or self.lost_parts:
+            return None
+        if not self.directory_whole and self.view is None:
+            # no directory to say what the file held: only its last member (the view,
+            # always written last) shows that nothing after it was cut off
             return None
         s = Session(log_bytes=self.log_bytes, log_odds=self.log_odds, counts=self.counts,
                     cell_cm=self.grid_frame[0], x0_cm=self.grid_frame[1],
@@ -294,15 +304,20 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
     pieces: dict[str, tuple[bytes, bool]] = {}  # name -> (data, intact)
     declared: set[str] = set()                   # members the file names, intact or not
     known_log: list[tuple[int, int]] = []        # (size, CRC) of the log from any header
+    # the directory was read and names exactly what it should, every member intact:
+    # only then does it say for sure which members the file holds
+    directory_whole = False
     try:
         f.seek(0)
         with zipfile.ZipFile(f) as zf:
             infos = zf.infolist()
             if len(infos) > MAX_MEMBERS:
                 raise zipfile.BadZipFile(f"{len(infos)} members, more than a session holds")
+            directory_whole = True
             for info in infos:
                 declared.add(info.filename)
                 if info.filename not in MEMBERS_V1 or info.filename in pieces:
+                    directory_whole = False  # a damaged name hides which member this was
                     problems.append(str(SessionError(path, "unexpected or repeated member, "
                                                      "ignored", info.filename)))
                     continue
@@ -318,14 +333,16 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
                             path, "local header damaged; read through the archive directory "
                             "(CRC matches)", info.filename)))
                     else:
+                        directory_whole = False
                         problems.append(str(exc))
     except _READ_ERRORS as exc:
+        directory_whole = False
         problems.append(str(SessionError(path, f"archive directory unreadable "
                                          f"({_describe(exc)}); reading members one by one")))
 
     # anything not read intact through the directory: try the local headers
-    if any(n not in pieces for n in (M_MANIFEST, M_LOG)) or len(pieces) < len(REQUIRED_V1) \
-            or any(n not in pieces for n in declared if n in MEMBERS_V1):
+    if not directory_whole or any(n not in pieces for n in (M_MANIFEST, M_LOG)) \
+            or len(pieces) < len(REQUIRED_V1):
         for name, data, complete, crc_ok, over in _scan_local_members(buf):
             declared.add(name)
             if name in pieces and pieces[name][1]:
@@ -412,6 +429,7 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
     out.sensor = part(M_SENSOR, sensor)
     # an optional part the file had but that did not survive: the session is not
     # whole without it (without its sensor profile it would pass for a PB9-01 one)
+    out.directory_whole = directory_whole
     out.lost_parts = sorted(n for n, v in ((M_CALIBRATION, out.calibration), (M_SENSOR, out.sensor),
                                            (M_CORRECTED, out.corrected_trajectory), (M_VIEW, out.view))
                             if n in declared and v is None)
