@@ -38,7 +38,7 @@ def _irlog(path: Path, n: int, rng) -> Path:
         th = (i * 0.01) % (2 * np.pi)
         rec.rx(P.encode_odometry(i * 160, int(3300 + 100 * np.cos(th)), int(-3300 + 100 * np.sin(th)),
                                  int(np.degrees(th) * 1000), i, i), t)
-        rec.rx(P.encode_scan(i % 65536, i * 160, base[i % 64].tolist()), t + 0.001)
+        rec.rx(P.encode_scan(i, i * 160, base[i % 64].tolist()), t + 0.001)
     rec.close()
     return path
 
