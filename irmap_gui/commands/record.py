@@ -13,6 +13,7 @@ was lost (or never spoke), 4 the log could not be written.
 from __future__ import annotations
 
 import json
+import re
 import math
 import signal
 import sys
@@ -388,6 +389,9 @@ def run(args) -> int:
     return code
 
 
+_SCIP_SCAN = re.compile(rb" RX (?:M[DS]\d{13}[^\n]*\\n\n\S+ RX 99|G[DS]\d{10}[^\n]*\\n\n\S+ RX 00)")
+
+
 def on_disk(path: Path) -> dict:
     """What the log really holds: whole records, the SCAN lines among them, a torn tail.
 
@@ -399,7 +403,7 @@ def on_disk(path: Path) -> dict:
     torn = 0
     try:
         with open(path, "rb") as f:
-            tail = b""
+            tail = prev = b""
             while True:
                 chunk = f.read(1 << 20)
                 if not chunk:
@@ -410,6 +414,12 @@ def on_disk(path: Path) -> dict:
                 whole, tail = block[:cut], block[cut:]
                 records += whole.count(b"\n")
                 scans += whole.count(b" RX $SCAN,")
+                # SCIP 2.0: a scan is a reply whose status line says data follow
+                # (99 after MD/MS, 00 after GD/GS); the echo is the line before it
+                for m in _SCIP_SCAN.finditer(prev + whole):
+                    scans += 1
+                last = whole.rfind(b"\n", 0, len(whole) - 1) + 1 if whole else 0
+                prev = whole[last:] if whole else prev
             torn = len(tail)
     except OSError:
         pass

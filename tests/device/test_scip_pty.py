@@ -1,5 +1,6 @@
 """SCIP 2.0 end to end through real pseudo-terminals: virtual URG -> ScipLink -> scans."""
 
+import json
 import os
 import subprocess
 import sys
@@ -260,6 +261,7 @@ def test_cli_simulate_record_and_load(tmp_path):
              "--odom-port", str(tmp_path / "odo"), "-o", str(log), "--scans", "12", "--json",
              "--quiet"], capture_output=True, env=env, timeout=120)
         assert rec.returncode == 0, rec.stderr
+        summary = json.loads(rec.stdout.decode().strip().splitlines()[-1])
     finally:
         sim.terminate()
         sim.wait(10)
@@ -267,6 +269,8 @@ def test_cli_simulate_record_and_load(tmp_path):
     run = load_scip_log(log)
     assert len(run.scans) >= 12 and run.with_pose >= 10
     assert run.scip_stats.bad_replies == 0 and run.spec.n_beams == 682
+    # what the summary says is in the log is what the log holds
+    assert summary["on_disk"]["scans"] == len(run.scans)
     assert run.session.version["PROD"].endswith("URG-04LX")
 
 
@@ -356,3 +360,28 @@ def test_without_set_up_a_streaming_scanner_is_only_listened_to():
         assert all(s.ranges_cm.shape == (682,) for s in again.scans)
     finally:
         runner.stop()
+
+
+def test_on_disk_counts_scip_scans_across_read_blocks(tmp_path):
+    """SCIP replies counted from the log's bytes, also where a reply's echo and
+    status fall on both sides of a 1 MiB read block."""
+    from irmap_gui.commands.record import on_disk
+
+    lines = [b"#irlog 1 {}\n"]
+    expected = 0
+    i = 0
+    while sum(map(len, lines)) < 3 << 20:
+        t = f"{1000 + i * 0.1:.6f}".encode()
+        if i % 7 == 3:
+            lines += [t + b" RX MD0044072501000\\n\n", t + b" RX 00P\\n\n"]  # the command's ack
+        elif i % 11 == 5:
+            lines += [t + b" RX GD0044072501\\n\n", t + b" RX 00P\\n\n", t + b" RX 0a1b2\\n\n"]
+            expected += 1
+        else:
+            lines += [t + b" RX MD0044072501000\\n\n", t + b" RX 99b\\n\n",
+                      t + b" RX " + b"0" * 64 + b"0\\n\n"]
+            expected += 1
+        i += 1
+    log = tmp_path / "scip.irlog"
+    log.write_bytes(b"".join(lines))
+    assert on_disk(log)["scans"] == expected
