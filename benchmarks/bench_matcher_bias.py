@@ -8,7 +8,8 @@ PB9-01's reading noise or without it, makes a hit map of the scans at their
 true poses, and matches every scan against it from its true pose (the
 matcher's default settings). Prints the mean error in the robot's frame
 (forward, left, cm; heading, deg, counter-clockwise positive) and its
-spread, for:
+spread, with the tracker's end points (``--beyond-max-cm D``: and the
+returns up to D beyond r_max, which the mapper takes as no return), for:
 
 - map and scans noise-free; map noise-free, scans noisy; map noisy, scans
   noise-free; both noisy (independent draws);
@@ -59,7 +60,19 @@ def mirrored_world(path: Path) -> Path:
     return path
 
 
-def scans(world_file, noise: bool, n: int, seed: int, draw_seed: int):
+def points(mapper, raw_cm, beyond_max_cm: float = 0.0):
+    """The tracker's end points of a scan; with ``beyond_max_cm``, also the returns up to that far beyond r_max."""
+    from irmap_gui.core import kernels
+    from irmap_gui.core.pose import deskew
+
+    corrected, kind = mapper.classify(raw_cm)
+    r_max = mapper.settings.r_max_cm
+    keep = (kind == kernels.BEAM_RETURN) | ((kind == kernels.BEAM_NO_RETURN) & (corrected < r_max + beyond_max_cm))
+    return deskew.scan_points(np.where(keep, corrected, np.nan), mapper.spec.beam_angles_rad, mapper.mount,
+                              mapper.spec.min_range_cm, r_max + beyond_max_cm)
+
+
+def scans(world_file, noise: bool, n: int, seed: int, draw_seed: int, beyond_max_cm: float = 0.0):
     """True poses along the path and the end points (robot frame) of standing scans there."""
     import _sim
     from irmap_gui.core.mapper import Mapper
@@ -74,7 +87,7 @@ def scans(world_file, noise: bool, n: int, seed: int, draw_seed: int):
         robot.advance(0.16)
     poses = np.array([[p.x_cm, p.y_cm, p.theta_rad] for p in list(robot.scan_poses)[:n]])
     mapper = Mapper()
-    return poses, [_sim.points(mapper, r) for r in _sim.scans_at(w, poses, seed=draw_seed)]
+    return poses, [points(mapper, r, beyond_max_cm) for r in _sim.scans_at(w, poses, seed=draw_seed)]
 
 
 def mean_error(poses, map_pts, scan_pts) -> dict:
@@ -98,15 +111,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scans", type=int, default=635)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--beyond-max-cm", type=float, default=0.0,
+                    help="also match the returns whose corrected reading lies up to this far beyond r_max "
+                         "(the mapper takes them as no return)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     report = {}
     with tempfile.TemporaryDirectory() as tmp:
         for world_name, wf in (("lecture room", world_path("lecture_room")),
                                ("mirrored", mirrored_world(Path(tmp) / "mirrored.json"))):
-            poses, clean = scans(wf, False, a.scans, a.seed, 3)
-            _, noisy = scans(wf, True, a.scans, a.seed, 3)
-            _, noisy2 = scans(wf, True, a.scans, a.seed, 5)
+            poses, clean = scans(wf, False, a.scans, a.seed, 3, a.beyond_max_cm)
+            _, noisy = scans(wf, True, a.scans, a.seed, 3, a.beyond_max_cm)
+            _, noisy2 = scans(wf, True, a.scans, a.seed, 5, a.beyond_max_cm)
             cases = {"both noisy": (noisy2, noisy)} if world_name == "mirrored" else {
                 "noise-free": (clean, clean), "noise-free map, noisy scans": (clean, noisy),
                 "noisy map, noise-free scans": (noisy, clean), "both noisy": (noisy2, noisy)}
