@@ -17,6 +17,10 @@ returns up to D beyond r_max, which the mapper takes as no return), for:
   the path and every heading mirrored with it): a bias of the code keeps its
   sign there, one the room's geometry gives the noisy scans flips with it.
 
+``--shift-cm 2.5`` moves the room (and its path) by 2.5 cm in x and y: the
+lecture room's surfaces lie on the 5 cm grid's cell boundaries (walls on
+multiples of 5 cm, 15 cm thick), shifted they lie on cell centres.
+
 Prints figures; asserts nothing.
 """
 
@@ -34,28 +38,30 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "core" / "pose"))
 
 
-def mirrored_world(path: Path) -> Path:
-    """The lecture room mirrored about y = -500 cm, written next to ``path``."""
+def transformed_world(path: Path, mirror: bool = False, shift_cm: float = 0.0) -> Path:
+    """The lecture room mirrored about y = -500 cm and/or shifted by ``shift_cm`` in x and y, written to ``path``."""
     from irmap_gui.resources import world_path
 
     d = json.loads(world_path("lecture_room").read_text())
 
-    def fy(y):
-        return -1000.0 - y
+    def f(p):
+        return [p[0] + shift_cm, (-1000.0 - p[1] if mirror else p[1]) + shift_cm]
 
     for w in d["walls"]:
-        w["points"] = [[x, fy(y)] for x, y in w["points"]]
+        w["points"] = [f(p) for p in w["points"]]
     for b in d["boxes"]:
         if "center" in b:
-            b["center"] = [b["center"][0], fy(b["center"][1])]
+            b["center"] = f(b["center"])
         if "polygon" in b:
-            b["polygon"] = [[x, fy(y)] for x, y in b["polygon"]]
-        if "angle_deg" in b:
+            b["polygon"] = [f(p) for p in b["polygon"]]
+        if "angle_deg" in b and mirror:
             b["angle_deg"] = -b["angle_deg"]
-    d["regions"] = {k: [[x, fy(y)] for x, y in v] for k, v in d["regions"].items()}
-    d["start_pose"]["y_cm"] = fy(d["start_pose"]["y_cm"])
-    d["start_pose"]["theta_deg"] = -d["start_pose"]["theta_deg"]
-    d["path"]["waypoints"] = [[x, fy(y)] for x, y in d["path"]["waypoints"]]
+    d["regions"] = {k: [f(p) for p in v] for k, v in d["regions"].items()}
+    sp = d["start_pose"]
+    sp["x_cm"], sp["y_cm"] = f([sp["x_cm"], sp["y_cm"]])
+    if mirror:
+        sp["theta_deg"] = -sp["theta_deg"]
+    d["path"]["waypoints"] = [f(p) for p in d["path"]["waypoints"]]
     path.write_text(json.dumps(d))
     return path
 
@@ -102,7 +108,8 @@ def mean_error(poses, map_pts, scan_pts) -> dict:
     return {"n": int(len(e)), "forward_cm": round(float(e[:, 0].mean()), 3), "left_cm": round(float(e[:, 1].mean()), 3),
             "heading_deg": round(math.degrees(float(e[:, 2].mean())), 3),
             "heading_std_deg": round(math.degrees(float(e[:, 2].std())), 3),
-            "heading_sem_deg": round(math.degrees(float(e[:, 2].std())) / math.sqrt(len(e)), 3)}
+            "heading_sem_deg": round(math.degrees(float(e[:, 2].std())) / math.sqrt(len(e)), 3),
+            "heading_abs_p90_deg": round(float(np.percentile(np.degrees(np.abs(e[:, 2])), 90)), 3)}
 
 
 def main(argv=None) -> int:
@@ -114,12 +121,17 @@ def main(argv=None) -> int:
     ap.add_argument("--beyond-max-cm", type=float, default=0.0,
                     help="also match the returns whose corrected reading lies up to this far beyond r_max "
                          "(the mapper takes them as no return)")
+    ap.add_argument("--shift-cm", type=float, default=0.0,
+                    help="move the world by this much in x and y (2.5: its surfaces from the cell boundaries "
+                         "to the cell centres)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     report = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for world_name, wf in (("lecture room", world_path("lecture_room")),
-                               ("mirrored", mirrored_world(Path(tmp) / "mirrored.json"))):
+        lecture = (transformed_world(Path(tmp) / "shifted.json", shift_cm=a.shift_cm) if a.shift_cm
+                   else world_path("lecture_room"))
+        for world_name, wf in (("lecture room", lecture),
+                               ("mirrored", transformed_world(Path(tmp) / "mirrored.json", True, a.shift_cm))):
             poses, clean = scans(wf, False, a.scans, a.seed, 3, a.beyond_max_cm)
             _, noisy = scans(wf, True, a.scans, a.seed, 3, a.beyond_max_cm)
             _, noisy2 = scans(wf, True, a.scans, a.seed, 5, a.beyond_max_cm)
