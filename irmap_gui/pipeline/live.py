@@ -134,6 +134,9 @@ class LiveLink(UrgLive):
         if port_spec.get("kind") == "virtual_urg":
             self._open_virtual_urg(self._port_spec)
             return
+        if port_spec.get("kind") == "urg":
+            self._open_urg(self._port_spec)
+            return
         try:
             if port_spec.get("kind") == "virtual":
                 world = port_spec.get("world", "lecture_room")

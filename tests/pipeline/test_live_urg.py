@@ -24,3 +24,61 @@ def test_virtual_urg_entry_maps_scans_live(tmp_path):
     # a start-up step's reply late on a loaded machine is said and passed over (the link goes on)
     errors = [a[0] for n, a in events if n == "error_occurred" and not a[0].startswith("no answer to")]
     assert not errors, errors
+
+
+def _map_from_urg_port(tmp_path, odometry: bool):
+    """Connect ``kind: "urg"`` to a virtual URG's pty (and its odometry pty) like a real port."""
+    from irmap_gui.device.virtual_urg import start_pty
+
+    events = []
+    runner = start_pty("lecture_room", seed=0, odometry=odometry)
+    pipe = Pipeline(recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
+    try:
+        pipe.open_port({"kind": "urg", "port": str(runner.path),
+                        "odom_port": str(runner.odom_path) if odometry else None,
+                        "sensor": "urg-04lx"})
+        assert [a for n, a in events if n == "connected"], events
+        assert pipe.spec.name == "urg-04lx" and pipe._settings.correction == "raw"
+        received = lambda: [a[0] for n, a in events if n == "scan_received"]  # noqa: E731
+        assert wait_until(lambda: len(received()) >= 8 and pipe._cm.position >= 5, 30.0,
+                          step=pipe.pump), [n for n, _ in events][-20:]
+        scans = received()
+        assert all(s.ranges_cm.shape == (682,) for s in scans)
+        assert (pipe._cm.mapper.grid.log_odds != 0).sum() > 1000
+        with_pose = sum(s.pose is not None for s in scans)
+        resolved = pipe.pose_stage.resolved_pose if pipe.pose_stage is not None else None
+    finally:
+        pipe.close()
+        runner.stop()
+    errors = [a[0] for n, a in events if n == "error_occurred" and not a[0].startswith("no answer to")]
+    assert not errors, errors
+    return scans, with_pose, resolved
+
+
+def test_real_urg_port_with_odometry_port_maps_at_odometry(tmp_path):
+    scans, with_pose, resolved = _map_from_urg_port(tmp_path, odometry=True)
+    assert with_pose >= len(scans) - 2
+    assert resolved == "odometry"
+
+
+def test_real_urg_port_without_odometry_maps_at_matched_poses(tmp_path):
+    scans, with_pose, resolved = _map_from_urg_port(tmp_path, odometry=False)
+    assert with_pose == 0          # the scanner alone carries no pose...
+    assert resolved == "match"     # ...so ``auto`` places the scans by matching
+
+
+def test_urg_port_that_cannot_be_opened_says_so(tmp_path):
+    events = []
+    pipe = Pipeline(recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
+    try:
+        missing = str(tmp_path / "ttyACM9")
+        pipe.open_port({"kind": "urg", "port": missing, "odom_port": None, "sensor": "urg-04lx"})
+        errors = [a[0] for n, a in events if n == "error_occurred"]
+        assert errors and missing in errors[0], events
+        assert ("disconnected", (errors[0], False)) in events
+        assert not [n for n, _ in events if n in ("connected", "reconnecting")]
+        pipe.pump()
+        assert not [n for n, _ in events if n == "reconnecting"]
+    finally:
+        pipe.close()
+    assert not list(tmp_path.rglob("*.irlog"))  # nothing recorded for a port never opened
