@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
-    QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
+    QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayout, QLabel, QLineEdit, QPushButton,
+    QSizePolicy,
     QStyle, QToolButton, QVBoxLayout, QWidget,
 )
 
@@ -20,6 +21,12 @@ FRAMINGS = {
     "8N2": (8, "N", 2.0),
     "7E1": (7, "E", 1.0),
     "7O1": (7, "O", 1.0),
+}
+
+#: What speaks on a serial port: scanner key -> (label, sensor profile or None).
+SCANNERS = {
+    "irmap": ("irmap robot (PB9-01)", None),
+    "urg": ("Hokuyo URG (SCIP 2.0)", "urg-04lx"),
 }
 
 _STATE_STYLE = {
@@ -39,8 +46,9 @@ class ConnectionPanel(QWidget):
     Signals
     -------
     connect_requested(dict)
-        ``kind`` ("serial" or "virtual"), ``port`` or ``world``, ``baud``,
-        ``bytesize``, ``parity``, ``stopbits``.
+        ``kind`` ("serial", "urg", "virtual" or "virtual_urg"), ``port`` or
+        ``world``, ``baud``, ``bytesize``, ``parity``, ``stopbits``; a URG
+        adds ``odom_port`` (None without one) and ``sensor``.
     disconnect_requested()
     rescan_requested()
     auto_reconnect_toggled(bool)
@@ -85,6 +93,18 @@ class ConnectionPanel(QWidget):
         self.framing_combo = QComboBox()
         self.framing_combo.addItems(list(FRAMINGS))
         self.framing_combo.setToolTip("Data bits, parity, stop bits")
+
+        # a serial port's device: the project's robot or a URG scanner (SCIP 2.0)
+        self.scanner_combo = QComboBox()
+        for key, (label, _sensor) in SCANNERS.items():
+            self.scanner_combo.addItem(label, key)
+        self.scanner_combo.setToolTip("What is on the serial port: the irmap robot (scans and "
+                                      "odometry on one port) or a Hokuyo URG scanner")
+        self.scanner_combo.currentIndexChanged.connect(lambda _i: self._update_enabled())
+        self.odom_port_edit = QLineEdit()
+        self.odom_port_edit.setPlaceholderText("none: poses from scan matching")
+        self.odom_port_edit.setToolTip("URG: the robot's serial port for its $ODO frames (Baud and "
+                                       "framing above apply to it); empty maps at matched poses")
 
         # the virtual robot's odometry made wrong the way a real robot's is
         self.odom_scale = QDoubleSpinBox()
@@ -136,6 +156,8 @@ class ConnectionPanel(QWidget):
         form = QFormLayout()
         form.setFieldGrowthPolicy(QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
         form.addRow("Port", port_row)
+        form.addRow("Scanner", self.scanner_combo)
+        form.addRow("Odometry port", self.odom_port_edit)
         form.addRow("Baud", framing_row)
         odom_row = QHBoxLayout()
         odom_row.setContentsMargins(0, 0, 0, 0)
@@ -154,6 +176,7 @@ class ConnectionPanel(QWidget):
         self.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Maximum)
         self._fill_ports()
         self.port_combo.currentIndexChanged.connect(self._on_port_selected)
+        self.port_combo.editTextChanged.connect(lambda _t: self._update_enabled())
         self.set_state("disconnected")
 
     # -- ports -----------------------------------------------------------
@@ -228,12 +251,23 @@ class ConnectionPanel(QWidget):
 
     def _on_port_selected(self, _i: int) -> None:
         self.port_combo.lineEdit().setCursorPosition(0)
-        kind = (self.port_combo.currentData() or {}).get("kind")
-        is_virtual = kind == "virtual"
-        self.baud_combo.setEnabled(kind not in ("virtual", "virtual_urg"))
-        self.framing_combo.setEnabled(kind not in ("virtual", "virtual_urg"))
+        self._update_enabled()
+
+    def _update_enabled(self) -> None:
+        live = self._state in ("connected", "connecting", "reconnecting")
+        kind = self._selected_kind()
+        serial = kind == "serial"
+        urg = serial and self.scanner_combo.currentData() == "urg"
+        self.baud_combo.setEnabled(not live and serial)
+        self.framing_combo.setEnabled(not live and serial)
+        self.scanner_combo.setEnabled(not live and serial)
+        self.odom_port_edit.setEnabled(not live and urg)
         for w in (self.odom_scale, self.odom_drift):
-            w.setEnabled(is_virtual)
+            w.setEnabled(not live and kind == "virtual")
+
+    def _selected_kind(self) -> str:
+        key = self.current_port_key()
+        return key.partition(":")[0] if key else "serial"
 
     # -- connect ---------------------------------------------------------
     def port_spec(self) -> dict | None:
@@ -255,6 +289,10 @@ class ConnectionPanel(QWidget):
                 spec["odom_scale"] = self.odom_scale.value() / 100.0
             if self.odom_drift.value():
                 spec["odom_drift"] = self.odom_drift.value()
+        elif self.scanner_combo.currentData() == "urg":
+            odom = self.odom_port_edit.text().strip() or None
+            spec.update(kind="urg", port=value, odom_port=odom,
+                        sensor=SCANNERS["urg"][1])
         else:
             spec.update(kind="serial", port=value)
         return spec
@@ -290,11 +328,7 @@ class ConnectionPanel(QWidget):
             QStyle.StandardPixmap.SP_MediaStop if live else QStyle.StandardPixmap.SP_MediaPlay))
         for w in (self.port_combo, self.rescan_button):
             w.setEnabled(not live)
-        is_virtual = (self.port_combo.currentData() or {}).get("kind") == "virtual"
-        for w in (self.baud_combo, self.framing_combo):
-            w.setEnabled(not live and not is_virtual)
-        for w in (self.odom_scale, self.odom_drift):
-            w.setEnabled(not live and is_virtual)
+        self._update_enabled()
         if state in ("disconnected",):
             self.set_identity(None)
 

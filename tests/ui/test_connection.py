@@ -204,3 +204,27 @@ def test_the_record_toggle_starts_and_stops_a_log_shown_by_name(qtbot, make_wind
     assert not read_log(path).problems
     assert sum(1 for r in recs if r.kind == "RX" and r.data.startswith(b"$SCAN")) >= 3
     assert win.store.recent_files()[0] == str(Path(path).resolve())
+
+
+def test_a_typed_port_marked_as_a_urg_connects_as_a_urg_with_its_odometry_port(qtbot):
+    from irmap_gui.ui.connection_panel import ConnectionPanel
+
+    panel = ConnectionPanel(virtual_robots={})
+    qtbot.addWidget(panel)
+    panel.select_port("serial:/dev/ttyACM0")
+    # the project's own robot stays the default for a serial port
+    assert panel.port_spec()["kind"] == "serial"
+    assert not panel.odom_port_edit.isEnabled()
+    panel.scanner_combo.setCurrentIndex(panel.scanner_combo.findData("urg"))
+    assert panel.odom_port_edit.isEnabled()
+    spec = panel.port_spec()
+    assert (spec["kind"], spec["port"], spec["odom_port"], spec["sensor"]) == \
+        ("urg", "/dev/ttyACM0", None, "urg-04lx")
+    panel.odom_port_edit.setText(" /dev/ttyUSB0 ")
+    with qtbot.waitSignal(panel.connect_requested, timeout=1000) as sig:
+        panel.connect_button.click()
+    assert sig.args[0]["kind"] == "urg" and sig.args[0]["odom_port"] == "/dev/ttyUSB0"
+    assert sig.args[0]["baud"] == 115200          # the odometry port's framing
+    assert not panel.scanner_combo.isEnabled() and not panel.odom_port_edit.isEnabled()
+    panel.set_state("disconnected")
+    assert panel.odom_port_edit.isEnabled()
