@@ -235,6 +235,8 @@ class LiveLink(UrgLive):
             self._recorder.event("connected", port=spec["port"], reconnect=reconnect)
         self._emit("connected", label)
         self._emit("drive_state_changed", True)
+        if spec.get("kind") in ("urg", "virtual_urg"):
+            return  # a SCIP scanner speaks only when asked: its link sets it up itself
         # listen first (docs/protocol.md): the path may lead to another program's
         # terminal; commands go once a frame of ours is heard (_heard_from)
         from irmap_gui.device.link import LISTEN_S
@@ -307,6 +309,8 @@ class LiveLink(UrgLive):
                 self._link.reconnect()
             else:
                 self._link = self._new_link(spec)
+            if spec.get("kind") in ("urg", "virtual_urg"):
+                self._urg_reconnect()
         except Exception:
             self._next_reconnect = self._now() + self._reconnect_interval_s
             return

@@ -136,6 +136,13 @@ class UrgLive:
             self._emit("scan_received", scan)
             self._live_scan(scan)
 
+    def _urg_reconnect(self) -> None:
+        """After a pull the odometry port is opened again too (raises while it is still out)."""
+        odo = self._odo_link
+        if odo is not None and not odo.is_open:
+            odo.reconnect()
+            self._odo_started = False  # listen to the robot again before asking it to stream
+
     def _urg_close(self) -> None:
         """The odometry link goes with the scanner's; scans still waiting are mapped."""
         odo, self._odo_link = self._odo_link, None

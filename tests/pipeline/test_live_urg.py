@@ -82,3 +82,36 @@ def test_urg_port_that_cannot_be_opened_says_so(tmp_path):
     finally:
         pipe.close()
     assert not list(tmp_path.rglob("*.irlog"))  # nothing recorded for a port never opened
+
+
+def test_urg_port_pulled_and_put_back_maps_on(tmp_path):
+    """A URG speaks only when asked: after a reconnect the irmap listen window must not apply."""
+    from irmap_gui.device.virtual_urg import start_pty
+
+    link_path = tmp_path / "ttyACM0"
+    events = []
+    runner = start_pty("lecture_room", link=link_path)
+    pipe = Pipeline(recordings_dir=tmp_path, reconnect_interval_s=0.05,
+                    on_event=lambda name, *a: events.append((name, a)))
+    received = lambda: [a[0] for n, a in events if n == "scan_received"]  # noqa: E731
+    try:
+        pipe.open_port({"kind": "urg", "port": str(link_path), "odom_port": None})
+        assert wait_until(lambda: len(received()) >= 2, 30.0, step=pipe.pump)
+        runner.stop()                                             # the cable is pulled
+        assert wait_until(lambda: any(n == "reconnecting" for n, _ in events), 30.0, step=pipe.pump)
+        runner = start_pty("lecture_room", link=link_path)        # and put back
+        n = len(received())
+        assert wait_until(lambda: len([a for nm, a in events if nm == "connected"]) >= 2, 30.0,
+                          step=pipe.pump), [nm for nm, _ in events][-20:]
+        from irmap_gui.device.link import LISTEN_S
+
+        # on past the irmap protocol's listen window, with scans still coming
+        t_end = pipe._now() + LISTEN_S + 0.5
+        assert wait_until(lambda: pipe._now() > t_end and len(received()) >= n + 5, 30.0,
+                          step=pipe.pump), [nm for nm, _ in events][-20:]
+        assert pipe._link_up
+    finally:
+        pipe.close()
+        runner.stop()
+    errors = [a[0] for n, a in events if n == "error_occurred" and not a[0].startswith("no answer to")]
+    assert not errors, errors
