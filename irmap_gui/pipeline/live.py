@@ -134,6 +134,9 @@ class LiveLink(UrgLive):
         if port_spec.get("kind") == "virtual_urg":
             self._open_virtual_urg(self._port_spec)
             return
+        if port_spec.get("kind") == "urg":
+            self._open_urg(self._port_spec)
+            return
         try:
             if port_spec.get("kind") == "virtual":
                 world = port_spec.get("world", "lecture_room")
@@ -232,6 +235,8 @@ class LiveLink(UrgLive):
             self._recorder.event("connected", port=spec["port"], reconnect=reconnect)
         self._emit("connected", label)
         self._emit("drive_state_changed", True)
+        if spec.get("kind") in ("urg", "virtual_urg"):
+            return  # a SCIP scanner speaks only when asked: its link sets it up itself
         # listen first (docs/protocol.md): the path may lead to another program's
         # terminal; commands go once a frame of ours is heard (_heard_from)
         from irmap_gui.device.link import LISTEN_S
@@ -304,6 +309,8 @@ class LiveLink(UrgLive):
                 self._link.reconnect()
             else:
                 self._link = self._new_link(spec)
+            if spec.get("kind") in ("urg", "virtual_urg"):
+                self._urg_reconnect()
         except Exception:
             self._next_reconnect = self._now() + self._reconnect_interval_s
             return
