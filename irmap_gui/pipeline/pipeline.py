@@ -652,8 +652,10 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         self._mode = "replay"
         self._playing = False
         self._play_times = replay_clock(source.host_times)
+        # the settings and scanner it maps with, for the settings dock to show
         self._emit("log_opened", {"path": str(path), "n_scans": len(source),
-                                  "duration_s": self._duration(), "problems": problems, "live": False})
+                                  "duration_s": self._duration(), "problems": problems, "live": False,
+                                  "settings": self._settings, "sensor": self._spec})
         self._emit("replay_position_changed", 0, 0.0)
         self._emit("playing_changed", False)
 

@@ -595,6 +595,11 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         self.replay_controls.set_log(self._n_scans, info["duration_s"])
         if not info.get("live"):
             self._log_path = info["path"]
+            # the dock shows what the log maps with, so applying it keeps the log's R_max
+            if info.get("settings") is not None:
+                self.settings_panel.set_settings(info["settings"], emit=False)
+            if info.get("sensor") is not None:
+                self.settings_panel.show_log_sensor(info["sensor"])
             self.report("info", f"Opened {info['path']}: {self._n_scans} scans, "
                                 f"{format_time(info['duration_s'])}")
         self._update_mode("replay")

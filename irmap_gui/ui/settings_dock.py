@@ -38,6 +38,12 @@ def settings_from_dict(d: dict, base=None):
         return base if base is not None else MapperSettings()
 
 
+def _describe(spec) -> str:
+    a = [math.degrees(float(v)) for v in spec.beam_angles_rad[[0, -1]]]
+    return (f"{spec.model} ({spec.name}): {spec.n_beams} beams, {a[0]:+.1f}° … {a[1]:+.1f}°, "
+            f"{spec.min_range_cm:g}–{spec.max_range_cm:g} cm")
+
+
 def _shows(spin: QDoubleSpinBox, value: float) -> bool:
     """Does the spin box show ``value`` (to its decimals)?"""
     return abs(spin.value() - round(float(value), spin.decimals())) < 0.5 * 10 ** -spin.decimals()
@@ -226,10 +232,18 @@ class SettingsPanel(QWidget):
     def set_sensor(self, spec) -> None:
         """Show (and take) another sensor profile; the mapping settings stay as they are."""
         self.sensor = spec
-        a = [math.degrees(float(v)) for v in spec.beam_angles_rad[[0, -1]]]
-        self.sensor_label.setText(f"{spec.model} ({spec.name}): {spec.n_beams} beams, "
-                                  f"{a[0]:+.1f}° … {a[1]:+.1f}°, {spec.min_range_cm:g}–"
-                                  f"{spec.max_range_cm:g} cm")
+        self.sensor_label.setText(_describe(spec))
+
+    def show_log_sensor(self, spec) -> None:
+        """Show the scanner an opened log maps with.
+
+        The dock's own profile stays (it is the one for logs that name none
+        and for live links): the pipeline keeps a log's scanner for that log.
+        """
+        text = _describe(spec)
+        if spec is not self.sensor and spec.name != self.sensor.name:
+            text += " · from the log"
+        self.sensor_label.setText(text)
 
     def spec(self):
         """The sensor spec with the calibration's σ coefficients and the mounting."""

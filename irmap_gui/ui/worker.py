@@ -88,7 +88,9 @@ class MappingWorker(QObject):
         Scans mapped so far (at most ``publish_hz`` per second).
     log_opened(dict)
         A log was opened for replay: ``path``, ``n_scans``, ``duration_s``,
-        ``problems``, ``live``.
+        ``problems``, ``live``; for a log file also ``settings`` (the
+        MapperSettings it maps with: a log that names its scanner brings that
+        scanner's R_max) and ``sensor`` (the SensorSpec it maps with).
     replay_position_changed(int, float)
         Scans mapped and the replay time (s from the first scan).
     playing_changed(bool)
