@@ -23,7 +23,9 @@ import numpy as np
 from irmap_gui.commands.outputs import (add_overwrite_argument, check_output_file,
                                        check_output_folder)
 from irmap_gui.commands.progress import Progress
-from irmap_gui.core.calibration import MIN_VALID_READINGS, Calibration, LoggedRun, error_stats, fit_calibration
+from irmap_gui.commands.sensor_option import add_sensor_argument, sensor_from_args
+from irmap_gui.core.calibration import (MIN_VALID_READINGS, Calibration, LoggedRun, error_stats,
+                                        fit_calibration, plan_for_sensor)
 from irmap_gui.core.calibration_run import check_record, held_out_errors, sigma_agreement
 from irmap_gui.core.corrector import PAPER_CORRECTOR
 from irmap_gui.core.spec import SIGMA_PAPER
@@ -48,9 +50,15 @@ def add_parser(subparsers) -> None:
                     "error polynomial (eq. 1) and train the 1-6-2-1 corrector (eq. 2) with "
                     "Levenberg-Marquardt, and write a calibration file. See docs/calibration.md.",
     )
-    p.add_argument("log", metavar="LOG",
+    p.add_argument("log", metavar="LOG", nargs="?",
                    help="an .irlog holding a calibration run (or a calibration file, with "
-                        "--report and no -o: draw its figures again)")
+                        "--report and no -o: draw its figures again); not with --plan")
+    add_sensor_argument(p, "the scanner calibrated: a bundled profile name (pb9-01, urg-04lx, "
+                           "lms200, generic) or a profile file (default pb9-01); its beams for "
+                           "--beams, its range and centre beam for --plan")
+    p.add_argument("--plan", action="store_true",
+                   help="print the default calibration plan of --sensor (the stations over its "
+                        "range, the readings per station, the centre beam) and stop")
     p.add_argument("-o", "--output", metavar="FILE",
                    help="the calibration file to write (JSON); required with a log")
     p.add_argument("--check", metavar="HELD_OUT_LOG",
@@ -78,15 +86,19 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def parse_beams(text: str | None, n_beams: int = 91):
-    """``--beams`` as a plan's beams: None, ``"centre"`` or a tuple of indices."""
+def parse_beams(text: str | None, n_beams: int = 91, centre_beam: int | None = None):
+    """``--beams`` as a plan's beams: None, ``"centre"`` or a tuple of indices.
+
+    ``centre_beam``: the scanner's straight-ahead beam, for ``central``
+    (None: the PB9-01's, :data:`CENTRAL_BEAMS`).
+    """
     if text is None:
         return None
     t = text.strip().lower()
     if t in ("centre", "center"):
         return "centre"
     if t == "central":
-        return CENTRAL_BEAMS
+        return CENTRAL_BEAMS if centre_beam is None else (centre_beam - 1, centre_beam, centre_beam + 1)
     try:
         beams = tuple(int(v) for v in t.split(",") if v.strip())
     except ValueError:
@@ -159,7 +171,32 @@ def redraw(args) -> int:
     return EXIT_OK
 
 
+def print_plan(args) -> int:
+    """``--plan``: the default plan of ``--sensor`` (:func:`plan_for_sensor`)."""
+    spec = sensor_from_args(args)
+    plan = plan_for_sensor(spec)
+    st = plan.stations_cm
+    out = {"sensor": spec.name, "model": spec.model, **plan.to_dict(),
+           "centre_beam": int(spec.centre_beam), "n_stations": len(st),
+           "step_cm": float(st[1] - st[0]) if len(st) > 1 else 0.0,
+           "scanning_s": float(len(st) * plan.scans_per_station * spec.scan_period_s)}
+    if args.json:
+        print(json.dumps(out, indent=None, allow_nan=False))
+        return EXIT_OK
+    print(f"{spec.model} ({spec.name}): {len(st)} stations, {st[0]:g}-{st[-1]:g} cm every "
+          f"{out['step_cm']:g} cm, {plan.scans_per_station} readings each, centre beam "
+          f"{spec.centre_beam} of {spec.n_beams}; about {out['scanning_s'] / 60.0:.0f} min of scanning")
+    print("stations (cm): " + ", ".join(f"{d:g}" for d in st))
+    return EXIT_OK
+
+
 def run(args) -> int:
+    if args.plan:
+        if args.log is not None:
+            raise UserError("--plan prints the plan of --sensor and takes no LOG")
+        return print_plan(args)
+    if args.log is None:
+        raise UserError("LOG is required: the .irlog of a calibration run (or --plan)")
     if _is_calibration_file(Path(args.log)):
         return redraw(args)
     if not args.output:
@@ -172,7 +209,9 @@ def run(args) -> int:
         raise UserError(f"--max-iter must be at least 1, got {args.max_iter}")
     if not (args.goal >= 0 and np.isfinite(args.goal)):
         raise UserError(f"--goal must be a mean squared error >= 0 in m^2, got {args.goal}")
-    beams = parse_beams(args.beams)
+    spec = sensor_from_args(args)
+    beams = parse_beams(args.beams, spec.n_beams,
+                        None if spec.centre_beam == spec.n_beams // 2 else spec.centre_beam)
     quiet = args.quiet or args.json
 
     train_run = read_calibration_run(args.log, beams=beams, quiet=quiet)

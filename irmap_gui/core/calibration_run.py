@@ -297,7 +297,8 @@ class StationFlow:
         plan = self.run.plan
         return StationCollector(CalibrationPlan(stations_cm=(self.true_cm,),
                                                 scans_per_station=plan.scans_per_station,
-                                                beams=plan.beams), n_beams=self.n_beams)
+                                                beams=plan.beams, centre_beam=plan.centre_beam),
+                               n_beams=self.n_beams)
 
     def _accepted(self) -> None:
         self.run.accepted[self.current] = self.collector.accepted[0]

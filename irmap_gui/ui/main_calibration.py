@@ -27,9 +27,13 @@ class CalibrationMixin:
             link = LinkSource(self.worker.scan_received, self._record_event,
                               port=self.connection_panel.port_combo.currentText(),
                               log_path=self._recording_path if self._recording else None)
+        spec = self.settings_panel.spec()
+        mapped = getattr(self.worker.pipeline, "spec", None)
+        if mapped is not None and mapped.name != spec.name:
+            spec = mapped  # a URG connected, or a log of another scanner: that scanner's plan
         wiz = CalibrationWizard(self, link=link, settings=self.store,
                                 previous=self.settings_panel.calibration,
-                                recordings_dir=self.recordings_dir, spec=self.settings_panel.spec())
+                                recordings_dir=self.recordings_dir, spec=spec)
         self._calibration_link = link
         wiz.calibration_saved.connect(self._on_calibration_saved)
         wiz.calibration_applied.connect(self._on_calibration_applied)

@@ -278,3 +278,21 @@ def test_same_log_and_seed_give_the_same_file(small_log, tmp_path):
         d["meta"].pop("created")
         d["meta"]["training"].pop("seconds")
     assert a == b
+
+
+def test_plan_of_a_sensor_profile():
+    code, out, err = irmap("calibrate", "--plan", "--sensor", "urg-04lx", "--json")
+    assert code == 0, err
+    urg = json.loads(out)
+    assert urg["sensor"] == "urg-04lx" and urg["centre_beam"] == 340 and urg["beams"] == "centre"
+    assert urg["stations_cm"] == [float(d) for d in range(20, 561, 20)] and urg["step_cm"] == 20.0
+    code, out, err = irmap("calibrate", "--plan", "--json")  # the PB9-01: the paper's plan
+    pb9 = json.loads(out)
+    assert pb9["stations_cm"] == [float(d) for d in range(10, 301, 10)] and pb9["centre_beam"] == 45
+    assert pb9["scans_per_station"] == 200 and pb9["scanning_s"] == 960.0
+    code, out, err = irmap("calibrate", "--plan", "--sensor", "urg-04lx")
+    assert code == 0 and "28 stations, 20-560 cm every 20 cm" in out and "centre beam 340 of 682" in out
+    code, out, err = irmap("calibrate", "--plan", "x.irlog")
+    assert code != 0 and "takes no LOG" in err
+    code, out, err = irmap("calibrate")
+    assert code != 0 and "LOG is required" in err

@@ -1008,3 +1008,57 @@ def test_the_histograms_legend_leaves_its_bars_uncovered(qtbot):
         bar = QRectF(top_left, bottom_right).normalized()
         assert not legend.intersects(bar), (left, n, legend, bar)
     assert vb.sceneBoundingRect().contains(vb.mapViewToScene(QPointF(150.0, float(max(counts)))))
+
+
+# --------------------------------------------------------------------------
+# another scanner's profile: the plan, the centre beam and the texts follow it
+
+
+def _urg():
+    from irmap_gui.core.sensors import load_sensor
+
+    return load_sensor("urg-04lx")
+
+
+def test_the_plan_and_texts_follow_a_urg_04lx_profile(qtbot, tmp_path, settings):
+    urg = _urg()
+    wiz = make_wizard(qtbot, tmp_path, settings, spec=urg, plan=None)
+    assert "URG-04LX" in wiz.intro_page.title()
+    wiz.next()
+    # the virtual rig simulates a PB9-01: not offered for another scanner
+    assert not wiz.link_page.rig.isEnabled() and wiz.link_page.recorded.isChecked()
+    assert "Not for the Hokuyo URG-04LX" in wiz.link_page.findChild(QObject, "rig_note").text()
+    page = wiz.plan_page
+    assert (page.first.value(), page.last.value(), page.step.value()) == (20.0, 560.0, 20.0)
+    assert "beam 340" in page.centre.text() and "URG-04LX" in page.subTitle()
+    plan = page.plan()
+    assert plan.stations_cm[0] == 20.0 and plan.stations_cm[-1] == 560.0
+    assert plan.centre_beam == 340 and plan.beams == "centre"
+
+
+def test_a_urg_04lx_is_calibrated_on_its_centre_beam_over_a_live_link(qtbot, tmp_path, settings):
+    urg = _urg()
+    worker = FakeMappingWorker()
+    link = LinkSource(worker.scan_received, worker.record_event, port="/dev/ttyACM0")
+    stations = (100.0, 200.0, 300.0, 400.0, 500.0)
+    wiz = make_wizard(qtbot, tmp_path, settings, link=link, spec=urg,
+                      plan=CalibrationPlan(stations_cm=stations, scans_per_station=12, centre_beam=340))
+    wiz.next()
+    wiz.next()
+    wiz.next()
+    page = wiz.collect_page
+    rng = np.random.default_rng(0)
+    for d in stations:
+        qtbot.waitUntil(lambda: page.state == "ready", timeout=WAIT_MS)
+        page.collect.click()
+        for _ in range(12):
+            ranges = np.full(urg.n_beams, 999.0)  # the middle beam (341) sees something else
+            ranges[urg.centre_beam] = round(d + rng.normal(0.0, 1.0), 1)
+            worker.scan_received.emit(Scan(worker.seq, worker.seq * 0.1, ranges))
+            worker.seq += 1
+    qtbot.waitUntil(lambda: page.state in ("done", "problem"), timeout=WAIT_MS)
+    assert page.state == "done", page.problem.text()
+    means = [float(np.mean(wiz.run.accepted[i])) for i in range(len(stations))]
+    np.testing.assert_allclose(means, stations, atol=1.5)
+    begin = [f for n, f in worker.events if n == "calibration_begin"][0]
+    assert begin["plan"]["centre_beam"] == 340

@@ -19,7 +19,9 @@ Qt-free, in five parts, all names importable from here:
 Units: cm, except the corrector (metres).
 """
 
-from irmap_gui.core.calibration.collector import CalibrationPlan, StationCollector, scan_reading_cm
+from irmap_gui.core.calibration.collector import (
+    PLAN_STATIONS, CalibrationPlan, StationCollector, plan_for_sensor, scan_reading_cm,
+)
 from irmap_gui.core.calibration.file import FORMAT_NAME, FORMAT_VERSION, Calibration
 from irmap_gui.core.calibration.fitting import error_stats, fit_calibration
 from irmap_gui.core.calibration.logged_run import LoggedRun, stations_from_replay, stations_from_stream
@@ -29,7 +31,7 @@ from irmap_gui.core.calibration.statistics import (
 )
 
 __all__ = [
-    "FORMAT_NAME", "FORMAT_VERSION", "MIN_RETURN_FRACTION", "MIN_STATIONS", "MIN_VALID_READINGS",
+    "FORMAT_NAME", "FORMAT_VERSION", "MIN_RETURN_FRACTION", "PLAN_STATIONS", "plan_for_sensor", "MIN_STATIONS", "MIN_VALID_READINGS",
     "Calibration", "CalibrationError", "CalibrationPlan", "CalibrationTable", "LoggedRun",
     "StationCollector", "check_station", "check_table", "error_stats", "fit_calibration",
     "fit_sigma", "scan_reading_cm", "station_stats", "stations_from_replay", "stations_from_stream",

@@ -29,15 +29,22 @@ class CalibrationPlan:
         Readings per station (the paper: 200).
     beams : "centre" or tuple of int
         The centre beam alone, or beam indices averaged per scan.
+    centre_beam : int or None
+        The index of the centre beam, for a scanner whose straight-ahead beam
+        is not the middle one (a URG-04LX's); None: ``n_beams // 2``. See
+        :func:`plan_for_sensor`.
     """
 
     stations_cm: tuple = tuple(float(d) for d in range(10, 301, 10))
     scans_per_station: int = 200
     beams: object = "centre"
+    centre_beam: int | None = None
 
     def __post_init__(self):
         st = tuple(float(d) for d in self.stations_cm)
         object.__setattr__(self, "stations_cm", st)
+        if self.centre_beam is not None:
+            object.__setattr__(self, "centre_beam", int(self.centre_beam))
         if not isinstance(self.beams, str):
             object.__setattr__(self, "beams", tuple(int(b) for b in self.beams))
 
@@ -62,13 +69,18 @@ class CalibrationPlan:
             out = [b for b in self.beams if not 0 <= b < n_beams]
             if out:
                 raise UserError(f"calibration plan beam {out[0]} is outside 0..{n_beams - 1}")
+        if self.centre_beam is not None and not 0 <= self.centre_beam < n_beams:
+            raise UserError(f"calibration plan centre beam {self.centre_beam} is outside 0..{n_beams - 1}")
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "stations_cm": list(self.stations_cm),
             "scans_per_station": int(self.scans_per_station),
             "beams": self.beams if isinstance(self.beams, str) else list(self.beams),
         }
+        if self.centre_beam is not None:  # absent for the middle beam: the PB9-01's files stay as they were
+            d["centre_beam"] = int(self.centre_beam)
+        return d
 
     @classmethod
     def from_dict(cls, d) -> "CalibrationPlan":
@@ -79,13 +91,48 @@ class CalibrationPlan:
                 stations_cm=tuple(d.get("stations_cm", ())),
                 scans_per_station=int(d.get("scans_per_station", 200)),
                 beams=d.get("beams", "centre"),
+                centre_beam=d.get("centre_beam"),
             )
         except (TypeError, ValueError) as exc:
             raise UserError(f"calibration plan is malformed: {exc}") from None
         return plan
 
 
-def scan_reading_cm(ranges_cm, beams="centre") -> float:
+#: Stations a plan made from a sensor profile aims at (the paper's: 30).
+PLAN_STATIONS = 30
+
+
+def _nice_step(step: float) -> float:
+    """The smallest 1, 2 or 5 × 10^k cm at least ``step``."""
+    k = 10.0 ** math.floor(math.log10(step))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * k >= step - 1e-9:
+            return m * k
+    return 10.0 * k
+
+
+def plan_for_sensor(spec, *, scans_per_station: int = 200, beams="centre") -> CalibrationPlan:
+    """The default calibration plan of a scanner, from its profile.
+
+    About :data:`PLAN_STATIONS` stations spread over the profile's measuring
+    range (up to its R_max), at a round spacing (1, 2 or 5 × 10^k cm), from the first multiple
+    of the spacing at or beyond the range's near end to its far end; the
+    centre beam is the profile's straight-ahead beam. For the PB9-01
+    (10–300 cm) this is the paper's plan: every 10 cm from 10 to 300 cm.
+    For a URG-04LX (2–560 cm): every 20 cm from 20 to 560 cm.
+    """
+    # a plate beyond the mapping range (an LMS200's 81.9 m) calibrates nothing the map uses
+    lo, hi = float(spec.min_range_cm), min(float(spec.max_range_cm), float(spec.r_max_cm))
+    step = _nice_step(max((hi - lo) / (PLAN_STATIONS - 1), 1.0))
+    first = math.ceil(max(lo, step) / step - 1e-9) * step
+    n = int(math.floor((hi - first) / step + 1e-9)) + 1
+    stations = tuple(round(first + i * step, 3) for i in range(max(n, 1)))
+    centre = int(spec.centre_beam)
+    return CalibrationPlan(stations_cm=stations, scans_per_station=int(scans_per_station), beams=beams,
+                           centre_beam=None if centre == int(spec.n_beams) // 2 else centre)
+
+
+def scan_reading_cm(ranges_cm, beams="centre", centre_beam: int | None = None) -> float:
     """The calibration reading of one scan, cm (NaN = no return).
 
     Parameters
@@ -93,12 +140,13 @@ def scan_reading_cm(ranges_cm, beams="centre") -> float:
     ranges_cm : (n_beams,) array_like
         Raw ranges of the scan, NaN = no return.
     beams : "centre" or sequence of int
-        The centre beam (index ``n_beams // 2``), or beams whose valid
-        readings are averaged.
+        The centre beam, or beams whose valid readings are averaged.
+    centre_beam : int or None
+        The centre beam's index (None: ``n_beams // 2``).
     """
     r = np.asarray(ranges_cm, dtype=float)
     if isinstance(beams, str):
-        return float(r[r.size // 2])
+        return float(r[r.size // 2 if centre_beam is None else centre_beam])
     v = r[list(beams)]
     v = v[np.isfinite(v)]
     return float(v.mean()) if v.size else float("nan")
@@ -215,7 +263,7 @@ class StationCollector:
         r = np.asarray(scan.ranges_cm, dtype=float)
         if not isinstance(self.plan.beams, str) and max(self.plan.beams) >= r.size:
             raise UserError(f"scan has {r.size} beams; the plan averages beam {max(self.plan.beams)}")
-        self._current.readings_cm.append(scan_reading_cm(r, self.plan.beams))
+        self._current.readings_cm.append(scan_reading_cm(r, self.plan.beams, self.plan.centre_beam))
         return self.is_full
 
     def accept(self, *, force: bool = False) -> dict:

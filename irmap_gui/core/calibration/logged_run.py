@@ -75,7 +75,7 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
                         f"{source}: the calibration reads beam {max(plan.beams)}, "
                         f"but the scans have {n} beams (beams 0..{n - 1})"
                     )
-                current[2].append(scan_reading_cm(item.ranges_cm, plan.beams))
+                current[2].append(scan_reading_cm(item.ranges_cm, plan.beams, plan.centre_beam))
             continue
         if not isinstance(item, dict):
             continue
@@ -88,7 +88,7 @@ def stations_from_stream(items, *, source: str = "log", min_valid: int = MIN_VAL
             try:
                 plan = CalibrationPlan.from_dict(item.get("plan", {}))
                 if beams is not None:
-                    plan = CalibrationPlan(plan.stations_cm, plan.scans_per_station, beams)
+                    plan = CalibrationPlan(plan.stations_cm, plan.scans_per_station, beams, plan.centre_beam)
                 plan.validate(n_beams=10**6)  # the beam count is checked against the scans
             except UserError as exc:
                 raise CalibrationError(f"{source}: calibration_begin: {exc}") from None

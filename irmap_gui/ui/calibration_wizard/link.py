@@ -50,7 +50,7 @@ class LinkPage(QWizardPage):
         else:
             self.live.setText("The connected robot")
             self.live.setEnabled(False)
-            self.rig.setChecked(True)
+            (self.rig if wizard.rig_available else self.recorded).setChecked(True)
             live_note = ("No robot is connected. To calibrate a real scanner, close this wizard, "
                          "connect the robot from the main window, and open Tools → Calibrate… "
                          "again.")
@@ -60,7 +60,11 @@ class LinkPage(QWizardPage):
         rig_note = QLabel("A simulated PB9-01 facing a plate, with the nonlinearity and noise of "
                           "the paper. The wizard moves the plate itself and can run every station "
                           "unattended, faster than real time. The run is recorded as a log like "
-                          "any other.")
+                          "any other." + ("" if wizard.rig_available else
+                                          f" <b>Not for the {wizard.spec.model}</b>: it simulates "
+                                          "a PB9-01 only."))
+        rig_note.setObjectName("rig_note")
+        self.rig.setEnabled(wizard.rig_available)
         rig_note.setWordWrap(True)
         rig_note.setContentsMargins(24, 0, 0, 0)
         self.seed = QSpinBox()
@@ -94,7 +98,7 @@ class LinkPage(QWizardPage):
         log_row.addWidget(choose)
         layout.addLayout(log_row)
         for w in (self.log_path, choose):
-            w.setEnabled(False)
+            w.setEnabled(self.recorded.isChecked())
             self.recorded.toggled.connect(w.setEnabled)
         self.log_path.textChanged.connect(self._forget_loaded)
         self.loading = QLabel()

@@ -18,22 +18,27 @@ class PlanPage(QWizardPage):
     def __init__(self, wizard):
         super().__init__()
         self.wiz = wizard
+        spec = wizard.spec
+        self.paper = spec.name == PB9_01.name
         self.setTitle("Plan the stations")
         self.setSubTitle("Where the plate will stand and how many readings to take at each "
-                         "station. The defaults are the paper's.")
+                         "station. " + ("The defaults are the paper's." if self.paper else
+                                        f"The defaults spread the stations over the {spec.model}'s "
+                                        f"range, {spec.min_range_cm:g}–{spec.max_range_cm:g} cm."))
         plan = wizard.initial_plan
         st = plan.stations_cm
         step = (st[1] - st[0]) if len(st) > 1 else 10.0
-        self.first = self._spin(st[0], "first_cm")
-        self.last = self._spin(st[-1], "last_cm")
-        self.step = self._spin(step, "step_cm")
+        top = max(1000.0, float(spec.max_range_cm))
+        self.first = self._spin(st[0], "first_cm", top)
+        self.last = self._spin(st[-1], "last_cm", top)
+        self.step = self._spin(step, "step_cm", top)
         self.step.setMinimum(1.0)
         self.scans = QSpinBox()
         self.scans.setObjectName("scans_per_station")
         self.scans.setRange(MIN_VALID_READINGS, 100000)
         self.scans.setValue(int(plan.scans_per_station))
         self.scans.setSuffix(" scans")
-        self.centre = QRadioButton(f"The centre beam only (beam {PB9_01.centre_beam}, straight "
+        self.centre = QRadioButton(f"The centre beam only (beam {spec.centre_beam}, straight "
                                    "ahead), as in the paper")
         self.centre.setObjectName("beams_centre")
         self.central = QRadioButton("The mean of the central beams that see the plate:")
@@ -90,10 +95,10 @@ class PlanPage(QWizardPage):
         self._update()
 
     @staticmethod
-    def _spin(value: float, name: str) -> QDoubleSpinBox:
+    def _spin(value: float, name: str, top: float = 1000.0) -> QDoubleSpinBox:
         s = QDoubleSpinBox()
         s.setObjectName(name)
-        s.setRange(1.0, 1000.0)
+        s.setRange(1.0, top)
         s.setDecimals(1)
         s.setSingleStep(10.0)
         s.setSuffix(" cm")
@@ -133,13 +138,15 @@ class PlanPage(QWizardPage):
         spec = self.wiz.spec
         if stations and (stations[0] < spec.min_range_cm or stations[-1] > spec.max_range_cm):
             problems.append(
-                f"The PB9-01 measures {spec.min_range_cm:g}–{spec.max_range_cm:g} cm; stations "
+                f"The {spec.model} measures {spec.min_range_cm:g}–{spec.max_range_cm:g} cm; stations "
                 "outside that range will see no plate.")
         if stations and len(stations) < MIN_STATIONS:
             problems.append(
                 f"{len(stations)} station(s) are too few: fitting eq. (1) and training the "
                 f"corrector needs at least {MIN_STATIONS} stations spread over the range "
                 "(the paper uses 30, every 10 cm from 10 to 300 cm).")
+        # a scanner whose straight-ahead beam is not the middle one says which it is
+        centre_beam = None if spec.centre_beam == spec.n_beams // 2 else int(spec.centre_beam)
         if self.centre.isChecked():
             beams = "centre"
         else:
@@ -149,7 +156,7 @@ class PlanPage(QWizardPage):
         if stations:
             try:
                 plan = CalibrationPlan(stations_cm=stations, scans_per_station=self.scans.value(),
-                                       beams=beams)
+                                       beams=beams, centre_beam=centre_beam)
                 plan.validate(spec.n_beams)
             except UserError as exc:
                 problems.append(str(exc))

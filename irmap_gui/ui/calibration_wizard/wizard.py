@@ -9,7 +9,7 @@ import numpy as np
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import QFileDialog, QWizard
 
-from irmap_gui.core.calibration import Calibration, CalibrationPlan
+from irmap_gui.core.calibration import Calibration, CalibrationPlan, plan_for_sensor
 from irmap_gui.core.calibration_run import CalibrationRun
 from irmap_gui.core.spec import PB9_01, SensorSpec
 from irmap_gui.errors import UserError
@@ -54,8 +54,11 @@ class CalibrationWizard(QWizard):
     choose_save_path : callable ``(parent, suggested: str) -> str or None``, optional
         The "Choose…" file dialog (tests pass a function).
     plan : CalibrationPlan, optional
-        The plan the Plan page starts from (the paper's by default).
+        The plan the Plan page starts from (by default the profile's,
+        :func:`~irmap_gui.core.calibration.plan_for_sensor`: the paper's for
+        the PB9-01).
     spec : SensorSpec
+        The scanner calibrated: its range, centre beam and name.
     rig_seed, train_seed, train_restarts, train_max_iter : int
         Starting values of the rig's noise seed and the training controls.
     unattended : bool
@@ -100,9 +103,12 @@ class CalibrationWizard(QWizard):
         self._choose = choose_save_path
         self._choose_log = choose_log_path
         self.offline = None
-        self.initial_plan = plan or CalibrationPlan()
         self.spec = spec
-        self.use_rig = link is None
+        # the plan from the profile: the paper's for the PB9-01, the scanner's own range otherwise
+        self.initial_plan = plan or plan_for_sensor(spec)
+        #: the virtual rig simulates a PB9-01: another scanner is calibrated live or from a recording
+        self.rig_available = spec.name == PB9_01.name
+        self.use_rig = link is None and self.rig_available
         self.rig_seed = int(rig_seed)
         self.train_seed = int(train_seed)
         self.train_restarts = int(train_restarts)
@@ -165,7 +171,7 @@ class CalibrationWizard(QWizard):
         if len(stations) != len(logged.plan.stations_cm):
             run.plan = CalibrationPlan(stations_cm=tuple(stations),
                                        scans_per_station=logged.plan.scans_per_station,
-                                       beams=logged.plan.beams)
+                                       beams=logged.plan.beams, centre_beam=logged.plan.centre_beam)
         run.problems = list(logged.problems)
         self.offline = path
         self.run = run
