@@ -36,3 +36,18 @@ def test_the_dock_shows_the_r_max_of_a_log_that_names_its_scanner(qtbot, make_wi
     qtbot.waitUntil(lambda: dock.r_max.value() == 300.0, timeout=TIMEOUT_MS)
     assert "from the log" not in dock.sensor_label.text()
     assert win.worker.settings.r_max_cm == 300.0
+
+
+def test_the_calibration_wizard_takes_the_scanner_of_the_open_log(qtbot, make_window, tmp_path):
+    log = rd.write_carmen(tmp_path / "run.clf", rd.simulated_run(n=12))
+    win = make_window()
+    _opened(qtbot, win, log)
+    win.open_calibration_wizard()
+    wiz = win.calibration_window
+    qtbot.waitUntil(lambda: wiz.isVisible(), timeout=TIMEOUT_MS)
+    try:
+        assert wiz.spec.n_beams == rd.N_BEAMS and wiz.spec.name != "pb9-01"
+        assert wiz.initial_plan.stations_cm[-1] <= rd.MAX_M * 100.0
+        assert not wiz.rig_available
+    finally:
+        wiz.reject()
