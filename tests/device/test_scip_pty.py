@@ -370,7 +370,7 @@ def test_on_disk_counts_scip_scans_across_read_blocks(tmp_path):
     lines = [b"#irlog 1 {}\n"]
     expected = 0
     i = 0
-    while sum(map(len, lines)) < 3 << 20:
+    while i < 60_000:  # about 3 MiB: three read blocks
         t = f"{1000 + i * 0.1:.6f}".encode()
         if i % 7 == 3:
             lines += [t + b" RX MD0044072501000\\n\n", t + b" RX 00P\\n\n"]  # the command's ack
@@ -384,4 +384,5 @@ def test_on_disk_counts_scip_scans_across_read_blocks(tmp_path):
         i += 1
     log = tmp_path / "scip.irlog"
     log.write_bytes(b"".join(lines))
+    assert log.stat().st_size > 2 << 20
     assert on_disk(log)["scans"] == expected
