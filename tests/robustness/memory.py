@@ -93,6 +93,7 @@ def hwm():
     for line in open("/proc/self/status"):
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) * 1024
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.pipeline.sources import open_log_source
 from irmap_gui.store.session import load_session
 import irmap_gui.store.readers.rosbag, irmap_gui.store.readers.mcap_reader  # noqa: F401
@@ -105,7 +106,7 @@ if sys.argv[2] == "session":
     log.write_bytes(s.log_bytes)  # as the app does: the log replayed from a file
     del s
     path = log
-src = open_log_source(path)
+src = open_log_source(path, PB9_01)
 for scan in src.iter_scans():
     n += 1
 print(json.dumps({"baseline_rss": before, "peak_rss": hwm(), "scans": n}))

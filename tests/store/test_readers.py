@@ -175,3 +175,42 @@ def test_replay_json_has_the_irlog_keys_plus_format_and_sensor(files, tmp_path):
         assert d["scans"] == N and d["mapped_scans"] == N
         assert d["format"] == ("carmen" if kind.startswith("carmen") else kind)
         assert d["sensor"]["n_beams"] == rd.N_BEAMS
+
+
+@pytest.mark.parametrize("kind", ["carmen", "rosbag2", "mcap"])
+def test_scans_are_held_as_arrays_and_give_back_the_floats_of_the_file(kind, files, run):
+    log = open_log_source(files[kind], PB9_01)
+    table = log.scans
+    # a scan costs its numbers: ranges as the file has them, seven numbers besides
+    itemsize = 8 if kind == "carmen" else 4   # text is float64, a LaserScan float32
+    assert table.ranges.dtype.itemsize == itemsize
+    assert table.nbytes == N * (rd.N_BEAMS * itemsize + 7 * 8)
+    for k in (0, 5, N - 1):
+        s = log.scan(k)
+        r = run.ranges_m[k]
+        if kind != "carmen":
+            r = r.astype(np.float32).astype(float)   # what the LaserScan carried
+        expect = np.where(run.ranges_m[k] > rd.MAX_M, np.nan, r * 100.0)
+        np.testing.assert_array_equal(s.ranges_cm, expect)   # the same floats, NaN where no return
+        assert s.seq == k and s.t_s == pytest.approx(run.t_s[k]) and s.ranges_cm.dtype == float
+    assert [s.seq for s in log.iter_scans(N - 3)] == [N - 3, N - 2, N - 1]
+
+
+def test_a_read_log_of_scans_gives_them_back_exactly(tmp_path):
+    from irmap_gui.core.scan import Pose, Scan
+    from irmap_gui.store.readers.base import ReadLog, ScanTable
+
+    rng = np.random.default_rng(3)
+    scans = [Scan(7 + i, 0.1 * i + 1e-7, np.where(rng.random(PB9_01.n_beams) < 0.2, np.nan,
+                                                  rng.random(PB9_01.n_beams) * 300),
+                  None if i == 1 else Pose(rng.random(), -rng.random(), 3.0 * i), 1e9 + i / 3)
+             for i in range(5)]
+    log = ReadLog(tmp_path / "x.log", "scip2", PB9_01, scans, [])
+    assert isinstance(log.scans, ScanTable) and len(log) == 5
+    np.testing.assert_array_equal(log.host_times, [s.host_t_s for s in scans])
+    for a, b in zip(scans, log.iter_scans()):
+        assert (b.seq, b.t_s, b.pose, b.host_t_s) == (a.seq, a.t_s, a.pose, a.host_t_s)
+        np.testing.assert_array_equal(b.ranges_cm, a.ranges_cm)
+    assert log.scan(-1).seq == 11
+    with pytest.raises(IndexError):
+        log.scan(5)

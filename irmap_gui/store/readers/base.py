@@ -1,10 +1,12 @@
 """What every log reader gives: the scans of a file, held in memory, behind the replay interface.
 
-A foreign log (CARMEN, ROS 2 bag, MCAP) is read whole once into
-:class:`~irmap_gui.core.scan.Scan`\\ s; :class:`ReadLog` then answers as a
-:class:`~irmap_gui.store.replay.Replay` does (``n_scans``, ``scan(i)``,
-``iter_scans``, ``host_times``, ``problems``, ``summary()``), so replay,
-seeks, re-maps, sessions and exports take it unchanged.
+A foreign log (CARMEN, ROS 2 bag, MCAP) is read whole once into a
+:class:`ScanTable` (one row a scan: its ranges in one array, its times and
+pose in another; a :class:`~irmap_gui.core.scan.Scan` is made when asked
+for, so a scan costs its numbers, not a few objects); :class:`ReadLog` then
+answers as a :class:`~irmap_gui.store.replay.Replay` does (``n_scans``,
+``scan(i)``, ``iter_scans``, ``host_times``, ``problems``, ``summary()``),
+so replay, seeks, re-maps, sessions and exports take it unchanged.
 """
 
 from __future__ import annotations
@@ -93,6 +95,106 @@ def interpolate_poses(t_pose: np.ndarray, poses: np.ndarray, t: float) -> Pose |
                 float(p0[2] + a * dth))
 
 
+#: Rows a :class:`TableBuilder` allocates at a time.
+_CHUNK = 4096
+#: The columns of a scan's row besides its ranges.
+_SEQ, _T, _HOST, _HAS_POSE, _X, _Y, _TH = range(7)
+
+
+class TableBuilder:
+    """Rows of numbers appended one at a time into arrays of :data:`_CHUNK` rows.
+
+    Ranges are kept in the units the file gives them (``scale`` turns them
+    into cm on access): float32 while every value given is exactly a
+    float32 (a LaserScan's), float64 from the first that is not; so a scan
+    gives back exactly the floats it would have had held as a ``Scan``.
+    """
+
+    def __init__(self, width: int, dtype=np.float32):
+        self.width, self.dtype = int(width), np.dtype(dtype)
+        self.chunks: list[np.ndarray] = []
+        self.n = 0
+
+    def append(self, row) -> None:
+        k = self.n % _CHUNK
+        if k == 0:
+            self.chunks.append(np.empty((_CHUNK, self.width), dtype=self.dtype))
+        row = np.asarray(row, dtype=float)
+        if self.dtype != np.float64:
+            narrow = row.astype(self.dtype)
+            if not np.array_equal(narrow, row, equal_nan=True):
+                # float32 -> float64 is exact: what is kept so far stays as given
+                self.dtype = np.dtype(np.float64)
+                self.chunks = [c.astype(np.float64) for c in self.chunks]
+        self.chunks[-1][k] = row
+        self.n += 1
+
+    def array(self) -> np.ndarray:
+        """The rows as one (n, width) array (the chunks are released)."""
+        out = np.empty((self.n, self.width), dtype=self.dtype)
+        at = 0
+        while self.chunks:
+            c = self.chunks.pop(0)
+            m = min(_CHUNK, self.n - at)
+            out[at:at + m] = c[:m]
+            at += m
+        return out
+
+
+class ScanTable:
+    """Scans held as arrays, one row a scan; ``table[i]`` makes the :class:`Scan`.
+
+    Parameters
+    ----------
+    rows : (n, 7) ndarray of float64
+        seq, t_s, host_t_s, has pose (1/0), x_cm, y_cm, theta_rad.
+    ranges : (n, n_beams) ndarray of float32 or float64
+        In the file's units; times ``scale`` they are the cm a Scan holds.
+    """
+
+    def __init__(self, rows: np.ndarray, ranges: np.ndarray, scale: float = 1.0):
+        self.rows, self.ranges, self.scale = rows, ranges, float(scale)
+        for a in (self.rows, self.ranges):
+            a.setflags(write=False)
+
+    @classmethod
+    def from_scans(cls, scans, n_beams: int):
+        """The table of a list of scans; a list whose scans differ in width is kept as it is."""
+        scans = list(scans)
+        if any(len(s.ranges_cm) != n_beams for s in scans):
+            return scans
+        rows = TableBuilder(7, np.float64)
+        ranges = TableBuilder(n_beams, np.float64)
+        for s in scans:
+            p = s.pose
+            rows.append((s.seq, s.t_s, s.host_t_s, p is not None, *(
+                (p.x_cm, p.y_cm, p.theta_rad) if p is not None else (np.nan,) * 3)))
+            ranges.append(s.ranges_cm)
+        return cls(rows.array(), ranges.array())
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __getitem__(self, i: int) -> Scan:
+        r = self.rows[i]
+        cm = self.ranges[i].astype(np.float64)
+        if self.scale != 1.0:
+            cm *= self.scale
+        pose = Pose(float(r[_X]), float(r[_Y]), float(r[_TH])) if r[_HAS_POSE] else None
+        return Scan(int(r[_SEQ]), float(r[_T]), cm, pose, float(r[_HOST]))
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+    @property
+    def host_times(self) -> np.ndarray:
+        return np.array(self.rows[:, _HOST], dtype=float)
+
+    @property
+    def nbytes(self) -> int:
+        return self.rows.nbytes + self.ranges.nbytes
+
+
 @dataclass
 class ReadLog:
     """A log read whole: its scans, its sensor, what could not be read.
@@ -104,7 +206,7 @@ class ReadLog:
         ``carmen``, ``rosbag2`` or ``mcap``.
     spec : SensorSpec
         The sensor as the file describes it (or as ``--sensor`` named it).
-    scans : list of Scan
+    scans : ScanTable (or a list of Scan, which it becomes)
     problems : list of ReadProblem
         Damage found; reading stopped at a truncation, skipped a bad line.
     meta : dict
@@ -127,7 +229,12 @@ class ReadLog:
 
     def __post_init__(self):
         self.path = Path(self.path)
-        self.scan_host_times = np.array([s.host_t_s for s in self.scans], dtype=float)
+        if not isinstance(self.scans, ScanTable):
+            self.scans = ScanTable.from_scans(self.scans, self.spec.n_beams)
+        if isinstance(self.scans, ScanTable):
+            self.scan_host_times = self.scans.host_times
+        else:
+            self.scan_host_times = np.array([s.host_t_s for s in self.scans], dtype=float)
         self.scan_host_times.setflags(write=False)
 
     @property
@@ -147,7 +254,8 @@ class ReadLog:
     __getitem__ = scan
 
     def iter_scans(self, start: int = 0, stop: int | None = None):
-        yield from self.scans[start:stop]
+        for i in range(*slice(start, stop).indices(len(self.scans))):
+            yield self.scans[i]
 
     @property
     def host_times(self) -> np.ndarray:

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from irmap_gui.core.scan import Pose, Scan
 from irmap_gui.core.spec import MountPose, SensorSpec
-from irmap_gui.store.readers.base import LogReadError, ReadLog, ReadProblem, spec_from_layout
+from irmap_gui.store.readers.base import (LogReadError, ReadLog, ReadProblem, ScanTable,
+                                          TableBuilder, spec_from_layout)
 
 #: Readings at or above this (metres) mean no return (the LMS200's 81.91 m code).
 NO_RETURN_M = 81.9
@@ -98,7 +98,8 @@ def read_carmen(path, spec: SensorSpec | None = None, *, cancel=None) -> ReadLog
         raise LogReadError(f"{path}: no such log file")
     problems: list[ReadProblem] = []
     params: dict[str, str] = {}
-    scans: list[Scan] = []
+    rows = TableBuilder(7, np.float64)        # seq, t, host, has pose, x, y, theta
+    ranges_cm = None                          # a TableBuilder of float64 (decimal text is no float32)
     layout_by_kind: dict[str, tuple] = {}
     kinds: dict[str, int] = {}
     n_beams = None
@@ -144,21 +145,22 @@ def read_carmen(path, spec: SensorSpec | None = None, *, cancel=None) -> ReadLog
                             continue
                         if n_beams is None:
                             n_beams = len(ranges)
+                            ranges_cm = TableBuilder(n_beams, np.float64)
                             if layout is not None:
                                 layout_by_kind[kind] = layout
                         elif len(ranges) != n_beams:
                             raise _Bad(f"{len(ranges)} readings where the log's scans have {n_beams}")
                         r = np.asarray(ranges, dtype=float)
                         cm = np.where((r >= NO_RETURN_M) | (r <= 0), np.nan, r * 100.0)
-                        scans.append(Scan(len(scans), t_s, cm,
-                                          Pose(robot[0] * 100.0, robot[1] * 100.0, robot[2]),
-                                          logger))
+                        rows.append((rows.n, t_s, logger, 1.0,
+                                     robot[0] * 100.0, robot[1] * 100.0, robot[2]))
+                        ranges_cm.append(cm)
                 except _Bad as exc:
                     problems.append(ReadProblem(str(path), f"line {line_no}", f"{kind}: {exc}"))
         except (EOFError, OSError, zlib.error) as exc:
             problems.append(ReadProblem(str(path), f"line {line_no + 1}",
                                         f"the compressed file is damaged or cut short ({exc})"))
-    if not scans:
+    if not rows.n:
         detail = f"; first problem: {problems[0]}" if problems else ""
         raise LogReadError(f"{path}: no laser message (FLASER, RLASER, ROBOTLASER1) to map{detail}")
     if spec is None:
@@ -166,6 +168,7 @@ def read_carmen(path, spec: SensorSpec | None = None, *, cancel=None) -> ReadLog
     elif spec.n_beams != n_beams:
         raise LogReadError(f"{path}: the scans have {n_beams} beams; sensor {spec.model} "
                            f"has {spec.n_beams}")
+    scans = ScanTable(rows.array(), ranges_cm.array())
     return ReadLog(path, "carmen", spec, scans, problems,
                    meta={"messages": dict(sorted(kinds.items())), "laser": laser_kind,
                          "params": params},

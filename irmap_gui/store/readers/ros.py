@@ -12,10 +12,9 @@ import math
 
 import numpy as np
 
-from irmap_gui.core.scan import Scan
 from irmap_gui.core.spec import SensorSpec
-from irmap_gui.store.readers.base import (LogReadError, ReadLog, ReadProblem, interpolate_poses,
-                                          spec_from_layout)
+from irmap_gui.store.readers.base import (LogReadError, ReadLog, ReadProblem, ScanTable,
+                                          TableBuilder, interpolate_poses, spec_from_layout)
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -103,8 +102,11 @@ class ScanCollector:
     def __init__(self, path, fmt: str, spec: SensorSpec | None, scan_topic, odom_topic):
         self.path, self.fmt, self.spec = path, fmt, spec
         self.scan_topic, self.odom_topic = scan_topic, odom_topic
-        self.raw: list = []            # (t_s, host_t_s, ranges_cm)
-        self.odom: list = []
+        # the scans as they come: (t_s, host_t_s) and the ranges in metres as given
+        # (NaN where not a reading), float32 as a LaserScan carries them
+        self.times = TableBuilder(2, np.float64)
+        self.ranges: TableBuilder | None = None
+        self.odom = TableBuilder(4, np.float64)   # t_s, x_cm, y_cm, theta
         self.layout = None
         self.problems: list[ReadProblem] = []
         self.records = 0
@@ -128,14 +130,18 @@ class ScanCollector:
             return
         lo, hi = layout[3], layout[4]
         ok = np.isfinite(ranges) & (ranges >= lo) & (ranges <= hi) & (ranges > 0)
-        self.raw.append((_stamp(msg.header), host_t_s, np.where(ok, ranges * 100.0, np.nan)))
+        if self.ranges is None:
+            self.ranges = TableBuilder(layout[0], np.float32)
+        self.ranges.append(np.where(ok, ranges, np.nan))
+        self.times.append((_stamp(msg.header), host_t_s))
 
     def odometry(self, msg, msgtype: str) -> None:
         self.records += 1
-        self.odom.extend(odometry_sample(msg, msgtype))
+        for o in odometry_sample(msg, msgtype):
+            self.odom.append(o)
 
     def result(self, meta: dict) -> ReadLog:
-        if not self.raw:
+        if not self.times.n:
             detail = f"; first problem: {self.problems[0]}" if self.problems else ""
             raise LogReadError(f"{self.path}: no LaserScan message on {self.scan_topic}{detail}")
         n, first, step, lo, hi, period = self.layout
@@ -147,17 +153,30 @@ class ScanCollector:
         elif spec.n_beams != n:
             raise LogReadError(f"{self.path}: the scans of {self.scan_topic} have {n} beams; "
                                f"sensor {spec.model} has {spec.n_beams}")
-        odom = sorted(self.odom)
-        t_pose = np.array([o[0] for o in odom], dtype=float)
-        poses = np.array([o[1:] for o in odom], dtype=float).reshape(-1, 3)
-        scans, without = [], 0
-        for t, host, cm in sorted(self.raw, key=lambda r: r[0]):
-            pose = interpolate_poses(t_pose, poses, t)
-            without += pose is None
-            scans.append(Scan(len(scans), t, cm, pose, host))
-        log = ReadLog(self.path, self.fmt, spec, scans, self.problems, meta=meta,
-                      records=self.records, without_pose=without)
-        if not odom:
+        odom = self.odom.array()
+        # sorted as tuples sort: by time, then x, y, theta
+        odom = odom[np.lexsort(odom.T[::-1])]
+        t_pose, poses = odom[:, 0].copy(), odom[:, 1:].copy()
+        times = self.times.array()
+        order = np.argsort(times[:, 0], kind="stable")
+        rows = np.full((len(order), 7), np.nan)
+        rows[:, 0] = np.arange(len(order))
+        rows[:, 1:3] = times[order]
+        rows[:, 3] = 0.0
+        without = 0
+        for i in range(len(rows)):
+            pose = interpolate_poses(t_pose, poses, float(rows[i, 1]))
+            if pose is None:
+                without += 1
+            else:
+                rows[i, 3:] = (1.0, pose.x_cm, pose.y_cm, pose.theta_rad)
+        ranges = self.ranges.array()
+        self.ranges = None
+        if (np.diff(order) != 1).any():   # a copy only for a file out of time order
+            ranges = ranges[order]
+        log = ReadLog(self.path, self.fmt, spec, ScanTable(rows, ranges, scale=100.0),
+                      self.problems, meta=meta, records=self.records, without_pose=without)
+        if not len(odom):
             log.device_problems.append(f"no odometry ({self.odom_topic or 'no Odometry or /tf topic'}"
                                        "): the scans have no pose")
         return log
