@@ -118,6 +118,24 @@ def test_mcap_cut_anywhere(tmp_path, mcap_bytes, frac):
             assert log.scan(k).pose.x_cm == pytest.approx(RUN.poses[k][0] * 100)
 
 
+def test_a_cut_mcap_of_several_chunks_keeps_the_scans_before_the_cut(tmp_path):
+    # 1,600 scans: two 1 MB chunks; the cut falls in the second
+    k = 1600 // N
+    run = rd.Run(np.concatenate([RUN.t_s + j * 0.2 * N for j in range(k)]),
+                 np.tile(RUN.poses, (k, 1)), np.tile(RUN.ranges_m, (k, 1)))
+    data = rd.write_mcap(tmp_path / "whole.mcap", run).read_bytes()
+    p = tmp_path / "cut.mcap"
+    p.write_bytes(data[:int(len(data) * 0.8)])
+    log = open_log_file(p)
+    assert 500 <= len(log) < len(run.t_s)
+    assert any("cut.mcap" in str(q) for q in log.problems)
+    whole = open_log_file(tmp_path / "whole.mcap")
+    for i in (0, len(log) // 2, len(log) - 1):
+        a, b = log.scan(i), whole.scan(i)
+        assert (a.t_s, a.pose) == (b.t_s, b.pose)
+        np.testing.assert_array_equal(a.ranges_cm, b.ranges_cm)
+
+
 def test_mcap_garbage_after_the_magic(tmp_path, mcap_bytes):
     p = tmp_path / "bad.mcap"
     p.write_bytes(mcap_bytes[:8] + os.urandom(200))

@@ -18,7 +18,10 @@ def _records(path: Path):
     from mcap.reader import NonSeekingReader
 
     with open(path, "rb") as fh:
-        yield from NonSeekingReader(fh, validate_crcs=True).iter_messages()
+        # in file order: the library's log-time order holds the whole file in memory
+        # (and gives nothing of a file cut short); the scans are put in log-time
+        # order afterwards (ScanCollector)
+        yield from NonSeekingReader(fh, validate_crcs=True).iter_messages(log_time_order=False)
 
 
 def read_mcap(path, spec: SensorSpec | None = None, *, scan_topic=None, odom_topic=None,
@@ -66,7 +69,7 @@ def read_mcap(path, spec: SensorSpec | None = None, *, scan_topic=None, odom_top
                 col.problems.append(ReadProblem(str(path), where, f"cannot decode: {exc}"))
                 continue
             if topics[channel.topic] == LASER_SCAN:
-                col.laser(decoded, msg.log_time * 1e-9, where)
+                col.laser(decoded, msg.log_time * 1e-9, where, log_time=msg.log_time)
             else:
                 col.odometry(decoded, odom_type)
     except LogReadError:

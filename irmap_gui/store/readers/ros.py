@@ -9,6 +9,7 @@ Both readers hand over decoded messages with the same attribute names.
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
@@ -107,11 +108,13 @@ class ScanCollector:
         self.times = TableBuilder(2, np.float64)
         self.ranges: TableBuilder | None = None
         self.odom = TableBuilder(4, np.float64)   # t_s, x_cm, y_cm, theta
+        self.log_times = array("q")
         self.layout = None
         self.problems: list[ReadProblem] = []
         self.records = 0
 
-    def laser(self, msg, host_t_s: float, where: str) -> None:
+    def laser(self, msg, host_t_s: float, where: str, log_time: int | None = None) -> None:
+        """One LaserScan; ``log_time`` (ns), where given, orders scans of the same stamp."""
         self.records += 1
         ranges = np.asarray(msg.ranges, dtype=float)
         layout = (len(ranges), float(msg.angle_min), float(msg.angle_increment),
@@ -134,6 +137,8 @@ class ScanCollector:
             self.ranges = TableBuilder(layout[0], np.float32)
         self.ranges.append(np.where(ok, ranges, np.nan))
         self.times.append((_stamp(msg.header), host_t_s))
+        if log_time is not None:
+            self.log_times.append(int(log_time))
 
     def odometry(self, msg, msgtype: str) -> None:
         self.records += 1
@@ -158,7 +163,12 @@ class ScanCollector:
         odom = odom[np.lexsort(odom.T[::-1])]
         t_pose, poses = odom[:, 0].copy(), odom[:, 1:].copy()
         times = self.times.array()
-        order = np.argsort(times[:, 0], kind="stable")
+        if len(self.log_times) == len(times):
+            # as if read in log-time order, then sorted by stamp
+            order = np.lexsort((np.arange(len(times)), np.frombuffer(self.log_times, np.int64),
+                                times[:, 0]))
+        else:
+            order = np.argsort(times[:, 0], kind="stable")
         rows = np.full((len(order), 7), np.nan)
         rows[:, 0] = np.arange(len(order))
         rows[:, 1:3] = times[order]
