@@ -106,7 +106,7 @@ if sys.argv[2] == "session":
     log.write_bytes(s.log_bytes)  # as the app does: the log replayed from a file
     del s
     path = log
-src = open_log_source(path, PB9_01)  # a log that names its scanner maps with its own
+src = open_log_source(path, PB9_01)
 for scan in src.iter_scans():
     n += 1
 print(json.dumps({"baseline_rss": before, "peak_rss": hwm(), "scans": n}))
