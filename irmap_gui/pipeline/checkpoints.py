@@ -201,6 +201,10 @@ class CheckpointedMapper:
         self.pose_stage = None
         self._poses = []
         self._carry = None
+        self._map_anew()
+
+    def _map_anew(self) -> None:
+        """A fresh mapper at scan 0, its checkpoints gone but the first."""
         self.mapper = self._make_mapper()
         self.position = 0
         self._forget_last()
@@ -256,13 +260,7 @@ class CheckpointedMapper:
         if last_stage is not None and ok[n - 1]:
             # the stage goes on in its own frame: later poses follow the last optimised one
             self._carry = _compose(tuple(rows[n - 1]), _inverse(last_stage))
-        self.mapper = self._make_mapper()
-        self.position = 0
-        self._forget_last()
-        self.grid_replaced = True
-        self._checkpoints.clear()
-        self._checkpoint_bytes = 0
-        self._save_checkpoint()
+        self._map_anew()
 
     def _stage_pose(self, i: int):
         st = self.pose_stage
