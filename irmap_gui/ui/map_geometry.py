@@ -162,3 +162,34 @@ def growth_shift(prev: MapSnapshot, snap: MapSnapshot) -> tuple[int, int] | None
     if d_row + ph > h or d_col + pw > w:
         return None
     return d_row, d_col
+
+
+def prev_is_on_screen(prev: MapSnapshot, snap: MapSnapshot) -> bool:
+    """Do ``prev``'s arrays still hold what the view drew from them?
+
+    True when nothing can have changed them since: the next version
+    follows directly, or they are frozen (no writeable array beneath).
+    """
+    return snap.version == prev.version + 1 or (
+        is_frozen(prev.log_odds) and is_frozen(prev.counts))
+
+
+def region_to_redraw(prev: MapSnapshot, snap: MapSnapshot):
+    """What to recolour after ``prev`` to show ``snap``: ``(mode, region)``, mode
+    ``"region"`` (the changed box), ``"diff"`` (what differs) or ``"full"``."""
+    h, w = snap.shape
+    if snap.version == prev.version + 1:
+        r0, r1, c0, c1 = (int(v) for v in snap.changed)
+        r0, r1 = max(r0, 0), min(r1, h)
+        c0, c1 = max(c0, 0), min(c1, w)
+        if r0 >= r1 or c0 >= c1:
+            return "region", None
+        return "region", (r0, r1, c0, c1)
+    # snapshots were skipped (or a run restarted): the changed region only
+    # covers the last step, so find what differs from what is on screen
+    if not prev_is_on_screen(prev, snap):
+        # a mirror updated in place: what was drawn is no longer known
+        return "full", (0, h, 0, w)
+    if snap.log_odds is prev.log_odds and snap.counts is prev.counts:
+        return "diff", None
+    return "diff", diff_box(snap.log_odds, snap.counts, prev.log_odds, prev.counts)

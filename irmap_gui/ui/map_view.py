@@ -28,7 +28,7 @@ from irmap_gui.core.snapshot import MapSnapshot
 from irmap_gui.ui import colormaps
 from irmap_gui.ui.map_geometry import format_length_cm, thin_polyline  # noqa: F401  (public here too)
 from irmap_gui.ui.map_geometry import (
-    check_snapshot, diff_box, grid_rect, growth_shift, is_frozen, observed_box, points_of, union_box,
+    check_snapshot, diff_box, grid_rect, growth_shift, observed_box, points_of, prev_is_on_screen, region_to_redraw, union_box,
 )
 from irmap_gui.ui.map_items import (  # noqa: F401  (the robot's outline: public here too)
     ROBOT_FILL, ROBOT_HEADING_CM, ROBOT_OUTLINE_CM, CellGridItem, MapViewBox, PathLegend, PathsLayer, RobotItem,
@@ -311,7 +311,7 @@ class MapView(QtWidgets.QWidget):
         elif snapshot.grid_changed or key != self._grid_key:
             old_view = self.view_box.viewRect()
             shift = growth_shift(prev, snapshot)
-            if shift is not None and self._prev_is_on_screen(prev, snapshot):
+            if shift is not None and prev_is_on_screen(prev, snapshot):
                 self.last_update = ("grow", self._grow(prev, snapshot, key, shift))
             else:
                 self._rebuild(snapshot, key)
@@ -324,7 +324,7 @@ class MapView(QtWidgets.QWidget):
                 self._snap = snapshot
                 self.fit()
         else:
-            mode, region = self._region_to_redraw(prev, snapshot)
+            mode, region = region_to_redraw(prev, snapshot)
             if region is not None:
                 self._redraw_region(snapshot, region)
             self.last_update = (mode, region)
@@ -547,34 +547,6 @@ class MapView(QtWidgets.QWidget):
         self.image.setImage(colormaps.unpack(packed), autoLevels=False)
         f = 2 ** level  # a level-k pixel covers 2**k x 2**k cells from the grid's corner
         self.image.setRect(grid_rect((packed.shape[0] * f, packed.shape[1] * f), *self._grid_key[1:]))
-
-    @staticmethod
-    def _prev_is_on_screen(prev: MapSnapshot, snap: MapSnapshot) -> bool:
-        """Do ``prev``'s arrays still hold what the view drew from them?
-
-        True when nothing can have changed them since: the next version
-        follows directly, or they are frozen (no writeable array beneath).
-        """
-        return snap.version == prev.version + 1 or (
-            is_frozen(prev.log_odds) and is_frozen(prev.counts))
-
-    def _region_to_redraw(self, prev: MapSnapshot, snap: MapSnapshot):
-        h, w = snap.shape
-        if snap.version == prev.version + 1:
-            r0, r1, c0, c1 = (int(v) for v in snap.changed)
-            r0, r1 = max(r0, 0), min(r1, h)
-            c0, c1 = max(c0, 0), min(c1, w)
-            if r0 >= r1 or c0 >= c1:
-                return "region", None
-            return "region", (r0, r1, c0, c1)
-        # snapshots were skipped (or a run restarted): the changed region only
-        # covers the last step, so find what differs from what is on screen
-        if not self._prev_is_on_screen(prev, snap):
-            # a mirror updated in place: what was drawn is no longer known
-            return "full", (0, h, 0, w)
-        if snap.log_odds is prev.log_odds and snap.counts is prev.counts:
-            return "diff", None
-        return "diff", diff_box(snap.log_odds, snap.counts, prev.log_odds, prev.counts)
 
     def _grow(self, prev: MapSnapshot, snap: MapSnapshot, key, shift) -> tuple | None:
         """Take over the old colours into a grown grid; colour what is new.
