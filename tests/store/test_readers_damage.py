@@ -95,6 +95,18 @@ def test_beam_count_change_is_reported(tmp_path):
     assert len(log) == N and log.problems and "b.log: line" in str(log.problems[-1])
 
 
+def test_huge_numbers_are_a_named_problem_not_an_overflow(tmp_path):
+    # 1e307 m is finite as a float but not as centimetres, and no building is that large
+    lines = ["FLASER 3 1e308 1.0 2.0 1e307 0 0 1e307 0 0 1.0 host 1.0",
+             "FLASER 3 1e308 1.0 2.0 0.5 0 0 0.5 0 0 2.0 host 2.0"]
+    p = tmp_path / "h.log"
+    p.write_text("\n".join(lines) + "\n")
+    with np.errstate(over="raise"):
+        log = open_log_file(p)
+    assert len(log) == 1 and np.isnan(log.scans.ranges[0, 0])
+    assert "h.log: line" in str(log.problems[-1]) and "out of range" in str(log.problems[-1])
+
+
 @pytest.fixture(scope="module")
 def mcap_bytes(tmp_path_factory):
     p = rd.write_mcap(tmp_path_factory.mktemp("m") / "r.mcap", RUN)

@@ -23,6 +23,8 @@ from irmap_gui.store.readers.base import (LogReadError, ReadLog, ReadProblem, Sc
 
 #: Readings at or above this (metres) mean no return (the LMS200's 81.91 m code).
 NO_RETURN_M = 81.9
+# A pose farther than this from the log's origin is a damaged line, not a building.
+MAX_POSE_M = 1e6
 #: R_max for mapping when the file gives the LMS200's code as its maximum.
 DEFAULT_MAX_RANGE_M = 8.0
 LASERS = ("FLASER", "RLASER", "ROBOTLASER1")
@@ -150,8 +152,13 @@ def read_carmen(path, spec: SensorSpec | None = None, *, cancel=None) -> ReadLog
                                 layout_by_kind[kind] = layout
                         elif len(ranges) != n_beams:
                             raise _Bad(f"{len(ranges)} readings where the log's scans have {n_beams}")
+                        if not all(abs(v) < MAX_POSE_M for v in robot[:2]):
+                            raise _Bad(f"robot pose ({robot[0]:g}, {robot[1]:g}) m is out of range "
+                                       f"(more than {MAX_POSE_M:g} m from the origin)")
                         r = np.asarray(ranges, dtype=float)
-                        cm = np.where((r >= NO_RETURN_M) | (r <= 0), np.nan, r * 100.0)
+                        cm = np.full(r.shape, np.nan)
+                        ok = (r > 0) & (r < NO_RETURN_M)        # no overflow for huge values
+                        cm[ok] = r[ok] * 100.0
                         rows.append((rows.n, t_s, logger, 1.0,
                                      robot[0] * 100.0, robot[1] * 100.0, robot[2]))
                         ranges_cm.append(cm)
