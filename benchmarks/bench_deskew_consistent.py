@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from irmap_gui.core.spec import PB9_01
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
@@ -95,7 +97,7 @@ def part1(path: Path, limit):
     from irmap_gui.device.world import World
     from irmap_gui.pipeline.offline import load_scans, score_map, trajectory_errors, true_poses_for
 
-    scans, replay = load_scans(path, pose="odometry")
+    scans, replay = load_scans(path, PB9_01, pose="odometry")
     scans = [s for s in scans if s.pose is not None][:limit]
     spec = replay.spec
     world = World.load(replay.meta["world"])
@@ -136,7 +138,7 @@ def part2(path: Path, limit, deskewed: bool):
     from irmap_gui.pipeline.offline import load_scans, true_poses_for
     from irmap_gui.pipeline.pose_stage import stage_tracker_settings
 
-    scans, replay = load_scans(path, pose="odometry")
+    scans, replay = load_scans(path, PB9_01, pose="odometry")
     scans = [s for s in scans if s.pose is not None][:limit]
     spec = replay.spec
     true = true_poses_for(path, scans)

@@ -27,6 +27,8 @@ import argparse
 import json
 from pathlib import Path
 
+from irmap_gui.core.spec import PB9_01
+
 ROOT = Path(__file__).resolve().parents[1]
 WORLDS = ("lecture_room", "office_thin", "corridor_doors", "cluttered_lab", "loop_ring")
 EXTENTS = (0.0, 1.0, 2.0, 3.0)
@@ -57,7 +59,7 @@ def score_log(path: Path, configs) -> list[dict]:
     from irmap_gui.device.world import World
     from irmap_gui.pipeline.offline import load_scans, map_scans, score_map, true_poses_for
 
-    scans, replay = load_scans(path, pose="odometry")
+    scans, replay = load_scans(path, PB9_01, pose="odometry")
     spec = replay.spec
     world = World.load(replay.meta["world"])
     true = true_poses_for(path, scans)

@@ -118,7 +118,7 @@ def make_window(tmp: Path, settings=None, **worker_kw):
 
     def factory(s, c, sp, rd):
         chosen = dataclasses.replace(settings if settings is not None else s, pose=POSE)
-        return MappingWorker(chosen, c, sp, recordings_dir=rd, **worker_kw)
+        return MappingWorker(chosen, c, spec=sp, recordings_dir=rd, **worker_kw)
 
     win = MainWindow(factory, settings_store=SettingsStore(tmp / f"s{time.monotonic_ns()}.ini"),
                      recordings_dir=tmp / "recordings", confirm=lambda *a: True, check_recovery=False)

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from irmap_gui.core.spec import PB9_01
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "core" / "pose"))
 
 
@@ -92,7 +94,7 @@ def scans(world_file, noise: bool, n: int, seed: int, draw_seed: int, beyond_max
     while len(robot.scan_poses) < n and not robot.path_done:
         robot.advance(0.16)
     poses = np.array([[p.x_cm, p.y_cm, p.theta_rad] for p in list(robot.scan_poses)[:n]])
-    mapper = Mapper()
+    mapper = Mapper(spec=PB9_01)
     return poses, [points(mapper, r, beyond_max_cm) for r in _sim.scans_at(w, poses, seed=draw_seed)]
 
 

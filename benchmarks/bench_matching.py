@@ -33,6 +33,7 @@ import _sim  # noqa: E402
 
 from irmap_gui.core.mapper import Mapper  # noqa: E402
 from irmap_gui.core.pose import matcher, tracker  # noqa: E402
+from irmap_gui.core.spec import PB9_01  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -44,14 +45,14 @@ def main(argv=None) -> int:
     poses, ranges, _ = _sim.run("lecture_room", a.scans)
     n = len(poses)
     # warm the compiled kernels
-    warm = tracker.PoseTracker(Mapper())
+    warm = tracker.PoseTracker(Mapper(spec=PB9_01))
     for k in range(3):
         warm.step(poses[k], ranges[k])
 
     t_map, t_match = [], []
     for _ in range(a.repeat):
-        mapper = Mapper()
-        tr = tracker.PoseTracker(Mapper())
+        mapper = Mapper(spec=PB9_01)
+        tr = tracker.PoseTracker(Mapper(spec=PB9_01))
         for k in range(n):
             pts = tr.points(ranges[k])
             if k > 0:
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
 
     odo = _sim.drifting_odometry(poses, 0.02, 1.0)
     t0 = time.perf_counter()
-    corrected, steps, tr = tracker.track_run(odo, ranges)
+    corrected, steps, tr = tracker.track_run(odo, ranges, Mapper(spec=PB9_01))
     t_track = (time.perf_counter() - t0) / n * 1e6
     from irmap_gui.core.pose.trajectory_error import ape_rmse_cm, rpe_percent
     out = {

@@ -29,6 +29,8 @@ import json
 import time
 from pathlib import Path
 
+from irmap_gui.core.spec import PB9_01
+
 CASES = {
     "exact": ("lecture_room", []),
     "drift2": ("lecture_room", ["--odom-scale", "0.02", "--odom-drift", "1"]),
@@ -70,19 +72,19 @@ def run_case(path: Path, mode: str, limit: int | None = None) -> dict:
     from irmap_gui.pipeline.offline import (load_scans, map_scans, score_map, trajectory_errors,
                                             true_poses_for)
 
-    scans, replay = load_scans(path, pose=mode)
+    scans, replay = load_scans(path, PB9_01, pose=mode)
     scans = scans[:limit]
     world = World.load(replay.meta["world"])
     true = true_poses_for(path, scans)
     settings = replace(MapperSettings(), pose=mode).validate()
-    mapper = Mapper(settings)
+    mapper = Mapper(settings, spec=PB9_01)
     # CPU time of this process: the wall clock of a shared machine measures the neighbours
     t0 = time.process_time()
     run = map_scans(mapper, scans, start_pose=true[0])
     seconds = time.process_time() - t0
     by_seq = {s.seq: row for s, row in zip(scans, true)}
     mapped_true = [by_seq[s.seq] for s in run.mapped]
-    scores = score_map(mapper.grid, world, [Pose(*map(float, p)) for p in true])
+    scores = score_map(mapper.grid, world, [Pose(*map(float, p)) for p in true], PB9_01)
     st = run.stage.stats.as_dict()
     return {"mode": mode, "scans": len(run.mapped), "f1": round(scores["f1"], 4),
             **{k: (None if v is None else round(v, 2))

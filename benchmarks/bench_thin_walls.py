@@ -52,6 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
+from irmap_gui.core.spec import PB9_01
+
 ROOT = Path(__file__).resolve().parents[1]
 WORLDS = ("office_thin", "cluttered_lab", "corridor_doors", "loop_ring", "lecture_room")
 MAPPINGS = ("bayes", "direct", "inverse")
@@ -92,7 +94,7 @@ def load_run(path: Path):
     from irmap_gui.device.world import World
     from irmap_gui.pipeline.offline import load_scans, true_poses_for
 
-    scans, replay = load_scans(path, pose="odometry")
+    scans, replay = load_scans(path, PB9_01, pose="odometry")
     world = World.load(replay.meta["world"])
     true = true_poses_for(path, scans)
     poses = [Pose(*map(float, row)) for row in true] if true is not None else [s.pose for s in scans]

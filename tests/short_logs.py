@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from irmap_gui.core.spec import PB9_01
+
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_LOG = REPO / "sample_logs" / "lecture_room.irlog"
 
@@ -34,7 +36,7 @@ def straight_map(log_path, n_scans=None, settings=None):
     from irmap_gui.store.replay import Replay
 
     replay = Replay(log_path)
-    mapper = Mapper(settings or MapperSettings())
+    mapper = Mapper(settings or MapperSettings(), spec=PB9_01)
     stop = replay.n_scans if n_scans is None else n_scans
     for scan in replay.iter_scans(0, stop):
         if scan.pose is not None:

@@ -138,7 +138,7 @@ def run(args) -> int:
         print(f"irmap replay: warning: {args.log}: {msg}", file=sys.stderr)
 
     try:
-        mapper = Mapper(settings, corrector, spec)
+        mapper = Mapper(settings, corrector, spec=spec)
     except ValueError as exc:
         raise UserError(f"cannot map with these settings: {exc}") from None
     n = replay.n_scans if args.scans is None else min(args.scans, replay.n_scans)

@@ -24,7 +24,7 @@ from irmap_gui.core.settings import (  # noqa: F401  (the mapper's names, re-exp
     CORRECTIONS, MAPPINGS, NO_RETURN_RULES, OCTOMAP_CLAMP, OCTOMAP_HIT, OCTOMAP_MISS,
     MapperSettings, SettingsError, logit,
 )
-from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.core.spec import SensorSpec
 
 
 class _Kernels:
@@ -115,7 +115,7 @@ class Mapper:
         Used when ``settings.correction == "nn"``; default the profile's
         (``spec.corrector``: the paper's network, or none).
     spec : SensorSpec
-        The scanner's profile (default the PB9-01's): beam layout, eq. 1
+        Required (keyword): the scanner's profile: beam layout, eq. 1
         coefficients, default mounting, and which raw readings mean no
         return (made NaN before correction).
     threads : {1, 2}
@@ -142,8 +142,8 @@ class Mapper:
         What the last step changed.
     """
 
-    def __init__(self, settings: MapperSettings | None = None, corrector=None,
-                 spec: SensorSpec = PB9_01, threads: int = 1):
+    def __init__(self, settings: MapperSettings | None = None, corrector=None, *,
+                 spec: SensorSpec, threads: int = 1):
         # no settings: the defaults with the profile's R_max (for the PB9-01, the defaults)
         if settings is None and spec.r_max_cm != MapperSettings.r_max_cm:
             settings = replace(MapperSettings(), r_max_cm=float(spec.r_max_cm))
@@ -292,7 +292,7 @@ class Mapper:
 
     def copy(self) -> "Mapper":
         """An independent mapper with the same settings, corrector and state."""
-        m = Mapper(self.settings, self.corrector, self.spec, threads=self.threads)
+        m = Mapper(self.settings, self.corrector, spec=self.spec, threads=self.threads)
         m.set_state(self.get_state())
         return m
 

@@ -21,11 +21,10 @@ from typing import Callable
 
 import numpy as np
 
-from irmap_gui.core.spec import PB9_01
 from irmap_gui.errors import UserError
 
 
-def open_replay(path, spec=PB9_01, progress: Callable[[int, int], object] | None = None,
+def open_replay(path, spec, progress: Callable[[int, int], object] | None = None,
                 **source_options):
     """A :class:`~irmap_gui.store.replay.Replay` of a log file (or the reader of a
     CARMEN log, ROS 2 bag or MCAP file: ``source_options`` of
@@ -41,7 +40,7 @@ def open_replay(path, spec=PB9_01, progress: Callable[[int, int], object] | None
     return open_log_source(path, spec, progress=progress, **source_options)
 
 
-def load_scans(path, spec=PB9_01, progress: Callable[[int, int], object] | None = None, *,
+def load_scans(path, spec, progress: Callable[[int, int], object] | None = None, *,
                pose: str = "odometry", **source_options):
     """The scans of a log to map, through the live decoding path.
 
@@ -252,7 +251,7 @@ def trajectory_errors(estimate, truth) -> dict:
             "rpe_percent": None if rpe is None or not math.isfinite(rpe) else float(rpe)}
 
 
-def truth_for(grid, world, poses, spec=PB9_01, truth_cache: dict | None = None):
+def truth_for(grid, world, poses, spec, truth_cache: dict | None = None):
     """The world's :class:`~irmap_gui.device.world.GroundTruth` on ``grid``'s frame.
 
     ``truth_cache`` (a dict kept by the caller) spares rasterising the world
@@ -270,7 +269,7 @@ def truth_for(grid, world, poses, spec=PB9_01, truth_cache: dict | None = None):
     return truth
 
 
-def score_map(grid, world, poses, spec=PB9_01, tolerance_cells: int = 1, truth_cache=None) -> dict:
+def score_map(grid, world, poses, spec, tolerance_cells: int = 1, truth_cache=None) -> dict:
     """Scores of a mapped grid (``Mapper.grid``) against a world, overall and per region."""
     from irmap_gui.core.evaluate import evaluate_map  # scipy.ndimage: not at start-up
 

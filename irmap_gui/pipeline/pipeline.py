@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.core.spec import SensorSpec
 from irmap_gui.pipeline import stats as st
 from irmap_gui.pipeline.checkpoints import CheckpointedMapper
 from irmap_gui.pipeline.live import LiveLink
@@ -71,6 +71,8 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
     corrector : Corrector or None
         The range corrector (the paper's network when None).
     spec : SensorSpec
+        Required (keyword): the profile of the app's scanner, used for sources
+        that name none (a log or a port without a profile of its own).
     recordings_dir : Path or None
         Where recordings go (:func:`~irmap_gui.store.recorder.default_recordings_dir`
         when None, found when first needed).
@@ -106,7 +108,7 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         What the device said it is (``$ID``).
     """
 
-    def __init__(self, settings=None, corrector=None, spec: SensorSpec = PB9_01, *,
+    def __init__(self, settings=None, corrector=None, *, spec: SensorSpec,
                  recordings_dir: Path | None = None, start_virtual=None,
                  virtual_speed: float = 1.0, port_lister=None, link_factory=None,
                  checkpoint_interval: int = 200, publish_hz: float = 60.0,

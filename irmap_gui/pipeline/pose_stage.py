@@ -9,7 +9,7 @@ returns, at the pose it carries.
 
 API (stable)
 ------------
-``PoseStage(settings, spec=PB9_01, *, has_odometry, tracker=None, start_pose=None)``
+``PoseStage(settings, spec, *, has_odometry, tracker=None, start_pose=None)``
     ``settings`` is the :class:`~irmap_gui.core.settings.MapperSettings`
     (its ``pose``: ``auto | odometry | match | slam``); ``has_odometry``
     whether the source gives odometry poses (a log with ``$ODO`` frames, the
@@ -65,7 +65,6 @@ import numpy as np
 
 from irmap_gui.core.scan import Pose, Scan
 from irmap_gui.core.settings import POSES
-from irmap_gui.core.spec import PB9_01
 
 #: What the stage can resolve ``auto`` to, and what it never is after resolution.
 RESOLVED_POSES = ("odometry", "match", "slam")
@@ -163,7 +162,7 @@ STAGE_MIN_TURN_DEG = 3.0
 STAGE_CALIBRATE_ODOMETRY = True
 
 
-def stage_tracker_settings(spec=PB9_01, *, deskew: bool = STAGE_DESKEW):
+def stage_tracker_settings(spec, *, deskew: bool = STAGE_DESKEW):
     """The stage's :class:`~irmap_gui.core.pose.tracker.TrackerSettings` for a sensor.
 
     ``deskew`` spreads each scan over the sensor's sweep (``spec.sweep_s``).
@@ -188,7 +187,7 @@ def _pose_array(pose) -> np.ndarray:
 class PoseStage:
     """The pose stage (see the module docstring for the API)."""
 
-    def __init__(self, settings, spec=PB9_01, *, has_odometry: bool, tracker=None, start_pose=None):
+    def __init__(self, settings, spec, *, has_odometry: bool, tracker=None, start_pose=None):
         self.settings = settings
         self.spec = spec
         self.has_odometry = bool(has_odometry)

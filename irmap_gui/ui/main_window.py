@@ -191,7 +191,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         settings, err = self.settings_panel.validated()
         if err:
             settings = None
-        factory = worker_factory or (lambda s, c, sp, rd: MappingWorker(s, c, sp, recordings_dir=rd))
+        factory = worker_factory or (lambda s, c, sp, rd: MappingWorker(s, c, spec=sp, recordings_dir=rd))
         cal = self.store.calibration_path()
         if cal and Path(cal).exists():
             self.settings_panel.load_calibration(cal, emit=False)

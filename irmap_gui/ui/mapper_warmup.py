@@ -43,7 +43,7 @@ def compile_mapper(mapping: str = "bayes", progress=None) -> float:
     with numpy_fallback.compiling_here():
         from irmap_gui.core import kernels  # noqa: F401  (numba's import, in this thread)
 
-        mapper = Mapper(MapperSettings(mapping=mapping))
+        mapper = Mapper(MapperSettings(mapping=mapping), spec=PB9_01)
         if progress is not None:
             progress(1)
         ranges = np.linspace(30.0, 250.0, PB9_01.n_beams)

@@ -21,7 +21,7 @@ from pathlib import Path
 import shiboken6
 from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer, Signal, Slot
 
-from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.core.spec import SensorSpec
 from irmap_gui.pipeline import REPLAY_SPEEDS, VIRTUAL_ROBOTS, MapMirror, MapPatch, Pipeline
 from irmap_gui.store.recorder import (
     Recorder, default_recordings_dir, find_unsaved_recordings, forget_recording_marker,
@@ -69,7 +69,7 @@ class MappingWorker(QObject):
     """Acquisition and mapping in one thread (see the module docstring).
 
     The parameters are the :class:`~irmap_gui.pipeline.Pipeline`'s (settings,
-    corrector, spec, recordings_dir, start_virtual, virtual_speed,
+    corrector, spec (required, keyword), recordings_dir, start_virtual, virtual_speed,
     port_lister, link_factory, checkpoint_interval, publish_hz, slice_s,
     rest_ms, reconnect_interval_s).
 
@@ -140,7 +140,7 @@ class MappingWorker(QObject):
     scan_received = Signal(object)
     finished = Signal()
 
-    def __init__(self, settings=None, corrector=None, spec: SensorSpec = PB9_01, *,
+    def __init__(self, settings=None, corrector=None, *, spec: SensorSpec,
                  recordings_dir: Path | None = None, **pipeline_kw):
         super().__init__()
         # the pipeline's events by name, each to the signal of that name
@@ -165,7 +165,7 @@ class MappingWorker(QObject):
             "session_loaded": self.session_loaded,
             "scan_received": self.scan_received,
         }
-        self.pipeline = Pipeline(settings, corrector, spec,
+        self.pipeline = Pipeline(settings, corrector, spec=spec,
                                  recordings_dir=recordings_dir or default_recordings_dir(),
                                  on_event=self._relay, **pipeline_kw)
         self._timer: QTimer | None = None

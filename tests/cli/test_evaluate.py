@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from irmap_gui.cli import main
+from irmap_gui.core.spec import PB9_01
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "lecture_room.irlog"
 
@@ -136,12 +137,12 @@ def test_offline_library_scores_as_the_command(short_log, capsys):
     from irmap_gui.pipeline.offline import load_scans, map_scans, score_map
 
     rep = _json(capsys, ["evaluate", str(short_log), "--json", "--quiet", "--mapping", "inverse"])
-    scans, replay = load_scans(short_log)
+    scans, replay = load_scans(short_log, PB9_01)
     seen = []
-    run = map_scans(Mapper(MapperSettings(mapping="inverse").validate()), scans,
+    run = map_scans(Mapper(MapperSettings(mapping="inverse").validate(), spec=PB9_01), scans,
                     progress=seen.append)
     assert seen == list(range(1, len(scans) + 1)) and run.without_pose == 0
-    scores = score_map(run.mapper.grid, World.load("lecture_room"), [s.pose for s in scans])
+    scores = score_map(run.mapper.grid, World.load("lecture_room"), [s.pose for s in scans], PB9_01)
     assert scores["f1"] == rep["results"][0]["f1"]
     assert scores["regions"]["B"] == rep["results"][0]["regions"]["B"]
 

@@ -86,7 +86,7 @@ def test_map_out_holds_the_grid_of_the_live_path(capsys, log_path, tmp_path):
         frame = (float(z["cell_cm"]), float(z["x0_cm"]), float(z["y0_cm"]))
     # the same bytes through decoder + assembler + mapper, without the log or replay
     dec, asm = P.FrameDecoder(), ScanAssembler(PB9_01)
-    mapper = Mapper(MapperSettings())
+    mapper = Mapper(MapperSettings(), spec=PB9_01)
     for f in dec.feed(b"".join(lines)):
         for s in asm.push(f):
             mapper.step(s.pose, s.ranges_cm)

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from irmap_gui.cli import main
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device import protocol
 from irmap_gui.store.irlog import read_log
 from irmap_gui.store.replay import Replay
@@ -112,7 +113,7 @@ def test_committed_paper_run_is_what_the_simulator_makes_now(tmp_path):
     assert fresh.read_bytes() == (sample / "lecture_room.irlog").read_bytes(), \
         "sample_logs/lecture_room.irlog is stale: run python tools/make_sample_logs.py"
     committed = GroundTruth.load(sample / "lecture_room.truth.npz")
-    poses = [s.pose for s in load_scans(fresh)[0]]
+    poses = [s.pose for s in load_scans(fresh, PB9_01)[0]]
     now = ground_truth(world, poses, *committed.shape, committed.cell_cm, committed.x0_cm, committed.y0_cm)
     for name in ("occupied", "observable", "visible", "free"):
         assert np.array_equal(getattr(now, name), getattr(committed, name)), name

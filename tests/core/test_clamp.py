@@ -8,13 +8,14 @@ import pytest
 from irmap_gui.core.mapper import Mapper, MapperSettings
 from irmap_gui.core.scan import Pose
 from irmap_gui.core.settings import SettingsError
+from irmap_gui.core.spec import PB9_01
 
 START = Pose(330.0, -330.0, 0.0)
 
 
 def _wall_scans(settings, n=40):
     """A flat surface 100 cm ahead of the centre beam, seen ``n`` times."""
-    m = Mapper(settings)
+    m = Mapper(settings, spec=PB9_01)
     ranges = np.full(m.n_beams, np.nan)
     ranges[40:51] = 100.0
     for _ in range(n):

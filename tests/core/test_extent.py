@@ -11,6 +11,7 @@ from irmap_gui.core.mapper import Mapper, MapperSettings
 from irmap_gui.core.scan import Pose
 from irmap_gui.core.sensor_model import ray_likelihood_ratios
 from irmap_gui.core.settings import SettingsError
+from irmap_gui.core.spec import PB9_01
 
 from tests.short_logs import SAMPLE_LOG
 
@@ -40,7 +41,7 @@ def test_settings_saved_without_the_extent_load_with_two_sigma():
 
 
 def _one_beam(extent):
-    m = Mapper(MapperSettings(correction="raw", extent_sigma=extent))
+    m = Mapper(MapperSettings(correction="raw", extent_sigma=extent), spec=PB9_01)
     ranges = np.full(m.n_beams, np.nan)
     ranges[BEAM] = Z
     m.step(START, ranges)
@@ -80,7 +81,7 @@ def test_two_sigma_maps_a_replay_bit_for_bit_as_before():
     maps = []
     old = MapperSettings(bayes_clamp_high=None)  # the clamp of that time
     for settings in (old, replace(old, extent_sigma=2.0), MapperSettings.from_dict(d)):
-        m = Mapper(settings)
+        m = Mapper(settings, spec=PB9_01)
         for scan in replay.iter_scans(0, 150):
             if scan.pose is not None:
                 m.step(scan.pose, scan.ranges_cm)
@@ -94,7 +95,7 @@ def test_two_sigma_maps_a_replay_bit_for_bit_as_before():
         np.testing.assert_array_equal(g.log_odds, maps[0].log_odds)
         np.testing.assert_array_equal(g.counts, maps[0].counts)
     # and another extent does change the map
-    m = Mapper(MapperSettings(extent_sigma=1.0))
+    m = Mapper(MapperSettings(extent_sigma=1.0), spec=PB9_01)
     for scan in replay.iter_scans(0, 150):
         if scan.pose is not None:
             m.step(scan.pose, scan.ranges_cm)

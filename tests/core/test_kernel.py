@@ -13,7 +13,7 @@ from irmap_gui.core import kernels
 from irmap_gui.core.corrector import PAPER_CORRECTOR
 from irmap_gui.core.mapper import Mapper, MapperSettings
 from irmap_gui.core.sensor_model import ray_likelihood_ratios
-from irmap_gui.core.spec import MountPose
+from irmap_gui.core.spec import MountPose, PB9_01
 
 N_BEAMS = 91
 
@@ -82,7 +82,7 @@ def test_axis_parallel_beams_are_traversed():
 
 def _one_beam_mapper(**kw):
     s = MapperSettings(correction="raw", no_return="skip", clamp_logodds=(-50.0, 50.0), **kw)
-    return Mapper(s)
+    return Mapper(s, spec=PB9_01)
 
 
 @settings(max_examples=40, deadline=None)
@@ -168,10 +168,10 @@ def _random_path(n, seed, n_beams=N_BEAMS, lo=10.0, hi=300.0):
 @pytest.mark.parametrize("mapping", ["bayes", "inverse", "direct"])
 def test_step_and_run_use_one_kernel_bit_for_bit(mapping):
     poses, ranges = _random_path(60, seed=1)
-    a = Mapper(MapperSettings(mapping=mapping))
+    a = Mapper(MapperSettings(mapping=mapping), spec=PB9_01)
     for p, r in zip(poses, ranges):
         a.step(p, r)
-    b = Mapper(MapperSettings(mapping=mapping))
+    b = Mapper(MapperSettings(mapping=mapping), spec=PB9_01)
     b.run(poses, ranges)
     np.testing.assert_array_equal(a.grid.log_odds, b.grid.log_odds)
     np.testing.assert_array_equal(a.grid.counts, b.grid.counts)
@@ -187,7 +187,7 @@ def test_same_inputs_same_map_bit_for_bit():
     poses, ranges = _random_path(100, seed=2)
     maps = []
     for _ in range(2):
-        m = Mapper()
+        m = Mapper(spec=PB9_01)
         m.run(poses[:50], ranges[:50])
         m.run(poses[50:], ranges[50:])
         maps.append((m.grid.log_odds.copy(), m.grid.counts.copy()))
@@ -206,7 +206,7 @@ def test_compiled_corrector_matches_the_network():
 
 def test_local_map_is_the_scans_evidence():
     poses, ranges = _random_path(5, seed=4)
-    m = Mapper(MapperSettings(clamp_logodds=(-50.0, 50.0)))
+    m = Mapper(MapperSettings(clamp_logodds=(-50.0, 50.0)), spec=PB9_01)
     m.run(poses[:4], ranges[:4])
     before = m.grid.log_odds.copy()
     m.step(poses[4], ranges[4])
@@ -224,7 +224,7 @@ def test_local_map_is_the_scans_evidence():
 
 def test_side_mounted_sensor_window_is_centred_on_the_sensor():
     # no_return='pass': a reading that corrects to >= R_max still reaches to R_max
-    m = Mapper(MapperSettings(mount=MountPose(0.0, 40.0, math.pi / 2), no_return="pass"))
+    m = Mapper(MapperSettings(mount=MountPose(0.0, 40.0, math.pi / 2), no_return="pass"), spec=PB9_01)
     pose = (875.0, -875.0, 0.0)
     w = m.window(pose)
     i, j = m.grid.world_to_cell(875.0, -835.0)

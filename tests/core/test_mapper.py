@@ -13,7 +13,7 @@ from irmap_gui.core.corrector import PAPER_CORRECTOR, IdentityCorrector
 from irmap_gui.core.mapper import (EMPTY_REGION, Mapper, MapperSettings, Region, logit,
                                    settings_with)
 from irmap_gui.core.scan import Pose
-from irmap_gui.core.spec import MountPose, SensorSpec
+from irmap_gui.core.spec import MountPose, PB9_01, SensorSpec
 
 N = 91
 START = Pose(330.0, -330.0, 0.0)
@@ -32,7 +32,7 @@ def _path(n, seed, centre=(875.0, -875.0), spread=8.0):
 def test_defaults_are_table_ii():
     s = MapperSettings().validate()
     assert s.grid_cells == 351 and s.window_cells == 121 and s.window_half == 60
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     assert m.grid.shape == (351, 351)
     assert (m.grid.x0_cm, m.grid.y0_cm) == (0.0, 0.0)
     assert m.settings.clamp_logodds == pytest.approx((logit(0.12), logit(0.97)))
@@ -79,7 +79,7 @@ def test_every_bad_setting_is_named(field, value):
     with pytest.raises(ValueError, match=field.split("_")[0]):
         MapperSettings(**{field: value}).validate()
     with pytest.raises(ValueError):
-        Mapper(MapperSettings(**{field: value}))
+        Mapper(MapperSettings(**{field: value}), spec=PB9_01)
 
 
 def test_settings_round_trip_through_a_dict():
@@ -98,7 +98,7 @@ def test_sigma_coefficients_must_be_positive_over_the_range():
 # -- readings and poses ----------------------------------------------------------------
 
 def test_first_scan_at_the_start_pose_needs_no_growth():
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     region = m.step(START, np.full(N, 150.0))
     assert not m.last_grew and m.grid.shape == (351, 351)
     assert not region.empty
@@ -108,7 +108,7 @@ def test_first_scan_at_the_start_pose_needs_no_growth():
 
 
 def test_bad_readings_never_reach_the_grid():
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     ranges = np.full(N, 150.0)
     ranges[:10] = [np.nan, -5.0, 0.0, np.inf, -np.inf, 1e9, 601.0, 1e-300, np.nan, 5e300]
     m.step(START, ranges)
@@ -128,19 +128,19 @@ def test_bad_readings_never_reach_the_grid():
 
 def test_bad_scan_shape_is_an_error():
     with pytest.raises(ValueError, match="91 ranges"):
-        Mapper().step(START, np.full(90, 100.0))
+        Mapper(spec=PB9_01).step(START, np.full(90, 100.0))
     with pytest.raises(ValueError, match="pose"):
-        Mapper().step("here", np.full(N, 100.0))
+        Mapper(spec=PB9_01).step("here", np.full(N, 100.0))
     with pytest.raises(ValueError, match="ranges must be numbers"):
-        Mapper().step(START, ["far"] * N)
+        Mapper(spec=PB9_01).step(START, ["far"] * N)
     with pytest.raises(ValueError, match="one scan of ranges per pose"):
-        Mapper().run([START, START], np.full((3, N), 100.0))
+        Mapper(spec=PB9_01).run([START, START], np.full((3, N), 100.0))
 
 
 @pytest.mark.parametrize("pose", [None, (np.nan, 0.0, 0.0), (0.0, np.inf, 0.0), (300.0, -300.0, np.nan),
                                   (1e8, -1e8, 0.0), (1e300, 0.0, 0.0)])
 def test_bad_poses_skip_the_scan(pose):
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     before = m.grid.log_odds.copy()
     assert m.step(pose, np.full(N, 100.0)) == EMPTY_REGION
     assert m.stats.scans_skipped == 1 and m.stats.scans == 0
@@ -155,7 +155,7 @@ def test_bad_poses_skip_the_scan(pose):
        ranges=st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                                  st.floats(-10, 700)), min_size=N, max_size=N))
 def test_anything_finite_in_anything_finite_out(x, y, theta, ranges):
-    m = Mapper(MapperSettings(max_size_cm=25000.0))
+    m = Mapper(MapperSettings(max_size_cm=25000.0), spec=PB9_01)
     m.step((x, y, theta), ranges)
     assert np.all(np.isfinite(m.grid.log_odds))
     s = m.stats
@@ -167,14 +167,14 @@ def test_anything_finite_in_anything_finite_out(x, y, theta, ranges):
 
 def test_scans_past_the_edge_grow_the_grid_and_keep_the_evidence():
     poses, ranges = _path(40, seed=5, centre=(60.0, -60.0), spread=3.0)
-    small = Mapper()
+    small = Mapper(spec=PB9_01)
     for p, r in zip(poses, ranges):
         small.step(p, r)
     assert small.stats.grid_growths >= 1 and small.grid.shape[0] > 351
     assert small.grid.x0_cm < 0 and small.grid.y0_cm > 0
     assert (small.grid.shape[0] - 351) % 64 == 0
     # the same scans into a grid that was large enough from the start
-    big = Mapper(MapperSettings(size_cm=3000.0, origin_cm=(-1000.0, 1000.0)))
+    big = Mapper(MapperSettings(size_cm=3000.0, origin_cm=(-1000.0, 1000.0)), spec=PB9_01)
     big.run(poses, ranges)
     assert big.stats.grid_growths == 0
     rows, cols = np.nonzero(small.grid.counts)
@@ -187,7 +187,7 @@ def test_scans_past_the_edge_grow_the_grid_and_keep_the_evidence():
 
 
 def test_region_after_growth_is_in_the_new_indices():
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     m.step(START, np.full(N, 200.0))
     gen = m.grid_generation
     before = m.grid.log_odds.copy()
@@ -203,7 +203,7 @@ def test_region_after_growth_is_in_the_new_indices():
 
 def test_run_that_grows_matches_steps():
     poses, ranges = _path(30, seed=8, centre=(100.0, -100.0), spread=20.0)
-    a, b = Mapper(), Mapper()
+    a, b = Mapper(spec=PB9_01), Mapper(spec=PB9_01)
     for p, r in zip(poses, ranges):
         a.step(p, r)
     region = b.run(poses, ranges)
@@ -218,7 +218,7 @@ def test_run_that_grows_matches_steps():
 
 def test_no_return_rules():
     ranges = np.full(N, np.nan)
-    passed = Mapper(MapperSettings(no_return="pass"))
+    passed = Mapper(MapperSettings(no_return="pass"), spec=PB9_01)
     passed.step(START, ranges)
     lo = passed.grid.log_odds
     assert lo.max() == 0.0 and lo.min() < 0.0  # only evidence of free space
@@ -227,34 +227,34 @@ def test_no_return_rules():
     x, y = passed.grid.cell_to_world(rows, cols)
     assert np.hypot(x - sx, y - sy).max() < 300.0
     assert np.hypot(x - sx, y - sy).max() > 290.0
-    skipped = Mapper(MapperSettings(no_return="skip"))
+    skipped = Mapper(MapperSettings(no_return="skip"), spec=PB9_01)
     skipped.step(START, ranges)
     assert np.all(skipped.grid.log_odds == 0) and np.all(skipped.grid.counts == 0)
     assert skipped.stats.beams_no_return == N
     # a corrected reading at or beyond R_max is a no return
-    far = Mapper(MapperSettings(correction="raw"))
+    far = Mapper(MapperSettings(correction="raw"), spec=PB9_01)
     far.step(START, np.full(N, 300.0))
     assert far.stats.beams_no_return == N and far.grid.log_odds.max() == 0.0
 
 
 def test_correction_nn_and_raw():
     raw = np.linspace(20.0, 280.0, N)
-    nn = Mapper()
+    nn = Mapper(spec=PB9_01)
     nn.step(START, raw)
     np.testing.assert_allclose(nn.last_corrected_cm, PAPER_CORRECTOR.correct_cm(raw), rtol=1e-12)
     np.testing.assert_array_equal(nn.last_raw_cm, raw)
-    plain = Mapper(MapperSettings(correction="raw"))
+    plain = Mapper(MapperSettings(correction="raw"), spec=PB9_01)
     plain.step(START, raw)
     np.testing.assert_array_equal(plain.last_corrected_cm, raw)
     assert not np.array_equal(nn.grid.log_odds, plain.grid.log_odds)
     # a corrector that is not the network class goes through correct_cm
-    ident = Mapper(corrector=IdentityCorrector())
+    ident = Mapper(spec=PB9_01, corrector=IdentityCorrector())
     ident.step(START, raw)
     np.testing.assert_allclose(ident.grid.log_odds, plain.grid.log_odds, rtol=1e-12, atol=1e-12)
 
 
 def test_whole_millimetre_table_gives_the_networks_bits():
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     mm = np.arange(50, 6001, 7) / 10.0
     corrected, kind = m.classify(np.resize(mm, (len(mm) // N + 1) * N).reshape(-1, N))
     out = np.empty_like(mm)
@@ -264,7 +264,7 @@ def test_whole_millimetre_table_gives_the_networks_bits():
 
 
 def test_counts_are_beams_per_cell_and_the_sensor_cell_is_crossed_by_all():
-    m = Mapper(MapperSettings(correction="raw"))
+    m = Mapper(MapperSettings(correction="raw"), spec=PB9_01)
     m.step(START, np.full(N, 100.0))
     sensor_cell = m.grid.world_to_cell(*m.sensor_pose(START)[:2])
     assert m.grid.counts[sensor_cell] == N
@@ -273,7 +273,7 @@ def test_counts_are_beams_per_cell_and_the_sensor_cell_is_crossed_by_all():
 
 def test_inverse_mapping_uses_octomap_numbers():
     s = MapperSettings(mapping="inverse", correction="raw")
-    m = Mapper(s)
+    m = Mapper(s, spec=PB9_01)
     m.step(START, np.full(N, 100.0))
     vals = set(np.unique(m.grid.log_odds).round(12))
     assert vals <= {0.0, round(logit(0.4), 12), round(logit(0.7), 12)}
@@ -288,7 +288,7 @@ def test_inverse_mapping_uses_octomap_numbers():
 
 
 def test_direct_mapping_writes_readings_straight_in():
-    m = Mapper(MapperSettings(mapping="direct", correction="raw"))
+    m = Mapper(MapperSettings(mapping="direct", correction="raw"), spec=PB9_01)
     lo, hi = m.settings.clamp_logodds
     m.step(START, np.full(N, 100.0))
     assert set(np.unique(m.grid.log_odds)) == {lo, 0.0, hi}
@@ -317,7 +317,7 @@ def test_direct_mapping_writes_readings_straight_in():
 def test_bayes_builds_a_wall():
     """Forty scans of a straight wall 150 cm ahead: the wall's cells end up
     likely occupied and the cells in front of it free."""
-    m = Mapper(MapperSettings(correction="raw"))
+    m = Mapper(MapperSettings(correction="raw"), spec=PB9_01)
     sx, sy, _ = m.sensor_pose(START)
     angles = m.spec.beam_angles_rad
     ranges = np.where(np.abs(angles) < 0.9, 150.0 / np.cos(angles), np.nan)
@@ -333,10 +333,10 @@ def test_bayes_builds_a_wall():
 
 def test_state_round_trip_and_copy_continue_bit_for_bit():
     poses, ranges = _path(40, seed=6)
-    a = Mapper()
+    a = Mapper(spec=PB9_01)
     a.run(poses[:20], ranges[:20])
     state = a.get_state()
-    b = Mapper()
+    b = Mapper(spec=PB9_01)
     b.set_state(state)
     c = a.copy()
     for m in (a, b, c):
@@ -369,13 +369,13 @@ def test_observed_box_is_the_box_of_the_cells_unlike_an_empty_grid(h, w, seed, d
 
 def test_a_compact_state_is_the_same_state_in_less_memory():
     poses, ranges = _path(40, seed=6)
-    a = Mapper(MapperSettings(size_cm=6000.0, origin_cm=(-2000.0, 2000.0)))
+    a = Mapper(MapperSettings(size_cm=6000.0, origin_cm=(-2000.0, 2000.0)), spec=PB9_01)
     a.run(poses[:20], ranges[:20])
     full, compact = a.get_state(), a.get_state(compact=True)
     assert compact["shape"] == a.grid.shape
     assert compact["box"] == _brute_box(a.grid.log_odds, a.grid.counts)
     assert compact["log_odds"].nbytes * 10 < full["log_odds"].nbytes
-    b = Mapper(a.settings)
+    b = Mapper(a.settings, spec=PB9_01)
     b.set_state(compact)
     np.testing.assert_array_equal(b.grid.log_odds, a.grid.log_odds)
     np.testing.assert_array_equal(b.grid.counts, a.grid.counts)
@@ -384,7 +384,7 @@ def test_a_compact_state_is_the_same_state_in_less_memory():
         m.run(poses[20:], ranges[20:])
     np.testing.assert_array_equal(b.grid.log_odds, a.grid.log_odds)
     # an empty map: an empty box, and back to an empty map
-    e = Mapper(a.settings).get_state(compact=True)
+    e = Mapper(a.settings, spec=PB9_01).get_state(compact=True)
     assert e["box"] == (0, 0, 0, 0) and e["log_odds"].size == 0
     b.set_state(e)
     assert b.grid.shape == a.grid.shape and not b.grid.log_odds.any() and not b.grid.counts.any()
@@ -398,7 +398,7 @@ def test_a_compact_state_is_the_same_state_in_less_memory():
 
 
 def test_set_state_rejects_nonsense():
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     good = m.get_state()
     with pytest.raises(ValueError, match="incomplete"):
         m.set_state({"log_odds": good["log_odds"]})
@@ -413,7 +413,7 @@ def test_set_state_rejects_nonsense():
 
 
 def test_reset_empties_the_map():
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     m.step(START, np.full(N, 120.0))
     m.step((40.0, -40.0, 0.0), np.full(N, 120.0))
     m.reset()
@@ -431,7 +431,7 @@ def test_region_helpers():
 
 @pytest.mark.parametrize("mapping", ["inverse", "direct"])
 def test_local_map_of_the_baselines_is_what_was_written(mapping):
-    m = Mapper(MapperSettings(mapping=mapping, correction="raw", clamp_logodds=(-50.0, 50.0)))
+    m = Mapper(MapperSettings(mapping=mapping, correction="raw", clamp_logodds=(-50.0, 50.0)), spec=PB9_01)
     m.step(START, np.full(N, 120.0))
     before = m.grid.log_odds.copy()
     m.step((335.0, -330.0, 0.05), np.full(N, 140.0))

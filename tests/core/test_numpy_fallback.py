@@ -39,7 +39,7 @@ def _map(settings, scans, switch_at=None):
     if switch_at is not None:
         nf.use_until_compiled()
     try:
-        m = Mapper(settings)
+        m = Mapper(settings, spec=PB9_01)
         for i, s in enumerate(scans):
             if i == switch_at:
                 nf.compiled_ready()
@@ -88,10 +88,10 @@ def test_a_batch_run_and_a_compact_state_agree(scans, fallback):
     P = np.array([(s.pose.x_cm, s.pose.y_cm, s.pose.theta_rad) for s in scans])
     R = np.array([s.ranges_cm for s in scans])
     P[3] = np.nan  # a scan skipped
-    m = Mapper(MapperSettings())
+    m = Mapper(MapperSettings(), spec=PB9_01)
     m.run(P, R)
     nf.compiled_ready()
-    ref = Mapper(MapperSettings())
+    ref = Mapper(MapperSettings(), spec=PB9_01)
     ref.run(P, R)
     np.testing.assert_allclose(m.grid.log_odds, ref.grid.log_odds, rtol=RTOL, atol=ATOL)
     assert m.stats == ref.stats
@@ -106,11 +106,11 @@ def test_readings_are_corrected_and_classed_alike():
     raw = np.array([np.nan, -1.0, 0.0, 0.05, 12.3, 12.34567, 150.0, 299.9, 300.0, 599.9, 600.0,
                     600.1, np.inf, 1e9] + list(np.linspace(1, 320, PB9_01.n_beams - 14)))
     for correction in ("nn", "raw"):
-        ref = Mapper(MapperSettings(correction=correction))
+        ref = Mapper(MapperSettings(correction=correction), spec=PB9_01)
         want = ref.classify(raw)
         nf.use_until_compiled()
         try:
-            got = Mapper(MapperSettings(correction=correction)).classify(raw)
+            got = Mapper(MapperSettings(correction=correction), spec=PB9_01).classify(raw)
         finally:
             nf.compiled_ready()
         np.testing.assert_array_equal(got[1], want[1])

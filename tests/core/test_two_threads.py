@@ -14,6 +14,7 @@ from irmap_gui.commands.bench_compare import scattered_poses
 from irmap_gui.core.kernels import pipelined
 from irmap_gui.core.mapper import Mapper, MapperSettings
 from irmap_gui.core.sensors import load_sensor, settings_for
+from irmap_gui.core.spec import PB9_01
 
 
 def _case(kind, n_scans):
@@ -101,8 +102,8 @@ def test_an_error_in_the_trace_thread_reaches_the_caller_and_the_mapper_goes_on(
 
 def test_threads_other_than_one_or_two_are_refused():
     with pytest.raises(ValueError, match="threads must be 1 or 2"):
-        Mapper(threads=3)
-    m = Mapper(threads=2)
+        Mapper(spec=PB9_01, threads=3)
+    m = Mapper(spec=PB9_01, threads=2)
     assert m.copy().threads == 2
 
 

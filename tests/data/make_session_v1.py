@@ -23,6 +23,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))
 
 from irmap_gui.core.mapper import Mapper, MapperSettings  # noqa: E402
+from irmap_gui.core.spec import PB9_01  # noqa: E402
 from irmap_gui.device.simulator import VirtualRobot  # noqa: E402
 from irmap_gui.store.irlog import LineRecorder, LogWriter  # noqa: E402
 from irmap_gui.store.session import (Manifest, save_session, scans_from_log,  # noqa: E402
@@ -50,7 +51,7 @@ def main():
         log = Path(tmp) / "fixture.irlog"
         record(log)
         scans, _ = scans_from_log(log.read_bytes())
-        mapper = Mapper(MapperSettings())
+        mapper = Mapper(MapperSettings(), spec=PB9_01)
         mapped = [s for s in scans if s.pose is not None]
         for s in mapped:
             mapper.step(s.pose, s.ranges_cm)

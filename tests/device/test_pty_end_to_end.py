@@ -28,7 +28,7 @@ class _Pipeline:
 
     def __init__(self, n_scans):
         self.asm = ScanAssembler(PB9_01)
-        self.mapper = Mapper()
+        self.mapper = Mapper(spec=PB9_01)
         self.scans = []
         self.acks = []
         self.n_scans = n_scans

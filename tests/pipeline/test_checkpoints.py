@@ -7,6 +7,7 @@ import numpy as np
 from irmap_gui.core import kernels
 from irmap_gui.core.mapper import Mapper
 from irmap_gui.core.scan import Scan
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.pipeline import CheckpointedMapper, ScanList
 from irmap_gui.store.replay import Replay
 from short_logs import straight_map
@@ -19,7 +20,7 @@ def test_checkpoints_stay_within_their_memory_budget_and_seek_exactly(short_log)
     rows, cols = np.nonzero(last.counts)
     per = (np.ptp(rows) + 1) * (np.ptp(cols) + 1) * (last.log_odds.itemsize + last.counts.itemsize)
     assert per < last.log_odds.nbytes + last.counts.nbytes
-    cm = CheckpointedMapper(Mapper, replay, interval=10, budget_bytes=int(per * 2.5))
+    cm = CheckpointedMapper(lambda: Mapper(spec=PB9_01), replay, interval=10, budget_bytes=int(per * 2.5))
     cm.seek(len(replay))
     assert cm.checkpoint_bytes <= per * 2.5 + 1
     assert cm.interval > 10 and all(p % cm.interval == 0 for p in cm.checkpoint_positions)
@@ -43,7 +44,7 @@ class _CountingReplay(Replay):
 def test_a_remap_and_a_seek_decode_no_scan_twice(short_log):
     replay = _CountingReplay(short_log)
     n = replay.n_scans
-    cm = CheckpointedMapper(Mapper, replay, interval=10)
+    cm = CheckpointedMapper(lambda: Mapper(spec=PB9_01), replay, interval=10)
     cm.seek(n)
     assert replay.decoded == n
     first = [replay.scan(i) for i in range(n)]
@@ -68,9 +69,9 @@ def test_what_the_mapper_made_of_the_last_scan_is_kept_and_only_for_that_scan(sh
     scans = [replay.scan(i) for i in range(5)]
     no_pose = Scan(seq=99, t_s=scans[1].t_s, ranges_cm=scans[1].ranges_cm, pose=None,
                    host_t_s=scans[1].host_t_s)
-    cm = CheckpointedMapper(Mapper, ScanList([scans[0], no_pose, scans[2]]))
+    cm = CheckpointedMapper(lambda: Mapper(spec=PB9_01), ScanList([scans[0], no_pose, scans[2]]))
     cm.step()
-    ref = Mapper()
+    ref = Mapper(spec=PB9_01)
     ref.step(scans[0].pose, scans[0].ranges_cm)
     np.testing.assert_array_equal(cm.last_corrected_cm, ref.last_corrected_cm)
     np.testing.assert_array_equal(cm.last_beam_kind, ref.last_beam_kind)

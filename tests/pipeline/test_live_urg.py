@@ -1,12 +1,13 @@
 """The port list's virtual URG-04LX (with its odometry port) maps scans live."""
 
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.pipeline import Pipeline
 from tests.polling import wait_until
 
 
 def test_virtual_urg_entry_maps_scans_live(tmp_path):
     events = []
-    pipe = Pipeline(recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
+    pipe = Pipeline(spec=PB9_01, recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
     try:
         pipe.open_port({"kind": "virtual_urg", "world": "lecture_room"})
         assert ("connected", ("Virtual URG-04LX — lecture room (with odometry)",)) in events, events
@@ -32,7 +33,7 @@ def _map_from_urg_port(tmp_path, odometry: bool):
 
     events = []
     runner = start_pty("lecture_room", seed=0, odometry=odometry)
-    pipe = Pipeline(recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
+    pipe = Pipeline(spec=PB9_01, recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
     try:
         pipe.open_port({"kind": "urg", "port": str(runner.path),
                         "odom_port": str(runner.odom_path) if odometry else None,
@@ -69,7 +70,7 @@ def test_real_urg_port_without_odometry_maps_at_matched_poses(tmp_path):
 
 def test_urg_port_that_cannot_be_opened_says_so(tmp_path):
     events = []
-    pipe = Pipeline(recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
+    pipe = Pipeline(spec=PB9_01, recordings_dir=tmp_path, on_event=lambda name, *a: events.append((name, a)))
     try:
         missing = str(tmp_path / "ttyACM9")
         pipe.open_port({"kind": "urg", "port": missing, "odom_port": None, "sensor": "urg-04lx"})
@@ -91,7 +92,7 @@ def test_urg_port_pulled_and_put_back_maps_on(tmp_path):
     link_path = tmp_path / "ttyACM0"
     events = []
     runner = start_pty("lecture_room", link=link_path)
-    pipe = Pipeline(recordings_dir=tmp_path, reconnect_interval_s=0.05,
+    pipe = Pipeline(spec=PB9_01, recordings_dir=tmp_path, reconnect_interval_s=0.05,
                     on_event=lambda name, *a: events.append((name, a)))
     received = lambda: [a[0] for n, a in events if n == "scan_received"]  # noqa: E731
     try:

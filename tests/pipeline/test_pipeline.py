@@ -10,6 +10,7 @@ import pytest
 
 from irmap_gui.core import kernels
 from irmap_gui.core.mapper import Mapper, MapperSettings
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.pipeline import MapMirror, Pipeline
 from irmap_gui.store.replay import Replay, replay_clock
 from polling import wait_until
@@ -29,7 +30,7 @@ def test_the_mirror_follows_the_grid_whatever_patches_the_gui_takes(tmp_path, sh
     """Patches merge in the one-slot mailbox; a GUI that takes them at random
     moments still ends with the pipeline's grid, bit for bit."""
     # publish after every pump, one scan or so per pump
-    p = Pipeline(recordings_dir=tmp_path, publish_hz=1e6, slice_s=1e-5)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, publish_hz=1e6, slice_s=1e-5)
     p.open_log(short_log)
     p.set_speed(None)
     p.play(True)
@@ -62,7 +63,7 @@ def test_the_mirror_follows_the_grid_whatever_patches_the_gui_takes(tmp_path, sh
 def test_a_big_map_is_not_copied_per_frame(tmp_path, short_log):
     """2001 x 2001 cells (100 m at 5 cm): patches carry the changed region only."""
     settings = MapperSettings(size_cm=10000.0, origin_cm=(-5000.0, 5000.0))
-    p = Pipeline(settings, recordings_dir=tmp_path, publish_hz=1e6)
+    p = Pipeline(settings, spec=PB9_01, recordings_dir=tmp_path, publish_hz=1e6)
     p.open_log(short_log)
     p.seek(40)
     assert _settled(p, 40)
@@ -77,7 +78,7 @@ def test_a_big_map_is_not_copied_per_frame(tmp_path, short_log):
 
 
 def test_opening_a_log_says_so_and_seeks_are_exact(tmp_path, short_log):
-    p = Pipeline(recordings_dir=tmp_path, checkpoint_interval=25)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, checkpoint_interval=25)
     p.open_log(short_log)
     events = p.take_events()
     opened = [e for e in events if e[0] == "log_opened"]
@@ -95,7 +96,7 @@ def test_opening_a_log_says_so_and_seeks_are_exact(tmp_path, short_log):
 
 
 def test_the_pipeline_stops_on_its_event_in_the_middle_of_a_long_job(tmp_path):
-    p = Pipeline(recordings_dir=tmp_path)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path)
     p.open_log(SAMPLE_LOG)
     p.seek(635)  # a long job: map the whole log
     assert wait_until(lambda: p.position > 20, step=p.pump)
@@ -108,7 +109,7 @@ def test_the_pipeline_stops_on_its_event_in_the_middle_of_a_long_job(tmp_path):
 
 @pytest.mark.parametrize("speed", [0.25, 1.0, 16.0])
 def test_playing_follows_the_recorded_times_on_the_one_replay_clock(tmp_path, short_log, fake_clock, speed):
-    p = Pipeline(recordings_dir=tmp_path, clock=fake_clock)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, clock=fake_clock)
     p.open_log(short_log)
     due = replay_clock(Replay(short_log).host_times)
     p.set_speed(speed)
@@ -126,7 +127,7 @@ def test_playing_follows_the_recorded_times_on_the_one_replay_clock(tmp_path, sh
 
 
 def test_as_fast_as_possible_needs_no_time_at_all(tmp_path, short_log, fake_clock):
-    p = Pipeline(recordings_dir=tmp_path, clock=fake_clock)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, clock=fake_clock)
     p.open_log(short_log)
     p.set_speed(None)
     p.play(True)
@@ -138,20 +139,20 @@ def test_as_fast_as_possible_needs_no_time_at_all(tmp_path, short_log, fake_cloc
 
 
 def test_a_speed_outside_the_range_is_refused_and_the_old_one_kept(tmp_path):
-    p = Pipeline(recordings_dir=tmp_path)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path)
     p.set_speed(40.0)
     assert any(e[0] == "error_occurred" and "between 0.25 and 16" in e[1] for e in p.take_events())
     p.close()
 
 
 def test_the_scan_shown_is_what_the_mapper_mapped(tmp_path, short_log):
-    p = Pipeline(recordings_dir=tmp_path)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path)
     p.open_log(short_log)
     p.seek(30)
     assert _settled(p, 30)
     p.publish_now()
     patch = p.take_patch()
-    ref = Mapper()
+    ref = Mapper(spec=PB9_01)
     for scan in Replay(short_log).iter_scans(0, 30):
         if scan.pose is not None:
             ref.step(scan.pose, scan.ranges_cm)
@@ -167,7 +168,7 @@ def test_the_scan_shown_is_what_the_mapper_mapped(tmp_path, short_log):
 
 
 def test_new_settings_map_everything_again_to_where_it_was(tmp_path, short_log):
-    p = Pipeline(recordings_dir=tmp_path)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path)
     p.open_log(short_log)
     p.seek(50)
     assert _settled(p, 50)
@@ -183,7 +184,7 @@ def test_new_settings_map_everything_again_to_where_it_was(tmp_path, short_log):
 
 
 def test_settings_that_do_not_validate_are_refused(tmp_path):
-    p = Pipeline(recordings_dir=tmp_path)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path)
     before = p.settings
     bad = MapperSettings(alpha=0.3)
     object.__setattr__(bad, "alpha", -1.0)  # frozen, and checked when built: spoil it afterwards
@@ -206,7 +207,7 @@ class _BrokenCorrector:
 def test_a_failing_mapper_is_reported_once_and_the_pipeline_goes_on(tmp_path, short_log):
     from irmap_gui.core.corrector import PAPER_CORRECTOR
 
-    p = Pipeline(recordings_dir=tmp_path)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path)
     p.apply_settings(p.settings, _BrokenCorrector(), None)
     p.open_log(short_log)
     p.seek(30)
@@ -222,7 +223,7 @@ def test_a_failing_mapper_is_reported_once_and_the_pipeline_goes_on(tmp_path, sh
 
 def test_a_saved_session_opens_at_its_scan_with_its_settings(tmp_path, short_log):
     settings = MapperSettings(mapping="inverse", alpha=0.3)
-    p = Pipeline(settings, recordings_dir=tmp_path / "rec")
+    p = Pipeline(settings, spec=PB9_01, recordings_dir=tmp_path / "rec")
     p.save_session(tmp_path / "none.irmap", None)  # nothing mapped from a log yet
     assert any(e[0] == "error_occurred" and "nothing to save" in e[1] for e in p.take_events())
     p.open_log(short_log)
@@ -233,7 +234,7 @@ def test_a_saved_session_opens_at_its_scan_with_its_settings(tmp_path, short_log
     assert saved == [str(tmp_path / "s.irmap")]
     p.close()
 
-    q = Pipeline(recordings_dir=tmp_path / "rec")
+    q = Pipeline(spec=PB9_01, recordings_dir=tmp_path / "rec")
     q.open_session(tmp_path / "s.irmap")
     assert _settled(q, 70)
     loaded = [e[1] for e in q.take_events() if e[0] == "session_loaded"]
@@ -259,7 +260,7 @@ def test_the_virtual_robot_is_started_and_stopped_with_its_link(tmp_path):
     def refuse(port, **kw):
         raise OSError(f"{port}: no such device")
 
-    p = Pipeline(recordings_dir=tmp_path, start_virtual=start, virtual_speed=4.0, link_factory=refuse)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, start_virtual=start, virtual_speed=4.0, link_factory=refuse)
     p.open_port({"kind": "virtual", "world": "lecture_room"})
     assert started == [("lecture_room", 0, 4.0), "stopped"]  # the link failed: the robot goes too
     events = p.take_events()

@@ -12,6 +12,7 @@ import pytest
 from irmap_gui.cli import main
 from irmap_gui.core.pose.trajectory_error import ape_rmse_cm
 from irmap_gui.core.settings import MapperSettings
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.pipeline.offline import load_scans, true_poses_for
 from irmap_gui.pipeline.pipeline import JOB_FULL_PATCH_S, Pipeline
 
@@ -34,7 +35,7 @@ def _run_to(p: Pipeline, k: int, limit: int = 100000) -> None:
 
 
 def _replayed(tmp_path, log, pose, **kw) -> Pipeline:
-    p = Pipeline(replace(MapperSettings(), pose=pose), recordings_dir=tmp_path, **kw)
+    p = Pipeline(replace(MapperSettings(), pose=pose), recordings_dir=tmp_path, **{"spec": PB9_01, **kw})
     p.open_log(log)
     p.seek(p.n_scans)
     _run_to(p, p.n_scans)
@@ -42,7 +43,7 @@ def _replayed(tmp_path, log, pose, **kw) -> Pipeline:
 
 
 def test_matching_corrects_a_drifting_replay(tmp_path, drift_log):
-    scans = load_scans(drift_log)[0]
+    scans = load_scans(drift_log, PB9_01)[0]
     truth = true_poses_for(drift_log, scans)
     assert truth is not None
     odo = _replayed(tmp_path / "a", drift_log, "odometry")
@@ -86,14 +87,14 @@ def test_auto_keeps_odometry_where_the_log_has_it(tmp_path, drift_log):
 def test_seeks_with_matching_on_give_the_straight_runs_map(tmp_path, drift_log):
     straight = _replayed(tmp_path / "s", drift_log, "match", checkpoint_interval=40)
     ref = {}
-    p = Pipeline(replace(MapperSettings(), pose="match"), recordings_dir=tmp_path / "p",
+    p = Pipeline(replace(MapperSettings(), pose="match"), spec=PB9_01, recordings_dir=tmp_path / "p",
                  checkpoint_interval=40)
     p.open_log(drift_log)
     for k in (130, 70, 0, 150, 95):
         p.seek(k)
         _run_to(p, k)
         if k not in ref:
-            q = Pipeline(replace(MapperSettings(), pose="match"), recordings_dir=tmp_path / f"q{k}")
+            q = Pipeline(replace(MapperSettings(), pose="match"), spec=PB9_01, recordings_dir=tmp_path / f"q{k}")
             q.open_log(drift_log)
             q.seek(k)
             _run_to(q, k)
@@ -187,7 +188,7 @@ def test_the_virtual_robot_gets_the_odometry_errors_asked_for(tmp_path):
     def refuse(port, **kw):
         raise OSError(f"{port}: no such device")
 
-    p = Pipeline(recordings_dir=tmp_path, start_virtual=start, link_factory=refuse)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, start_virtual=start, link_factory=refuse)
     p.open_port({"kind": "virtual", "world": "loop_ring", "odom_scale": 0.02, "odom_drift": 1.0})
     p.open_port({"kind": "virtual", "world": "lecture_room"})
     world, plain = started
@@ -216,7 +217,7 @@ def test_the_remap_after_a_loop_closure_is_spread_over_pumps_and_gives_the_same_
 
     def remapped(slice_s, name):
         clock = Clock()
-        p = Pipeline(replace(MapperSettings(), pose="slam"), recordings_dir=tmp_path / name,
+        p = Pipeline(replace(MapperSettings(), pose="slam"), spec=PB9_01, recordings_dir=tmp_path / name,
                      clock=clock, slice_s=slice_s)
         p.open_log(drift_log)
         p.seek(p.n_scans)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from irmap_gui.core.mapper import MapperSettings
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.pipeline import Pipeline
 from irmap_gui.store.session import load_session, save_session
 from short_logs import SAMPLE_LOG
@@ -24,7 +25,7 @@ def _pump_idle(p: Pipeline, limit: int = 2000) -> None:
 @pytest.fixture(scope="module")
 def saved(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sess")
-    p = Pipeline(MapperSettings(alpha=0.3), recordings_dir=tmp / "rec")
+    p = Pipeline(MapperSettings(alpha=0.3), spec=PB9_01, recordings_dir=tmp / "rec")
     p.open_log(SAMPLE_LOG)
     p.seek(40)
     for _ in range(2000):
@@ -41,7 +42,7 @@ def saved(tmp_path_factory):
 def test_a_session_without_a_usable_log_shows_its_stored_map_and_a_warning(tmp_path, saved, log):
     stored = dataclasses.replace(load_session(saved), log_bytes=log)
     path = save_session(tmp_path / "nolog.irmap", stored)
-    p = Pipeline(recordings_dir=tmp_path / "rec")
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path / "rec")
     p.open_session(path)
     _pump_idle(p)
     events = p.take_events()
@@ -72,7 +73,7 @@ def test_a_session_without_a_usable_log_shows_its_stored_map_and_a_warning(tmp_p
 
 
 def test_a_session_with_its_log_has_no_warning(tmp_path, saved):
-    p = Pipeline(recordings_dir=tmp_path / "rec")
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path / "rec")
     p.open_session(saved)
     _pump_idle(p)
     events = p.take_events()

@@ -16,15 +16,15 @@ from irmap_gui.pipeline.pose_stage import STAGE_DESKEW, PoseStage, resolve_pose
 
 @pytest.fixture(scope="module")
 def scans(short_log):
-    return load_scans(short_log)[0][:80]
+    return load_scans(short_log, PB9_01)[0][:80]
 
 
 def test_auto_resolves_by_odometry_presence():
     s = MapperSettings()
     assert s.pose == "auto"
-    assert PoseStage(s, has_odometry=True).resolved_pose == "odometry"
-    assert PoseStage(s, has_odometry=False).resolved_pose == "match"
-    assert not PoseStage(s, has_odometry=True).active
+    assert PoseStage(s, PB9_01, has_odometry=True).resolved_pose == "odometry"
+    assert PoseStage(s, PB9_01, has_odometry=False).resolved_pose == "match"
+    assert not PoseStage(s, PB9_01, has_odometry=True).active
     for mode in ("odometry", "match", "slam"):
         assert resolve_pose(mode, True) == mode and resolve_pose(mode, False) == mode
     with pytest.raises(ValueError, match="pose must be one of"):
@@ -36,15 +36,15 @@ def test_sweep_time_is_the_sensors():
     from irmap_gui.pipeline.pose_stage import stage_tracker_settings
 
     assert stage_tracker_settings(PB9_01, deskew=True).sweep_s == PB9_01.sweep_s
-    ts = PoseStage(replace(MapperSettings(), pose="match"), has_odometry=True).tracker_settings()
+    ts = PoseStage(replace(MapperSettings(), pose="match"), PB9_01, has_odometry=True).tracker_settings()
     assert ts.sweep_s == (PB9_01.sweep_s if STAGE_DESKEW else 0.0)
     assert ts.scan_period_s == PB9_01.scan_period_s
 
 
 def test_odometry_is_a_bit_identical_pass_through(scans):
     s = replace(MapperSettings(), pose="odometry")
-    plain, staged = Mapper(s), Mapper(s)
-    stage = PoseStage(s, has_odometry=True)
+    plain, staged = Mapper(s, spec=PB9_01), Mapper(s, spec=PB9_01)
+    stage = PoseStage(s, PB9_01, has_odometry=True)
     for sc in scans:
         plain.step(sc.pose, sc.ranges_cm)
         out, stats = stage.correct(sc, staged)
@@ -58,8 +58,8 @@ def test_odometry_is_a_bit_identical_pass_through(scans):
 
 def test_match_corrects_and_reports(scans):
     s = replace(MapperSettings(), pose="match")
-    stage = PoseStage(s, has_odometry=True)
-    m = Mapper(s)
+    stage = PoseStage(s, PB9_01, has_odometry=True)
+    m = Mapper(s, spec=PB9_01)
     for sc in scans:
         out, stats = stage.correct(sc, m)
         assert out.seq == sc.seq and np.array_equal(out.ranges_cm, sc.ranges_cm, equal_nan=True)
@@ -81,7 +81,7 @@ def test_slam_optimises_then_remaps(scans):
     from irmap_gui.pipeline.offline import map_scans
 
     s = replace(MapperSettings(), pose="slam")
-    run = map_scans(Mapper(s), scans)
+    run = map_scans(Mapper(s, spec=PB9_01), scans)
     stage = run.stage
     assert stage.resolved_pose == "slam" and len(run.mapped) == len(scans)
     # a short straight run has no revisit: the optimised poses are the tracked ones
@@ -89,7 +89,7 @@ def test_slam_optimises_then_remaps(scans):
     assert np.allclose(run.poses, stage.tracked_trajectory)
     assert np.array_equal(stage.corrected_trajectory, run.poses)
     # the map is the re-map at those poses
-    again = Mapper(s)
+    again = Mapper(s, spec=PB9_01)
     for sc, p in zip(scans, run.poses):
         again.step(tuple(p), sc.ranges_cm)
     assert np.array_equal(again.grid.log_odds, run.mapper.grid.log_odds)
@@ -100,9 +100,9 @@ def test_no_odometry_scans_get_poses(scans):
 
     bare = [rep(sc, pose=None) for sc in scans]
     s = MapperSettings()  # auto
-    stage = PoseStage(s, has_odometry=False, start_pose=(scans[0].pose.x_cm, scans[0].pose.y_cm,
+    stage = PoseStage(s, PB9_01, has_odometry=False, start_pose=(scans[0].pose.x_cm, scans[0].pose.y_cm,
                                                          scans[0].pose.theta_rad))
-    m = Mapper(s)
+    m = Mapper(s, spec=PB9_01)
     for sc in bare:
         out, stats = stage.correct(sc, m)
         assert out.pose is not None
@@ -118,8 +118,8 @@ def test_the_stage_filters_motion_and_learns_the_odometry(scans):
     ts = stage_tracker_settings(PB9_01)
     assert ts.min_travel_cm == STAGE_MIN_TRAVEL_CM > 0 and ts.calibrate_odometry and not ts.hit_skipped
     s = replace(MapperSettings(), pose="match")
-    stage = PoseStage(s, has_odometry=True)
-    m = Mapper(s)
+    stage = PoseStage(s, PB9_01, has_odometry=True)
+    m = Mapper(s, spec=PB9_01)
     for sc in scans:
         out, _ = stage.correct(sc, m)
         m.step(out.pose, out.ranges_cm)

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.protocol import FrameDecoder
 from irmap_gui.device.simulator import VirtualRobot
 from irmap_gui.device.world import World
@@ -42,7 +43,7 @@ class FakeLink:
 
 def test_a_live_link_is_mapped_recorded_and_browsable_once_it_goes(tmp_path):
     FakeLink.made.clear()
-    p = Pipeline(recordings_dir=tmp_path, link_factory=FakeLink)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, link_factory=FakeLink)
     p.set_auto_reconnect(False)
     p.open_port({"kind": "serial", "port": "/dev/ttyFAKE"})
     link = FakeLink.made[-1]
@@ -109,7 +110,7 @@ def test_a_port_that_stays_silent_is_given_up_without_a_command(tmp_path):
 
     now = [1000.0]
     FakeLink.made.clear()
-    p = Pipeline(recordings_dir=tmp_path, link_factory=FakeLink, clock=lambda: now[0])
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, link_factory=FakeLink, clock=lambda: now[0])
     p.set_auto_reconnect(False)
     p.open_port({"kind": "serial", "port": "/dev/pts/77"})
     link = FakeLink.made[-1]

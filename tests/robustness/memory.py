@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from irmap_gui.core.spec import PB9_01
+
 ROOT = Path(__file__).resolve().parents[2]
 
 #: Bytes a scan takes in each format, roughly (to size the files).
@@ -68,7 +70,7 @@ def make_files(tmp: Path, mb: float) -> dict[str, Path]:
     n = int(mb * 2**20 / _BYTES_PER_SCAN["irlog"])
     out["irlog"] = _irlog(tmp / "big.irlog", n, rng)
     traj = np.column_stack([np.arange(n) * 0.16, np.zeros(n), np.zeros(n), np.zeros(n)])
-    out["session"] = save_session(tmp / "big.irmap", session_from_run(out["irlog"], Mapper(), traj))
+    out["session"] = save_session(tmp / "big.irmap", session_from_run(out["irlog"], Mapper(spec=PB9_01), traj))
     rd, run = _run(int(mb * 2**20 / _BYTES_PER_SCAN["carmen"]))
     with open(tmp / "big.log", "w", encoding="ascii") as f:
         for line in rd.carmen_lines(run):

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from irmap_gui.core.mapper import Mapper, MapperSettings
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.store import export_csv, export_mcap, export_png, export_ros
 from irmap_gui.store.session import load_session, save_session, scans_from_log, session_from_run
 
@@ -33,7 +34,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     scans, _ = scans_from_log(LOG.read_bytes())
-    mapper = Mapper(MapperSettings())
+    mapper = Mapper(MapperSettings(), spec=PB9_01)
     mapped = [s for s in scans if s.pose is not None]
     for s in mapped:
         mapper.step(s.pose, s.ranges_cm)

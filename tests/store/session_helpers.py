@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.store.session import Manifest, Session
 
 
@@ -85,7 +86,7 @@ def make_real_session(tmp_path, n_scans: int = 30, seed: int = 1):
     log = record_virtual_log(tmp_path / f"run{seed}.irlog", n_scans=n_scans, seed=seed)
     scans, problems = scans_from_log(log.read_bytes())
     assert not problems
-    mapper = Mapper(MapperSettings())
+    mapper = Mapper(MapperSettings(), spec=PB9_01)
     mapped = []
     for s in scans:
         if s.pose is not None:

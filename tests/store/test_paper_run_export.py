@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from irmap_gui.core.mapper import Mapper, MapperSettings
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.world import GroundTruth
 from irmap_gui.store import export_ros, session as S
 from test_export_ros import OCC, nav2_cell_centre_m, nav2_load
@@ -26,7 +27,7 @@ TRUTH = SAMPLES / "lecture_room.truth.npz"
 def paper_session(tmp_path_factory):
     scans, problems = S.scans_from_log(LOG.read_bytes())
     assert not problems and len(scans) == 635
-    mapper = Mapper(MapperSettings())
+    mapper = Mapper(MapperSettings(), spec=PB9_01)
     mapped = [s for s in scans if s.pose is not None]
     for s in mapped:
         mapper.step(s.pose, s.ranges_cm)

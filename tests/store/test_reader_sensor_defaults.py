@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from irmap_gui import cli
+from irmap_gui.core.spec import PB9_01
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import readers_data as rd  # noqa: E402
@@ -75,7 +76,7 @@ def test_evaluate_takes_the_logs_sensor_defaults(logs, capsys):
 def test_pipeline_open_log_maps_a_laser_log_with_its_sensor(logs, tmp_path):
     from irmap_gui.pipeline import Pipeline
 
-    p = Pipeline(recordings_dir=tmp_path, publish_hz=1e6)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, publish_hz=1e6)
     try:
         p.open_log(logs["carmen"])
         assert p.settings.r_max_cm == rd.MAX_M * 100.0

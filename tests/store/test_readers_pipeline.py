@@ -13,6 +13,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 import readers_data as rd  # noqa: E402
 
 from irmap_gui.core.mapper import Mapper, MapperSettings  # noqa: E402
+from irmap_gui.core.spec import PB9_01  # noqa: E402
 from irmap_gui.pipeline import Pipeline  # noqa: E402
 from irmap_gui.store.readers import open_log_file  # noqa: E402
 from polling import wait_until  # noqa: E402
@@ -39,7 +40,7 @@ def _straight(path, settings):
 @pytest.mark.parametrize("which", [0, 1, 2])
 def test_open_seek_remap_and_save_a_session(which, logs, tmp_path):
     path = logs[which]
-    p = Pipeline(recordings_dir=tmp_path, publish_hz=1e6)
+    p = Pipeline(spec=PB9_01, recordings_dir=tmp_path, publish_hz=1e6)
     p.open_log(path)
     events = p.take_events()
     opened = [e for e in events if e[0] == "log_opened"]
@@ -62,7 +63,7 @@ def test_open_seek_remap_and_save_a_session(which, logs, tmp_path):
     assert saved and saved[0][0] == "session_saved", saved
     p.close()
 
-    q = Pipeline(recordings_dir=tmp_path / "again", publish_hz=1e6)
+    q = Pipeline(spec=PB9_01, recordings_dir=tmp_path / "again", publish_hz=1e6)
     q.open_session(tmp_path / "s.irmap")
     assert wait_until(lambda: q.position == 10 and q.idle, step=q.pump)
     assert q.spec == p.spec and q.n_scans == N

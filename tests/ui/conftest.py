@@ -67,7 +67,7 @@ def make_window(qtbot, tmp_path, recordings_dir):
         worker_kw.setdefault("virtual_speed", 4.0)
 
         def factory(settings, corrector, spec, rec_dir):
-            w = MappingWorker(settings, corrector, spec, recordings_dir=rec_dir, **worker_kw)
+            w = MappingWorker(settings, corrector, spec=spec, recordings_dir=rec_dir, **worker_kw)
             made_workers.append(w)
             return w
 

@@ -8,7 +8,7 @@ import pytest
 
 from irmap_gui.core.corrector import PAPER_CORRECTOR
 from irmap_gui.core.mapper import MapperSettings
-from irmap_gui.core.spec import MountPose
+from irmap_gui.core.spec import MountPose, PB9_01
 from irmap_gui.ui.settings_dock import SettingsPanel, settings_from_dict, settings_to_dict
 
 
@@ -133,7 +133,7 @@ def test_the_pose_choice_reaches_the_pipeline_and_maps_again(qtbot, tmp_path, sh
     panel = SettingsPanel(debounce_ms=20)
     qtbot.addWidget(panel)
     assert [panel.pose.itemText(i) for i in range(panel.pose.count())] == list(POSE_LABELS.values())
-    worker = MappingWorker(recordings_dir=tmp_path)
+    worker = MappingWorker(spec=PB9_01, recordings_dir=tmp_path)
     thread = QThread()
     worker.moveToThread(thread)
     thread.started.connect(worker.start)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from PySide6.QtCore import QThread
 
 from conftest import SAMPLE_LOG, TIMEOUT_MS
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.ui.worker import MappingWorker, WorkerCommands
 
 
@@ -22,7 +23,7 @@ def _started(worker):
 
 
 def test_the_worker_stops_on_its_event_in_the_middle_of_a_remap(qtbot, tmp_path):
-    worker = MappingWorker(recordings_dir=tmp_path)
+    worker = MappingWorker(spec=PB9_01, recordings_dir=tmp_path)
     thread = _started(worker)
     try:
         cmds = WorkerCommands()
@@ -40,7 +41,7 @@ def test_the_worker_stops_on_its_event_in_the_middle_of_a_remap(qtbot, tmp_path)
 
 
 def test_commands_run_in_the_worker_thread_and_events_come_back_as_signals(qtbot, tmp_path, short_log):
-    worker = MappingWorker(recordings_dir=tmp_path, checkpoint_interval=25)
+    worker = MappingWorker(spec=PB9_01, recordings_dir=tmp_path, checkpoint_interval=25)
     thread = _started(worker)
     try:
         cmds = WorkerCommands()
@@ -79,7 +80,7 @@ def test_every_command_has_its_slot():
     names = [n for n, v in vars(WorkerCommands).items() if isinstance(v, Signal)]
     assert len(names) == 22  # resume_tour is the newest
     cmds = WorkerCommands()
-    worker = MappingWorker()
+    worker = MappingWorker(spec=PB9_01)
     worker.connect_commands(cmds)
     for name in names:
         assert callable(getattr(worker, name)), name

@@ -468,7 +468,7 @@ def _inv3(M) -> np.ndarray:
     return A / (a * A[0, 0] + b * A[1, 0] + c * A[2, 0])
 
 
-def track_run(odometry, ranges_cm, mapper=None, settings: TrackerSettings | None = None,
+def track_run(odometry, ranges_cm, mapper, settings: TrackerSettings | None = None,
               start_pose=None, times_s=None):
     """Run a whole log through a mapper and a tracker.
 
@@ -476,8 +476,8 @@ def track_run(odometry, ranges_cm, mapper=None, settings: TrackerSettings | None
     ----------
     odometry : (N, 3) array_like (rows may be NaN: no odometry for that scan)
     ranges_cm : (N, n_beams) raw readings, NaN = no return
-    mapper : Mapper, optional
-        Default a new ``Mapper()``; it holds the map made from the corrected poses.
+    mapper : Mapper
+        Holds the map made from the corrected poses (its ``spec`` is the scanner's).
     times_s : (N,) array_like, optional
 
     Returns
@@ -487,9 +487,6 @@ def track_run(odometry, ranges_cm, mapper=None, settings: TrackerSettings | None
     steps : list of TrackStep
     tracker : PoseTracker
     """
-    if mapper is None:
-        from irmap_gui.core.mapper import Mapper
-        mapper = Mapper()
     tr = PoseTracker(mapper, settings, start_pose)
     odo = np.asarray(odometry, dtype=float).reshape(-1, 3)
     R = np.asarray(ranges_cm, dtype=float)

@@ -9,6 +9,7 @@ import numpy as np
 from irmap_gui.core import kernels
 from irmap_gui.core.mapper import Mapper
 from irmap_gui.core.pose import deskew
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.simulator import VirtualRobot
 from irmap_gui.device.world import World
 
@@ -42,7 +43,7 @@ def scans_at(world: World, poses, seed: int = 3):
 
 
 def build_map(poses, ranges, mapper: Mapper | None = None) -> Mapper:
-    m = mapper or Mapper()
+    m = mapper or Mapper(spec=PB9_01)
     for p, r in zip(poses, ranges):
         m.step(tuple(p), r)
     return m

@@ -7,6 +7,7 @@ import pytest
 
 from irmap_gui.core.mapper import Mapper
 from irmap_gui.core.pose import loop_closure, tracker
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.world import World
 
 from . import _sim
@@ -28,7 +29,7 @@ def _ape(P, T):
 @pytest.fixture(scope="module")
 def loop_run():
     poses, ranges, _ = _sim.run(World.from_dict(LOOP), 2000)
-    tr = tracker.PoseTracker(Mapper())
+    tr = tracker.PoseTracker(Mapper(spec=PB9_01))
     return poses, [tr.points(r) for r in ranges]
 
 

@@ -8,6 +8,7 @@ import pytest
 from irmap_gui.core.mapper import Mapper
 from irmap_gui.core.pose import matcher
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, match_points
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.world import World
 
 from . import _sim
@@ -71,7 +72,7 @@ def test_a_prior_outside_the_window_is_a_poor_match(room, off):
 def test_no_map_and_too_few_points_fall_back(room):
     poses, ranges, mapper, _ = room
     pts = _sim.points(mapper, ranges[50])
-    empty = Mapper().grid
+    empty = Mapper(spec=PB9_01).grid
     r = match_points(empty, pts, poses[50])
     assert r.verdict == "no_map" and np.array_equal(r.pose, poses[50])
     r = match_points(mapper.grid, pts[:3], poses[50])

@@ -17,6 +17,7 @@ import pytest
 from irmap_gui.core.mapper import Mapper
 from irmap_gui.core.pose import se2
 from irmap_gui.core.pose.matcher import HitMap, match_points
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.world import World
 from irmap_gui.resources import world_path
 
@@ -40,7 +41,7 @@ def noise_free_room():
             continue
         poses.append((x, y, rng.uniform(-math.pi, math.pi)))
     poses = np.array(poses)
-    mapper = Mapper()
+    mapper = Mapper(spec=PB9_01)
     pts = [_sim.points(mapper, r) for r in _sim.scans_at(world, poses)]
     return poses, pts
 

@@ -7,6 +7,7 @@ import pytest
 
 from irmap_gui.core.mapper import Mapper
 from irmap_gui.core.pose import se2, tracker
+from irmap_gui.core.spec import PB9_01
 
 from . import _sim
 
@@ -28,7 +29,7 @@ def run():
 def test_tracking_corrects_a_drifting_odometry(run):
     truth, ranges = run
     odo = _sim.drifting_odometry(truth, 0.02, 1.0)  # 2 % long, 1 deg/m
-    mapper = Mapper()
+    mapper = Mapper(spec=PB9_01)
     corrected, steps, tr = tracker.track_run(odo, ranges, mapper)
     o_rmse, o_max, o_th = _errors(odo, truth)
     c_rmse, c_max, c_th = _errors(corrected, truth)
@@ -55,14 +56,14 @@ def test_without_odometry_the_last_motion_is_the_prediction(run):
     n = 40
     odo = np.full((n, 3), np.nan)
     odo[0] = truth[0]
-    corrected, steps, _ = tracker.track_run(odo, ranges[:n])
+    corrected, steps, _ = tracker.track_run(odo, ranges[:n], Mapper(spec=PB9_01))
     assert np.all(np.isfinite(corrected))
     assert _errors(corrected, truth[:n])[1] < 15.0
 
 
 def test_deskew_in_the_tracker_and_settings_checked(run):
     truth, ranges = run
-    tr = tracker.PoseTracker(Mapper(), tracker.TrackerSettings(sweep_s=0.16))
+    tr = tracker.PoseTracker(Mapper(spec=PB9_01), tracker.TrackerSettings(sweep_s=0.16))
     inc = np.array([3.0, 0.0, math.radians(10.0)])
     still = tr.points(ranges[10])
     bent = tr.points(ranges[10], inc, 0.16)
@@ -77,7 +78,7 @@ def test_the_motion_filter_passes_exact_odometry_through(run):
     truth, ranges = run
     n = 120
     s = tracker.TrackerSettings(min_travel_cm=1e6, min_turn_deg=1e6)
-    corrected, steps, tr = tracker.track_run(truth[:n], ranges[:n], Mapper(), s)
+    corrected, steps, tr = tracker.track_run(truth[:n], ranges[:n], Mapper(spec=PB9_01), s)
     # never far enough to match: every pose is the odometry's, chained increment by increment
     assert np.allclose(corrected[:, :2], truth[:n, :2], atol=1e-6)
     assert np.allclose(se2.wrap(corrected[:, 2] - truth[:n, 2]), 0.0, atol=1e-9)
@@ -85,7 +86,7 @@ def test_the_motion_filter_passes_exact_odometry_through(run):
     assert all(st.skipped and st.match is None and st.fallback == "" for st in steps[1:])
     # a few centimetres: some scans are matched, most are not, and the path stays close
     s = tracker.TrackerSettings(min_travel_cm=15.0, min_turn_deg=5.0)
-    corrected, steps, tr = tracker.track_run(truth[:n], ranges[:n], Mapper(), s)
+    corrected, steps, tr = tracker.track_run(truth[:n], ranges[:n], Mapper(spec=PB9_01), s)
     st = tr.stats
     assert 0 < st["matched"] + sum(st["fallbacks"].values()) - 1 < st["skipped"]
     assert st["scans"] == st["matched"] + st["skipped"] + sum(st["fallbacks"].values())
