@@ -22,6 +22,7 @@ from irmap_gui.pipeline.offline import load_scans  # noqa: E402
 from irmap_gui.commands.simulate import record_calibration_run, record_path_run  # noqa: E402
 from irmap_gui.core.mapper import MapperSettings  # noqa: E402
 from irmap_gui.device.world import World, ground_truth  # noqa: E402
+from irmap_gui.core.spec import PB9_01  # noqa: E402
 
 #: Seeds of the sample runs. The hold-out calibration has its own seed, so its
 #: noise is independent of the training run's.
@@ -82,7 +83,7 @@ def make_truth(world: World, log: Path, out: Path, quiet: bool) -> None:
     settings = MapperSettings()  # the default grid: 351 x 351 cells of 5 cm, cell (0, 0) at (0, 0)
     n = settings.grid_cells
     ox, oy = settings.origin_cm
-    poses = [s.pose for s in load_scans(log)[0]]
+    poses = [s.pose for s in load_scans(log, PB9_01)[0]]
     truth = ground_truth(world, poses, n, n, settings.cell_cm, ox, oy)
     truth.save(out / f"{world.name}.truth.npz")
     if world.path:

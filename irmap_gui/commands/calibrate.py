@@ -54,8 +54,9 @@ def add_parser(subparsers) -> None:
                    help="an .irlog holding a calibration run (or a calibration file, with "
                         "--report and no -o: draw its figures again); not with --plan")
     add_sensor_argument(p, "the scanner calibrated: a bundled profile name (pb9-01, urg-04lx, "
-                           "lms200, generic) or a profile file (default pb9-01); its beams for "
-                           "--beams, its range and centre beam for --plan")
+                           "lms200, generic) or a profile file (default: the one the log's header "
+                           "names, else pb9-01); its beams for --beams and for reading the log, "
+                           "its range and centre beam for --plan")
     p.add_argument("--plan", action="store_true",
                    help="print the default calibration plan of --sensor (the stations over its "
                         "range, the readings per station, the centre beam) and stop")
@@ -110,7 +111,7 @@ def parse_beams(text: str | None, n_beams: int = 91, centre_beam: int | None = N
 
 
 def read_calibration_run(path, *, beams=None, quiet: bool = True,
-                         min_valid: int = MIN_VALID_READINGS) -> LoggedRun:
+                         min_valid: int = MIN_VALID_READINGS, spec=None) -> LoggedRun:
     """:func:`irmap_gui.store.calibration_log.read_calibration_run`, with progress bars on stderr."""
     bars = {}
 
@@ -125,10 +126,19 @@ def read_calibration_run(path, *, beams=None, quiet: bool = True,
         bar.update(done)
 
     try:
-        return _read_run(path, beams=beams, min_valid=min_valid, progress=progress)
+        return _read_run(path, beams=beams, min_valid=min_valid, progress=progress, spec=spec)
     finally:
         for bar in bars.values():
             bar.close()
+
+
+def _log_sensor(path):
+    from irmap_gui.core.spec import PB9_01
+    from irmap_gui.store.readers import irlog_spec
+
+    if not Path(path).is_file():
+        raise UserError(f"{path}: no such log file")
+    return irlog_spec(path, PB9_01)
 
 
 def _summary(run_: LoggedRun) -> dict:
@@ -209,16 +219,18 @@ def run(args) -> int:
         raise UserError(f"--max-iter must be at least 1, got {args.max_iter}")
     if not (args.goal >= 0 and np.isfinite(args.goal)):
         raise UserError(f"--goal must be a mean squared error >= 0 in m^2, got {args.goal}")
-    spec = sensor_from_args(args)
+    # --sensor, else the scanner the log's header names (none: a PB9-01)
+    given = sensor_from_args(args) if args.sensor else None
+    spec = given if given is not None else _log_sensor(args.log)
     beams = parse_beams(args.beams, spec.n_beams,
                         None if spec.centre_beam == spec.n_beams // 2 else spec.centre_beam)
     quiet = args.quiet or args.json
 
-    train_run = read_calibration_run(args.log, beams=beams, quiet=quiet)
+    train_run = read_calibration_run(args.log, beams=beams, quiet=quiet, spec=spec)
     check_run = None
     if args.check:
         check_run = read_calibration_run(args.check, beams=beams if beams is not None
-                                         else train_run.plan.beams, quiet=quiet)
+                                         else train_run.plan.beams, quiet=quiet, spec=given)
     used_beams = train_run.plan.beams
     meta = {
         "source_log": str(args.log),
@@ -241,14 +253,17 @@ def run(args) -> int:
         "sigma_max_diff_cm": sigma_agreement(cal.sigma_coeffs),
         "training": result.summary(),
         "errors_training": error_stats(cal.corrector, train_run.table),
-        # the factory default, for comparison: is this calibration better than eq. 2?
-        "paper_corrector_training": error_stats(PAPER_CORRECTOR, train_run.table),
+        "sensor": spec.name,
     }
+    paper = spec.name == "pb9-01"
+    if paper:  # the factory default, for comparison: is this calibration better than eq. 2?
+        report["paper_corrector_training"] = error_stats(PAPER_CORRECTOR, train_run.table)
     report["training"].pop("history_mse_m2", None)
     if check_run is not None:
         held = held_out_errors(cal, check_run.table)
         report["check"] = {"log": str(args.check), "stations": _summary(check_run), **held}
-        report["paper_corrector_check"] = error_stats(PAPER_CORRECTOR, check_run.table)
+        if paper:
+            report["paper_corrector_check"] = error_stats(PAPER_CORRECTOR, check_run.table)
         cal.meta["check"] = check_record(args.check, held, check_run.table)
 
     if not result.converged and not args.force:
@@ -303,11 +318,12 @@ def _print_text(r: dict, train_run: LoggedRun, check_run) -> None:
         h = r["check"]
         print(row(f"held-out run ({h['n_stations']})", h))
         print(f"  held-out stds against the fitted eq. 1: RMS {h['sigma_rms_cm']:.3f} cm")
-    pt = r["paper_corrector_training"]
-    line = f"  the published network (eq. 2) instead: NN RMS {pt['corrected_rms_cm']:.2f} cm"
-    if "paper_corrector_check" in r:
-        line += f" on the training stations, {r['paper_corrector_check']['corrected_rms_cm']:.2f} held-out"
-    print(line)
+    pt = r.get("paper_corrector_training")  # the PB9-01's network: only for a PB9-01
+    if pt is not None:
+        line = f"  the published network (eq. 2) instead: NN RMS {pt['corrected_rms_cm']:.2f} cm"
+        if "paper_corrector_check" in r:
+            line += f" on the training stations, {r['paper_corrector_check']['corrected_rms_cm']:.2f} held-out"
+        print(line)
     if "check" in r:
         for p in check_run.problems:
             print(f"  warning: {p}")

@@ -55,7 +55,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--link", metavar="PATH", help="with --pty: keep a symlink at PATH pointing to the pty")
     p.add_argument("--sensor", default="pb9-01", choices=SENSORS,
                    help="the scanner: pb9-01 (the robot's own protocol, default) or urg-04lx "
-                        "(a Hokuyo URG-04LX speaking SCIP 2.0; with --pty)")
+                        "(a Hokuyo URG-04LX speaking SCIP 2.0, with --pty; or, with --log and "
+                        "--calibration, the calibration rig's robot carrying a URG-04LX)")
     p.add_argument("--odom-link", metavar="PATH",
                    help="with --sensor urg-04lx: serve the robot's odometry ($ODO frames) on a "
                         "second pty and keep a symlink at PATH pointing to it")
@@ -135,8 +136,9 @@ def run(args) -> int:
     world = _load_world(args)
     if args.link and not args.pty:
         raise UserError("--link goes with --pty")
-    if args.sensor == "urg-04lx" and not args.pty:
-        raise UserError("--sensor urg-04lx goes with --pty (the virtual URG serves a pty)")
+    if args.sensor == "urg-04lx" and not (args.pty or (args.log is not None and args.calibration)):
+        raise UserError("--sensor urg-04lx goes with --pty (the virtual URG serves a pty) or with "
+                        "--log and --calibration (a calibration run of a URG-04LX on the rig)")
     if (args.odom_link or args.scip1) and args.sensor != "urg-04lx":
         raise UserError("--odom-link and --scip1 go with --sensor urg-04lx")
     if args.log is not None:
@@ -160,7 +162,8 @@ def run(args) -> int:
         try:
             if args.calibration:
                 n = record_calibration_run(write_to, world, stations, args.per_station,
-                                           seed=args.seed, quiet=args.quiet)
+                                           seed=args.seed, quiet=args.quiet,
+                                           spec=_sensor_spec(args.sensor))
             else:
                 n = record_path_run(write_to, world, scans, seed=args.seed, quiet=args.quiet,
                                     truth_for=target)
@@ -347,13 +350,26 @@ def record_path_run(path, world: World, scans: int, seed: int = 0, overwrite: bo
     return host.scans
 
 
+def _sensor_spec(name: str):
+    from irmap_gui.core.sensors import load_sensor
+
+    return load_sensor(name)
+
+
 def record_calibration_run(path, world: World, stations_cm, per_station: int = 200, seed: int = 0,
-                           overwrite: bool = False, quiet: bool = True) -> int:
+                           overwrite: bool = False, quiet: bool = True, spec=None) -> int:
     """Record a calibration run on the rig: the plate at each station, ``per_station`` scans each.
 
     The host moves the plate (``$CMD,PLATE``), waits :data:`PLATE_SETTLE_S`,
     then marks the station with ``station_begin`` / ``station_end`` events
     around the next ``per_station`` scans (``docs/architecture.md``).
+
+    ``spec``: the scanner on the rig's robot (None or the PB9-01: the paper's
+    rig, the file as it always was). Another profile's scanner reads with
+    its own range error
+    (:func:`~irmap_gui.device.range_error.simulated_nonlinearity`), the plan
+    names its centre beam and the header names the sensor, so that replay
+    and ``irmap calibrate`` read the log with it.
 
     Returns
     -------
@@ -362,13 +378,24 @@ def record_calibration_run(path, world: World, stations_cm, per_station: int = 2
     """
     if world.plate is None:
         raise UserError(f"world {world.name!r} has no calibration plate")
-    robot = VirtualRobot(world, seed=seed, follow_path=False)
     stations = [float(s) for s in stations_cm]
+    plan = {"stations_cm": stations, "scans_per_station": int(per_station), "beams": "centre"}
+    extra = {}
+    if spec is None or spec.name == "pb9-01":
+        robot = VirtualRobot(world, seed=seed, follow_path=False)
+    else:
+        from irmap_gui.device.range_error import simulated_nonlinearity
+        from irmap_gui.store.readers.base import spec_to_dict
+
+        robot = VirtualRobot(world, seed=seed, spec=spec, nonlinearity=simulated_nonlinearity(spec),
+                             follow_path=False)
+        if int(spec.centre_beam) != int(spec.n_beams) // 2:
+            plan["centre_beam"] = int(spec.centre_beam)
+        extra["sensor"] = spec_to_dict(spec)
     total = len(stations) * per_station
     progress = Progress(total, f"calibrating on {world.name}", quiet=quiet)
-    plan = {"stations_cm": stations, "scans_per_station": int(per_station), "beams": "centre"}
     done = 0
-    with _open_recorder(path, world, seed, overwrite, {"calibration": plan}) as recorder:
+    with _open_recorder(path, world, seed, overwrite, {"calibration": plan, **extra}) as recorder:
         host = _HostSide(robot, recorder)
         host.event("connected", port="virtual")
         host.wait(0.2)

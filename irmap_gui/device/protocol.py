@@ -379,11 +379,14 @@ def encode_scan_frames(seq: int, t_ms: int, ranges_mm) -> bytes:
     """One scan as one ``$SCAN`` where it fits a frame, else as ``$SCANP`` parts
     of at most :data:`PART_BEAMS` beams, in order."""
     r = tuple(ranges_mm)
-    try:
-        return encode_scan(seq, t_ms, r)
-    except ProtocolError as exc:
-        if exc.reason != "too_long":
-            raise
+    # every beam takes at least two bytes (a digit and a comma): a scan wider
+    # than half a frame cannot fit one, and trying would encode it in vain
+    if 2 * len(r) <= MAX_FRAME_BYTES:
+        try:
+            return encode_scan(seq, t_ms, r)
+        except ProtocolError as exc:
+            if exc.reason != "too_long":
+                raise
     return b"".join(ScanPartFrame(seq, t_ms, k, len(r), r[k:k + PART_BEAMS]).encode()
                     for k in range(0, len(r), PART_BEAMS))
 

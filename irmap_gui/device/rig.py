@@ -1,6 +1,9 @@
 """The virtual calibration rig: a robot in front of a plate, run by a thread, without Qt.
 
-The robot of the ``calibration_rig`` world stands still facing a plate.
+The robot of the ``calibration_rig`` world stands still facing a plate,
+carrying the scanner of the rig's sensor profile (``spec``): the PB9-01 by
+the paper's nonlinearity, a URG-04LX by its own range error, any other by its
+profile's noise alone (:func:`~irmap_gui.device.range_error.simulated_nonlinearity`).
 :class:`VirtualRig` plays the host: for each station it sends
 ``$CMD,PLATE,<mm>``, waits for the ``$ACK``, then streams exactly ``n_scans``
 scans (``$CMD,START`` … ``$CMD,STOP``). What the robot sends goes through the
@@ -24,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Callable, Protocol
 
-from irmap_gui.core.spec import PB9_01, SensorSpec
+from irmap_gui.core.spec import SensorSpec
 from irmap_gui.device import protocol
 from irmap_gui.device.assembler import ScanAssembler
 
@@ -88,14 +91,17 @@ class VirtualRig:
     robot_factory : callable ``(world, seed) -> VirtualRobot``, optional
         Builds the device (tests pass a robot with another nonlinearity).
     spec : SensorSpec
-        The sensor the scans are assembled for.
+        The scanner on the robot (beam layout, range, eq. 1 noise; its range
+        error from :func:`~irmap_gui.device.range_error.simulated_nonlinearity`),
+        and the sensor its scans are assembled for. The calibration plan reads
+        its centre beam (``spec.centre_beam``).
     """
 
     def __init__(self, log_path, open_log: Callable[[Path], RigLog], *,
                  on_scan: Callable = _ignore, on_plate: Callable = _ignore,
                  on_failed: Callable = _ignore, seed: int = 0, world="calibration_rig",
                  time_factor: float | None = None, scan_period_ms: int | None = -1,
-                 robot_factory=None, spec: SensorSpec = PB9_01):
+                 robot_factory=None, spec: SensorSpec):
         self.log_path = Path(log_path)
         self._open_log = open_log
         self.on_scan = on_scan
@@ -159,6 +165,7 @@ class VirtualRig:
 
     # -- the thread --------------------------------------------------------------
     def _run(self) -> None:
+        from irmap_gui.device.range_error import simulated_nonlinearity
         from irmap_gui.device.simulator import VirtualRobot
 
         try:
@@ -170,7 +177,9 @@ class VirtualRig:
             if self._robot_factory is not None:
                 robot = self._robot_factory(self.world, self.seed)
             else:
-                robot = VirtualRobot(self.world, seed=self.seed, follow_path=False)
+                robot = VirtualRobot(self.world, seed=self.seed, spec=self.spec,
+                                     nonlinearity=simulated_nonlinearity(self.spec),
+                                     follow_path=False)
             _RigLoop(robot, log, self).run()
         except RigFailure as exc:
             self.on_failed(str(exc))

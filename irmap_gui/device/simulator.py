@@ -98,10 +98,13 @@ class ReadingModel:
         self.cos_glass = math.cos(math.radians(p["glass_incidence_deg"]))
         self.p_glass_mirror = float(p["glass_p_mirror"])
         # The inverse network tabulated every 0.05 cm over 5-320 cm (true
-        # distance) and interpolated: the bisection of Corrector.inverse_m on
-        # every beam of every scan would dominate the simulation's cost, and
-        # the table's interpolation error is below 1e-4 cm.
-        self._true_tab_cm = np.arange(5.0, 320.0001, 0.05)
+        # distance; wider for a scanner of a wider range) and interpolated: the
+        # bisection of Corrector.inverse_m on every beam of every scan would
+        # dominate the simulation's cost, and the table's interpolation error
+        # is below 1e-4 cm.
+        lo = min(5.0, 0.5 * float(spec.min_range_cm))
+        hi = max(320.0, float(spec.max_range_cm) + 20.0)
+        self._true_tab_cm = np.arange(lo, hi + 1e-4, 0.05)
         self._read_tab_cm = np.asarray(nonlinearity.inverse_m(self._true_tab_cm / 100.0)) * 100.0
 
     def reading_cm(self, true_cm) -> np.ndarray:
@@ -444,7 +447,8 @@ class VirtualRobot:
     # -- simulation ----------------------------------------------------------------
     def _identity(self) -> bytes:
         step_mdeg = int(round(self.spec.angular_step_deg * 1000))
-        first = -step_mdeg * (self.spec.n_beams - 1) // 2
+        # the profile's own first beam: a layout need not be symmetric (a URG's is not)
+        first = int(round(math.degrees(float(self.spec.beam_angles_rad[0])) * 1000))
         return protocol.encode_identity(self.spec.model, FIRMWARE, self.spec.n_beams, first,
                                         step_mdeg, self.scan_period_ms)
 
@@ -493,7 +497,8 @@ class VirtualRobot:
 
     def _emit_scan(self) -> None:
         mm, _ = self.model.scan(self.pose, self._rng, self.plate_cm, self._beam_poses())
-        self._out += protocol.encode_scan(self.seq, self.t_ms, mm.tolist())
+        # a scan too wide for one frame (a URG's 682 beams) goes as $SCANP parts
+        self._out += protocol.encode_scan_frames(self.seq, self.t_ms, mm.tolist())
         self.scan_poses.append(self.pose)
         self.scan_truth.append((self.seq, self.t_s, self._d.x, self._d.y, self._d.th))
         self.seq += 1

@@ -16,7 +16,7 @@ from irmap_gui.errors import UserError
 
 
 def read_calibration_run(path, *, beams=None, min_valid: int = MIN_VALID_READINGS,
-                         progress=None) -> LoggedRun:
+                         progress=None, spec=None) -> LoggedRun:
     """The stations of the calibration run recorded in a log.
 
     Parameters
@@ -30,6 +30,10 @@ def read_calibration_run(path, *, beams=None, min_valid: int = MIN_VALID_READING
     progress : callable ``(stage: str, done: int, total: int)``, optional
         Called while the log is indexed (``stage`` "indexing", bytes) and
         while its stations are collected ("collecting", scans).
+    spec : SensorSpec, optional
+        The scanner of the run (``--sensor``); by default the one the log's
+        header names, and a PB9-01 for a header that names none (the format's
+        default: every log before sensor profiles).
 
     Returns
     -------
@@ -42,13 +46,17 @@ def read_calibration_run(path, *, beams=None, min_valid: int = MIN_VALID_READING
         No such file, or no calibration run in it (the message names the file).
     """
     from irmap_gui.core.calibration import stations_from_replay
+    from irmap_gui.core.spec import PB9_01
+    from irmap_gui.store.readers import irlog_spec
     from irmap_gui.store.replay import Replay
 
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{path}: no such log file")
     say = progress or (lambda stage, done, total: None)
-    replay = Replay(p, progress=lambda done, total: say("indexing", done, total))
+    if spec is None:
+        spec = irlog_spec(p, PB9_01)  # a damaged header raises FormatError naming the file
+    replay = Replay(p, spec, progress=lambda done, total: say("indexing", done, total))
     return stations_from_replay(replay, source=str(path), beams=beams, min_valid=min_valid,
                                 progress=lambda done, total: say("collecting", done, total))
 

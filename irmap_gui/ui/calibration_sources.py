@@ -8,7 +8,8 @@ scans, so that the recording alone is enough to redo the calibration
 offline (``irmap calibrate``).
 
 * :class:`VirtualRigSource`: the ``calibration_rig`` world on an in-process
-  :class:`~irmap_gui.device.simulator.VirtualRobot`, run by the Qt-free
+  :class:`~irmap_gui.device.simulator.VirtualRobot` carrying the scanner of
+  the wizard's sensor profile (any profile), run by the Qt-free
   :class:`~irmap_gui.device.rig.VirtualRig` on a thread as fast as the
   computer allows (or paced). It moves the plate itself (``$CMD,PLATE,<mm>``),
   its scans come through the same decoder and scan assembler as live data,
@@ -109,6 +110,10 @@ class VirtualRigSource(CalibrationSource):
     ----------
     log_path : path-like
         The recording to create (refused if it exists).
+    spec : SensorSpec
+        The scanner calibrated (required): the rig simulates it and its
+        recording's header names it (a PB9-01's header stays as it always was,
+        naming none: the format's default).
     seed, world, time_factor, scan_period_ms, robot_factory
         As :class:`~irmap_gui.device.rig.VirtualRig`'s.
     """
@@ -123,7 +128,7 @@ class VirtualRigSource(CalibrationSource):
     _rig_plate = Signal(float)
     _rig_failed = Signal(str)
 
-    def __init__(self, log_path, *, seed: int = 0, world="calibration_rig",
+    def __init__(self, log_path, *, spec, seed: int = 0, world="calibration_rig",
                  time_factor: float | None = None, scan_period_ms: int | None = -1,
                  robot_factory=None, parent=None):
         super().__init__(parent)
@@ -131,12 +136,13 @@ class VirtualRigSource(CalibrationSource):
         self._rig_scan.connect(self._on_rig_scan)
         self._rig_plate.connect(self._on_rig_plate)
         self._rig_failed.connect(self._on_rig_failed)
-        self.rig = VirtualRig(log_path, functools.partial(_rig_recorder, seed=int(seed)),
+        self.rig = VirtualRig(log_path, functools.partial(_rig_recorder, seed=int(seed), spec=spec),
                               on_scan=self._rig_scan.emit, on_plate=self._rig_plate.emit,
                               on_failed=self._rig_failed.emit, seed=seed, world=world, time_factor=time_factor,
-                              scan_period_ms=scan_period_ms, robot_factory=robot_factory)
+                              scan_period_ms=scan_period_ms, robot_factory=robot_factory,
+                              spec=spec)
         self.seed = self.rig.seed
-        self.description = (f"virtual calibration rig (seed {self.seed}); "
+        self.description = (f"virtual calibration rig, a simulated {spec.model} (seed {self.seed}); "
                             f"recording to {self.rig.log_path}")
 
     @property
@@ -186,10 +192,15 @@ class VirtualRigSource(CalibrationSource):
         return self.rig.wait(timeout_s)
 
 
-def _rig_recorder(path, seed: int) -> Recorder:
+def _rig_recorder(path, seed: int, spec) -> Recorder:
+    from irmap_gui.store.readers.base import spec_to_dict
+
+    meta = {"port": "virtual:calibration_rig", "world": "calibration_rig", "seed": seed}
+    if spec.name != "pb9-01":
+        # replay and `irmap calibrate` read the scanner from the header (none: a PB9-01)
+        meta["sensor"] = spec_to_dict(spec)
     # no crash-recovery marker: a rig's recording is the wizard's, not a session to recover
-    return Recorder(path, meta={"port": "virtual:calibration_rig", "world": "calibration_rig",
-                                "seed": seed}, marker=False)
+    return Recorder(path, meta=meta, marker=False)
 
 
 # --------------------------------------------------------------------------

@@ -4,6 +4,7 @@ import queue
 
 import numpy as np
 
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.device.rig import VirtualRig
 from irmap_gui.store.irlog import read_log
 from irmap_gui.store.recorder import Recorder
@@ -17,7 +18,8 @@ def _rig(path, **kw):
     rig = VirtualRig(path, lambda p: Recorder(p, meta={"world": "calibration_rig"}, marker=False),
                      on_scan=lambda scan, take: got.put(("scan", scan, take)),
                      on_plate=lambda cm: got.put(("plate", cm)),
-                     on_failed=lambda text: got.put(("failed", text)), seed=4, **kw)
+                     on_failed=lambda text: got.put(("failed", text)), seed=4,
+                     **{"spec": PB9_01, **kw})
     return rig, got
 
 

@@ -130,7 +130,7 @@ class PlateMisplacedRobot(VirtualRobot):
 
 def misplaced_rig(moves):
     def factory(path, seed):
-        return VirtualRigSource(path, seed=seed, robot_factory=lambda world, s: PlateMisplacedRobot(
+        return VirtualRigSource(path, spec=PB9_01, seed=seed, robot_factory=lambda world, s: PlateMisplacedRobot(
             world, seed=s, follow_path=False, moves=moves))
     return factory
 
@@ -393,7 +393,7 @@ def test_readings_not_monotonic_then_retaken(qtbot, tmp_path, settings):
                 self.moves.pop(120.0, None)
 
     def factory(path, seed):
-        return VirtualRigSource(path, seed=seed, robot_factory=lambda world, s: OnceMisplaced(
+        return VirtualRigSource(path, spec=PB9_01, seed=seed, robot_factory=lambda world, s: OnceMisplaced(
             world, seed=s, follow_path=False, moves={120.0: 104.0}))
 
     wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory,
@@ -542,7 +542,7 @@ def test_training_that_does_not_converge_and_a_cancelled_run(qtbot, tmp_path, se
 def test_a_rig_that_fails_says_so(qtbot, tmp_path, settings):
     # a world without a calibration plate refuses PLATE
     def factory(path, seed):
-        return VirtualRigSource(path, seed=seed, robot_factory=lambda world, s: VirtualRobot(
+        return VirtualRigSource(path, spec=PB9_01, seed=seed, robot_factory=lambda world, s: VirtualRobot(
             "lecture_room", seed=s, follow_path=False))
 
     wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory)
@@ -756,7 +756,7 @@ def test_check_on_stations_not_trained_on(qtbot, tmp_path, settings):
 def test_cancel_in_the_middle_of_a_station(qtbot, tmp_path, settings):
     # a paced rig (2x real time: 3 s a station), so the wizard is cancelled while collecting
     def factory(path, seed):
-        return VirtualRigSource(path, seed=seed, time_factor=2.0)
+        return VirtualRigSource(path, spec=PB9_01, seed=seed, time_factor=2.0)
 
     wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory)
     go_to_collect(qtbot, wiz)
@@ -958,7 +958,7 @@ def _histogram_total(plot) -> int:
 def test_the_bar_the_text_and_the_histogram_count_the_same_readings(qtbot, tmp_path, settings):
     # a paced rig (2x real time), so the page is looked at many times while collecting
     def factory(path, seed):
-        return VirtualRigSource(path, seed=seed, time_factor=2.0)
+        return VirtualRigSource(path, spec=PB9_01, seed=seed, time_factor=2.0)
 
     wiz = make_wizard(qtbot, tmp_path, settings, rig_factory=factory)
     go_to_collect(qtbot, wiz)
@@ -1025,9 +1025,10 @@ def test_the_plan_and_texts_follow_a_urg_04lx_profile(qtbot, tmp_path, settings)
     wiz = make_wizard(qtbot, tmp_path, settings, spec=urg, plan=None)
     assert "URG-04LX" in wiz.intro_page.title()
     wiz.next()
-    # the virtual rig simulates a PB9-01: not offered for another scanner
-    assert not wiz.link_page.rig.isEnabled() and wiz.link_page.recorded.isChecked()
-    assert "Not for the Hokuyo URG-04LX" in wiz.link_page.findChild(QObject, "rig_note").text()
+    # the virtual rig simulates the profile's own scanner: offered, and chosen without a robot
+    assert wiz.link_page.rig.isEnabled() and wiz.link_page.rig.isChecked()
+    note = wiz.link_page.findChild(QObject, "rig_note").text()
+    assert "simulated Hokuyo URG-04LX" in note and "range error of its own" in note
     page = wiz.plan_page
     assert (page.first.value(), page.last.value(), page.step.value()) == (20.0, 560.0, 20.0)
     assert "beam 340" in page.centre.text() and "URG-04LX" in page.subTitle()
@@ -1062,3 +1063,28 @@ def test_a_urg_04lx_is_calibrated_on_its_centre_beam_over_a_live_link(qtbot, tmp
     np.testing.assert_allclose(means, stations, atol=1.5)
     begin = [f for n, f in worker.events if n == "calibration_begin"][0]
     assert begin["plan"]["centre_beam"] == 340
+
+
+def test_the_virtual_rig_collects_a_urg_04lx_run_on_its_centre_beam(qtbot, tmp_path, settings):
+    from irmap_gui.device.range_error import URG_04LX_ERROR
+    from irmap_gui.store.calibration_log import read_calibration_run
+
+    urg = _urg()
+    stations = (40.0, 170.0, 300.0, 430.0, 560.0)  # evenly spaced: the plan page keeps them
+    wiz = make_wizard(qtbot, tmp_path, settings, spec=urg,
+                      plan=CalibrationPlan(stations_cm=stations, scans_per_station=20, centre_beam=340))
+    go_to_collect(qtbot, wiz)
+    collect_all(qtbot, wiz, timeout=60_000)
+    assert wiz.run.plan.stations_cm == stations
+    rig_finished(wiz)
+    # the rig's readings: the URG's own range error at each plate, its profile's noise around it
+    means = np.array([np.nanmean(wiz.run.accepted[i]) for i in range(len(stations))])
+    err = means - np.array(stations)
+    np.testing.assert_allclose(err, URG_04LX_ERROR.error_cm(np.array(stations)),
+                               atol=3.0 * float(urg.sigma_cm(560.0)) / np.sqrt(20))
+    assert np.all(np.abs(err) < 0.01 * np.array(stations) + 1.0)
+    # the recording names its scanner: read back, it gives the same stations on beam 340
+    path = wiz.rig_sources[0].log_path
+    run = read_calibration_run(path)
+    assert run.plan.centre_beam == 340
+    np.testing.assert_allclose(run.table.means_cm, means, atol=1e-9)

@@ -48,6 +48,6 @@ def test_the_calibration_wizard_takes_the_scanner_of_the_open_log(qtbot, make_wi
     try:
         assert wiz.spec.n_beams == rd.N_BEAMS and wiz.spec.name != "pb9-01"
         assert wiz.initial_plan.stations_cm[-1] <= rd.MAX_M * 100.0
-        assert not wiz.rig_available
+        assert wiz.rig_available  # the rig simulates any profile's scanner
     finally:
         wiz.reject()

@@ -51,7 +51,7 @@ class IntroPage(QWizardPage):
             "the calibration file.</li></ol>"
             f"<p><b>How long</b>: about {total_min:.0f} minutes of scanning for {len(st)} stations, "
             "more with moving the plate (30–40 minutes for the paper's 30). With the virtual "
-            "calibration rig (no hardware needed; it simulates a PB9-01) the wizard "
+            f"calibration rig (no hardware needed; it simulates the {spec.model}) the wizard "
             "moves the plate itself and the whole run takes a few seconds.</p>"
             f"<p>{in_force}</p>"
         )

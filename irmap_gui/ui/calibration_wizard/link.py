@@ -11,6 +11,7 @@ from PySide6.QtWidgets import (
     QWizardPage,
 )
 
+from irmap_gui.device import range_error
 from irmap_gui.errors import UserError
 from irmap_gui.ui.calibration_panels import message_box, show_message
 from irmap_gui.ui.calibration_wizard.common import sentence
@@ -57,12 +58,10 @@ class LinkPage(QWizardPage):
         self.live_note = QLabel(live_note)
         self.live_note.setWordWrap(True)
         self.live_note.setContentsMargins(24, 0, 0, 8)
-        rig_note = QLabel("A simulated PB9-01 facing a plate, with the nonlinearity and noise of "
-                          "the paper. The wizard moves the plate itself and can run every station "
-                          "unattended, faster than real time. The run is recorded as a log like "
-                          "any other." + ("" if wizard.rig_available else
-                                          f" <b>Not for the {wizard.spec.model}</b>: it simulates "
-                                          "a PB9-01 only."))
+        rig_note = QLabel(f"A simulated {wizard.spec.model} facing a plate, with "
+                          f"{range_error.describe(wizard.spec)}. The wizard moves the plate itself "
+                          "and can run every station unattended, faster than real time. The run "
+                          "is recorded as a log like any other.")
         rig_note.setObjectName("rig_note")
         self.rig.setEnabled(wizard.rig_available)
         rig_note.setWordWrap(True)

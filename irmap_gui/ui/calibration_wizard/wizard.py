@@ -39,7 +39,8 @@ class CalibrationWizard(QWizard):
         None when no robot is connected (the virtual rig is then the only choice).
     rig_factory : callable ``(log_path: Path, seed: int) -> CalibrationSource``, optional
         Builds the virtual rig source; defaults to
-        :class:`~irmap_gui.ui.calibration_sources.VirtualRigSource`.
+        :class:`~irmap_gui.ui.calibration_sources.VirtualRigSource` simulating
+        ``spec``'s scanner (any profile).
     settings : SettingsStore, optional
         Where the calibration's path is remembered
         (:meth:`~irmap_gui.ui.settings_store.SettingsStore.set_calibration_path`);
@@ -91,7 +92,8 @@ class CalibrationWizard(QWizard):
         self.setOption(QWizard.WizardOption.NoBackButtonOnStartPage, True)
         self.setOption(QWizard.WizardOption.HaveHelpButton, False)
         self.link = link
-        self._rig_factory = rig_factory or (lambda path, seed: VirtualRigSource(path, seed=seed))
+        self._rig_factory = rig_factory or (lambda path, seed: VirtualRigSource(path, spec=self.spec,
+                                                                                seed=seed))
         if settings is None:
             from irmap_gui.ui.settings_store import SettingsStore
 
@@ -106,8 +108,8 @@ class CalibrationWizard(QWizard):
         self.spec = spec
         # the plan from the profile: the paper's for the PB9-01, the scanner's own range otherwise
         self.initial_plan = plan or plan_for_sensor(spec)
-        #: the virtual rig simulates a PB9-01: another scanner is calibrated live or from a recording
-        self.rig_available = spec.name == PB9_01.name
+        #: the virtual rig simulates the profile's own scanner, whichever it is
+        self.rig_available = True
         self.use_rig = link is None and self.rig_available
         self.rig_seed = int(rig_seed)
         self.train_seed = int(train_seed)
