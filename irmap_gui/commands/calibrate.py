@@ -256,6 +256,13 @@ def run(args) -> int:
         "sensor": spec.name,
     }
     paper = spec.name == "pb9-01"
+    if not paper:
+        # eq. 1 of the paper is the PB9-01's: another scanner's fit is set against its profile's
+        t = train_run.table
+        report["sigma_profile"] = [float(c) for c in spec.sigma_coeffs]
+        report["sigma_profile_range_cm"] = [float(t.distances_cm[0]), float(t.distances_cm[-1])]
+        report["sigma_profile_max_diff_cm"] = sigma_agreement(
+            cal.sigma_coeffs, spec.sigma_coeffs, float(t.distances_cm[0]), float(t.distances_cm[-1]))
     if paper:  # the factory default, for comparison: is this calibration better than eq. 2?
         report["paper_corrector_training"] = error_stats(PAPER_CORRECTOR, train_run.table)
     report["training"].pop("history_mse_m2", None)
@@ -299,8 +306,15 @@ def _print_text(r: dict, train_run: LoggedRun, check_run) -> None:
     print("eq. 1, sigma(d) = a d^2 + b d + c (cm):")
     print(f"  {'':8}{'a':>11}{'b':>11}{'c':>9}")
     print(f"  {'fitted':8}{a:>11.6f}{b:>11.5f}{c:>9.4f}")
-    print(f"  {'paper':8}{pa:>11.6f}{pb:>11.5f}{pc:>9.4f}")
-    print(f"  largest difference of the two curves over 10-300 cm: {r['sigma_max_diff_cm']:.3f} cm")
+    if "sigma_profile" in r:
+        qa, qb, qc = r["sigma_profile"]
+        lo, hi = r["sigma_profile_range_cm"]
+        print(f"  {'profile':8}{qa:>11.6f}{qb:>11.5f}{qc:>9.4f}")
+        print(f"  largest difference of the two curves over {lo:g}-{hi:g} cm: "
+              f"{r['sigma_profile_max_diff_cm']:.3f} cm")
+    else:
+        print(f"  {'paper':8}{pa:>11.6f}{pb:>11.5f}{pc:>9.4f}")
+        print(f"  largest difference of the two curves over 10-300 cm: {r['sigma_max_diff_cm']:.3f} cm")
     if not isinstance(r["beams"], str) and len(r["beams"]) > 1:
         print(f"  note: {len(r['beams'])} beams averaged per scan: this sigma is that of their "
               "average (about 1/sqrt(n) of one beam's); the mapper applies eq. 1 to single beams")

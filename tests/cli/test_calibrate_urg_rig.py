@@ -35,6 +35,8 @@ def test_a_urg_calibrated_on_the_rig_beats_its_raw_readings_on_held_out_stations
     assert code == 0, err
     r = json.loads(stdout)
     assert r["sensor"] == "urg-04lx" and "paper_corrector_training" not in r
+    assert r["sigma_profile"] == [1e-05, 0.004, 1.0] and r["sigma_profile_range_cm"] == [20.0, 540.0]
+    assert 0.0 < r["sigma_profile_max_diff_cm"] < 3.0  # 20 readings a station: eq. 1 only roughly
     assert r["training_stations"]["stations"] == 14 and r["check"]["stations"]["stations"] == 13
     check = r["check"]
     # the raw readings carry the URG's own range error (RMS 1.5 cm over the range) ...
