@@ -39,6 +39,7 @@ import numpy as np
 from irmap_gui.core.spec import PB9_01, SensorSpec
 from irmap_gui.pipeline import stats as st
 from irmap_gui.pipeline.checkpoints import CheckpointedMapper
+from irmap_gui.pipeline.display_gate import DisplayGate
 from irmap_gui.pipeline.live import LiveLink
 from irmap_gui.core.region import union_box
 from irmap_gui.pipeline.loop_job import LoopClosing
@@ -133,6 +134,8 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         self._event_sink = on_event
         self._events: collections.deque = collections.deque()
         self._now = clock
+        #: closed by the GUI while it draws a frame; mapping waits at it between scans
+        self.display_gate = DisplayGate()
 
         self.stop_event = threading.Event()
         self._closed = False
@@ -418,6 +421,7 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         finished = True
         for _ in self._seek_gen:
             self._after_step()
+            self.display_gate.wait()
             now = self._now()
             if now - self._last_publish >= self._publish_period:
                 self._publish()  # mid-slice: a patch is ready whenever the GUI looks

@@ -24,6 +24,7 @@ from irmap_gui.store.foxglove_live import DEFAULT_PORT as FOXGLOVE_PORT
 from irmap_gui.ui.connection_panel import ConnectionPanel
 from irmap_gui.ui.drive_pad import DrivePad
 from irmap_gui.ui.foxglove_live_control import LiveFoxgloveControl
+from irmap_gui.ui.frame_gate import FrameGateMixin
 from irmap_gui.ui.main_actions import ActionsMixin
 from irmap_gui.ui.main_calibration import CalibrationMixin
 from irmap_gui.ui.main_files import FilesMixin
@@ -55,7 +56,7 @@ def _make_scan_view(parent):
 
 
 class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthMixin, FoxgloveMixin,
-                 TourMixin, StartupMixin, QMainWindow):
+                 TourMixin, StartupMixin, FrameGateMixin, QMainWindow):
     """irmap's main window.
 
     Parameters
@@ -340,6 +341,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
             self._retry_pending = True
             QTimer.singleShot(5, self._tick_again)
         if patch is not None:
+            self._frame_started()  # the worker steps aside until the frame is painted
             snap = self.mirror.apply(patch)
             self.snapshot = snap
             self.map_view.set_snapshot(snap)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from PySide6.QtCore import QThread
 
-from conftest import SAMPLE_LOG, TIMEOUT_MS
+from conftest import SAMPLE_LOG, TIMEOUT_MS, wait_scans
 from irmap_gui.ui.worker import MappingWorker, WorkerCommands
 
 
@@ -118,3 +118,31 @@ def test_a_failing_mapper_is_reported_once_and_the_worker_goes_on(qtbot, make_wi
     win.seek(30)
     qtbot.waitUntil(lambda: win.snapshot is not None and win.snapshot.scan_index == 30
                     and win.snapshot.counts.sum() > 0, timeout=TIMEOUT_MS)
+
+
+def test_the_window_holds_the_worker_while_it_draws_a_frame(qtbot, make_window, short_log):
+    """A tick that takes a patch closes the display gate, the window's paint opens it again."""
+    from irmap_gui.pipeline.display_gate import DisplayGate
+
+    calls = []
+
+    class Spy(DisplayGate):
+        def frame_started(self):
+            calls.append(("start", self.is_open))
+            super().frame_started()
+
+        def frame_done(self):
+            calls.append(("done", self.is_open))
+            super().frame_done()
+
+    win = make_window()
+    win.worker.pipeline.display_gate = gate = Spy(max_hold_s=60.0)
+    win.open_log(short_log)
+    qtbot.waitUntil(lambda: win.replay_controls.n_scans > 0, timeout=TIMEOUT_MS)
+    win.toggle_play()
+    wait_scans(qtbot, win, 5)
+    qtbot.waitUntil(lambda: ("done", False) in calls, timeout=TIMEOUT_MS)
+    first = calls.index(("start", True))
+    assert ("done", False) in calls[first:], "a frame began and was never ended by a paint"
+    assert gate.frames > 0
+    qtbot.waitUntil(lambda: gate.is_open, timeout=TIMEOUT_MS)  # painted: the worker goes on
