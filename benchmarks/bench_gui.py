@@ -1,20 +1,26 @@
 """GUI benchmark: GUI-thread stalls, display frames/s, seek time, time to a visible window.
 
     QT_QPA_PLATFORM=offscreen python benchmarks/bench_gui.py [--seconds S] [--skip-startup]
-        [--pose odometry|match|slam] [--loop-closure]
+        [--skip-seek] [--log LOG] [--pose odometry|match|slam] [--loop-closure]
 
 Prints figures; asserts nothing (speed depends on the machine).
 
 - **Stall probe**: a 5 ms ``QTimer`` on the GUI thread records how late each
   tick comes; p99 and max of the lateness while (a) streaming from the
   virtual robot in real time, (b) replaying the sample log as fast as
-  possible, (c) saving a session while replaying. Goal: p99 <= 50 ms.
+  possible, (c) saving a session again and again while replaying. Goal:
+  p99 <= 35 ms in every mode.
 - **Display frames/s** with a 2001 x 2001 map (100 m at 5 cm) while replaying
-  as fast as possible: map frames drawn per second. Goal: >= 30.
+  as fast as possible: map frames drawn per second. Goal: >= 35.
 - **Seek** in a 10,000-scan log with checkpoints: time from the seek command
   to the map of that scan on screen. Goal: < 0.5 s.
 - **Time to a visible window** of ``irmap-gui`` in a fresh process (numba's
   cache warm: the first run warms it). Goal: < 2 s.
+
+While replaying, it also prints how long the mapping thread waited at the
+display gate (:mod:`irmap_gui.pipeline.display_gate`) per second: the time
+it left the interpreter to the window's frames. ``--log`` replays that log
+instead of making a 10,000-scan one (which takes ~20 s).
 
 ``--pose`` maps with that pose setting throughout (default ``odometry``, the
 paper's): ``--pose match`` measures the stalls and frame rate with
@@ -133,7 +139,7 @@ def fmt(d: dict) -> str:
 
 def bench_stalls(app, tmp: Path, log: Path, seconds: float) -> None:
     probe = StallProbe()
-    print("GUI-thread stall probe (lateness of a 5 ms timer; goal p99 <= 50 ms)")
+    print("GUI-thread stall probe (lateness of a 5 ms timer; goal p99 <= 35 ms)")
 
     win = make_window(tmp)
     win.connect_demo("lecture_room")
@@ -150,23 +156,41 @@ def bench_stalls(app, tmp: Path, log: Path, seconds: float) -> None:
     win.replay_controls.set_speed(None)
     win.replay_controls.loop_button.setChecked(True)
     win.toggle_play()
+    gate = gate_watch(win)
     probe.start()
     run_for(app, seconds)
     r = probe.stop()
-    print(f"  replay as fast as possible:           {fmt(r)}")
+    print(f"  replay as fast as possible:           {fmt(r)}   {gate()}")
 
-    out = tmp / "bench.irmap"
+    # saves one after the other for the whole phase: a p99 over one save's
+    # few ticks would be its maximum
     probe.start()
-    t0 = time.perf_counter()
-    win.save_session_to = out
-    win.commands.save_session.emit(out, None)
-    saved = run_for(app, 60, lambda: win._session_path == str(out))
-    t_save = time.perf_counter() - t0
-    run_for(app, 0.3)
+    gate = gate_watch(win)
+    t_end = time.perf_counter() + seconds
+    times, saved = [], True
+    while saved and time.perf_counter() < t_end:
+        out = tmp / f"bench{len(times)}.irmap"
+        t0 = time.perf_counter()
+        win.save_session_to = out
+        win.commands.save_session.emit(out, None)
+        saved = run_for(app, 60, lambda: win._session_path == str(out))
+        times.append(time.perf_counter() - t0)
     r = probe.stop()
-    print(f"  saving a session while replaying:     {fmt(r)}   (save took {t_save:.2f} s, "
-          f"{'ok' if saved else 'FAILED'})")
+    print(f"  saving sessions while replaying:      {fmt(r)}   ({len(times)} saves, median "
+          f"{np.median(times):.2f} s, {'ok' if saved else 'FAILED'}; {gate()})")
     win.close()
+
+
+def gate_watch(win):
+    """A function that says how long the worker waited at the display gate, per second, since now."""
+    gate = win.worker.pipeline.display_gate
+    w0, f0, t0 = gate.waited_s, gate.frames, time.perf_counter()
+
+    def said() -> str:
+        dt = time.perf_counter() - t0
+        return (f"worker waited for {gate.frames - f0} frames, {(gate.waited_s - w0) / dt * 1000:.0f} ms/s")
+
+    return said
 
 
 def bench_display(app, tmp: Path, log: Path, seconds: float) -> None:
@@ -183,6 +207,7 @@ def bench_display(app, tmp: Path, log: Path, seconds: float) -> None:
     frames = []
     win.snapshot_drawn.connect(lambda s: frames.append(time.perf_counter()))
     probe = StallProbe()
+    gate = gate_watch(win)
     probe.start()
     t0 = time.perf_counter()
     k0 = win.snapshot.scan_index
@@ -191,9 +216,9 @@ def bench_display(app, tmp: Path, log: Path, seconds: float) -> None:
     r = probe.stop()
     k1 = win.snapshot.scan_index
     print("Display with a 2001 x 2001 map (100 m at 5 cm), replaying as fast as possible "
-          "(goal >= 30 frames/s)")
+          "(goal >= 35 frames/s)")
     print(f"  {len(frames) / dt:5.1f} map frames/s drawn while mapping {(k1 - k0) / dt:.0f} scans/s; "
-          f"stall probe {fmt(r)}")
+          f"stall probe {fmt(r)}; {gate()}")
     win.close()
 
 
@@ -295,6 +320,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=8.0, help="length of each measured phase")
     ap.add_argument("--skip-startup", action="store_true")
     ap.add_argument("--skip-seek", action="store_true")
+    ap.add_argument("--log", type=Path, help="replay this log (default: make a 10,000-scan one)")
     ap.add_argument("--pose", default="odometry", choices=("odometry", "match", "slam"),
                     help="pose setting of every window (default odometry)")
     ap.add_argument("--loop-closure", action="store_true",
@@ -318,7 +344,7 @@ def main() -> int:
             bench_loop_closure(app, tmp)
         if args.only_loop_closure:
             return 0
-        log = make_long_log(tmp)
+        log = args.log if args.log is not None else make_long_log(tmp)
         bench_stalls(app, tmp, log, args.seconds)
         bench_display(app, tmp, log, args.seconds)
         if not args.skip_seek:

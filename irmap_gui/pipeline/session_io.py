@@ -63,7 +63,8 @@ class SessionFiles:
                                        corrected_trajectory=self.trajectory() if corrected else None,
                                        settings=self._settings, calibration=cal,
                                        scan_index=self._cm.position)
-            out = save_session(Path(path), session)
+            # between 1 MB chunks: a frame being drawn meanwhile goes first
+            out = save_session(Path(path), session, progress=lambda *_: self.display_gate.wait())
         except Exception as exc:  # the store's messages name the file and the member
             self._emit("error_occurred", f"could not save the session {path}: {exc}")
             return

@@ -76,7 +76,8 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         ``save_file(caption, folder, filter) -> str``; Qt's dialogs by default.
     map_view_factory, scan_view_factory : callable (parent) -> QWidget, or None
     redraw_hz : float
-        Rate of the timer that pulls map patches.
+        Rate of the timer that pulls map patches: above the 35 frames/s the
+        display is meant to reach, since a tick finds no new patch now and then.
     check_recovery : bool
         Look for recordings left by a crash after start-up.
     foxglove_port : int
@@ -95,7 +96,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
     def __init__(self, worker_factory=None, *, settings_store: SettingsStore | None = None,
                  recordings_dir: Path | None = None, confirm=None, choose_recovery=None,
                  file_dialogs=None, map_view_factory=None, scan_view_factory=None,
-                 redraw_hz: float = 33.0, check_recovery: bool = True,
+                 redraw_hz: float = 45.0, check_recovery: bool = True,
                  foxglove_port: int = FOXGLOVE_PORT):
         super().__init__()
         require_process_setup("the main window")  # before the worker starts: see ui/process.py
@@ -221,7 +222,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
 
         self.redraw_timer = QTimer(self)
         # precise: a coarse timer may fire up to 5 % late, which alone would
-        # take the display under 30 frames/s
+        # take the display under 35 frames/s
         self.redraw_timer.setTimerType(Qt.TimerType.PreciseTimer)
         self.redraw_timer.setInterval(max(1, int(1000.0 / redraw_hz)))
         self.redraw_timer.timeout.connect(self._tick)
