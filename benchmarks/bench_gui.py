@@ -336,7 +336,7 @@ def main() -> int:
     from irmap_gui.ui.process import setup_process
 
     app = QApplication.instance() or QApplication([])
-    setup_process()
+    setup_process(freeze_program=True)  # as irmap-gui does
     with tempfile.TemporaryDirectory(prefix="irmap-bench-") as d:
         tmp = Path(d)
         os.environ["IRMAP_RECORDINGS_DIR"] = str(tmp / "recordings")

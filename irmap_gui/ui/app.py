@@ -104,7 +104,7 @@ def _main(args, t_start: float, print_status) -> int:
     from irmap_gui.ui.process import setup_process
 
     app = QApplication.instance() or QApplication(sys.argv[:1])
-    setup_process()  # gc, switch interval, pyqtgraph, SDK logging: before any window
+    setup_process(freeze_program=True)  # gc, switch interval, pyqtgraph, SDK logging: before any window
     app.setApplicationName("irmap-gui")
     app.setOrganizationName("irmap")
     app.setApplicationVersion(__version__)

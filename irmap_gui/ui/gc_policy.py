@@ -13,6 +13,15 @@ So, as pyqtgraph recommends (``pyqtgraph.util.garbage_collector``), the
 automatic collector is turned off once a window exists and a timer in the GUI
 thread collects instead, generation by generation with the collector's own
 thresholds: the same collections, in the one thread where they are safe.
+
+A full collection looks at every object the program holds: with the mapper's
+compiled kernels, the modules and the Qt wrappers loaded, ~166,000 objects
+and ~120 ms of the GUI thread, a frozen window each time. The application
+(``irmap-gui``, and the GUI benchmark measuring it) therefore freezes what
+survives the first full collection (``gc.freeze``): the program itself,
+which lives as long as the process; later full collections look only at
+what came after (0.1 ms). The tests leave it off, so that windows made by
+one test never outlive it.
 """
 
 from __future__ import annotations
@@ -35,12 +44,16 @@ class GuiThreadCollector(QObject):
         The application: the collector lives as long as it.
     interval_ms : int
         How often the generation counts are looked at.
+    freeze_survivors : bool
+        Freeze what survives the first full collection (see the module docstring).
     """
 
-    def __init__(self, parent: QObject, interval_ms: int = INTERVAL_MS):
+    def __init__(self, parent: QObject, interval_ms: int = INTERVAL_MS, freeze_survivors: bool = False):
         super().__init__(parent)
         self.threshold = gc.get_threshold()
         self.collections = 0
+        self.freeze_survivors = bool(freeze_survivors)
+        self.frozen = False
         self.timer = QTimer(self)
         self.timer.setInterval(int(interval_ms))
         self.timer.timeout.connect(self.check)
@@ -58,6 +71,9 @@ class GuiThreadCollector(QObject):
             generation = 2 if c2 > t2 else 1
         gc.collect(generation)
         self.collections += 1
+        if generation == 2 and self.freeze_survivors and not self.frozen:
+            gc.freeze()
+            self.frozen = True
 
 
 def collector_running() -> bool:
@@ -70,8 +86,11 @@ def collector_running() -> bool:
         return False
 
 
-def collect_in_gui_thread() -> GuiThreadCollector:
+def collect_in_gui_thread(freeze_survivors: bool = False) -> GuiThreadCollector:
     """Make the GUI thread the only one that collects garbage (idempotent).
+
+    ``freeze_survivors``: freeze what survives the first full collection
+    (the application's choice; see the module docstring).
 
     Call it from the GUI thread once a ``QApplication`` exists, before any
     worker thread starts: :func:`irmap_gui.ui.process.setup_process` does.
@@ -94,7 +113,8 @@ def collect_in_gui_thread() -> GuiThreadCollector:
         except RuntimeError:  # its C++ object went with an earlier application
             alive = False
     if not alive:
-        _collector = GuiThreadCollector(app)
+        _collector = GuiThreadCollector(app, freeze_survivors=freeze_survivors)
     else:
         gc.disable()  # something turned it on again
+        _collector.freeze_survivors = _collector.freeze_survivors or freeze_survivors
     return _collector

@@ -30,7 +30,7 @@ SWITCH_INTERVAL_S = 0.001
 _set_up_for: QCoreApplication | None = None
 
 
-def setup_process() -> None:
+def setup_process(freeze_program: bool = False) -> None:
     """Make the process-wide choices of the desktop application (idempotent).
 
     - garbage is collected in the GUI thread only (:mod:`irmap_gui.ui.gc_policy`);
@@ -40,7 +40,9 @@ def setup_process() -> None:
       interpreter lock (:func:`irmap_gui.store.export_mcap.sdk`).
 
     Call it from the GUI thread once a ``QApplication`` exists, before any
-    window or worker thread is made.
+    window or worker thread is made. ``freeze_program``: what survives the
+    first full collection is frozen, so that later ones do not stall the
+    GUI thread (the application's choice; :mod:`irmap_gui.ui.gc_policy`).
 
     Raises
     ------
@@ -48,7 +50,7 @@ def setup_process() -> None:
         Without an application, or from another thread.
     """
     global _set_up_for
-    gc_policy.collect_in_gui_thread()  # checks the application and the thread
+    gc_policy.collect_in_gui_thread(freeze_program)  # checks the application and the thread
     if sys.getswitchinterval() > SWITCH_INTERVAL_S:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
     from irmap_gui.ui import pg_setup  # noqa: F401  (configures pyqtgraph on import)

@@ -59,3 +59,36 @@ def test_it_is_refused_off_the_gui_thread():
     t.start()
     t.join(10)
     assert errors and "GUI thread" in errors[0]
+
+
+def test_the_application_freezes_what_survives_its_first_full_collection(qapp):
+    from irmap_gui.ui.gc_policy import GuiThreadCollector
+
+    collector = GuiThreadCollector(qapp, freeze_survivors=True)
+    collector.timer.stop()
+    collector.threshold = (-1, -1, -1)  # every generation past its threshold: a full collection
+    try:
+        assert gc.get_freeze_count() == 0
+        collector.check()
+        assert collector.frozen and gc.get_freeze_count() > 0
+        n = gc.get_freeze_count()
+        collector.check()  # later full collections freeze nothing more
+        assert gc.get_freeze_count() == n
+    finally:
+        gc.unfreeze()  # the other tests run with nothing frozen
+        collector.deleteLater()
+        gc.disable()
+
+
+def test_without_the_application_s_choice_nothing_is_frozen(qapp):
+    from irmap_gui.ui.gc_policy import GuiThreadCollector
+
+    collector = GuiThreadCollector(qapp)
+    collector.timer.stop()
+    collector.threshold = (-1, -1, -1)
+    try:
+        collector.check()
+        assert not collector.frozen and gc.get_freeze_count() == 0
+    finally:
+        collector.deleteLater()
+        gc.disable()
