@@ -1,7 +1,7 @@
 """Map updates from the pipeline to the GUI: changed-region patches and the GUI's mirror.
 
 Why patches and not whole grids: a 2001 x 2001 log-odds grid is 32 MB; copying
-it for every frame would eat the 30 frames/s goal. The pipeline copies only
+it for every frame would eat the 35 frames/s goal. The pipeline copies only
 the region changed since the GUI last took its one-slot mailbox
 (:meth:`irmap_gui.pipeline.Pipeline.take_patch`), and the GUI applies it to
 its own mirror (:class:`MapMirror`), from which the views' snapshots are made.

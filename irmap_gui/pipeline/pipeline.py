@@ -383,7 +383,7 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         # still leaves it time to draw (but a GUI that takes nothing at all
         # does not hold mapping back)
         if 0.045 < now - self._last_take < 0.25:
-            return max(self._rest_ms, 12)  # the GUI's ~30 Hz take is late: it is starved
+            return max(self._rest_ms, 12)  # the GUI's ~45 Hz take is late: it is starved
         return self._rest_ms
 
     def _report_failure(self, exc: BaseException) -> None:

@@ -5,7 +5,7 @@ settings store, the recordings folder, dialogs), so a test builds one with a
 virtual device and no patching; :mod:`irmap_gui.ui.app` assembles the real
 ones. The window never waits on I/O or long computation: it sends commands to
 the :class:`~irmap_gui.ui.worker.MappingWorker` as queued signals and pulls
-the newest map patch on a ~30 Hz timer.
+the newest map patch on a ~45 Hz timer.
 """
 
 from __future__ import annotations

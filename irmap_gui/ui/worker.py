@@ -7,7 +7,7 @@ worker's thread, and turns the pipeline's events into Qt signals. The GUI
 talks to it only through queued signals (:class:`WorkerCommands`), each
 connected to the worker's slot of the same name, and hears back through its
 past-tense signals; map updates travel through the pipeline's one-slot
-mailbox of :class:`~irmap_gui.pipeline.MapPatch` objects that the GUI's ~30 Hz
+mailbox of :class:`~irmap_gui.pipeline.MapPatch` objects that the GUI's ~45 Hz
 timer takes (:meth:`MappingWorker.take_patch`) and applies to its
 :class:`~irmap_gui.pipeline.MapMirror`.
 
