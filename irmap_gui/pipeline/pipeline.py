@@ -39,6 +39,7 @@ import numpy as np
 from irmap_gui.core.spec import SensorSpec
 from irmap_gui.pipeline import stats as st
 from irmap_gui.pipeline.checkpoints import CheckpointedMapper
+from irmap_gui.pipeline.display_gate import DisplayGate
 from irmap_gui.pipeline.live import LiveLink
 from irmap_gui.core.region import union_box
 from irmap_gui.pipeline.loop_job import LoopClosing
@@ -135,6 +136,8 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         self._event_sink = on_event
         self._events: collections.deque = collections.deque()
         self._now = clock
+        #: closed by the GUI while it draws a frame; mapping waits at it between scans
+        self.display_gate = DisplayGate()
 
         self.stop_event = threading.Event()
         self._closed = False
@@ -382,7 +385,7 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         # still leaves it time to draw (but a GUI that takes nothing at all
         # does not hold mapping back)
         if 0.045 < now - self._last_take < 0.25:
-            return max(self._rest_ms, 12)  # the GUI's ~30 Hz take is late: it is starved
+            return max(self._rest_ms, 12)  # the GUI's ~45 Hz take is late: it is starved
         return self._rest_ms
 
     def _report_failure(self, exc: BaseException) -> None:
@@ -420,6 +423,7 @@ class Pipeline(LiveLink, LoopClosing, SessionFiles):
         finished = True
         for _ in self._seek_gen:
             self._after_step()
+            self.display_gate.wait()
             now = self._now()
             if now - self._last_publish >= self._publish_period:
                 self._publish()  # mid-slice: a patch is ready whenever the GUI looks

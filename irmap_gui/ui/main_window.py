@@ -5,7 +5,7 @@ settings store, the recordings folder, dialogs), so a test builds one with a
 virtual device and no patching; :mod:`irmap_gui.ui.app` assembles the real
 ones. The window never waits on I/O or long computation: it sends commands to
 the :class:`~irmap_gui.ui.worker.MappingWorker` as queued signals and pulls
-the newest map patch on a ~30 Hz timer.
+the newest map patch on a ~45 Hz timer.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from irmap_gui.store.foxglove_live import DEFAULT_PORT as FOXGLOVE_PORT
 from irmap_gui.ui.connection_panel import ConnectionPanel
 from irmap_gui.ui.drive_pad import DrivePad
 from irmap_gui.ui.foxglove_live_control import LiveFoxgloveControl
+from irmap_gui.ui.frame_gate import FrameGateMixin
 from irmap_gui.ui.main_actions import ActionsMixin
 from irmap_gui.ui.main_calibration import CalibrationMixin
 from irmap_gui.ui.main_files import FilesMixin
@@ -55,7 +56,7 @@ def _make_scan_view(parent):
 
 
 class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthMixin, FoxgloveMixin,
-                 TourMixin, StartupMixin, QMainWindow):
+                 TourMixin, StartupMixin, FrameGateMixin, QMainWindow):
     """irmap's main window.
 
     Parameters
@@ -75,7 +76,8 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         ``save_file(caption, folder, filter) -> str``; Qt's dialogs by default.
     map_view_factory, scan_view_factory : callable (parent) -> QWidget, or None
     redraw_hz : float
-        Rate of the timer that pulls map patches.
+        Rate of the timer that pulls map patches: above the 35 frames/s the
+        display is meant to reach, since a tick finds no new patch now and then.
     check_recovery : bool
         Look for recordings left by a crash after start-up.
     foxglove_port : int
@@ -94,7 +96,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
     def __init__(self, worker_factory=None, *, settings_store: SettingsStore | None = None,
                  recordings_dir: Path | None = None, confirm=None, choose_recovery=None,
                  file_dialogs=None, map_view_factory=None, scan_view_factory=None,
-                 redraw_hz: float = 33.0, check_recovery: bool = True,
+                 redraw_hz: float = 45.0, check_recovery: bool = True,
                  foxglove_port: int = FOXGLOVE_PORT):
         super().__init__()
         require_process_setup("the main window")  # before the worker starts: see ui/process.py
@@ -220,7 +222,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
 
         self.redraw_timer = QTimer(self)
         # precise: a coarse timer may fire up to 5 % late, which alone would
-        # take the display under 30 frames/s
+        # take the display under 35 frames/s
         self.redraw_timer.setTimerType(Qt.TimerType.PreciseTimer)
         self.redraw_timer.setInterval(max(1, int(1000.0 / redraw_hz)))
         self.redraw_timer.timeout.connect(self._tick)
@@ -340,6 +342,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
             self._retry_pending = True
             QTimer.singleShot(5, self._tick_again)
         if patch is not None:
+            self._frame_started()  # the worker steps aside until the frame is painted
             snap = self.mirror.apply(patch)
             self.snapshot = snap
             self.map_view.set_snapshot(snap)
