@@ -22,6 +22,7 @@ import numpy as np
 
 from irmap_gui.core import kernels
 from irmap_gui.core.pose import deskew, se2
+from irmap_gui.core.pose.fusion import AdaptiveFusion, AdaptiveSettings
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, MatchResult, match_points
 
 
@@ -93,6 +94,12 @@ class TrackerSettings:
     calibration_prior_cm : float
         The weight of the prior that the odometry is exact: as much as this
         much travel (and a radian turned) showing no error.
+    adaptive : AdaptiveSettings or None
+        With odometry, fuse by :class:`~irmap_gui.core.pose.fusion.AdaptiveFusion`
+        instead (``fuse``, the odometry error model, ``match_cov_scale`` and
+        the calibration are then not used): the odometry's scale and
+        heading drift in the filter's state, the match and process noise
+        learnt from the matches (docs/pose.md). None (default): the fixed model.
     hit_skipped : bool
         Count the end points of the scans the motion filter passes (at their
         chained poses) in the hit map too; False leaves them out, and their
@@ -118,6 +125,7 @@ class TrackerSettings:
     calibration_length_cm: float = 300.0
     calibration_turn_cm: float = 30.0
     calibration_prior_cm: float = 100.0
+    adaptive: AdaptiveSettings | None = None
 
     def validate(self) -> "TrackerSettings":
         self.matcher.validate()
@@ -144,6 +152,8 @@ class TrackerSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"tracker {name} must be >= 0, got {v!r}")
+        if self.adaptive is not None:
+            self.adaptive.validate()
         if self.map_source not in MAP_SOURCES:
             raise ValueError(f"tracker map_source must be one of {MAP_SOURCES}, got {self.map_source!r}")
         return self
@@ -233,6 +243,8 @@ class PoseTracker:
         self._calib = OdometryCalibration(self.settings.calibration_length_cm,
                                           self.settings.calibration_turn_cm,
                                           self.settings.calibration_prior_cm)
+        a = self.settings.adaptive
+        self.fusion = None if a is None else AdaptiveFusion(a)
         self.stats = {"scans": 0, "matched": 0, "skipped": 0, "fallbacks": Counter(), "last_reason": "",
                       "last_score": math.nan, "last_covariance": None}
 
@@ -274,23 +286,32 @@ class PoseTracker:
             self.hits.add(pose, self.points(raw_cm))
             self.stats["fallbacks"]["first_scan"] += 1
             self._matched_odometry, self._matched_pose = odo, pose
+            if self.fusion is not None:
+                self.fusion.start(pose)
             self._remember(pose, odo, t_s, np.zeros(3))
             return TrackStep(pose, pose.copy(), odo, None)
         have_odo = odo is not None and self.last_odometry is not None
         raw_inc = None
+        adaptive = self.fusion is not None and have_odo
         if have_odo:
             raw_inc = se2.between(self.last_odometry, odo)
-            inc = self._calib.apply(raw_inc) if self.settings.calibrate_odometry else raw_inc
+            inc = self._calib.apply(raw_inc) if self.settings.calibrate_odometry and not adaptive else raw_inc
         else:
             inc = self._last_increment
-        prior = se2.compose(self.last_pose, inc)
+        if adaptive:
+            prior = self.fusion.predict(raw_inc)
+            inc = se2.between(self.last_pose, prior)
+        else:
+            prior = se2.compose(self.last_pose, inc)
         dt = None if (t_s is None or self.last_t is None) else t_s - self.last_t
         if have_odo and self._below_motion(odo):
             return self._skip(prior, odo, raw_cm, inc, dt, t_s)
         pts = self.points(raw_cm, inc, dt)
         grid = self.hits.grid if self.settings.map_source == "hits" else self.mapper.grid
         res = match_points(grid, pts, prior, self.settings.matcher)
-        if have_odo:
+        if adaptive:
+            pass
+        elif have_odo:
             self.covariance = self.covariance + self._process_noise(inc)
         else:
             # constant velocity is a guess: the match decides
@@ -301,7 +322,9 @@ class PoseTracker:
                 and res.score >= self.settings.min_score_without_odometry):
             res = replace(res, pose=np.asarray(res.matched_pose, dtype=float).copy(), verdict="ok",
                           accepted=True, reason=f"score {res.score:.2f}: taken without odometry")
-        if self.settings.fuse:
+        if adaptive:
+            pose = self._fuse_adaptive(prior, res)
+        elif self.settings.fuse:
             pose = self._fuse(prior, res)
         else:
             pose = np.asarray(res.pose, dtype=float).copy()
@@ -316,7 +339,10 @@ class PoseTracker:
         if self.map_scans:
             self.mapper.step(tuple(pose), raw_cm)
         self.hits.add(pose, pts)
-        if (raw_inc is not None and self.settings.calibrate_odometry and self._matched_odometry is not None
+        if self.fusion is not None and not adaptive:
+            self.fusion.set_pose(pose)
+        if (raw_inc is not None and self.settings.calibrate_odometry and not adaptive
+                and self._matched_odometry is not None
                 and self._matched_pose is not None):
             # the whole span since the last match: the scans the filter passed in between are in it
             self._calib.add(se2.between(self._matched_odometry, odo), se2.between(self._matched_pose, pose))
@@ -341,7 +367,8 @@ class PoseTracker:
         """A scan the motion filter passes: the odometry's increment chained on, no match."""
         pose = np.asarray(prior, dtype=float).copy()
         pose[2] = float(se2.wrap(pose[2]))
-        self.covariance = self.covariance + self._process_noise(inc)
+        if self.fusion is None:
+            self.covariance = self.covariance + self._process_noise(inc)
         self.stats["skipped"] += 1
         if self.map_scans:
             self.mapper.step(tuple(pose), raw_cm)
@@ -383,6 +410,16 @@ class PoseTracker:
         d[2] = float(se2.wrap(d[2]))
         self.covariance = (np.eye(3) - K) @ P
         return prior + K @ d
+
+    def _fuse_adaptive(self, prior, res: MatchResult) -> np.ndarray:
+        """The adaptive filter's update by the match (none for a poor one)."""
+        if res.verdict in ("poor", "no_map", "too_few_points"):
+            return prior.copy()
+        ill = res.verdict == "ill_constrained"
+        pose = self.fusion.update(res.matched_pose, res.covariance, flat_free=ill,
+                                  heading_free=ill and res.reason.startswith("heading"))
+        self.covariance = self.fusion.P[:3, :3].copy()
+        return pose
 
     def _remember(self, pose, odo, t_s, increment):
         self.last_pose = pose
