@@ -1,6 +1,7 @@
 """The pose stage against the issue's goals, on simulated logs with measured drift.
 
     python benchmarks/bench_pose.py [--logs DIR] [--seed N] [--cases NAME,...] [--modes M,...] [--json]
+                                    [--adaptive JSON]
 
 Records (once, into ``--logs``, default ``/tmp/irmap-bench-pose``, or
 ``/tmp/irmap-bench-pose-sN`` for another seed) with
@@ -18,7 +19,9 @@ nn: what ``irmap evaluate LOG --pose MODE`` does) and prints F1 (one-cell
 tolerance, truth seen from the true poses), APE RMSE and RPE (evo) against
 the true poses, and the CPU time per scan of the whole run (pose stage and
 mapping, numba compiled beforehand) next to mapping with odometry on the
-same log (the ratio). Prints
+same log (the ratio). ``--adaptive '{}'`` tracks with the adaptive fusion
+(``core/pose/fusion.py``, the JSON's keys overriding ``AdaptiveSettings``)
+instead of the stage's fixed one. Prints
 figures; asserts nothing (a benchmark, not a test: about ten minutes).
 """
 
@@ -61,7 +64,7 @@ def record(logs: Path, case: str, seed: int = SEED) -> Path:
     return path
 
 
-def run_case(path: Path, mode: str, limit: int | None = None) -> dict:
+def run_case(path: Path, mode: str, limit: int | None = None, adaptive: dict | None = None) -> dict:
     from dataclasses import replace
 
     from irmap_gui.core.mapper import Mapper, MapperSettings
@@ -78,7 +81,16 @@ def run_case(path: Path, mode: str, limit: int | None = None) -> dict:
     mapper = Mapper(settings)
     # CPU time of this process: the wall clock of a shared machine measures the neighbours
     t0 = time.process_time()
-    run = map_scans(mapper, scans, start_pose=true[0])
+    stage = None
+    if adaptive is not None:
+        from irmap_gui.core.pose.fusion import AdaptiveSettings
+        from irmap_gui.pipeline.offline import has_odometry
+        from irmap_gui.pipeline.pose_stage import PoseStage, stage_tracker_settings
+
+        tracker = replace(stage_tracker_settings(mapper.spec), adaptive=AdaptiveSettings(**adaptive))
+        stage = PoseStage(settings, mapper.spec, has_odometry=has_odometry(scans), tracker=tracker,
+                          start_pose=true[0])
+    run = map_scans(mapper, scans, stage=stage, start_pose=true[0])
     seconds = time.process_time() - t0
     by_seq = {s.seq: row for s, row in zip(scans, true)}
     mapped_true = [by_seq[s.seq] for s in run.mapped]
@@ -99,7 +111,10 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=",".join(CASES), help="comma list of " + ", ".join(CASES))
     ap.add_argument("--modes", default=",".join(MODES), help="comma list of " + ", ".join(MODES))
     ap.add_argument("--json", action="store_true", help="one JSON object instead of a table")
+    ap.add_argument("--adaptive", default=None, metavar="JSON",
+                    help="track with the adaptive fusion, these AdaptiveSettings ('{}': its defaults)")
     args = ap.parse_args(argv)
+    adaptive = None if args.adaptive is None else json.loads(args.adaptive)
     logs = Path(args.logs or ("/tmp/irmap-bench-pose" if args.seed == SEED
                               else f"/tmp/irmap-bench-pose-s{args.seed}"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -112,7 +127,7 @@ def main(argv=None) -> int:
         for mode in args.modes.split(","):
             if mode == "odometry" and case == "no_odometry":
                 continue
-            rows.append(run_case(path, mode))
+            rows.append(run_case(path, mode, adaptive=adaptive))
             if not args.json:
                 r = rows[-1]
                 print(f"{case:<12} {mode:<9} F1 {r['f1']:.4f}  APE {r['ape_rmse_cm']} cm  "

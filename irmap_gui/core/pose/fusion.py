@@ -66,16 +66,24 @@ class AdaptiveSettings:
         the turn scale's per radian turned; the defaults let them change by
         1 % and 0.5 °/m over 10 m, and 1 % over 10 turns.
     r_floor, r_init : float
-        Floor and initial value of the learnt factor on the matcher's covariance.
+        Floor and initial value of the learnt factor on the matcher's
+        covariance (the variance of a match's error, from the residuals).
+    r_inflate_xy, r_inflate_heading : float
+        The learnt match variance is multiplied by these in the gain: a
+        match's errors are not independent from one match to the next
+        (they follow the room's geometry, and the map matched against is
+        made of the poses the filter gave the scans before), so a match
+        is worth far less than one independent measurement. Chosen on
+        ``benchmarks/bench_pose.py`` (docs/pose.md).
     forgetting : float
         Per-match weight of the past in the learnt statistics (0.99: about 100 matches).
     lag : int
         Long lag of the structure function, in matches.
     """
 
-    translation_var_per_cm: float = 0.01
-    heading_var_floor: float = math.radians(0.1) ** 2 / 100.0
-    heading_var_init: float = math.radians(1.0) ** 2 / 100.0
+    translation_var_per_cm: float = 0.001
+    heading_var_floor: float = 1e-8
+    heading_var_init: float = 1e-8
     turn_std: float = 0.02
     scale_std: float = 0.1
     turn_scale_std: float = 0.1
@@ -83,11 +91,10 @@ class AdaptiveSettings:
     scale_walk_per_cm: float = 1e-7
     turn_walk_per_rad: float = 1e-4 / (10 * 2 * math.pi)
     drift_walk_per_cm: float = (math.radians(0.5) / 100.0) ** 2 / 1000.0
-    r_floor: float = 0.1
+    r_floor: float = 1.0
     r_init: float = 1.0
-    r_inflate_xy: float = 1.0
-    r_inflate_heading: float = 1.0
-    decouple: bool = False
+    r_inflate_xy: float = 16.0
+    r_inflate_heading: float = 4.0
     forgetting: float = 0.99
     lag: int = 40
 
@@ -214,13 +221,6 @@ class AdaptiveFusion:
         nu = z - self.x[:3]
         nu[2] = float(se2.wrap(nu[2]))
         P = self.P
-        if s.decouple:
-            P = P.copy()
-            a, b = np.array([0, 1, 3]), np.array([2, 4, 5])
-            P[np.ix_(a, b)] = 0.0
-            P[np.ix_(b, a)] = 0.0
-            R = R.copy()
-            R[:2, 2] = R[2, :2] = 0.0
         S = P[:3, :3] + R
         K = P[:, :3] @ np.linalg.inv(S)
         self.x = self.x + K @ nu
@@ -272,3 +272,4 @@ class AdaptiveFusion:
     def _rm_mean(self, i: int) -> float:
         """The matcher's mean variance of component ``i`` over the forgetting window."""
         return self._rm_sum[i] / self._w if self._w > 0 else 0.0
+

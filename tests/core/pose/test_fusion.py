@@ -52,8 +52,9 @@ def test_with_exact_odometry_the_heading_is_far_better_than_one_match():
     # nothing to learn: the drift and scale stay near exact
     assert abs(f.drift_deg_per_m) < 0.3
     assert abs(f.scale - 1.0) < 0.01
-    # the matcher's covariance is half the truth: the learnt factor finds the difference (4 in variance)
-    assert f.r_scale[2] == pytest.approx(4.0, rel=0.35)
+    # the matcher's covariance is half the truth: the learnt factor finds the difference (4 in
+    # variance; a little more, since the inflated gain leaves the residuals wider than optimal)
+    assert np.all((f.r_scale > 3.0) & (f.r_scale < 7.0))
 
 
 def test_taking_each_match_would_not_pass():
