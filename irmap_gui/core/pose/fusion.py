@@ -27,11 +27,14 @@ returns fixes the heading to about a degree). This filter instead:
    statistics fix only ``P + R``; lag-1 whiteness takes the matcher's
    correlated errors for odometry noise), so the long lag is the estimate.
 
-With exact odometry the learnt process noise stays at its floor and the
-drift near zero, the gain falls to a few per cent and the pose follows the
-odometry, the matches' noise averaged over many scans; with drifting
-odometry the drift and scale states take the systematic part and whatever
-is left shows in the structure function, which raises the gain.
+With exact odometry and independent match errors the learnt process noise
+stays at its floor and the error states near zero, the gain falls to a few
+per cent and the pose follows the odometry, the matches' noise averaged
+over many scans; with drifting odometry the error states take the
+systematic part (tests/core/pose/test_fusion.py). Matched against a map
+made of its own poses it does worse than the tracker's fixed fusion: a low
+gain lets the map follow the odometry, and the next match agrees with it
+(docs/pose.md, *Adaptive fusion*), so the pose stage does not use it.
 
 State: ``(x_cm, y_cm, theta_rad, sigma, tau, beta_rad_per_cm)``.
 """
