@@ -104,7 +104,7 @@ class AdaptiveSettings:
     def validate(self) -> "AdaptiveSettings":
         for name in ("translation_var_per_cm", "heading_var_floor", "heading_var_init", "turn_std", "scale_std",
                      "turn_scale_std", "drift_std_deg_per_m", "scale_walk_per_cm", "turn_walk_per_rad",
-                     "drift_walk_per_cm", "r_floor", "r_init"):
+                     "drift_walk_per_cm", "r_floor", "r_init", "r_inflate_xy", "r_inflate_heading"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"adaptive fusion {name} must be > 0, got {v!r}")

@@ -97,9 +97,11 @@ class TrackerSettings:
     adaptive : AdaptiveSettings or None
         With odometry, fuse by :class:`~irmap_gui.core.pose.fusion.AdaptiveFusion`
         instead (``fuse``, the odometry error model, ``match_cov_scale`` and
-        the calibration are then not used): the odometry's scale and
-        heading drift in the filter's state, the match and process noise
-        learnt from the matches (docs/pose.md). None (default): the fixed model.
+        the calibration are then not used): the odometry's scale, turn
+        scale and heading drift in the filter's state, the match and
+        process noise learnt from the matches. None (default, and the pose
+        stage's): the fixed model, which does better on the benchmark
+        (docs/pose.md says why).
     hit_skipped : bool
         Count the end points of the scans the motion filter passes (at their
         chained poses) in the hit map too; False leaves them out, and their
@@ -309,15 +311,13 @@ class PoseTracker:
         pts = self.points(raw_cm, inc, dt)
         grid = self.hits.grid if self.settings.map_source == "hits" else self.mapper.grid
         res = match_points(grid, pts, prior, self.settings.matcher)
-        if adaptive:
-            pass
-        elif have_odo:
-            self.covariance = self.covariance + self._process_noise(inc)
-        else:
+        if not have_odo:
             # constant velocity is a guess: the match decides
             w = self.settings.matcher
             self.covariance = self.covariance + np.diag([(w.window_xy_cm / 2) ** 2, (w.window_xy_cm / 2) ** 2,
                                                          math.radians(w.window_theta_deg / 2) ** 2])
+        elif not adaptive:
+            self.covariance = self.covariance + self._process_noise(inc)
         if (not have_odo and res.verdict == "poor" and res.reason.startswith("score")
                 and res.score >= self.settings.min_score_without_odometry):
             res = replace(res, pose=np.asarray(res.matched_pose, dtype=float).copy(), verdict="ok",

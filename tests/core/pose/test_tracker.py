@@ -113,3 +113,17 @@ def test_odometry_calibration_learns_a_scale_and_a_drift():
     assert back[0] == pytest.approx(2.5, abs=0.03) and abs(back[2]) < 0.5 * drift * 2.5
     with pytest.raises(ValueError, match="calibration_length_cm"):
         tracker.TrackerSettings(calibration_length_cm=0.0).validate()
+
+
+def test_the_adaptive_fusion_learns_the_drift_it_corrects(run):
+    from irmap_gui.core.pose.fusion import AdaptiveSettings
+
+    truth, ranges = run
+    odo = _sim.drifting_odometry(truth, 0.02, 1.0)  # 2 % long, 1 deg/m counter-clockwise
+    corrected, _, tr = tracker.track_run(odo, ranges, Mapper(), tracker.TrackerSettings(adaptive=AdaptiveSettings()))
+    o_rmse, _, _ = _errors(odo, truth)
+    c_rmse, _, _ = _errors(corrected, truth)
+    assert c_rmse < 0.4 * o_rmse
+    # the learnt errors are the odometry's, taken out: distances read long, heading turned clockwise back
+    assert tr.fusion.scale < 1.0
+    assert -1.5 < tr.fusion.drift_deg_per_m < -0.5
