@@ -1,6 +1,7 @@
 """The pose stage against the issue's goals, on simulated logs with measured drift.
 
     python benchmarks/bench_pose.py [--logs DIR] [--seed N] [--cases NAME,...] [--modes M,...] [--json]
+    python benchmarks/bench_pose.py --speed N [--cases NAME,...]
 
 Records (once, into ``--logs``, default ``/tmp/irmap-bench-pose``, or
 ``/tmp/irmap-bench-pose-sN`` for another seed) with
@@ -20,6 +21,10 @@ the true poses, and the CPU time per scan of the whole run (pose stage and
 mapping, numba compiled beforehand) next to mapping with odometry on the
 same log (the ratio). Prints
 figures; asserts nothing (a benchmark, not a test: about ten minutes).
+
+``--speed N`` times instead: per case, mapping with ``odometry`` and with
+``match`` one after the other, N times, on the same log (CPU time per scan
+of the whole run), and prints the median ratio and its range.
 """
 
 from __future__ import annotations
@@ -92,6 +97,37 @@ def run_case(path: Path, mode: str, limit: int | None = None) -> dict:
             "loop_closures": st["loop_closures"]}
 
 
+def speed(logs: Path, cases, reps: int, seed: int, as_json: bool) -> int:
+    """Mapping with ``match`` against mapping with ``odometry`` per scan, timed alternately (CPU time).
+
+    The machine's load changes from one run to the next: only a ratio of
+    runs made one after the other, on the same readings, means anything.
+    """
+    import statistics
+
+    report = {}
+    for case in cases:
+        path = record(logs, case, seed)
+        # without odometry the odometry mode maps nothing: time it on the same readings with their odometry
+        base = record(logs, "exact", seed) if case == "no_odometry" else path
+        odo, match = [], []
+        for _ in range(reps):
+            odo.append(run_case(base, "odometry")["ms_per_scan"])
+            match.append(run_case(path, "match")["ms_per_scan"])
+        ratios = [m / o for m, o in zip(match, odo)]
+        row = {"odometry_ms_per_scan": statistics.median(odo), "match_ms_per_scan": statistics.median(match),
+               "ratio_median": round(statistics.median(ratios), 2),
+               "ratio_range": [round(min(ratios), 2), round(max(ratios), 2)], "runs": reps}
+        report[case] = row
+        if not as_json:
+            print(f"{case:<12} odometry {row['odometry_ms_per_scan']:.3f} ms/scan  match {row['match_ms_per_scan']:.3f} "
+                  f"ms/scan  ratio {row['ratio_median']}x (runs {row['ratio_range'][0]}-{row['ratio_range'][1]}x, "
+                  f"{reps} pairs)", flush=True)
+    if as_json:
+        print(json.dumps(report, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", default=None, help="where the simulated logs are kept")
@@ -99,6 +135,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=",".join(CASES), help="comma list of " + ", ".join(CASES))
     ap.add_argument("--modes", default=",".join(MODES), help="comma list of " + ", ".join(MODES))
     ap.add_argument("--json", action="store_true", help="one JSON object instead of a table")
+    ap.add_argument("--speed", type=int, default=0, metavar="N",
+                    help="instead: time odometry and match alternately N times per case, same log, "
+                         "and print the CPU-time ratio (no_odometry is timed against exact's odometry)")
     args = ap.parse_args(argv)
     logs = Path(args.logs or ("/tmp/irmap-bench-pose" if args.seed == SEED
                               else f"/tmp/irmap-bench-pose-s{args.seed}"))
@@ -106,6 +145,8 @@ def main(argv=None) -> int:
     report = {}
     warm = record(logs, "exact", args.seed)  # numba compilation and caches, before any timing
     run_case(warm, "match", limit=20)
+    if args.speed > 0:
+        return speed(logs, args.cases.split(","), args.speed, args.seed, args.json)
     for case in args.cases.split(","):
         path = record(logs, case, args.seed)
         rows = []

@@ -189,6 +189,7 @@ class Mapper:
         self._two = kernels.TwoThreads(spec.n_beams, m_cells, s.window_cells) if threads == 2 else None
         # eq. 2 compiled, with a table of every whole-millimetre reading up
         # to 2 R_max (readings from the wire are whole millimetres)
+        self._classified_key, self._classified = None, None
         self._nn = None
         w0 = np.zeros(6)
         self._nn_args = (False, np.zeros(1), w0, w0, np.zeros((2, 6)), np.zeros(2), np.zeros(2), 0.0)
@@ -316,6 +317,11 @@ class Mapper:
         raw = _as_ranges(ranges_cm)
         if raw.shape[-1:] != (self.n_beams,) or raw.ndim not in (1, 2):
             raise ValueError(f"a scan must have {self.n_beams} ranges, got an array of shape {raw.shape}")
+        # the pose stage corrects a scan for its end points and the mapper again
+        # for the map: the same readings (bit for bit) give the last answer again
+        key = raw.tobytes() if raw.ndim == 1 else None
+        if key is not None and key == self._classified_key:
+            return self._classified[0].copy(), self._classified[1].copy()
         if self._marks:
             # the scanner's error codes and "nothing in range" values are no return
             raw = self.spec.ranges_to_cm(raw)
@@ -342,6 +348,8 @@ class Mapper:
                                                    kernels.BEAM_NO_RETURN), kernels.BEAM_SKIP)
         corrected = corrected.reshape(raw.shape)
         kind = kind.reshape(raw.shape)
+        if key is not None:
+            self._classified_key, self._classified = key, (corrected.copy(), kind.copy())
         return corrected, kind
 
     def _sensor_poses(self, P) -> np.ndarray:

@@ -128,3 +128,51 @@ def test_the_stage_filters_motion_and_learns_the_odometry(scans):
     assert abs(cal.scale - 1.0) < 0.05 and abs(np.degrees(cal.drift) * 100) < 3.0
     err = np.hypot(*(stage.corrected_trajectory - stage.odometry_trajectory)[:, :2].T)
     assert float(np.sqrt(np.mean(err ** 2))) < 5.0
+
+
+def test_the_readings_are_corrected_once_for_tracker_and_mapper(scans):
+    """The stage's tracker corrects a scan's readings for its end points and the
+    mapper for the map: the second asks the same of the same readings and gets
+    the first answer again, and the map is the one of correcting twice, bit for bit."""
+    from irmap_gui.pipeline.offline import map_scans
+
+    calls = {"kernel": 0}
+
+    class Counting(Mapper):
+        def classify(self, ranges_cm):
+            before = self._classified_key
+            out = super().classify(ranges_cm)
+            if self._classified_key is not before:
+                calls["kernel"] += 1
+            return out
+
+    class Twice(Mapper):
+        def classify(self, ranges_cm):
+            self._classified_key = None  # no memory: every call corrects anew
+            return super().classify(ranges_cm)
+
+    s = replace(MapperSettings(), pose="match")
+    once, twice = Counting(s), Twice(s)
+    run_once = map_scans(once, scans)
+    run_twice = map_scans(twice, scans)
+    assert np.array_equal(run_once.poses, run_twice.poses)
+    assert np.array_equal(once.grid.log_odds, twice.grid.log_odds)
+    assert np.array_equal(once.grid.counts, twice.grid.counts)
+    # one correction per scan, though the matched ones are asked twice
+    assert calls["kernel"] == len(scans)
+    st = run_once.stage.stats
+    assert st.scans - st.skipped > 10
+
+
+def test_the_correction_memory_tells_readings_apart():
+    m = Mapper()
+    r = np.full(PB9_01.n_beams, 150.0)
+    a, _ = m.classify(r)
+    first = a.copy()
+    a[:] = -1.0  # the caller's array: the memory is not changed through it
+    again, _ = m.classify(r.copy())
+    np.testing.assert_array_equal(again, first)
+    r2 = r.copy()
+    r2[3] = 151.0
+    b, _ = m.classify(r2)
+    assert b[3] != first[3] and np.array_equal(np.delete(first, 3), np.delete(b, 3))
