@@ -17,6 +17,13 @@ _N_OUT = 19
 
 
 @numba.njit(nogil=True, cache=True)
+def add_at(grid, rows, cols, value):
+    """``grid[rows[i], cols[i]] += value`` for every i, in order (``np.add.at`` without its overhead)."""
+    for i in range(rows.shape[0]):
+        grid[rows[i], cols[i]] += value
+
+
+@numba.njit(nogil=True, cache=True)
 def _bilinear(F, fx0, fy0, inv, wx, wy):
     """Field value and gradient (d/dwx, d/dwy) at a world point; 0 outside."""
     u = (wx - fx0) * inv
@@ -87,7 +94,10 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
             ymin = min(ymin, wy)
             ymax = max(ymax, wy)
     K = int(math.ceil(2.0 * sigma * inv))  # cut at 2 sigma, where it has fallen to 0.14
-    pad = W + k + cq + 2
+    # the window, a coarse block's overhang (k - 1), the covariance's
+    # neighbourhood and room for the refinement's moves: never less than the
+    # 4-cell blocks' margin, so the block size changes the speed alone
+    pad = W + max(k, 4) + cq + 2
     # the field's box in grid indices: every cell a point can reach, plus the kernel
     gc0 = int(math.floor((xmin - gx0) * inv + 0.5)) - pad
     gc1 = int(math.floor((xmax - gx0) * inv + 0.5)) + pad + 1
@@ -122,21 +132,20 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
                 for a in range(max(a0 - K, 0), min(a0 + K + 1, h)):
                     for b in range(max(b0 - K, 0), min(b0 + K + 1, w)):
                         F[a, b] += wgt * kern[a - a0 + K, b - b0 + K]
-    vmax = 1.0  # the refinement's residual is vmax - v, never negative
-    for a in range(h):
-        for b in range(w):
-            if F[a, b] > vmax:
-                vmax = F[a, b]
     fx0 = gx0 + gc0 * cell  # world position of field cell (0, 0)
     fy0 = gy0 - gr0 * cell
     out[_O_OCC] = n_occ
     # coarse table: max over the k x k translations starting at each cell
-    # (only where the field is not zero: most of the box is empty space)
+    # (only where the field is not zero: most of the box is empty space);
+    # the field's largest value on the way
+    vmax = 1.0  # the refinement's residual is vmax - v, never negative
     Ct = np.zeros((h, w))
     for a in range(h):
         for b in range(w):
             v = F[a, b]
             if v > 0.0:
+                if v > vmax:
+                    vmax = v
                 for q in range(max(b - k + 1, 0), b + 1):
                     if v > Ct[a, q]:
                         Ct[a, q] = v
@@ -181,11 +190,13 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
         emin = _nearest0(cb[jj], min(cb[jj] + k - 1, W))
         cs[jj] -= fn * _pen(lam, W, wth, dmin, emin, offsets[t])
     order = np.argsort(-cs)
-    best = -1e300
-    best_raw = 0.0
+    # the prior itself (heading offset 0, no shift, no penalty) is the first
+    # bound to beat: blocks that cannot are never opened
     bt, bda, bdb = T // 2, 0, 0
+    best_raw = _score_at(F, A[bt], B[bt], 0, 0)
+    best = best_raw
     opened = 0
-    evals = NC
+    evals = NC + 1
     for o in range(NC):
         jj = order[o]
         if cs[jj] <= best:

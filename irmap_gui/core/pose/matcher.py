@@ -52,7 +52,7 @@ import numpy as np
 
 from irmap_gui.core.grid import OccupancyGrid
 from irmap_gui.core.pose.correlative import (_N_OUT, _O_BLOCKS, _O_COV, _O_EDGE, _O_EVALS, _O_GN, _O_OCC,
-                                              _O_RAW, _O_SCORE, _O_T, _O_X, _O_Y, match_kernel)
+                                              _O_RAW, _O_SCORE, _O_T, _O_X, _O_Y, add_at, match_kernel)
 
 VERDICTS = ("ok", "ill_constrained", "poor", "too_few_points", "no_map")
 
@@ -78,7 +78,9 @@ class MatcherSettings:
     occupied_logodds : float
         Cells above this log-odds are surfaces.
     coarse_cells : int
-        Side of the coarse search's translation blocks (cells).
+        Side of the coarse search's translation blocks (cells). The answer is
+        the full search's whatever the size; 3 tiles the default ±4-cell
+        window (9 cells) exactly, and opens about half the poses 4 did.
     refine_iterations : int
         Gauss-Newton steps after the search (0: none).
     cov_cells, cov_steps : int
@@ -108,7 +110,7 @@ class MatcherSettings:
     theta_step_deg: float | None = None
     sigma_cm: float = 5.0
     occupied_logodds: float = 0.5
-    coarse_cells: int = 4
+    coarse_cells: int = 3
     refine_iterations: int = 6
     cov_cells: int = 3
     cov_steps: int = 2
@@ -337,4 +339,4 @@ class HitMap:
                                        max_cells=self.max_cells)
         except ValueError:
             return  # an absurd pose: the scan is not counted
-        np.add.at(g.log_odds, (r + dr, q + dq), HIT_LOGODDS_PER_HIT)
+        add_at(g.log_odds, r + dr, q + dq, HIT_LOGODDS_PER_HIT)
