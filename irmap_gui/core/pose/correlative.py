@@ -73,7 +73,7 @@ def _nearest0(lo, hi):
 
 @numba.njit(nogil=True, cache=True)
 def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
-                  iters, cq, cm, temp, lam, out):
+                  iters, cq, cm, temp, lam, cap, out):
     n = px.shape[0]
     T = offsets.shape[0]
     inv = 1.0 / cell
@@ -135,6 +135,13 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
     fx0 = gx0 + gc0 * cell  # world position of field cell (0, 0)
     fy0 = gy0 - gr0 * cell
     out[_O_OCC] = n_occ
+    if cap > 0.0:
+        # a surface's ridge no higher than a one-cell line's, however many
+        # cells its band of hits spans (see MatcherSettings.field_cap)
+        for a in range(h):
+            for b in range(w):
+                if F[a, b] > cap:
+                    F[a, b] = cap
     # coarse table: max over the k x k translations starting at each cell
     # (only where the field is not zero: most of the box is empty space);
     # the field's largest value on the way

@@ -103,6 +103,13 @@ class MatcherSettings:
     max_std_cm, max_std_deg : float
         Largest standard deviation along any translation direction, and of
         the heading, for a match to count as well constrained.
+    field_cap : float or None
+        Cap the likelihood field at this value (None: no cap). The field sums
+        its cells' blurred weights, so a surface seen many times (its hits
+        spread over a band of cells) reads higher than one seen a few times
+        (a line one cell thick reads 1): returns are drawn towards the
+        better-mapped side. 1 makes every surface's ridge alike (see
+        docs/pose.md, *Without odometry*).
     """
 
     window_xy_cm: float = 20.0
@@ -121,6 +128,7 @@ class MatcherSettings:
     min_occupied: int = 10
     max_std_cm: float = 7.0
     max_std_deg: float = 2.0
+    field_cap: float | None = None
 
     def validate(self) -> "MatcherSettings":
         def pos(name, lo_open=True):
@@ -134,6 +142,8 @@ class MatcherSettings:
             pos(n, lo_open=False)
         if self.theta_step_deg is not None:
             pos("theta_step_deg")
+        if self.field_cap is not None:
+            pos("field_cap")
         if int(self.coarse_cells) != self.coarse_cells or self.coarse_cells < 1:
             raise ValueError(f"matcher coarse_cells must be a whole number >= 1, got {self.coarse_cells!r}")
         if not math.isfinite(self.occupied_logodds):
@@ -244,7 +254,8 @@ def match_points(grid: OccupancyGrid, points_xy, prior, settings: MatcherSetting
     match_kernel(np.ascontiguousarray(lo, dtype=np.float64), float(grid.x0_cm), float(grid.y0_cm), cell,
                   float(s.occupied_logodds), np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]),
                   prior, W, offsets, float(s.sigma_cm), int(s.coarse_cells), int(s.refine_iterations),
-                  int(s.cov_cells), int(s.cov_steps), float(s.cov_temperature), float(s.prior_weight), out)
+                  int(s.cov_cells), int(s.cov_steps), float(s.cov_temperature), float(s.prior_weight),
+                  0.0 if s.field_cap is None else float(s.field_cap), out)
     matched = out[[_O_X, _O_Y, _O_T]].copy()
     cov = out[_O_COV:_O_COV + 9].reshape(3, 3).copy()
     score = float(out[_O_SCORE])

@@ -132,3 +132,53 @@ def test_branch_and_bound_finds_the_full_search_optimum(room):
     b = match_points(hits.grid, pts, prior, MatcherSettings(refine_iterations=0, coarse_cells=9))
     assert np.allclose(a.matched_pose, b.matched_pose)
     assert a.stats["poses_scored"] < b.stats["poses_scored"] * 2
+
+
+def _corridor_seen_more_behind():
+    """Two walls 120 cm apart; behind the robot (x < 0) seen by many scans, the
+    hits spread over a band three cells wide; ahead seen once, a line one cell thick."""
+    hm = HitMap(5.0, 0.0, 0.0)
+    pts = []
+    for y in (60.0, -60.0):
+        xb = np.arange(-200.0, 0.0, 5.0)
+        pts += [np.c_[xb, np.full(len(xb), y)]] * 8
+        pts += [np.c_[xb, np.full(len(xb), y + 5.0)], np.c_[xb, np.full(len(xb), y - 5.0)]] * 4
+        xa = np.arange(0.0, 200.0, 5.0)
+        pts.append(np.c_[xa, np.full(len(xa), y)])
+    hm.add((0.0, 0.0, 0.0), np.vstack(pts))
+    xs = np.arange(-150.0, 150.0, 4.0)
+    scan = np.vstack([np.c_[xs, np.full(len(xs), 60.0)], np.c_[xs, np.full(len(xs), -60.0)]])
+    return hm, scan
+
+
+def test_a_corridor_seen_more_behind_pulls_the_match_back_unless_the_field_is_capped():
+    """The summed field reads higher where a surface's hits spread over more
+    cells (seen more often), so a scan along a corridor is drawn towards the
+    better-mapped part behind it, and the score's slope makes that look
+    constrained. Capped at 1 every ridge reads alike: the corridor is flat
+    along its length, the gate says so, and the prior stays."""
+    hm, scan = _corridor_seen_more_behind()
+    prior = np.zeros(3)
+    pulled = match_points(hm.grid, scan, prior, MatcherSettings())
+    assert pulled.matched_pose[0] < -5.0 and pulled.verdict == "ok"
+    capped = match_points(hm.grid, scan, prior, MatcherSettings(field_cap=1.0))
+    assert capped.verdict == "ill_constrained" and "along" in capped.reason
+    d = capped.flat_direction_deg
+    assert min(d, 180.0 - d) < 10.0
+    assert abs(capped.pose[0]) < 0.5 and abs(capped.pose[1]) < 1.0
+    with pytest.raises(ValueError, match="field_cap"):
+        MatcherSettings(field_cap=0.0).validate()
+
+
+def test_the_coarse_block_size_changes_the_work_not_the_answer(room):
+    """Up to 4-cell blocks the field's box is the same, so the answer is too, bit for bit."""
+    poses, ranges, mapper, hits = room
+    for k, off in ((80, (7.0, -4.0, 5.0)), (120, (-9.0, 3.0, -8.0)), (40, (0.0, 0.0, 0.0))):
+        pts = _sim.points(mapper, ranges[k])
+        prior = poses[k] + np.array([off[0], off[1], math.radians(off[2])])
+        res = {c: match_points(hits.grid, pts, prior, MatcherSettings(coarse_cells=c)) for c in (2, 3, 4)}
+        for c in (2, 4):
+            assert np.array_equal(res[c].matched_pose, res[3].matched_pose)
+            assert np.array_equal(res[c].covariance, res[3].covariance)
+            assert res[c].score == res[3].score and res[c].verdict == res[3].verdict
+        assert res[3].stats["poses_scored"] < res[4].stats["poses_scored"]
