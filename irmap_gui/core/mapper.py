@@ -187,9 +187,10 @@ class Mapper:
         # run() of many bayes scans on two cores: the same map bit for bit
         self.threads = threads
         self._two = kernels.TwoThreads(spec.n_beams, m_cells, s.window_cells) if threads == 2 else None
+        # the last scan's readings and what classify made of them
+        self._classified_key, self._classified = None, None
         # eq. 2 compiled, with a table of every whole-millimetre reading up
         # to 2 R_max (readings from the wire are whole millimetres)
-        self._classified_key, self._classified = None, None
         self._nn = None
         w0 = np.zeros(6)
         self._nn_args = (False, np.zeros(1), w0, w0, np.zeros((2, 6)), np.zeros(2), np.zeros(2), 0.0)
