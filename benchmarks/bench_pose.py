@@ -2,6 +2,7 @@
 
     python benchmarks/bench_pose.py [--logs DIR] [--seed N] [--cases NAME,...] [--modes M,...] [--json]
                                     [--adaptive JSON]
+    python benchmarks/bench_pose.py --speed N [--cases NAME,...]
 
 Records (once, into ``--logs``, default ``/tmp/irmap-bench-pose``, or
 ``/tmp/irmap-bench-pose-sN`` for another seed) with
@@ -23,6 +24,10 @@ same log (the ratio). ``--adaptive '{}'`` tracks with the adaptive fusion
 (``core/pose/fusion.py``, the JSON's keys overriding ``AdaptiveSettings``)
 instead of the stage's fixed one. Prints
 figures; asserts nothing (a benchmark, not a test: about ten minutes).
+
+``--speed N`` times instead: per case, mapping with ``odometry`` and with
+``match`` one after the other, N times, on the same log (CPU time per scan
+of the whole run), and prints the median ratio and its range.
 """
 
 from __future__ import annotations
@@ -106,6 +111,37 @@ def run_case(path: Path, mode: str, limit: int | None = None, adaptive: dict | N
             "loop_closures": st["loop_closures"]}
 
 
+def speed(logs: Path, cases, reps: int, seed: int, as_json: bool) -> int:
+    """Mapping with ``match`` against mapping with ``odometry`` per scan, timed alternately (CPU time).
+
+    The machine's load changes from one run to the next: only a ratio of
+    runs made one after the other, on the same readings, means anything.
+    """
+    import statistics
+
+    report = {}
+    for case in cases:
+        path = record(logs, case, seed)
+        # without odometry the odometry mode maps nothing: time it on the same readings with their odometry
+        base = record(logs, "exact", seed) if case == "no_odometry" else path
+        odo, match = [], []
+        for _ in range(reps):
+            odo.append(run_case(base, "odometry")["ms_per_scan"])
+            match.append(run_case(path, "match")["ms_per_scan"])
+        ratios = [m / o for m, o in zip(match, odo)]
+        row = {"odometry_ms_per_scan": statistics.median(odo), "match_ms_per_scan": statistics.median(match),
+               "ratio_median": round(statistics.median(ratios), 2),
+               "ratio_range": [round(min(ratios), 2), round(max(ratios), 2)], "runs": reps}
+        report[case] = row
+        if not as_json:
+            print(f"{case:<12} odometry {row['odometry_ms_per_scan']:.3f} ms/scan  match {row['match_ms_per_scan']:.3f} "
+                  f"ms/scan  ratio {row['ratio_median']}x (runs {row['ratio_range'][0]}-{row['ratio_range'][1]}x, "
+                  f"{reps} pairs)", flush=True)
+    if as_json:
+        print(json.dumps(report, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", default=None, help="where the simulated logs are kept")
@@ -115,6 +151,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="one JSON object instead of a table")
     ap.add_argument("--adaptive", default=None, metavar="JSON",
                     help="track with the adaptive fusion, these AdaptiveSettings ('{}': its defaults)")
+    ap.add_argument("--speed", type=int, default=0, metavar="N",
+                    help="instead: time odometry and match alternately N times per case, same log, "
+                         "and print the CPU-time ratio (no_odometry is timed against exact's odometry)")
     args = ap.parse_args(argv)
     adaptive = None if args.adaptive is None else json.loads(args.adaptive)
     logs = Path(args.logs or ("/tmp/irmap-bench-pose" if args.seed == SEED
@@ -123,6 +162,8 @@ def main(argv=None) -> int:
     report = {}
     warm = record(logs, "exact", args.seed)  # numba compilation and caches, before any timing
     run_case(warm, "match", limit=20)
+    if args.speed > 0:
+        return speed(logs, args.cases.split(","), args.speed, args.seed, args.json)
     for case in args.cases.split(","):
         path = record(logs, case, args.seed)
         rows = []
