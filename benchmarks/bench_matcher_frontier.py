@@ -47,6 +47,7 @@ def main(argv=None) -> int:
     import bench_pose
 
     from irmap_gui.core.mapper import Mapper, MapperSettings
+    from irmap_gui.core.spec import PB9_01
     from irmap_gui.core.pose import se2
     from irmap_gui.core.pose.matcher import HitMap, match_points
     from irmap_gui.core.pose.tracker import PoseTracker
@@ -57,9 +58,9 @@ def main(argv=None) -> int:
                               else f"/tmp/irmap-bench-pose-s{args.seed}"))
     logs.mkdir(parents=True, exist_ok=True)
     path = bench_pose.record(logs, "exact", args.seed)
-    scans, _ = load_scans(path, pose="match")
+    scans, _ = load_scans(path, PB9_01, pose="match")
     true = np.asarray(true_poses_for(path, scans), dtype=float)
-    mapper = Mapper(replace(MapperSettings(), pose="match").validate())
+    mapper = Mapper(replace(MapperSettings(), pose="match").validate(), spec=PB9_01)
     ts = stage_tracker_settings(mapper.spec)
     points = [PoseTracker(mapper, ts, map_scans=False).points(s.ranges_cm) for s in scans]
     half_fov = math.degrees(float(np.max(np.abs(mapper.spec.beam_angles_rad))))

@@ -152,7 +152,7 @@ def test_the_readings_are_corrected_once_for_tracker_and_mapper(scans):
             return super().classify(ranges_cm)
 
     s = replace(MapperSettings(), pose="match")
-    once, twice = Counting(s), Twice(s)
+    once, twice = Counting(s, spec=PB9_01), Twice(s, spec=PB9_01)
     run_once = map_scans(once, scans)
     run_twice = map_scans(twice, scans)
     assert np.array_equal(run_once.poses, run_twice.poses)
@@ -165,7 +165,7 @@ def test_the_readings_are_corrected_once_for_tracker_and_mapper(scans):
 
 
 def test_the_correction_memory_tells_readings_apart():
-    m = Mapper()
+    m = Mapper(spec=PB9_01)
     r = np.full(PB9_01.n_beams, 150.0)
     a, _ = m.classify(r)
     first = a.copy()

@@ -121,7 +121,8 @@ def test_the_adaptive_fusion_learns_the_drift_it_corrects(run):
 
     truth, ranges = run
     odo = _sim.drifting_odometry(truth, 0.02, 1.0)  # 2 % long, 1 deg/m counter-clockwise
-    corrected, _, tr = tracker.track_run(odo, ranges, Mapper(), tracker.TrackerSettings(adaptive=AdaptiveSettings()))
+    corrected, _, tr = tracker.track_run(odo, ranges, Mapper(spec=PB9_01),
+                                          tracker.TrackerSettings(adaptive=AdaptiveSettings()))
     o_rmse, _, _ = _errors(odo, truth)
     c_rmse, _, _ = _errors(corrected, truth)
     assert c_rmse < 0.4 * o_rmse
