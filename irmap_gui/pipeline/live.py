@@ -137,6 +137,7 @@ class LiveLink(UrgLive):
         if port_spec.get("kind") == "urg":
             self._open_urg(self._port_spec)
             return
+        self._app_sensor_again()
         try:
             if port_spec.get("kind") == "virtual":
                 world = port_spec.get("world", "lecture_room")
@@ -343,6 +344,7 @@ class LiveLink(UrgLive):
                 self._send(st.halt_line())
             except Exception:
                 pass
+            self._urg_quit()
         self._drop_link_object()  # joins the reader: nothing more arrives
         self._drain_inbox_frames()
         self._flush_assembler()
@@ -410,7 +412,8 @@ class LiveLink(UrgLive):
         try:
             path = Path(path) if path else new_recording_path(self._recordings_dir)
             port = (self._port_spec or {}).get("port", "")
-            self._recorder = Recorder(path, port=port)
+            self._recorder = Recorder(path, port=port,
+                                      meta=self._recording_meta(self._port_spec or {}))
             if self.identity is not None:
                 self._recorder.event("note", text="identity: " + json.dumps(self.identity))
         except OSError as exc:

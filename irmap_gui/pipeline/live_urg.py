@@ -63,7 +63,7 @@ class UrgLive:
         from irmap_gui.core.sensors import load_sensor
         from irmap_gui.device.combine import ScanOdometryCombiner
         from irmap_gui.device.link import SerialLink
-        from irmap_gui.device.scip_link import ScipLink
+        from irmap_gui.device.scip_link import SCIP_BAUD, ScipLink
 
         port = str(port_spec["port"])
         odom_port = port_spec.get("odom_port") or None
@@ -76,8 +76,11 @@ class UrgLive:
             return
         if not getattr(self, "_spec_from_log", False):
             self._app_spec = self._spec
+        if getattr(self, "_correction_before_urg", None) is None:
+            self._correction_before_urg = self._settings.correction
         self._spec, self._spec_from_log = spec, True
         self._settings = replace(self._settings, correction="raw", r_max_cm=spec.r_max_cm)
+        self._log_r_max = spec.r_max_cm  # undone for the next source that takes the app's sensor
         label = port_spec.get("label") or (
             f"URG on {port}" + (f", odometry on {odom_port}" if odom_port else ""))
         port_spec["label"] = label
@@ -85,23 +88,32 @@ class UrgLive:
         self._new_source(None)
         self._mode = "live"
         self._combiner = ScanOdometryCombiner(has_odometry=odom_port is not None)
+        if self._record_on_connect:
+            # before the links, so the scanner's set-up (PP, TM) is in the log: replay needs it
+            self._start_recording(None, announce=False)
         inbox = self._inbox
         opening = odom_port
         try:
             if odom_port is not None:
-                # the robot's serial settings, as for a robot port; the scanner keeps SCIP's own
+                # the robot's serial settings, as for a robot port; the scanner has its own baud
                 kw = {k: port_spec[k] for k in ("baud", "bytesize", "parity", "stopbits")
                       if k in port_spec}
                 self._odo_link = SerialLink(odom_port, on_event=self._on_event,
                                             on_frames=lambda fr, t: inbox.append(("urg_odo", fr, t)),
-                                            **kw)
+                                            on_bytes=self._urg_bytes("odometry"),
+                                            on_sent=self._urg_sent, **kw)
             opening = port
-            self._link = ScipLink(port, on_event=self._on_event,
-                                  on_scans=lambda sc, t: inbox.append(("urg_scans", sc, t)))
+            self._link = ScipLink(port, int(port_spec.get("scanner_baud") or SCIP_BAUD),
+                                  on_event=self._on_event, on_bytes=self._urg_bytes("scanner"),
+                                  on_sent=self._urg_sent,
+                                  on_scans=lambda sc, t: inbox.append(("urg_scans", sc, t)),
+                                  on_replies=self._urg_replies)
         except Exception as exc:  # UserError from the link names the port and the fix
             text = str(exc)
             text = text if opening in text else f"could not open {opening}: {text}"
             self._emit("error_occurred", text)
+            # a port that never opened is not a lost cable: nothing worth keeping was recorded
+            self._discard_recording()
             self._close_link(text, user=False)
             self._mode = "idle"
             return
@@ -109,11 +121,91 @@ class UrgLive:
         self._next_reconnect = None
         self._heard = False  # the robot's own commands never go to the scanner's port
         self._listen_until = None
+        if self._recorder is not None:
+            self._recorder.event("connected", port=port, reconnect=False)
         self._emit("connected", label)
+        self._emit("sensor_in_use", spec, self._settings)
+        if self._recorder is not None:
+            self._announce_recording()
+
+    def _urg_bytes(self, stream: str):
+        """A reader thread's bytes to disk at once, as whole lines of their own port."""
+        def on_bytes(data: bytes, host_t: float) -> None:
+            self._rx_bytes += len(data)
+            rec = self._recorder
+            if rec is not None:
+                try:
+                    rec.rx(bytes(data), host_t, stream=stream)
+                except (OSError, ValueError) as exc:
+                    self._inbox.append(("ev", {"kind": "record_error", "reason": str(exc)}))
+        return on_bytes
+
+    def _urg_replies(self, replies: list, host_t: float) -> None:
+        """Reader thread: a ``VV`` or ``PP`` reply tells the Device line what the scanner is."""
+        if any(r.command in ("VV", "PP") and r.ok for r in replies):
+            self._inbox.append(("urg_info", None, host_t))
+
+    def _urg_identity(self) -> dict:
+        """What the scanner said of itself (``VV``, ``PP``), as the Device line shows a robot's ``$ID``."""
+        link = self._link
+        version = dict(getattr(link, "version", None) or {})
+        layout = link.layout
+        return {"model": layout.model or version.get("PROD", "URG"), "firmware": version.get("FIRM", "?"), "protocol": "SCIP 2.0",
+                "n_beams": layout.n_beams, "scan_period_ms": round(layout.scan_period_s * 1000.0)}
+
+    def _urg_sent(self, line: bytes, host_t: float) -> None:
+        """The links send on their own (the scanner's set-up, the robot's START): logged as TX."""
+        rec = self._recorder
+        if rec is not None:
+            try:
+                rec.tx(bytes(line), host_t)
+            except (OSError, ValueError) as exc:
+                self._inbox.append(("ev", {"kind": "record_error", "reason": str(exc)}))
+
+    @staticmethod
+    def _recording_meta(port_spec: dict) -> dict | None:
+        """The header of a URG recording, as ``irmap record --scip`` writes it (None: not a URG)."""
+        if port_spec.get("kind") not in ("urg", "virtual_urg"):
+            return None
+        from irmap_gui.device.scip_link import SCIP_BAUD
+
+        meta = {"port": str(port_spec.get("port", "")),
+                "baud": int(port_spec.get("scanner_baud") or SCIP_BAUD),
+                "app": "irmap-gui", "protocol": "scip2"}
+        if port_spec.get("odom_port"):
+            meta["odom_port"] = str(port_spec["odom_port"])
+            meta["odom_baud"] = int(port_spec.get("baud") or 115200)
+        if port_spec.get("world"):
+            meta["world"] = str(port_spec["world"])
+        return meta
+
+    def _app_sensor_again(self) -> None:
+        """A robot link maps with the app's own sensor, after a URG or a log that named another.
+
+        The R_max taken from that scanner and the raw readings a URG forced
+        are undone (a value the user set since stays), and the settings dock
+        is told what the link maps with.
+        """
+        from irmap_gui.pipeline.sources import log_settings
+
+        if getattr(self, "_spec_from_log", False):
+            self._spec, self._spec_from_log = self._app_spec, False
+        self._app_spec = self._spec
+        self._settings, self._log_r_max = log_settings(self._settings, self._app_spec, self._spec,
+                                                       False, getattr(self, "_log_r_max", None))
+        before, self._correction_before_urg = getattr(self, "_correction_before_urg", None), None
+        if before is not None and self._settings.correction == "raw":
+            self._settings = replace(self._settings, correction=before)
+        self._emit("sensor_in_use", self._spec, self._settings)
 
     def _urg_item(self, item) -> None:
         from irmap_gui.device.protocol import OdometryFrame
 
+        if item[0] == "urg_info":
+            if self._link is not None and hasattr(self._link, "layout"):
+                self.identity = self._urg_identity()
+                self._emit("identity_received", dict(self.identity))
+            return
         comb = self._combiner
         if comb is None:
             return
@@ -142,6 +234,17 @@ class UrgLive:
         if odo is not None and not odo.is_open:
             odo.reconnect()
             self._odo_started = False  # listen to the robot again before asking it to stream
+
+    def _urg_quit(self) -> None:
+        """Before the link closes: ``QT`` ends the stream (and a real URG's laser), as
+        ``irmap record`` does; a scanner already gone is no news."""
+        link = self._link
+        if link is None or not hasattr(link, "layout") or not getattr(link, "is_open", False):
+            return
+        try:
+            link.send_command("QT")
+        except Exception:
+            pass
 
     def _urg_close(self) -> None:
         """The odometry link goes with the scanner's; scans still waiting are mapped."""

@@ -207,6 +207,8 @@ class Recorder:
             raise
         self._log = self._writer
         self._lines = LineRecorder(self._writer, self.max_pending)
+        # ports that share the log, each with its own partial line (see rx)
+        self._streams: dict[str, LineRecorder] = {}
         #: Complete lines received so far.
         self.lines = 0
 
@@ -219,20 +221,43 @@ class Recorder:
     def closed(self) -> bool:
         return self._writer is None
 
-    def rx(self, data: bytes, host_t: float) -> None:
-        """Bytes received at ``host_t``: one ``RX`` record per line, ``\\n`` included."""
-        with self._lock:
-            if self._writer is not None:
-                self.lines += self._lines.feed(data, host_t)
+    def rx(self, data: bytes, host_t: float, stream: str | None = None) -> None:
+        """Bytes received at ``host_t``: one ``RX`` record per line, ``\\n`` included.
 
-    def end_of_reception(self, host_t: float | None = None) -> None:
-        """Write a partial last line (the link went away mid-line, or reception stopped)."""
+        ``stream`` names one of several ports writing into this one log (a
+        URG's scanner port and the robot's odometry port): each stream keeps
+        its own partial line, so a line of one is never glued to half a line
+        of another, whichever reader thread comes first.
+        """
         with self._lock:
             if self._writer is not None:
-                self._flush_pending(time.time() if host_t is None else host_t)
+                self.lines += self._splitter(stream).feed(data, host_t)
+
+    def _splitter(self, stream: str | None) -> LineRecorder:
+        if stream is None:
+            return self._lines
+        lines = self._streams.get(stream)
+        if lines is None:
+            lines = self._streams[stream] = LineRecorder(self._writer, self.max_pending)
+        return lines
+
+    def end_of_reception(self, host_t: float | None = None, stream: str | None = None) -> None:
+        """Write a partial last line (the link went away mid-line, or reception stopped).
+
+        Every stream's, or only ``stream``'s when given.
+        """
+        with self._lock:
+            if self._writer is not None:
+                t = time.time() if host_t is None else host_t
+                if stream is None:
+                    self._flush_pending(t)
+                else:
+                    self._splitter(stream).flush(t)
 
     def _flush_pending(self, host_t: float) -> None:
         self._lines.flush(host_t)
+        for lines in self._streams.values():
+            lines.flush(host_t)
 
     def tx(self, line: bytes, host_t: float) -> None:
         """A command line sent at ``host_t``."""
@@ -270,7 +295,7 @@ class Recorder:
             if w is None:
                 return
             try:
-                self._lines.flush(time.time())
+                self._flush_pending(time.time())
             finally:
                 w.close()
         if self.marker is not None:

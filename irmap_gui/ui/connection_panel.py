@@ -9,6 +9,7 @@ from PySide6.QtWidgets import (
     QStyle, QToolButton, QVBoxLayout, QWidget,
 )
 
+from irmap_gui.device.scip_link import SCIP_BAUD
 from irmap_gui.pipeline.sources import VIRTUAL_URGS
 from irmap_gui.ui.worker import VIRTUAL_ROBOTS
 
@@ -48,7 +49,9 @@ class ConnectionPanel(QWidget):
     connect_requested(dict)
         ``kind`` ("serial", "urg", "virtual" or "virtual_urg"), ``port`` or
         ``world``, ``baud``, ``bytesize``, ``parity``, ``stopbits``; a URG
-        adds ``odom_port`` (None without one) and ``sensor``.
+        adds ``scanner_baud`` (the rate its port is opened at), ``odom_port``
+        (None without one) and ``sensor``; ``baud`` and the framing are then
+        the odometry port's.
     disconnect_requested()
     rescan_requested()
     auto_reconnect_toggled(bool)
@@ -101,10 +104,23 @@ class ConnectionPanel(QWidget):
         self.scanner_combo.setToolTip("What is on the serial port: the irmap robot (scans and "
                                       "odometry on one port) or a Hokuyo URG scanner")
         self.scanner_combo.currentIndexChanged.connect(lambda _i: self._update_enabled())
+        self._serial_scanner: str | None = None  # the user's choice while a virtual entry shows its own
+        # the rate the URG's port is opened at: a URG on USB ignores it, one on
+        # RS-232 powers up at 19200 (docs/scip.md); SCIP's SS is not sent
+        self.scanner_baud_combo = QComboBox()
+        for b in BAUD_RATES:
+            self.scanner_baud_combo.addItem(str(b), b)
+        self.scanner_baud_combo.setCurrentText(str(SCIP_BAUD))
+        self.scanner_baud_combo.setToolTip(
+            "The baud rate the URG's port is opened at. A URG on USB (URG-04LX, UTM-30LX) "
+            "ignores it; one on RS-232 starts at 19200 after power-on. The scanner's own rate "
+            "is not changed (no SCIP SS command is sent).")
         self.odom_port_edit = QLineEdit()
-        self.odom_port_edit.setPlaceholderText("none: poses from scan matching")
-        self.odom_port_edit.setToolTip("URG: the robot's serial port for its $ODO frames (Baud and "
-                                       "framing above apply to it); empty maps at matched poses")
+        self.odom_port_edit.setPlaceholderText("none (scan matching)")
+        self.odom_port_edit.setToolTip("URG: the robot's serial port for its $ODO frames (Odometry "
+                                       "baud and framing apply to it); empty: the scans are placed "
+                                       "by scan matching")
+        self.odom_port_edit.textChanged.connect(lambda _t: self._update_enabled())
 
         # the virtual robot's odometry made wrong the way a real robot's is
         self.odom_scale = QDoubleSpinBox()
@@ -157,13 +173,16 @@ class ConnectionPanel(QWidget):
         form.setFieldGrowthPolicy(QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
         form.addRow("Port", port_row)
         form.addRow("Scanner", self.scanner_combo)
+        form.addRow("Scanner baud", self.scanner_baud_combo)
         form.addRow("Odometry port", self.odom_port_edit)
-        form.addRow("Baud", framing_row)
+        self.baud_label = QLabel("Baud")
+        form.addRow(self.baud_label, framing_row)
         odom_row = QHBoxLayout()
         odom_row.setContentsMargins(0, 0, 0, 0)
         odom_row.addWidget(self.odom_scale, 1)
         odom_row.addWidget(self.odom_drift, 1)
         form.addRow("Odometry error", odom_row)
+        self._form, self._odom_error_row = form, odom_row
         form.addRow("State", self.state_label)
         form.addRow("Device", self.identity_label)
 
@@ -176,7 +195,7 @@ class ConnectionPanel(QWidget):
         self.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Maximum)
         self._fill_ports()
         self.port_combo.currentIndexChanged.connect(self._on_port_selected)
-        self.port_combo.editTextChanged.connect(lambda _t: self._update_enabled())
+        self.port_combo.editTextChanged.connect(self._on_port_typed)
         self.set_state("disconnected")
 
     # -- ports -----------------------------------------------------------
@@ -246,8 +265,24 @@ class ConnectionPanel(QWidget):
         if idx >= 0:
             self.port_combo.setCurrentIndex(idx)
         elif key.startswith("serial:"):
+            self.port_combo.setCurrentIndex(-1)  # a typed path: not the icon of the entry before
             self.port_combo.setEditText(key[len("serial:"):])
         self.port_combo.lineEdit().setCursorPosition(0)
+
+    def _on_port_typed(self, text: str) -> None:
+        combo = self.port_combo
+        i = combo.currentIndex()
+        if i >= 0 and combo.itemText(i) != text:
+            # the text no longer names the selected entry (a virtual robot, a listed
+            # port): drop the selection, so the entry's icon does not stay beside a typed path
+            edit = combo.lineEdit()
+            pos = edit.cursorPosition()
+            combo.blockSignals(True)
+            combo.setCurrentIndex(-1)
+            combo.setEditText(text)
+            combo.blockSignals(False)
+            edit.setCursorPosition(pos)
+        self._update_enabled()
 
     def _on_port_selected(self, _i: int) -> None:
         self.port_combo.lineEdit().setCursorPosition(0)
@@ -257,13 +292,38 @@ class ConnectionPanel(QWidget):
         live = self._state in ("connected", "connecting", "reconnecting")
         kind = self._selected_kind()
         serial = kind == "serial"
+        self._show_scanner_of(kind)
         urg = serial and self.scanner_combo.currentData() == "urg"
-        self.baud_combo.setEnabled(not live and serial)
-        self.framing_combo.setEnabled(not live and serial)
+        with_odom = bool(self.odom_port_edit.text().strip())
+        # a URG's Baud row is its odometry port's, of use only with one
+        self.baud_label.setText("Odometry baud" if urg else "Baud")
+        self.baud_combo.setEnabled(not live and serial and (with_odom or not urg))
+        self.framing_combo.setEnabled(not live and serial and (with_odom or not urg))
         self.scanner_combo.setEnabled(not live and serial)
+        self.scanner_baud_combo.setEnabled(not live and urg)
         self.odom_port_edit.setEnabled(not live and urg)
         for w in (self.odom_scale, self.odom_drift):
             w.setEnabled(not live and kind == "virtual")
+        # rows that cannot apply to what is selected are not shown at all
+        form = self._form
+        form.setRowVisible(self.scanner_baud_combo, urg)
+        form.setRowVisible(self.odom_port_edit, urg)
+        form.setRowVisible(self._odom_error_row, kind == "virtual")
+
+    def _show_scanner_of(self, kind: str) -> None:
+        """A virtual entry shows what it is (the robot or a URG); a serial port gets the user's choice back."""
+        combo = self.scanner_combo
+        want = {"virtual": "irmap", "virtual_urg": "urg"}.get(kind)
+        if want is None:
+            if self._serial_scanner is None:
+                return
+            want, self._serial_scanner = self._serial_scanner, None
+        elif self._serial_scanner is None:
+            self._serial_scanner = combo.currentData()
+        if combo.currentData() != want:
+            combo.blockSignals(True)
+            combo.setCurrentIndex(combo.findData(want))
+            combo.blockSignals(False)
 
     def _selected_kind(self) -> str:
         key = self.current_port_key()
@@ -292,6 +352,7 @@ class ConnectionPanel(QWidget):
         elif self.scanner_combo.currentData() == "urg":
             odom = self.odom_port_edit.text().strip() or None
             spec.update(kind="urg", port=value, odom_port=odom,
+                        scanner_baud=int(self.scanner_baud_combo.currentData()),
                         sensor=SCANNERS["urg"][1])
         else:
             spec.update(kind="serial", port=value)

@@ -281,6 +281,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         w.disconnected.connect(self._on_disconnected)
         w.reconnecting.connect(self._on_reconnecting)
         w.identity_received.connect(self._on_identity)
+        w.sensor_in_use.connect(self.settings_panel.show_source)
         w.log_opened.connect(self._on_log_opened)
         w.replay_position_changed.connect(self._on_position)
         w.scan_mapped.connect(self._on_scan_mapped)

@@ -87,6 +87,9 @@ class SettingsPanel(QWidget):
         self._calibration_path = ""
         #: the sensor profile in use (docs/sensors.md)
         self.sensor = PB9_01
+        # the scanner of the log or link being mapped when it is not the dock's own
+        # (a URG, a CARMEN log): its mounting is what the mounting fields show
+        self._active = None
         self.sensor_label = QLabel()
         self.sensor_label.setWordWrap(True)
         self.sensor_label.setToolTip("The sensor profile the mapper takes: beams, range limits, σ(d)")
@@ -232,6 +235,7 @@ class SettingsPanel(QWidget):
     def set_sensor(self, spec) -> None:
         """Show (and take) another sensor profile; the mapping settings stay as they are."""
         self.sensor = spec
+        self._active = None
         self.sensor_label.setText(_describe(spec))
 
     def show_log_sensor(self, spec) -> None:
@@ -240,14 +244,43 @@ class SettingsPanel(QWidget):
         The dock's own profile stays (it is the one for logs that name none
         and for live links): the pipeline keeps a log's scanner for that log.
         """
-        text = _describe(spec)
-        if spec is not self.sensor and spec.name != self.sensor.name:
-            text += " · from the log"
-        self.sensor_label.setText(text)
+        own = spec is self.sensor or spec.name == self.sensor.name
+        self._active = None if own else spec
+        self.sensor_label.setText(_describe(spec) + ("" if own else " · from the log"))
+        self._show_mount(self._settings)
+
+    def show_source(self, spec, settings) -> None:
+        """Show what a live link maps with: its scanner (a URG's profile, or the dock's own) and
+        the settings the pipeline took for it (a URG's raw readings and R_max)."""
+        self.set_settings(settings, emit=False)
+        self.show_log_sensor(spec)
+        label = self.sensor_label.text()
+        if label.endswith(" · from the log"):
+            self.sensor_label.setText(label[:-len(" · from the log")] + " · from the link")
+
+    @property
+    def active_sensor(self):
+        """The scanner being mapped: the log's or link's own, else the dock's profile."""
+        return self._active if self._active is not None else self.sensor
+
+    def _show_mount(self, settings) -> None:
+        """The mounting fields show ``settings``' mount, else the active scanner's."""
+        mount = getattr(settings, "mount", None) or self.active_sensor.mount
+        for w, v in ((self.mount_x, mount.x_cm), (self.mount_y, mount.y_cm),
+                     (self.mount_theta, math.degrees(mount.theta_rad))):
+            w.blockSignals(True)
+            w.setValue(v)
+            w.blockSignals(False)
 
     def spec(self):
-        """The sensor spec with the calibration's σ coefficients and the mounting."""
-        s = dataclasses.replace(self.sensor, mount=self._mount())
+        """The sensor spec with the calibration's σ coefficients and the mounting.
+
+        While a log or link maps with a scanner of its own, the fields show
+        that scanner's mount (a move of them reaches the mapper through the
+        settings' ``mount``) and the dock's profile keeps its own.
+        """
+        mount = self._mount() if self._active is None else self.sensor.mount
+        s = dataclasses.replace(self.sensor, mount=mount)
         return s if self._calibration is None else self._calibration.apply_to(s)
 
     def _mount(self) -> MountPose:
@@ -255,9 +288,9 @@ class SettingsPanel(QWidget):
                          math.radians(self.mount_theta.value()))
 
     def _mount_setting(self):
-        """None (the sensor spec's mounting) unless the user moved it."""
+        """None (the active sensor's mounting) unless the user moved it."""
         m = self._mount()
-        d = self.sensor.mount
+        d = self.active_sensor.mount
         same = (abs(m.x_cm - d.x_cm) < 1e-9 and abs(m.y_cm - d.y_cm) < 1e-9
                 and abs(m.theta_rad - d.theta_rad) < 1e-6)
         return None if same else m
@@ -281,7 +314,7 @@ class SettingsPanel(QWidget):
         lo, hi = cur.clamp_logodds
         kw["clamp_logodds"] = (lo if _shows(self.clamp_lo, lo) else self.clamp_lo.value(),
                                hi if _shows(self.clamp_hi, hi) else self.clamp_hi.value())
-        m = cur.mount if cur.mount is not None else self.sensor.mount
+        m = cur.mount if cur.mount is not None else self.active_sensor.mount
         if (_shows(self.mount_x, m.x_cm) and _shows(self.mount_y, m.y_cm)
                 and _shows(self.mount_theta, math.degrees(m.theta_rad))):
             kw["mount"] = cur.mount
@@ -313,10 +346,7 @@ class SettingsPanel(QWidget):
             self.mapping.setCurrentIndex(max(self.mapping.findData(getattr(settings, "mapping", "bayes")), 0))
             self.correction.setCurrentIndex(max(self.correction.findData(getattr(settings, "correction", "nn")), 0))
             self.pose.setCurrentIndex(max(self.pose.findData(getattr(settings, "pose", "auto")), 0))
-            mount = getattr(settings, "mount", None) or self.sensor.mount
-            self.mount_x.setValue(mount.x_cm)
-            self.mount_y.setValue(mount.y_cm)
-            self.mount_theta.setValue(math.degrees(mount.theta_rad))
+            self._show_mount(settings)
         finally:
             for w in widgets:
                 w.blockSignals(False)

@@ -114,6 +114,9 @@ class MappingWorker(QObject):
     scan_received(object)
         Every scan assembled from the live link (a ``core.scan.Scan``), for
         the calibration wizard.
+    sensor_in_use(object, object)
+        A live link came up: the ``SensorSpec`` and ``MapperSettings`` it
+        maps with (a URG's profile, or the app's own for the robot).
     session_saved(str), session_loaded(dict)
     finished()
         The worker shut down; its thread may end.
@@ -138,6 +141,7 @@ class MappingWorker(QObject):
     session_saved = Signal(str)
     session_loaded = Signal(dict)
     scan_received = Signal(object)
+    sensor_in_use = Signal(object, object)
     finished = Signal()
 
     def __init__(self, settings=None, corrector=None, spec: SensorSpec = PB9_01, *,
@@ -164,6 +168,7 @@ class MappingWorker(QObject):
             "session_saved": self.session_saved,
             "session_loaded": self.session_loaded,
             "scan_received": self.scan_received,
+            "sensor_in_use": self.sensor_in_use,
         }
         self.pipeline = Pipeline(settings, corrector, spec,
                                  recordings_dir=recordings_dir or default_recordings_dir(),

@@ -47,12 +47,40 @@ def _map_from_urg_port(tmp_path, odometry: bool):
         assert (pipe._cm.mapper.grid.log_odds != 0).sum() > 1000
         with_pose = sum(s.pose is not None for s in scans)
         resolved = pipe.pose_stage.resolved_pose if pipe.pose_stage is not None else None
+        pipe.close_port()
+        mapped = len(pipe._source)  # the scans still waiting for odometry are mapped on close
     finally:
         pipe.close()
         runner.stop()
     errors = [a[0] for n, a in events if n == "error_occurred" and not a[0].startswith("no answer to")]
     assert not errors, errors
+    _check_recording(events, mapped, odometry)
     return scans, with_pose, resolved
+
+
+def _check_recording(events, mapped: int, odometry: bool) -> None:
+    """The connection was recorded like a robot's, into a log ``irmap record --scip`` would write."""
+    from irmap_gui.store.irlog import read_log
+    from irmap_gui.store.readers import open_log_file
+
+    rec = [a for n, a in events if n == "recording_changed"]
+    assert rec[0][0] is True and rec[-1][0] is False and rec[0][1] == rec[-1][1], rec
+    path = rec[-1][1]
+    assert ("message_logged", ("info", f"recording saved: {path}")) in events
+    log = read_log(path)
+    assert log.meta["protocol"] == "scip2" and not log.problems
+    assert ("odom_port" in log.meta) == odometry
+    sent = [r.data for r in log.records if r.kind == "TX"]
+    assert sent[0] == b"SCIP2.0\n" and b"PP\n" in sent and sent[-1] == b"QT\n"
+    assert (b"$CMD,START*F481\r\n" in sent) == odometry   # the robot was asked to stream
+    # every RX record is one whole line of one port: none glues the two streams together
+    rx = [r.data for r in log.records if r.kind == "RX"]
+    assert all(d.endswith(b"\n") for d in rx[:-1]) and not any(b"$" in d[1:] for d in rx)
+    replay = open_log_file(path, None)
+    assert replay.format == "scip2" and replay.spec.name == "urg-04lx"
+    assert abs(len(replay) - mapped) <= 1, (len(replay), mapped)
+    with_pose = sum(s.pose is not None for s in replay.scans)
+    assert with_pose >= len(replay) - 2 if odometry else with_pose == 0
 
 
 def test_real_urg_port_with_odometry_port_maps_at_odometry(tmp_path):
