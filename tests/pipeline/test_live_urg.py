@@ -1,5 +1,6 @@
 """The port list's virtual URG-04LX (with its odometry port) maps scans live."""
 
+from irmap_gui.core.spec import PB9_01
 from irmap_gui.pipeline import Pipeline
 from tests.polling import wait_until
 
@@ -143,3 +144,52 @@ def test_urg_port_pulled_and_put_back_maps_on(tmp_path):
         runner.stop()
     errors = [a[0] for n, a in events if n == "error_occurred" and not a[0].startswith("no answer to")]
     assert not errors, errors
+
+
+def test_a_urg_recording_that_cannot_be_written_stops_and_mapping_goes_on(tmp_path):
+    """As for the robot: the error is said, the recording ends, the map keeps growing."""
+    from irmap_gui.device.virtual_urg import start_pty
+
+    events = []
+    runner = start_pty("lecture_room", seed=0, odometry=False)
+    pipe = Pipeline(spec=PB9_01, recordings_dir=tmp_path,
+                    on_event=lambda name, *a: events.append((name, a)))
+    try:
+        pipe.open_port({"kind": "urg", "port": str(runner.path), "odom_port": None})
+        assert wait_until(lambda: len(pipe._source) >= 2, 30.0, step=pipe.pump)
+
+        def full_disk(*_a, **_k):
+            raise OSError(28, "No space left on device")
+
+        pipe._recorder.rx = full_disk
+        assert wait_until(lambda: pipe._recorder is None, 30.0, step=pipe.pump)
+        n = len(pipe._source)
+        assert wait_until(lambda: len(pipe._source) >= n + 3, 30.0, step=pipe.pump)
+        assert pipe._link_up
+    finally:
+        pipe.close()
+        runner.stop()
+    errors = [a[0] for name, a in events if name == "error_occurred"]
+    assert any(e.startswith("recording stopped: ") and "No space left" in e for e in errors), errors
+    rec = [a for name, a in events if name == "recording_changed"]
+    assert rec[0][0] is True and rec[1][0] is False and len(rec) == 2
+
+
+def test_a_robot_link_after_a_urg_maps_with_the_apps_sensor_again(tmp_path):
+    """The URG's profile, raw readings and R_max are the URG's: the robot gets the app's back."""
+    events = []
+    pipe = Pipeline(spec=PB9_01, recordings_dir=tmp_path,
+                    on_event=lambda name, *a: events.append((name, a)))
+    try:
+        app_spec, app_settings = pipe.spec, pipe._settings
+        pipe.open_port({"kind": "virtual_urg", "world": "lecture_room"})
+        used = [a for n, a in events if n == "sensor_in_use"]
+        assert used[-1][0].name == "urg-04lx" and used[-1][1].correction == "raw"
+        pipe.open_port({"kind": "virtual", "world": "lecture_room"})
+        assert pipe.spec is app_spec and pipe._settings == app_settings
+        used = [a for n, a in events if n == "sensor_in_use"]
+        assert used[-1] == (app_spec, app_settings)
+        assert wait_until(lambda: len(pipe._source) >= 3, 30.0, step=pipe.pump)
+        assert pipe._source.scan(0).ranges_cm.shape == (app_spec.n_beams,)
+    finally:
+        pipe.close()

@@ -37,6 +37,24 @@ def test_received_bytes_are_split_after_each_line_end_and_partial_lines_kept(tmp
         (4.0, cx[:64]), (6.0, cx[64:] + b"tail")]
 
 
+def test_two_ports_sharing_a_log_each_keep_their_own_partial_line(tmp_path):
+    """A URG's scanner port and the robot's odometry port in one log: no line glued to another's half."""
+    path = tmp_path / "two.irlog"
+    rec = Recorder(path, marker=False)
+    rec.rx(b"MD0044", 1.0, stream="scanner")          # half a SCIP line...
+    rec.rx(b"$ODO,1,2,3*00\r\n$OD", 1.1, stream="odometry")  # ...a whole frame and half of one
+    rec.rx(b"07250100\n99b\n", 1.2, stream="scanner")
+    rec.rx(b"O,4*11\r\n", 1.3, stream="odometry")
+    rec.rx(b"0Ee", 1.4, stream="scanner")
+    rec.end_of_reception(1.5, stream="odometry")      # nothing pending there: nothing written
+    assert rec.lines == 4
+    rec.close()                                      # the scanner's partial line is kept
+    got = [(t, d) for t, _, d in _records(path)]
+    assert got[:-1] == [(1.1, b"$ODO,1,2,3*00\r\n"), (1.2, b"MD004407250100\n"), (1.2, b"99b\n"),
+                        (1.3, b"$ODO,4*11\r\n")]
+    assert got[-1][1] == b"0Ee" and got[-1][0] >= 1.4
+
+
 def test_no_record_exceeds_the_bound_and_every_byte_is_kept(tmp_path):
     path = tmp_path / "big.irlog"
     rec = Recorder(path, max_pending=100, marker=False)

@@ -13,6 +13,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO, TIMEOUT_MS, wait_scans
 from irmap_gui.device.virtual_urg import start_pty
 from irmap_gui.store.irlog import read_log
@@ -44,6 +45,10 @@ def _record_a_urg(qtbot, make_window, recordings_dir, odometry: bool):
         assert "REC" in win.rec_label.text() and os.path.basename(path) in win.rec_label.text()
         assert os.path.exists(path + ".recording")   # open: recoverable after a crash
         wait_scans(qtbot, win, 12)
+        # the settings dock shows what the link maps with: the URG's profile and settings
+        dock = win.settings_panel
+        assert "urg-04lx" in dock.sensor_label.text() and "from the link" in dock.sensor_label.text()
+        assert dock.r_max.value() == 560.0 and dock.correction.currentData() == "raw"
         # the Device line says what the scanner told (VV, PP), like a robot's $ID
         qtbot.waitUntil(lambda: "URG-04LX" in win.connection_panel.identity_label.text(),
                         timeout=TIMEOUT_MS)
@@ -64,6 +69,7 @@ def _record_a_urg(qtbot, make_window, recordings_dir, odometry: bool):
     return path, mapped, win
 
 
+@pytest.mark.slow  # irmap replay in a process of its own: about 4 s of start-up
 def test_a_urg_with_its_odometry_port_is_recorded_and_replays_headless(qtbot, make_window,
                                                                        recordings_dir):
     path, mapped, win = _record_a_urg(qtbot, make_window, recordings_dir, odometry=True)
@@ -76,6 +82,13 @@ def test_a_urg_with_its_odometry_port_is_recorded_and_replays_headless(qtbot, ma
     assert abs(summary["scans"] - mapped) <= 1, (summary["scans"], mapped)
     assert summary["mapped_scans"] == summary["scans"] and summary["scans_without_pose"] <= 2
     assert summary["pose"] == "odometry"
+    # the robot after it maps with the app's own scanner and settings again, and the dock says so
+    win.connect_demo("lecture_room")
+    qtbot.waitUntil(lambda: win._link_state == "connected", timeout=TIMEOUT_MS)
+    dock = win.settings_panel
+    qtbot.waitUntil(lambda: "pb9-01" in dock.sensor_label.text(), timeout=TIMEOUT_MS)
+    assert dock.r_max.value() == 300.0 and dock.correction.currentData() == "nn"
+    assert win.worker.pipeline.spec.name == "pb9-01"
 
 
 def test_a_urg_alone_is_recorded_and_reopens_with_file_open_log(qtbot, make_window, recordings_dir):
@@ -159,3 +172,51 @@ def test_the_mount_fields_show_and_apply_the_mount_of_the_log_being_mapped(qtbot
     qtbot.waitUntil(lambda: "from the log" not in dock.sensor_label.text(), timeout=TIMEOUT_MS)
     assert dock.mount_x.value() == 12.0 and "from the log" not in dock.sensor_label.text()
     assert math.isclose(dock.spec().mount.x_cm, 12.0)
+
+
+def test_the_panel_shows_the_rows_of_what_is_selected(qtbot):
+    from irmap_gui.pipeline.sources import VIRTUAL_URGS
+    from irmap_gui.ui.connection_panel import ConnectionPanel
+
+    panel = ConnectionPanel()
+    qtbot.addWidget(panel)
+    panel.show()
+    form = panel._form
+    shown = lambda w: form.isRowVisible(w)  # noqa: E731
+    panel.select_port("serial:/dev/ttyACM0")
+    assert panel.port_combo.currentIndex() == -1     # a typed path, not the entry listed first
+    assert not shown(panel.scanner_baud_combo) and not shown(panel.odom_port_edit)
+    assert not shown(panel._odom_error_row) and panel.baud_label.text() == "Baud"
+    panel.scanner_combo.setCurrentIndex(panel.scanner_combo.findData("urg"))
+    assert shown(panel.scanner_baud_combo) and shown(panel.odom_port_edit)
+    assert panel.port_spec()["scanner_baud"] == 115200          # Hokuyo's library's default
+    # the Baud row is the odometry port's, greyed until there is one
+    assert panel.baud_label.text() == "Odometry baud" and not panel.baud_combo.isEnabled()
+    panel.odom_port_edit.setText("/dev/ttyUSB0")
+    assert panel.baud_combo.isEnabled() and panel.framing_combo.isEnabled()
+    panel.scanner_baud_combo.setCurrentText("19200")
+    spec = panel.port_spec()
+    assert (spec["scanner_baud"], spec["baud"], spec["odom_port"]) == (19200, 115200, "/dev/ttyUSB0")
+    # a virtual robot shows its scanner and its odometry error; a serial port gets the choice back
+    panel.select_port("virtual:lecture_room")
+    assert panel.scanner_combo.currentData() == "irmap" and not panel.scanner_combo.isEnabled()
+    assert shown(panel._odom_error_row) and not shown(panel.odom_port_edit)
+    panel.select_port(f"virtual_urg:{next(iter(VIRTUAL_URGS))}")
+    assert panel.scanner_combo.currentData() == "urg" and not shown(panel._odom_error_row)
+    assert not shown(panel.scanner_baud_combo)      # its ptys are opened at no rate of the user's
+    panel.select_port("serial:/dev/ttyACM0")
+    assert panel.scanner_combo.currentData() == "urg" and panel.scanner_combo.isEnabled()
+    assert panel.port_spec()["scanner_baud"] == 19200
+
+
+def test_typing_over_a_listed_entry_leaves_it(qtbot):
+    from irmap_gui.ui.connection_panel import ConnectionPanel
+
+    panel = ConnectionPanel()
+    qtbot.addWidget(panel)
+    panel.select_port("virtual:lecture_room")
+    assert panel.current_port_key() == "virtual:lecture_room"
+    panel.port_combo.lineEdit().selectAll()
+    qtbot.keyClicks(panel.port_combo.lineEdit(), "/dev/ttyACM0")
+    assert panel.port_combo.currentIndex() == -1 and panel.current_port_key() == "serial:/dev/ttyACM0"
+    assert panel.port_combo.lineEdit().cursorPosition() == len("/dev/ttyACM0")
