@@ -358,6 +358,29 @@ class ConnectionPanel(QWidget):
             spec.update(kind="serial", port=value)
         return spec
 
+    def remembered(self, spec: dict) -> dict:
+        """What the settings keep of a connection, for :meth:`restore` at the next start."""
+        out = {"port": spec.get("key", ""), "baud": spec.get("baud", 115200)}
+        if spec.get("kind") in ("serial", "urg"):
+            out.update(scanner="urg" if spec["kind"] == "urg" else "irmap",
+                       scanner_baud=int(self.scanner_baud_combo.currentData()),
+                       odom_port=self.odom_port_edit.text().strip())
+        return out
+
+    def restore(self, conn: dict) -> None:
+        """Show a saved connection (:meth:`remembered`); unknown values keep the defaults."""
+        for combo, value in ((self.baud_combo, conn.get("baud")),
+                             (self.scanner_baud_combo, conn.get("scanner_baud"))):
+            i = combo.findData(value)
+            if i >= 0:
+                combo.setCurrentIndex(i)
+        if self.scanner_combo.findData(conn.get("scanner")) >= 0:
+            self._serial_scanner = conn["scanner"]  # what a serial port shows (_show_scanner_of)
+        self.odom_port_edit.setText(str(conn.get("odom_port") or ""))
+        if conn.get("port"):
+            self.select_port(conn["port"])
+        self._update_enabled()
+
     def _on_connect_clicked(self) -> None:
         if self._state in ("connected", "connecting", "reconnecting"):
             self.disconnect_requested.emit()
@@ -382,6 +405,7 @@ class ConnectionPanel(QWidget):
         shown = full if state in ("lost", "failed") else text
         self.state_label.setText(f"<b style='color:{colour}'>●</b> {_html(shown)}")
         self.state_label.setToolTip(full)
+        self._fit_wrapped_labels()
         live = state in ("connected", "connecting", "reconnecting")
         style = self.style()
         self.connect_button.setText("Disconnect" if live else "Connect")
@@ -393,7 +417,30 @@ class ConnectionPanel(QWidget):
         if state in ("disconnected",):
             self.set_identity(None)
 
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt's name
+        super().resizeEvent(event)
+        self._fit_wrapped_labels()
+
+    def _fit_wrapped_labels(self) -> None:
+        """A wrapped label asks for the height of all its lines at its width.
+
+        The panel takes no more height than its size hint, and a word-wrapped
+        label's hint counts its lines at a width of its own choosing, wider
+        than the dock's: a device's identity or a long reason for a lost link
+        would lose their last lines. The height depends on the width only, so
+        this settles at once.
+        """
+        for label in (self.state_label, self.identity_label):
+            w = label.width()
+            if w > 0:
+                label.setMinimumHeight(0)  # the height of the text, not of the minimum set before
+                label.setMinimumHeight(label.heightForWidth(w))
+
     def set_identity(self, identity: dict | None) -> None:
+        self._set_identity(identity)
+        self._fit_wrapped_labels()
+
+    def _set_identity(self, identity: dict | None) -> None:
         if not identity:
             self.identity_label.setText("—")
             return

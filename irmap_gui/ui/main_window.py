@@ -212,11 +212,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         self.connection_panel.record_box.setChecked(conn["record_on_connect"])
         self.commands.set_auto_reconnect.emit(conn["auto_reconnect"])
         self.commands.set_record_on_connect.emit(conn["record_on_connect"])
-        i = self.connection_panel.baud_combo.findData(conn["baud"])
-        if i >= 0:
-            self.connection_panel.baud_combo.setCurrentIndex(i)
-        if conn["port"]:
-            self.connection_panel.select_port(conn["port"])
+        self.connection_panel.restore(conn)
 
         self.redraw_timer = QTimer(self)
         # precise: a coarse timer may fire up to 5 % late, which alone would
@@ -481,7 +477,7 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
     # connection
     # ------------------------------------------------------------------
     def _connect_requested(self, spec: dict) -> None:
-        self.store.set_connection(port=spec.get("key", ""), baud=spec.get("baud", 115200))
+        self.store.set_connection(**self.connection_panel.remembered(spec))
         self._link_state = "connecting"
         # the rig's plate moves, the robot stands: no tour there
         self._tour_world = spec.get("kind") == "virtual" and spec.get("world") != "calibration_rig"

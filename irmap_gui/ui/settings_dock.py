@@ -251,8 +251,24 @@ class SettingsPanel(QWidget):
 
     def show_source(self, spec, settings) -> None:
         """Show what a live link maps with: its scanner (a URG's profile, or the dock's own) and
-        the settings the pipeline took for it (a URG's raw readings and R_max)."""
-        self.set_settings(settings, emit=False)
+        the settings the pipeline took for it (a URG's raw readings and R_max).
+
+        Only the fields a link decides are taken: an edit of another field
+        still waiting to be applied stays.
+        """
+        cur = self._settings
+        for name, widget in (("r_max_cm", self.r_max), ("correction", self.correction)):
+            value = getattr(settings, name, None)
+            if value is None or value == getattr(cur, name):
+                continue
+            cur = dataclasses.replace(cur, **{name: value})
+            widget.blockSignals(True)
+            if name == "correction":
+                widget.setCurrentIndex(max(widget.findData(value), 0))
+            else:
+                widget.setValue(float(value))
+            widget.blockSignals(False)
+        self._settings = cur
         self.show_log_sensor(spec)
         label = self.sensor_label.text()
         if label.endswith(" · from the log"):

@@ -114,6 +114,10 @@ class SettingsStore:
             "stopbits": self.value("connection/stopbits", 1.0, float),
             "auto_reconnect": self.value("connection/auto_reconnect", True, bool),
             "record_on_connect": self.value("connection/record_on_connect", True, bool),
+            # a serial port's scanner (irmap robot or URG), a URG's baud and odometry port
+            "scanner": str(self.value("connection/scanner", "irmap")),
+            "scanner_baud": self.value("connection/scanner_baud", 115200, int),
+            "odom_port": str(self.value("connection/odom_port", "")),
         }
 
     def set_connection(self, **values) -> None:

@@ -220,3 +220,42 @@ def test_typing_over_a_listed_entry_leaves_it(qtbot):
     qtbot.keyClicks(panel.port_combo.lineEdit(), "/dev/ttyACM0")
     assert panel.port_combo.currentIndex() == -1 and panel.current_port_key() == "serial:/dev/ttyACM0"
     assert panel.port_combo.lineEdit().cursorPosition() == len("/dev/ttyACM0")
+
+
+def test_the_device_line_keeps_all_its_lines_in_a_narrow_dock(qtbot):
+    """A wrapped label's own size hint counts fewer lines than it has at the dock's width."""
+    from irmap_gui.ui.connection_panel import ConnectionPanel
+
+    panel = ConnectionPanel(virtual_robots={})
+    qtbot.addWidget(panel)
+    panel.resize(285, 300)
+    panel.show()
+    qtbot.waitExposed(panel)
+    label = panel.identity_label
+    panel.set_identity({"model": "URG-04LX", "firmware": "3.4.03(17/Dec./2012)", "n_beams": 682,
+                        "scan_period_ms": 100, "protocol": "SCIP 2.0"})
+    need = label.heightForWidth(label.width())
+    assert need > 2 * label.fontMetrics().height()           # it wraps to 3 lines or more...
+    assert label.minimumHeight() == need                      # ...and asks for all of them
+    panel.set_identity(None)                                  # "—" again: one line's height
+    assert label.minimumHeight() == label.heightForWidth(label.width()) < need
+
+
+def test_a_urg_connection_is_remembered_for_the_next_start(qtbot, make_window, tmp_path):
+    from irmap_gui.ui.connection_panel import ConnectionPanel
+    from irmap_gui.ui.settings_store import SettingsStore
+
+    panel = ConnectionPanel(virtual_robots={})
+    qtbot.addWidget(panel)
+    panel.select_port("serial:/dev/ttyACM0")
+    panel.scanner_combo.setCurrentIndex(panel.scanner_combo.findData("urg"))
+    panel.scanner_baud_combo.setCurrentText("19200")
+    panel.odom_port_edit.setText("/dev/ttyUSB0")
+    store = SettingsStore(tmp_path / "remember.ini")
+    store.set_connection(**panel.remembered(panel.port_spec()))
+    win = make_window(settings_store=SettingsStore(tmp_path / "remember.ini"))
+    again = win.connection_panel
+    assert again.current_port_key() == "serial:/dev/ttyACM0"
+    assert again.scanner_combo.currentData() == "urg"
+    spec = again.port_spec()
+    assert (spec["kind"], spec["scanner_baud"], spec["odom_port"]) == ("urg", 19200, "/dev/ttyUSB0")
