@@ -26,7 +26,6 @@ from irmap_gui.commands.progress import Progress
 from irmap_gui.core.spec import PB9_01
 from irmap_gui.device import protocol
 from irmap_gui.device.assembler import ScanAssembler
-from irmap_gui.device.combine import WholeLines
 from irmap_gui.device.link import LISTEN_S, VIRTUAL_PREFIX, SerialLink, silent_port_message
 from irmap_gui.errors import (
     EXIT_CANNOT_WRITE,
@@ -153,29 +152,14 @@ def run(args) -> int:
         if args.scans is not None and state["scans"] >= args.scans:
             stop(f"{args.scans} scans recorded")
 
-    rx_lock = threading.Lock()  # two ports, one log: whole lines, one at a time
-
-    def write_rx(data, host_t):
-        rec = state["recorder"]
-        if rec is None:
-            return
-        with rx_lock:
-            rec.rx(data, host_t)
-            if not data.endswith(b"\n"):
-                rec.end_of_reception(host_t)  # a partial line stays its own record
-
-    scanner_lines = WholeLines(write_rx)
-    odom_lines = WholeLines(write_rx)
-
-    def on_bytes(data, host_t, lines=None):
+    def on_bytes(data, host_t, stream=None):
         rec = state["recorder"]
         if rec is None:
             return
         try:
-            if lines is not None:
-                lines.feed(data, host_t)
-            else:
-                rec.rx(data, host_t)  # to disk before anything else may fail
+            # to disk before anything else may fail; two ports share the log as two
+            # streams of the recorder, each line whole (the app records a URG the same way)
+            rec.rx(data, host_t, stream=stream)
         except (OSError, ValueError) as exc:
             cannot_write(exc)
 
@@ -189,8 +173,12 @@ def run(args) -> int:
 
     def on_event(ev):
         rec = state["recorder"]
-        if args.odom_port and ev.kind == "disconnected":
-            (odom_lines if ev.port == args.odom_port else scanner_lines).flush(ev.host_t_s)
+        if args.odom_port and ev.kind == "disconnected" and rec is not None:
+            try:
+                rec.end_of_reception(ev.host_t_s,
+                                     stream="odometry" if ev.port == args.odom_port else "scanner")
+            except (OSError, ValueError) as exc:
+                cannot_write(exc)
         if args.odom_port and ev.port == args.odom_port:
             if ev.kind == "disconnected" and not args.quiet:
                 print(f"\nirmap record: odometry port lost: {ev.reason}", file=sys.stderr)
@@ -256,7 +244,7 @@ def run(args) -> int:
 
                 link = ScipLink(port, args.baud, on_event=on_event, on_sent=on_sent,
                                 on_scans=on_scip_scans, setup=not args.no_start,
-                                on_bytes=(lambda d, t: on_bytes(d, t, scanner_lines))
+                                on_bytes=(lambda d, t: on_bytes(d, t, "scanner"))
                                 if args.odom_port else on_bytes)
             else:
                 link = SerialLink(port, args.baud, on_bytes=on_bytes, on_frames=on_frames,
@@ -264,7 +252,7 @@ def run(args) -> int:
             if args.odom_port:
                 odom_link = SerialLink(args.odom_port, protocol.DEFAULT_BAUD, on_event=on_event,
                                        on_sent=on_sent,
-                                       on_bytes=lambda d, t: on_bytes(d, t, odom_lines))
+                                       on_bytes=lambda d, t: on_bytes(d, t, "odometry"))
                 # listen first (docs/protocol.md): START only to a robot heard on the port
                 if not args.no_start:
                     # listen first (docs/protocol.md): the robot streams its odometry on its own
