@@ -235,9 +235,11 @@ class LiveLink(UrgLive):
         if self._recorder is not None:
             self._recorder.event("connected", port=spec["port"], reconnect=reconnect)
         self._emit("connected", label)
-        self._emit("drive_state_changed", True)
         if spec.get("kind") in ("urg", "virtual_urg"):
-            return  # a SCIP scanner speaks only when asked: its link sets it up itself
+            # a SCIP scanner speaks only when asked: its link sets it up itself; and
+            # it cannot be driven (the robot's commands never go to the scanner's port)
+            return
+        self._emit("drive_state_changed", True)
         # listen first (docs/protocol.md): the path may lead to another program's
         # terminal; commands go once a frame of ours is heard (_heard_from)
         from irmap_gui.device.link import LISTEN_S

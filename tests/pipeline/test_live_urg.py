@@ -139,6 +139,7 @@ def test_urg_port_pulled_and_put_back_maps_on(tmp_path):
         assert wait_until(lambda: pipe._now() > t_end and len(received()) >= n + 5, 30.0,
                           step=pipe.pump), [nm for nm, _ in events][-20:]
         assert pipe._link_up
+        assert ("drive_state_changed", (True,)) not in events   # a scanner is not driven
     finally:
         pipe.close()
         runner.stop()
