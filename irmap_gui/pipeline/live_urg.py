@@ -12,8 +12,14 @@ itself), the robot's port its ``$ODO`` frames (a
 them by host time. The map takes the port spec's profile (``urg-04lx`` by default): identity corrector
 (``correction="raw"``) and the profile's R_max.
 
+The connection is recorded like the robot's (``_start_recording`` before
+the links open, so the scanner's set-up is in the log): the same
+:class:`~irmap_gui.store.recorder.Recorder`, the header ``irmap record
+--scip`` writes (``protocol: scip2``, the scanner's baud, ``odom_port``),
+each port a stream of its own so every record is a whole line of one port.
+
 A part of :class:`~irmap_gui.pipeline.live.LiveLink`; both links' reader
-threads only queue into the pipeline's inbox.
+threads only write to the recorder and queue into the pipeline's inbox.
 """
 
 from __future__ import annotations
@@ -149,8 +155,9 @@ class UrgLive:
         """What the scanner said of itself (``VV``, ``PP``), as the Device line shows a robot's ``$ID``."""
         link = self._link
         version = dict(getattr(link, "version", None) or {})
-        layout = link.layout
-        return {"model": layout.model or version.get("PROD", "URG"), "firmware": version.get("FIRM", "?"), "protocol": "SCIP 2.0",
+        layout = link.layout  # PP's model; the URG-04LX's until PP has answered
+        return {"model": layout.model or version.get("PROD", "URG"),
+                "firmware": version.get("FIRM", "?"), "protocol": "SCIP 2.0",
                 "n_beams": layout.n_beams, "scan_period_ms": round(layout.scan_period_s * 1000.0)}
 
     def _urg_sent(self, line: bytes, host_t: float) -> None:
