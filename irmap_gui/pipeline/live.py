@@ -137,6 +137,7 @@ class LiveLink(UrgLive):
         if port_spec.get("kind") == "urg":
             self._open_urg(self._port_spec)
             return
+        self._app_sensor_again()
         try:
             if port_spec.get("kind") == "virtual":
                 world = port_spec.get("world", "lecture_room")
@@ -234,9 +235,11 @@ class LiveLink(UrgLive):
         if self._recorder is not None:
             self._recorder.event("connected", port=spec["port"], reconnect=reconnect)
         self._emit("connected", label)
-        self._emit("drive_state_changed", True)
         if spec.get("kind") in ("urg", "virtual_urg"):
-            return  # a SCIP scanner speaks only when asked: its link sets it up itself
+            # a SCIP scanner speaks only when asked: its link sets it up itself; and
+            # it cannot be driven (the robot's commands never go to the scanner's port)
+            return
+        self._emit("drive_state_changed", True)
         # listen first (docs/protocol.md): the path may lead to another program's
         # terminal; commands go once a frame of ours is heard (_heard_from)
         from irmap_gui.device.link import LISTEN_S
@@ -343,6 +346,7 @@ class LiveLink(UrgLive):
                 self._send(st.halt_line())
             except Exception:
                 pass
+            self._urg_quit()
         self._drop_link_object()  # joins the reader: nothing more arrives
         self._drain_inbox_frames()
         self._flush_assembler()
@@ -410,7 +414,8 @@ class LiveLink(UrgLive):
         try:
             path = Path(path) if path else new_recording_path(self._recordings_dir)
             port = (self._port_spec or {}).get("port", "")
-            self._recorder = Recorder(path, port=port)
+            self._recorder = Recorder(path, port=port,
+                                      meta=self._recording_meta(self._port_spec or {}))
             if self.identity is not None:
                 self._recorder.event("note", text="identity: " + json.dumps(self.identity))
         except OSError as exc:
