@@ -1,15 +1,31 @@
-"""The ``bayes`` scan kernel on two cores: the geometry of the next scans
-traced in a second thread while this one weighs and merges the scans before.
+"""The ``bayes`` scan kernel on two cores, the one-thread map bit for bit.
 
-A scan's geometry (its beams' cells, their distances and order, the scan's
-touched cells, the counts and the changed box; :func:`.scan._trace_scan`)
-does not read the map's log-odds, only eq. 12 and the merge do
-(:func:`.scan._weigh_scan`). So :func:`trace_batch` can run ahead on a batch
-of scans while :func:`weigh_batch` works through the batch before it, in
-scan order, reading the map as the scans before left it. Both call the very
-functions the one-thread kernel (:func:`.scan.map_scans_kernel`) calls, in
-the same order per scan, so the map is the same bit for bit; the tests check
-it. Two batches of buffers take turns (:class:`BatchBuffers`).
+A scan's geometry (:func:`.scan._trace_scan`: its beams' cells, distances
+and order, its touched cells, the counts and the changed box) reads nothing
+of the map's log-odds. Eq. 12 does, but each beam reads only the map as it
+was before the scan (p(o) of its cells, computed once per scan), so the
+beams of a scan are independent until their ratios are multiplied into the
+cells. Two compiled loops share the work, each in its own thread for the
+whole batch of scans:
+
+- :func:`worker_loop` traces the next scans ahead (up to :func:`ring_slots`) into
+  a ring of slots, with their returns grouped four by four as
+  :func:`.scan._weigh_scan` groups them;
+- :func:`merge_loop` takes the scans in order: p(o) from the map as the scans
+  before left it, then publishes the scan's groups; both loops take groups
+  from a shared counter and run eq. 12 (:func:`.eq12.eq12_ratios`, the same
+  compiled function as one thread) into one row of ratios per group; once
+  all are done, this loop alone folds the ratios into each cell in the order
+  one thread folds them (the no-return beams, then group by group, cell by
+  cell, lane by lane), takes the logs and merges.
+
+So every ratio is the one-thread ratio and every product is formed in the
+one-thread order: the same map bit for bit (``tests/core/test_two_threads.py``).
+The loops hand over through a few int64 cells (:mod:`.sync`: acquire and
+release, an atomic counter), a fraction of a microsecond on two free cores,
+and neither waits for the other while it has work of its own: the worker
+helps with eq. 12 whenever a scan is published and traces otherwise; the
+merging loop does the groups nobody else took.
 """
 
 from __future__ import annotations
@@ -19,112 +35,357 @@ import math
 import numpy as np
 from numba import njit
 
-from irmap_gui.core.kernels.scan import _trace_scan, _weigh_scan, _weigh_scratch
+from irmap_gui.core.kernels.codes import BEAM_RETURN
+from irmap_gui.core.kernels.eq12 import _fold_ratio, eq12_ratios, no_return_ratios
+from irmap_gui.core.kernels.fastmath import exp_array, log_array
+from irmap_gui.core.kernels.scan import _trace_scan
+from irmap_gui.core.kernels.sync import fetch_add, futex_wait, futex_wake, load_acquire, spin_pause, store_release
+
+def ring_slots(n_beams: int, m_cells: int) -> int:
+    """Traced scans the worker may run ahead by: as many as 2^19 beam-cell
+    slots hold (a busy machine may stop either thread for a while; the
+    other goes on), 4 to 64."""
+    return int(min(64, max(4, (1 << 19) // max(1, n_beams * m_cells))))
+
+
+# cells of the shared ``sync`` array, a cache line apart
+_TRACED = 0     # scans traced so far (worker)
+_MERGED = 8     # scans merged so far (merging loop)
+_GROUP = 16     # published scan << _SHIFT | next group to take
+_DONE = 24      # groups of the published scan whose ratios are written
+_ABORT = 32     # nonzero: stop (an error in the other thread)
+_M_SLEEPS = 40  # the merging loop may be asleep (on _TRACED or _DONE)
+_W_SLEEPS = 48  # the worker may be asleep (on _EVENT)
+_EVENT = 56     # bumped at each publish and merge: the worker's wake-up
+_SHIFT = 20
+_MASK = (1 << _SHIFT) - 1
+#: Spins (some 20-40 us) before a waiting loop sleeps until the cell changes.
+_SPINS = 2000
+#: The worker's, which waits for the next scan to help with (some 1-2 ms).
+_SPINS_WORKER = 50000
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _wait(sync, cell, seen, flag, spins, timeout, limit):
+    """One round of waiting while ``sync[cell]`` is ``seen``: a ``pause``,
+    or after :data:`_SPINS` rounds a sleep until it changes (``flag`` says
+    so to the thread that changes it; at most ``timeout``, so an abort is
+    seen). Returns the new spin count."""
+    if spins < limit:
+        spin_pause()
+        return spins + 1
+    fetch_add(sync, flag, 1)
+    if load_acquire(sync, cell) == seen and load_acquire(sync, _ABORT) == 0:
+        futex_wait(sync, cell, seen, timeout)
+    fetch_add(sync, flag, -1)
+    return 0
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _bump(sync, cell, flag):
+    """``sync[cell] += 1``, waking the thread that ``flag`` says may sleep on it."""
+    fetch_add(sync, cell, 1)
+    if load_acquire(sync, flag) != 0:
+        futex_wake(sync, cell)
+
+
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _eq12_group(slot, grp, gb4, gn4, gz4, gs4, beam_r, beam_li, p_cache, alpha, r_max,
+                g, h, pd, u, e, bits, ratios, product, local):
+    """Eq. 12's ratios of group ``grp`` of the scan in ``slot`` into
+    ``ratios[grp]`` (nothing folded)."""
+    eq12_ratios(beam_r[slot], beam_li[slot], p_cache, gb4[slot, grp], gn4[slot, grp], gz4[slot, grp],
+                gs4[slot, grp], alpha, r_max, g, h, pd, u, e, bits, ratios[grp], False, product, local)
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-def trace_batch(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, sensor_cos, sensor_sin,
-                idx, beam_cos, beam_sin, z_cm, kind, sig_a, sig_b, sig_c, extent, r_max, half,
-                mask, b_n, b_li, b_r, t_li, t_gi, nts, box):
-    """The geometry of scans ``idx`` into row ``k`` of the batch buffers
-    (``b_n``, ``b_li``, ``b_r``: each beam's cells; ``t_li``, ``t_gi``, ``nts``:
-    the scan's touched cells), their counts into ``counts``, their cells' box
-    into ``box`` (inclusive). ``mask`` (the window, all zero) marks the
-    touched cells while a scan is traced and is cleared after it."""
+def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, sensor_cos, sensor_sin,
+                idx, beam_cos, beam_sin, z_cm, kind, sig_a, sig_b, sig_c, extent, alpha, r_max, half,
+                mask, beam_n, beam_li, beam_r, t_li, t_gi, nts, gb4, gn4, gz4, gs4, ngr, order, order_in,
+                n_count, p_cache, g, h, pd, u, e, bits, ratios, product, local, sync, timeout, box):
+    """The worker's loop over scans ``idx``: eq. 12 of a published scan's
+    groups whenever there are some left, otherwise the geometry of the next
+    scan into its slot (``j % ring``: ``beam_*``, ``t_li``/``t_gi``/``nts``
+    the touched cells, ``gb4``/``gn4``/``gz4``/``gs4``/``ngr`` its groups),
+    ``mask`` marking its cells while it is traced, the counts into
+    ``counts``, the cells' box into ``box`` (inclusive). Ends when every scan
+    is merged (or on ``sync[_ABORT]``)."""
     nrows, ncols = counts.shape
     counts_flat = counts.reshape(-1)
     wsize = 2 * half + 1
     inv_cell = 1.0 / cell
-    for k in range(idx.shape[0]):
-        s = idx[k]
-        u0 = (sensor_x[s] - ref_x) * inv_cell + 0.5
-        v0 = (ref_y - sensor_y[s]) * inv_cell + 0.5
-        wr0 = int(math.floor(v0)) - half
-        wc0 = int(math.floor(u0)) - half
-        lis = t_li[k]
-        nt = _trace_scan(u0, v0, sensor_cos[s], sensor_sin[s], beam_cos, beam_sin, z_cm[s], kind[s],
-                         sig_a, sig_b, sig_c, extent, r_max, cell, d_row, d_col, nrows, ncols,
-                         wr0, wc0, wsize, b_n[k], b_li[k], b_r[k], mask, lis, t_gi[k], counts_flat, box)
-        nts[k] = nt
-        for t in range(nt):
-            mask[np.uintp(lis[t])] = 0
+    nbeam = beam_cos.shape[0]
+    n = idx.shape[0]
+    ring = nts.shape[0]
+    j = 0
+    spins = 0
+    burst = True
+    while True:
+        if load_acquire(sync, _ABORT) != 0:
+            return
+        event = load_acquire(sync, _EVENT)
+        # a group to take: the published scan is the one being merged (a
+        # stale counter names a merged scan, whose slot may hold a newer one)
+        merged = load_acquire(sync, _MERGED)
+        v = load_acquire(sync, _GROUP)
+        if (v >> _SHIFT) == merged and (v & _MASK) < ngr[merged % ring]:
+            v = fetch_add(sync, _GROUP, 1)
+            grp = v & _MASK
+            slot = (v >> _SHIFT) % ring
+            if grp < ngr[slot]:
+                _eq12_group(slot, grp, gb4, gn4, gz4, gs4, beam_r, beam_li, p_cache, alpha, r_max,
+                            g, h, pd, u, e, bits, ratios, product, local)
+                _bump(sync, _DONE, _M_SLEEPS)
+            spins = 0
+            continue
+        # trace in bursts, from half empty to full: between them the worker
+        # is free to help with every scan from its start
+        ahead = j - merged
+        if ahead <= ring // 2:
+            burst = True
+        if j < n and burst and ahead < ring:
+            slot = j % ring
+            s = idx[j]
+            u0 = (sensor_x[s] - ref_x) * inv_cell + 0.5
+            v0 = (ref_y - sensor_y[s]) * inv_cell + 0.5
+            wr0 = int(math.floor(v0)) - half
+            wc0 = int(math.floor(u0)) - half
+            lis = t_li[slot]
+            kind_row = kind[s]
+            z_row = z_cm[s]
+            b_n = beam_n[slot]
+            nt = _trace_scan(u0, v0, sensor_cos[s], sensor_sin[s], beam_cos, beam_sin, z_row, kind_row,
+                             sig_a, sig_b, sig_c, extent, r_max, cell, d_row, d_col, nrows, ncols,
+                             wr0, wc0, wsize, b_n, beam_li[slot], beam_r[slot], mask, lis, t_gi[slot],
+                             counts_flat, box)
+            nts[slot] = nt
+            for t in range(nt):
+                mask[np.uintp(lis[t])] = 0
+            # the returns grouped as _weigh_scan groups them: a stable
+            # counting sort by cell count, four at a time
+            nret = 0
+            n_top = 0
+            for b in range(nbeam):
+                nb = b_n[b]
+                if nb > 0 and kind_row[b] == BEAM_RETURN:
+                    order_in[nret] = b
+                    nret += 1
+                    n_top = max(n_top, nb)
+            for c in range(n_top + 1):
+                n_count[c] = 0
+            for i in range(nret):
+                n_count[b_n[order_in[i]]] += 1
+            start = 0
+            for c in range(n_top + 1):
+                cnt = n_count[c]
+                n_count[c] = start
+                start += cnt
+            for i in range(nret):
+                b = order_in[i]
+                c = b_n[b]
+                order[n_count[c]] = b
+                n_count[c] += 1
+            ng = 0
+            for grp in range(0, nret, 4):
+                for l in range(4):
+                    if grp + l < nret:
+                        b = order[grp + l]
+                        z = z_row[b]
+                        gb4[slot, ng, l] = b
+                        gn4[slot, ng, l] = b_n[b]
+                        gz4[slot, ng, l] = z
+                        gs4[slot, ng, l] = (sig_a * z + sig_b) * z + sig_c
+                    else:
+                        gb4[slot, ng, l] = order[grp]
+                        gn4[slot, ng, l] = 0
+                        gz4[slot, ng, l] = 1.0
+                        gs4[slot, ng, l] = 1.0
+                ng += 1
+            ngr[slot] = ng
+            j += 1
+            if j - merged >= ring:
+                burst = False
+            _bump(sync, _TRACED, _M_SLEEPS)
+            spins = 0
+            continue
+        if merged >= n:
+            return
+        spins = _wait(sync, _EVENT, event, _W_SLEEPS, spins, timeout, _SPINS_WORKER)
+
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-def weigh_batch(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, idx, z_cm, kind,
-                sig_a, sig_b, sig_c, alpha, r_max, lo, hi, half, final,
-                b_n, b_li, b_r, t_li, t_gi, nts, local, cleared, p_cache, product,
-                tmp_e, tmp_g, tmp_bits, touched_list, state):
-    """Eq. 12 and the merge of the traced scans ``idx`` (:func:`trace_batch`'s
-    rows), in order. With ``final`` the last one's local map stays in
-    ``local`` and ``touched_list``/``state`` say where, as the one-thread
-    kernel leaves them. ``cleared`` is a window-sized scratch that
-    :func:`.scan._weigh_scan` zeroes (the trace thread owns the real mask)."""
-    nbeam = z_cm.shape[1]
-    m = b_li.shape[2]
-    scratch = _weigh_scratch(m, nbeam)
+def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, idx, kind,
+               alpha, r_max, lo, hi, half, beam_n, beam_li, beam_r, t_li, t_gi, nts,
+               gb4, gn4, gz4, gs4, ngr, local, p_cache, product, tmp_e, tmp_g, tmp_bits, ratio,
+               g, h, pd, u, e, bits, ratios, touched_list, state, sync, timeout):
+    """The scans ``idx`` in order, each once :func:`worker_loop` has traced
+    it: p(o) from the map before it, its groups published and eq. 12 run on
+    those the worker does not take, the ratios folded in the one-thread
+    order, eq. 7. The last scan's local map stays in ``local``, and
+    ``touched_list``/``state`` say where, as the one-thread kernel leaves
+    them. Returns the scans merged (fewer on ``sync[_ABORT]``)."""
     lo_flat = log_odds.reshape(-1)
-    nb = idx.shape[0]
-    for k in range(nb):
-        s = idx[k]
-        keep = final and k == nb - 1
-        _weigh_scan(z_cm[s], kind[s], b_n[k], b_li[k], b_r[k], t_li[k], t_gi[k], nts[k], keep,
-                    lo_flat, lo, hi, sig_a, sig_b, sig_c, alpha, r_max, local, cleared,
-                    p_cache, product, tmp_e, tmp_g, tmp_bits, scratch)
-    if final and nb > 0:
-        k = nb - 1
-        s = idx[k]
-        nt = nts[k]
+    nbeam = beam_n.shape[1]
+    n = idx.shape[0]
+    ring = nts.shape[0]
+    for j in range(n):
+        slot = j % ring
+        spins = 0
+        while True:
+            traced = load_acquire(sync, _TRACED)
+            if traced > j:
+                break
+            if load_acquire(sync, _ABORT) != 0:
+                return j
+            spins = _wait(sync, _TRACED, traced, _M_SLEEPS, spins, timeout, _SPINS)
+
+        nt = nts[slot]
+        lis = t_li[slot]
+        gis = t_gi[slot]
+        keep = j == n - 1
+        # p(o) of every touched cell from the map before the scan, once
         for t in range(nt):
-            touched_list[t] = t_li[k, t]
+            tmp_e[t] = -lo_flat[np.uintp(gis[t])]
+        exp_array(tmp_e, nt, tmp_g, tmp_bits)
+        for t in range(nt):
+            li = np.uintp(lis[t])
+            p_cache[li] = 1.0 / (1.0 + tmp_g[t])
+            product[li] = 1.0
+        ng = ngr[slot]
+        store_release(sync, _DONE, 0)
+        store_release(sync, _GROUP, j << _SHIFT)
+        _bump(sync, _EVENT, _W_SLEEPS)
+        # the beams without a return are folded first, in beam order
+        b_n = beam_n[slot]
+        for b in range(nbeam):
+            nb = b_n[b]
+            if nb == 0 or kind[idx[j], b] == BEAM_RETURN:
+                continue
+            b_li = beam_li[slot, b]
+            no_return_ratios(beam_r[slot, b], p_cache, b_li, nb, alpha, r_max, ratio)
+            for k in range(nb):
+                _fold_ratio(b_li[k], ratio[k], product, local)
+        while True:
+            grp = fetch_add(sync, _GROUP, 1) & _MASK
+            if grp >= ng:
+                break
+            _eq12_group(slot, grp, gb4, gn4, gz4, gs4, beam_r, beam_li, p_cache, alpha, r_max,
+                        g, h, pd, u, e, bits, ratios, product, local)
+            fetch_add(sync, _DONE, 1)
+        spins = 0
+        while True:
+            done = load_acquire(sync, _DONE)
+            if done >= ng:
+                break
+            if load_acquire(sync, _ABORT) != 0:
+                return j
+            spins = _wait(sync, _DONE, done, _M_SLEEPS, spins, timeout, _SPINS)
+        # the ratios folded as eq12_ratios folds them: cell by cell, lane by lane
+        for grp in range(ng):
+            n4 = gn4[slot, grp]
+            b4 = gb4[slot, grp]
+            out = ratios[grp]
+            nmax = max(max(n4[0], n4[1]), max(n4[2], n4[3]))
+            for k in range(nmax):
+                for l in range(4):
+                    if k < n4[l]:
+                        _fold_ratio(beam_li[slot, b4[l], k], out[k, l], product, local)
+        # the log of each cell's product (in [1e-280, 1e280]), vectorised
+        for t in range(nt):
+            tmp_e[t] = product[np.uintp(lis[t])]
+        log_array(tmp_e, nt, tmp_g, tmp_bits)
+        # eq. 7: add the local map to the global one, clamp
+        if keep:
+            for t in range(nt):
+                li = np.uintp(lis[t])
+                gi = np.uintp(gis[t])
+                ev = local[li] + tmp_g[t]
+                local[li] = ev
+                lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
+        else:
+            for t in range(nt):
+                li = np.uintp(lis[t])
+                gi = np.uintp(gis[t])
+                ev = local[li] + tmp_g[t]
+                local[li] = 0.0
+                lo_flat[gi] = min(max(lo_flat[gi] + ev, lo), hi)
+        fetch_add(sync, _MERGED, 1)
+        _bump(sync, _EVENT, _W_SLEEPS)
+    if n > 0:
+        slot = (n - 1) % ring
+        s = idx[n - 1]
+        nt = nts[slot]
+        for t in range(nt):
+            touched_list[t] = t_li[slot, t]
         state[0] = nt
         inv_cell = 1.0 / cell
         state[1] = int(math.floor((ref_y - sensor_y[s]) * inv_cell + 0.5)) - half + d_row
         state[2] = int(math.floor((sensor_x[s] - ref_x) * inv_cell + 0.5)) - half + d_col
+    return n
 
 
-class BatchBuffers:
-    """One batch of traced scans: ``k_scans`` scans of ``n_beams`` beams of at
-    most ``m_cells`` cells, in a ``window_cells``-wide window."""
+class Slots:
+    """The ring of ``slots`` traced scans of ``n_beams`` beams of at most
+    ``m_cells`` cells in a ``window_cells``-wide window, each scan's returns
+    in groups of four, and one row of eq. 12 ratios per group."""
 
-    __slots__ = ("b_n", "b_li", "b_r", "t_li", "t_gi", "nts", "box")
+    __slots__ = ("beam_n", "beam_li", "beam_r", "t_li", "t_gi", "nts", "gb4", "gn4", "gz4", "gs4", "ngr",
+                 "ratios", "box")
 
-    def __init__(self, k_scans: int, n_beams: int, m_cells: int, window_cells: int):
+    def __init__(self, n_beams: int, m_cells: int, window_cells: int, slots: int):
         w2 = int(window_cells) ** 2
-        # zeros: pages untouched by short beams are never made resident
-        self.b_n = np.zeros((k_scans, n_beams), dtype=np.int64)
-        self.b_li = np.zeros((k_scans, n_beams, m_cells), dtype=np.int64)
-        self.b_r = np.zeros((k_scans, n_beams, m_cells), dtype=np.float64)
+        groups = (n_beams + 3) // 4
+        ring = int(slots)
+        # zeros: pages short beams never reach are never made resident
+        self.beam_n = np.zeros((ring, n_beams), dtype=np.int64)
+        self.beam_li = np.zeros((ring, n_beams, m_cells), dtype=np.int64)
+        self.beam_r = np.zeros((ring, n_beams, m_cells), dtype=np.float64)
         # +1: the branch-free append writes one slot past the list
-        self.t_li = np.zeros((k_scans, w2 + 1), dtype=np.int64)
-        self.t_gi = np.zeros((k_scans, w2 + 1), dtype=np.int64)
-        self.nts = np.zeros(k_scans, dtype=np.int64)
+        self.t_li = np.zeros((ring, w2 + 1), dtype=np.int64)
+        self.t_gi = np.zeros((ring, w2 + 1), dtype=np.int64)
+        self.nts = np.zeros(ring, dtype=np.int64)
+        self.gb4 = np.zeros((ring, groups, 4), dtype=np.int64)
+        self.gn4 = np.zeros((ring, groups, 4), dtype=np.int64)
+        self.gz4 = np.zeros((ring, groups, 4), dtype=np.float64)
+        self.gs4 = np.zeros((ring, groups, 4), dtype=np.float64)
+        self.ngr = np.zeros(ring, dtype=np.int64)
+        self.ratios = np.zeros((groups, m_cells, 4), dtype=np.float64)
         self.box = np.zeros(4, dtype=np.int64)
 
 
-def batch_scans(n_beams: int, m_cells: int) -> int:
-    """Scans per batch: few enough that a batch's cells stay near the
-    processor (about 2^16 beam-cell slots), at least one."""
-    return int(min(8, max(1, (1 << 16) // max(1, n_beams * m_cells))))
+class Eq12Scratch:
+    """One thread's scratch of :func:`.eq12.eq12_ratios` and the fold."""
 
+    __slots__ = ("g", "h", "pd", "u", "e", "bits", "ratio", "order", "order_in", "n_count")
 
-#: Batches of buffers the trace thread may run ahead by.
-RING = 8
+    def __init__(self, n_beams: int, m_cells: int):
+        self.g, self.h, self.pd, self.u, self.e = (np.zeros((m_cells, 4), dtype=np.float64) for _ in range(5))
+        self.bits = np.zeros((m_cells, 4), dtype=np.int64)
+        self.ratio = np.zeros(m_cells, dtype=np.float64)
+        self.order = np.zeros(n_beams, dtype=np.int64)
+        self.order_in = np.zeros(n_beams, dtype=np.int64)
+        self.n_count = np.zeros(m_cells + 1, dtype=np.int64)
 
 
 class TwoThreads:
     """:func:`~irmap_gui.core.kernels.workspace.map_scans` (``bayes``) on two
-    threads: this one weighs and merges, one worker traces up to
-    :data:`RING` batches ahead (hand-over through two queues of buffers, so
-    that neither thread waits while the other has work).
+    threads: this one runs :func:`merge_loop`, one worker
+    :func:`worker_loop`, for the whole call.
 
-    The worker is started on first use and ends with the object (or
+    The worker thread is started on first use and ends with the object (or
     :meth:`close`)."""
 
+    #: Fewer scans than twice this in a call take one thread (little to overlap).
+    k_scans = 2
+
     def __init__(self, n_beams: int, m_cells: int, window_cells: int):
-        self.k_scans = batch_scans(n_beams, m_cells)
-        self._bufs = [BatchBuffers(self.k_scans, n_beams, m_cells, window_cells) for _ in range(RING)]
-        self._cleared = np.zeros(int(window_cells) ** 2, dtype=np.uint8)
+        self._slots = Slots(n_beams, m_cells, window_cells, ring_slots(n_beams, m_cells))
+        self._mine = Eq12Scratch(n_beams, m_cells)
+        self._theirs = Eq12Scratch(n_beams, m_cells)
+        self._sync = np.zeros(64, dtype=np.int64)
+        # a sleeping loop wakes at least this often (s, ns) to look for an abort
+        self._timeout = np.array([0, 1_000_000], dtype=np.int64)
         self._pool = None
 
     def close(self) -> None:
@@ -141,64 +402,54 @@ class TwoThreads:
         """As :func:`~irmap_gui.core.kernels.workspace.map_scans` for ``bayes``:
         the same map, counts, local map, ``ws.state`` and ``ws.region_out``."""
         import concurrent.futures
-        import queue
 
         if self._pool is None:
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="irmap-trace")
         cell, ref_x, ref_y, d_row, d_col = lattice
         sx, sy, sc, ss = sensor
         md = model
+        sl = self._slots
         # the previous call's local map goes first, as the one-thread kernel clears it
         nt = int(ws.state[0])
         ws.local[ws.touched_list[:nt]] = 0.0
         ws.touched[ws.touched_list[:nt]] = 0
         ws.state[0] = 0
         idx = np.flatnonzero(active).astype(np.int64)
-        k = self.k_scans
-        batches = [idx[i:i + k] for i in range(0, idx.shape[0], k)]
         H, W = log_odds.shape
-        free = queue.SimpleQueue()
-        filled = queue.SimpleQueue()
-        for b in self._bufs:
-            b.box[:] = (H, -1, W, -1)
-            free.put(b)
-        stop = []
+        sl.box[:] = (H, -1, W, -1)
+        sync = self._sync
+        sync[:] = 0
+        sync[_GROUP] = _MASK  # no scan published
+        th = self._theirs
+        mi = self._mine
 
-        def produce():
-            for batch in batches:
-                buf = free.get()
-                if stop:
-                    return
-                try:
-                    trace_batch(counts, cell, ref_x, ref_y, d_row, d_col, sx, sy, sc, ss, batch,
-                                beam_cos, beam_sin, z_cm, kind, md.sig_a, md.sig_b, md.sig_c,
-                                md.extent, md.r_max, md.half, ws.touched, buf.b_n, buf.b_li,
-                                buf.b_r, buf.t_li, buf.t_gi, buf.nts, buf.box)
-                except BaseException as exc:
-                    filled.put(exc)
-                    raise
-                filled.put(buf)
+        timeout = self._timeout
 
-        fut = self._pool.submit(produce)
+        def work():
+            try:
+                worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sx, sy, sc, ss, idx, beam_cos,
+                            beam_sin, z_cm, kind, md.sig_a, md.sig_b, md.sig_c, md.extent, md.alpha,
+                            md.r_max, md.half, ws.touched, sl.beam_n, sl.beam_li, sl.beam_r, sl.t_li,
+                            sl.t_gi, sl.nts, sl.gb4, sl.gn4, sl.gz4, sl.gs4, sl.ngr, th.order,
+                            th.order_in, th.n_count, ws.p_cache, th.g, th.h, th.pd, th.u, th.e, th.bits,
+                            sl.ratios, ws.product, ws.local, sync, timeout, sl.box)
+            except BaseException:
+                sync[_ABORT] = 1
+                raise
+
+        fut = self._pool.submit(work)
         try:
-            for i, batch in enumerate(batches):
-                buf = filled.get()
-                if isinstance(buf, BaseException):
-                    raise buf
-                weigh_batch(log_odds, cell, ref_x, ref_y, d_row, d_col, sx, sy, batch, z_cm, kind,
-                            md.sig_a, md.sig_b, md.sig_c, md.alpha, md.r_max, md.lo, md.hi, md.half,
-                            i == len(batches) - 1, buf.b_n, buf.b_li, buf.b_r, buf.t_li, buf.t_gi,
-                            buf.nts, ws.local, self._cleared, ws.p_cache, ws.product, ws.tmp_e,
-                            ws.tmp_g, ws.tmp_bits, ws.touched_list, ws.state)
-                free.put(buf)
+            merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sx, sy, idx, kind, md.alpha, md.r_max,
+                       md.lo, md.hi, md.half, sl.beam_n, sl.beam_li, sl.beam_r, sl.t_li, sl.t_gi, sl.nts,
+                       sl.gb4, sl.gn4, sl.gz4, sl.gs4, sl.ngr, ws.local, ws.p_cache, ws.product, ws.tmp_e,
+                       ws.tmp_g, ws.tmp_bits, mi.ratio, mi.g, mi.h, mi.pd, mi.u, mi.e, mi.bits, sl.ratios,
+                       ws.touched_list, ws.state, sync, timeout)
         finally:
             # never leave the worker writing into buffers the next call reuses
-            stop.append(True)
-            free.put(None)
+            # (a sleeping loop sees the abort within its timeout)
+            sync[_ABORT] = 1
             concurrent.futures.wait([fut])
+        fut.result()  # the worker's error, if any
         ws.state[6] = idx.shape[0]
-        r0 = min(int(b.box[0]) for b in self._bufs)
-        r1 = max(int(b.box[1]) for b in self._bufs)
-        c0 = min(int(b.box[2]) for b in self._bufs)
-        c1 = max(int(b.box[3]) for b in self._bufs)
-        ws.region_out[:] = (r0, r1 + 1, c0, c1 + 1) if r1 >= r0 else (0, 0, 0, 0)
+        b = sl.box
+        ws.region_out[:] = (b[0], b[1] + 1, b[2], b[3] + 1) if b[1] >= b[0] else (0, 0, 0, 0)
