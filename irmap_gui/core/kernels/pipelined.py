@@ -36,7 +36,8 @@ import numpy as np
 from numba import njit
 
 from irmap_gui.core.kernels.codes import BEAM_RETURN
-from irmap_gui.core.kernels.eq12 import _fold_ratio, eq12_ratios, no_return_ratios
+from irmap_gui.core.kernels.eq12 import _fold_ratio, no_return_ratios
+from irmap_gui.core.kernels.eq12_rows import eq12_rows
 from irmap_gui.core.kernels.fastmath import exp_array, log_array
 from irmap_gui.core.kernels.scan import _trace_scan
 from irmap_gui.core.kernels.sync import fetch_add, futex_wait, futex_wake, load_acquire, spin_pause, store_release
@@ -90,19 +91,20 @@ def _bump(sync, cell, flag):
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _eq12_group(slot, grp, gb4, gn4, gz4, gs4, beam_r, beam_li, p_cache, alpha, r_max,
-                g, h, pd, u, e, bits, ratios, product, local):
-    """Eq. 12's ratios of group ``grp`` of the scan in ``slot`` into
-    ``ratios[grp]`` (nothing folded)."""
-    eq12_ratios(beam_r[slot], beam_li[slot], p_cache, gb4[slot, grp], gn4[slot, grp], gz4[slot, grp],
-                gs4[slot, grp], alpha, r_max, g, h, pd, u, e, bits, ratios[grp], False, product, local)
+def _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, li_rows, p_cache, alpha, r_max,
+                g, h, pd, u, e, bits, ratios):
+    """Eq. 12's ratios of group ``grp`` of the scan in ``slot`` into its
+    rows of ``ratios`` (nothing folded)."""
+    eq12_rows(r_rows[slot], li_rows[slot], gr_row[slot, grp], p_cache, gn4[slot, grp], gz4[slot, grp],
+              gs4[slot, grp], alpha, r_max, g, h, pd, u, e, bits, ratios)
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, sensor_cos, sensor_sin,
                 idx, beam_cos, beam_sin, z_cm, kind, sig_a, sig_b, sig_c, extent, alpha, r_max, half,
-                mask, beam_n, beam_li, beam_r, t_li, t_gi, nts, gb4, gn4, gz4, gs4, ngr, order, order_in,
-                n_count, p_cache, g, h, pd, u, e, bits, ratios, product, local, sync, timeout, box):
+                mask, beam_n, beam_li, beam_r, t_li, t_gi, nts, nr_n, nr_r, nr_li, nnr, r_rows, li_rows,
+                gr_row, gn4, gz4, gs4, ngr, order, order_in, n_count, p_cache, g, h, pd, u, e, bits,
+                ratios, sync, timeout, box):
     """The worker's loop over scans ``idx``: eq. 12 of a published scan's
     groups whenever there are some left, otherwise the geometry of the next
     scan into its slot (``j % ring``: ``beam_*``, ``t_li``/``t_gi``/``nts``
@@ -133,8 +135,8 @@ def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
             grp = v & _MASK
             slot = (v >> _SHIFT) % ring
             if grp < ngr[slot]:
-                _eq12_group(slot, grp, gb4, gn4, gz4, gs4, beam_r, beam_li, p_cache, alpha, r_max,
-                            g, h, pd, u, e, bits, ratios, product, local)
+                _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, li_rows, p_cache, alpha, r_max,
+                            g, h, pd, u, e, bits, ratios)
                 _bump(sync, _DONE, _M_SLEEPS)
             spins = 0
             continue
@@ -153,24 +155,37 @@ def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
             lis = t_li[slot]
             kind_row = kind[s]
             z_row = z_cm[s]
-            b_n = beam_n[slot]
+            b_n = beam_n
             nt = _trace_scan(u0, v0, sensor_cos[s], sensor_sin[s], beam_cos, beam_sin, z_row, kind_row,
                              sig_a, sig_b, sig_c, extent, r_max, cell, d_row, d_col, nrows, ncols,
-                             wr0, wc0, wsize, b_n, beam_li[slot], beam_r[slot], mask, lis, t_gi[slot],
+                             wr0, wc0, wsize, b_n, beam_li, beam_r, mask, lis, t_gi[slot],
                              counts_flat, box)
             nts[slot] = nt
             for t in range(nt):
                 mask[np.uintp(lis[t])] = 0
             # the returns grouped as _weigh_scan groups them: a stable
             # counting sort by cell count, four at a time
+            # the beams without a return packed one after the other, in beam order
             nret = 0
             n_top = 0
+            k_nr = 0
+            off = 0
             for b in range(nbeam):
                 nb = b_n[b]
-                if nb > 0 and kind_row[b] == BEAM_RETURN:
+                if nb == 0:
+                    continue
+                if kind_row[b] == BEAM_RETURN:
                     order_in[nret] = b
                     nret += 1
                     n_top = max(n_top, nb)
+                else:
+                    nr_n[slot, k_nr] = nb
+                    k_nr += 1
+                    for c in range(nb):
+                        nr_r[slot, off + c] = beam_r[b, c]
+                        nr_li[slot, off + c] = beam_li[b, c]
+                    off += nb
+            nnr[slot] = k_nr
             for c in range(n_top + 1):
                 n_count[c] = 0
             for i in range(nret):
@@ -185,21 +200,31 @@ def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
                 c = b_n[b]
                 order[n_count[c]] = b
                 n_count[c] += 1
+            # each group's four beams laid out lane by lane, one after the other
             ng = 0
+            row = 0
+            rr = r_rows[slot]
+            lr = li_rows[slot]
             for grp in range(0, nret, 4):
+                nmax = 0
                 for l in range(4):
                     if grp + l < nret:
                         b = order[grp + l]
                         z = z_row[b]
-                        gb4[slot, ng, l] = b
-                        gn4[slot, ng, l] = b_n[b]
+                        nb = b_n[b]
+                        gn4[slot, ng, l] = nb
                         gz4[slot, ng, l] = z
                         gs4[slot, ng, l] = (sig_a * z + sig_b) * z + sig_c
+                        nmax = max(nmax, nb)
+                        for c in range(nb):
+                            rr[np.uintp(row + c), l] = beam_r[b, c]
+                            lr[np.uintp(row + c), l] = beam_li[b, c]
                     else:
-                        gb4[slot, ng, l] = order[grp]
                         gn4[slot, ng, l] = 0
                         gz4[slot, ng, l] = 1.0
                         gs4[slot, ng, l] = 1.0
+                gr_row[slot, ng] = row
+                row += nmax
                 ng += 1
             ngr[slot] = ng
             j += 1
@@ -215,9 +240,9 @@ def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, idx, kind,
-               alpha, r_max, lo, hi, half, beam_n, beam_li, beam_r, t_li, t_gi, nts,
-               gb4, gn4, gz4, gs4, ngr, local, p_cache, product, tmp_e, tmp_g, tmp_bits, ratio,
+def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, idx,
+               alpha, r_max, lo, hi, half, t_li, t_gi, nts, nr_n, nr_r, nr_li, nnr, r_rows, li_rows,
+               gr_row, gn4, gz4, gs4, ngr, local, p_cache, product, tmp_e, tmp_g, tmp_bits, ratio,
                g, h, pd, u, e, bits, ratios, touched_list, state, sync, timeout):
     """The scans ``idx`` in order, each once :func:`worker_loop` has traced
     it: p(o) from the map before it, its groups published and eq. 12 run on
@@ -226,7 +251,6 @@ def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, i
     ``touched_list``/``state`` say where, as the one-thread kernel leaves
     them. Returns the scans merged (fewer on ``sync[_ABORT]``)."""
     lo_flat = log_odds.reshape(-1)
-    nbeam = beam_n.shape[1]
     n = idx.shape[0]
     ring = nts.shape[0]
     for j in range(n):
@@ -257,21 +281,20 @@ def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, i
         store_release(sync, _GROUP, j << _SHIFT)
         _bump(sync, _EVENT, _W_SLEEPS)
         # the beams without a return are folded first, in beam order
-        b_n = beam_n[slot]
-        for b in range(nbeam):
-            nb = b_n[b]
-            if nb == 0 or kind[idx[j], b] == BEAM_RETURN:
-                continue
-            b_li = beam_li[slot, b]
-            no_return_ratios(beam_r[slot, b], p_cache, b_li, nb, alpha, r_max, ratio)
+        off = 0
+        for i in range(nnr[slot]):
+            nb = nr_n[slot, i]
+            b_li = nr_li[slot, off:off + nb]
+            no_return_ratios(nr_r[slot, off:off + nb], p_cache, b_li, nb, alpha, r_max, ratio)
             for k in range(nb):
                 _fold_ratio(b_li[k], ratio[k], product, local)
+            off += nb
         while True:
             grp = fetch_add(sync, _GROUP, 1) & _MASK
             if grp >= ng:
                 break
-            _eq12_group(slot, grp, gb4, gn4, gz4, gs4, beam_r, beam_li, p_cache, alpha, r_max,
-                        g, h, pd, u, e, bits, ratios, product, local)
+            _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, li_rows, p_cache, alpha, r_max,
+                        g, h, pd, u, e, bits, ratios)
             fetch_add(sync, _DONE, 1)
         spins = 0
         while True:
@@ -282,15 +305,16 @@ def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, i
                 return j
             spins = _wait(sync, _DONE, done, _M_SLEEPS, spins, timeout, _SPINS)
         # the ratios folded as eq12_ratios folds them: cell by cell, lane by lane
+        lr = li_rows[slot]
         for grp in range(ng):
             n4 = gn4[slot, grp]
-            b4 = gb4[slot, grp]
-            out = ratios[grp]
+            row = gr_row[slot, grp]
             nmax = max(max(n4[0], n4[1]), max(n4[2], n4[3]))
             for k in range(nmax):
+                rk = np.uintp(row + k)
                 for l in range(4):
                     if k < n4[l]:
-                        _fold_ratio(beam_li[slot, b4[l], k], out[k, l], product, local)
+                        _fold_ratio(lr[rk, l], ratios[rk, l], product, local)
         # the log of each cell's product (in [1e-280, 1e280]), vectorised
         for t in range(nt):
             tmp_e[t] = product[np.uintp(lis[t])]
@@ -327,37 +351,45 @@ def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, i
 
 class Slots:
     """The ring of ``slots`` traced scans of ``n_beams`` beams of at most
-    ``m_cells`` cells in a ``window_cells``-wide window, each scan's returns
-    in groups of four, and one row of eq. 12 ratios per group."""
+    ``m_cells`` cells in a ``window_cells``-wide window: each scan's touched
+    cells, its beams without a return packed one after the other, its
+    returns in groups of four laid out lane by lane (rows of four), and one
+    scan's eq. 12 ratios in the same rows."""
 
-    __slots__ = ("beam_n", "beam_li", "beam_r", "t_li", "t_gi", "nts", "gb4", "gn4", "gz4", "gs4", "ngr",
-                 "ratios", "box")
+    __slots__ = ("t_li", "t_gi", "nts", "nr_n", "nr_r", "nr_li", "nnr", "r_rows", "li_rows", "gr_row",
+                 "gn4", "gz4", "gs4", "ngr", "ratios", "box")
 
     def __init__(self, n_beams: int, m_cells: int, window_cells: int, slots: int):
         w2 = int(window_cells) ** 2
         groups = (n_beams + 3) // 4
         ring = int(slots)
-        # zeros: pages short beams never reach are never made resident
-        self.beam_n = np.zeros((ring, n_beams), dtype=np.int64)
-        self.beam_li = np.zeros((ring, n_beams, m_cells), dtype=np.int64)
-        self.beam_r = np.zeros((ring, n_beams, m_cells), dtype=np.float64)
+        rows = groups * m_cells
+        # zeros: pages a scan does not reach are never made resident
         # +1: the branch-free append writes one slot past the list
         self.t_li = np.zeros((ring, w2 + 1), dtype=np.int64)
         self.t_gi = np.zeros((ring, w2 + 1), dtype=np.int64)
         self.nts = np.zeros(ring, dtype=np.int64)
-        self.gb4 = np.zeros((ring, groups, 4), dtype=np.int64)
+        self.nr_n = np.zeros((ring, n_beams), dtype=np.int64)
+        self.nr_r = np.zeros((ring, n_beams * m_cells), dtype=np.float64)
+        self.nr_li = np.zeros((ring, n_beams * m_cells), dtype=np.int64)
+        self.nnr = np.zeros(ring, dtype=np.int64)
+        self.r_rows = np.zeros((ring, rows, 4), dtype=np.float64)
+        self.li_rows = np.zeros((ring, rows, 4), dtype=np.int64)
+        self.gr_row = np.zeros((ring, groups), dtype=np.int64)
         self.gn4 = np.zeros((ring, groups, 4), dtype=np.int64)
         self.gz4 = np.zeros((ring, groups, 4), dtype=np.float64)
         self.gs4 = np.zeros((ring, groups, 4), dtype=np.float64)
         self.ngr = np.zeros(ring, dtype=np.int64)
-        self.ratios = np.zeros((groups, m_cells, 4), dtype=np.float64)
+        self.ratios = np.zeros((rows, 4), dtype=np.float64)
         self.box = np.zeros(4, dtype=np.int64)
 
 
 class Eq12Scratch:
-    """One thread's scratch of :func:`.eq12.eq12_ratios` and the fold."""
+    """One thread's scratch of eq. 12 and the fold, and the worker's rows of
+    the scan it traces."""
 
-    __slots__ = ("g", "h", "pd", "u", "e", "bits", "ratio", "order", "order_in", "n_count")
+    __slots__ = ("g", "h", "pd", "u", "e", "bits", "ratio", "order", "order_in", "n_count", "beam_n",
+                 "beam_li", "beam_r")
 
     def __init__(self, n_beams: int, m_cells: int):
         self.g, self.h, self.pd, self.u, self.e = (np.zeros((m_cells, 4), dtype=np.float64) for _ in range(5))
@@ -366,6 +398,9 @@ class Eq12Scratch:
         self.order = np.zeros(n_beams, dtype=np.int64)
         self.order_in = np.zeros(n_beams, dtype=np.int64)
         self.n_count = np.zeros(m_cells + 1, dtype=np.int64)
+        self.beam_n = np.zeros(n_beams, dtype=np.int64)
+        self.beam_li = np.zeros((n_beams, m_cells), dtype=np.int64)
+        self.beam_r = np.zeros((n_beams, m_cells), dtype=np.float64)
 
 
 class TwoThreads:
@@ -429,19 +464,20 @@ class TwoThreads:
             try:
                 worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sx, sy, sc, ss, idx, beam_cos,
                             beam_sin, z_cm, kind, md.sig_a, md.sig_b, md.sig_c, md.extent, md.alpha,
-                            md.r_max, md.half, ws.touched, sl.beam_n, sl.beam_li, sl.beam_r, sl.t_li,
-                            sl.t_gi, sl.nts, sl.gb4, sl.gn4, sl.gz4, sl.gs4, sl.ngr, th.order,
-                            th.order_in, th.n_count, ws.p_cache, th.g, th.h, th.pd, th.u, th.e, th.bits,
-                            sl.ratios, ws.product, ws.local, sync, timeout, sl.box)
+                            md.r_max, md.half, ws.touched, th.beam_n, th.beam_li, th.beam_r, sl.t_li,
+                            sl.t_gi, sl.nts, sl.nr_n, sl.nr_r, sl.nr_li, sl.nnr, sl.r_rows, sl.li_rows,
+                            sl.gr_row, sl.gn4, sl.gz4, sl.gs4, sl.ngr, th.order, th.order_in,
+                            th.n_count, ws.p_cache, th.g, th.h, th.pd, th.u, th.e, th.bits, sl.ratios,
+                            sync, timeout, sl.box)
             except BaseException:
                 sync[_ABORT] = 1
                 raise
 
         fut = self._pool.submit(work)
         try:
-            merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sx, sy, idx, kind, md.alpha, md.r_max,
-                       md.lo, md.hi, md.half, sl.beam_n, sl.beam_li, sl.beam_r, sl.t_li, sl.t_gi, sl.nts,
-                       sl.gb4, sl.gn4, sl.gz4, sl.gs4, sl.ngr, ws.local, ws.p_cache, ws.product, ws.tmp_e,
+            merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sx, sy, idx, md.alpha, md.r_max,
+                       md.lo, md.hi, md.half, sl.t_li, sl.t_gi, sl.nts, sl.nr_n, sl.nr_r, sl.nr_li,
+                       sl.nnr, sl.r_rows, sl.li_rows, sl.gr_row, sl.gn4, sl.gz4, sl.gs4, sl.ngr, ws.local, ws.p_cache, ws.product, ws.tmp_e,
                        ws.tmp_g, ws.tmp_bits, mi.ratio, mi.g, mi.h, mi.pd, mi.u, mi.e, mi.bits, sl.ratios,
                        ws.touched_list, ws.state, sync, timeout)
         finally:
