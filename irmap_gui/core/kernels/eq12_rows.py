@@ -14,10 +14,10 @@ from irmap_gui.core.kernels.fastmath import gauss_array
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")
-def eq12_rows(r_rows, li_rows, row, p, n4, z4, sigma4, alpha, r_max, g, h, pdet, u, e, bits, out):
+def eq12_rows(r_rows, p_rows, row, n4, z4, sigma4, alpha, r_max, g, h, pdet, u, e, bits, out):
     """:func:`.eq12.eq12_ratios` (``accumulate`` False) for four beams laid
     out lane by lane: lane ``l``'s cell ``k`` is row ``row + k``, column
-    ``l`` of ``r_rows`` (centre distance) and ``li_rows`` (index into ``p``);
+    ``l`` of ``r_rows`` (centre distance);
     its ratio goes to ``out[row + k, l]``. Line for line the arithmetic of
     :func:`.eq12.eq12_ratios`, with the same flags: the same ratios bit for
     bit."""
@@ -34,7 +34,7 @@ def eq12_rows(r_rows, li_rows, row, p, n4, z4, sigma4, alpha, r_max, g, h, pdet,
                 e[k, l] = -0.5 * d * d
                 rr = r / r_max
                 pd = 1.0 - rr * rr
-                pk = p[np.uintp(li_rows[rk, l])]
+                pk = p_rows[rk, l]
                 pdet[k, l] = pd
                 h[k, l] = pk * pd + (1.0 - pk) * (alpha * pd)
             else:

@@ -91,11 +91,11 @@ def _bump(sync, cell, flag):
 
 
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, li_rows, p_cache, alpha, r_max,
+def _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, p_rows, alpha, r_max,
                 g, h, pd, u, e, bits, ratios):
     """Eq. 12's ratios of group ``grp`` of the scan in ``slot`` into its
     rows of ``ratios`` (nothing folded)."""
-    eq12_rows(r_rows[slot], li_rows[slot], gr_row[slot, grp], p_cache, gn4[slot, grp], gz4[slot, grp],
+    eq12_rows(r_rows[slot], p_rows, gr_row[slot, grp], gn4[slot, grp], gz4[slot, grp],
               gs4[slot, grp], alpha, r_max, g, h, pd, u, e, bits, ratios)
 
 
@@ -103,7 +103,7 @@ def _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, li_rows, p_cache, alph
 def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, sensor_cos, sensor_sin,
                 idx, beam_cos, beam_sin, z_cm, kind, sig_a, sig_b, sig_c, extent, alpha, r_max, half,
                 mask, beam_n, beam_li, beam_r, t_li, t_gi, nts, nr_n, nr_r, nr_li, nnr, r_rows, li_rows,
-                gr_row, gn4, gz4, gs4, ngr, order, order_in, n_count, p_cache, g, h, pd, u, e, bits,
+                gr_row, gn4, gz4, gs4, ngr, order, order_in, n_count, p_rows, g, h, pd, u, e, bits,
                 ratios, sync, timeout, box):
     """The worker's loop over scans ``idx``: eq. 12 of a published scan's
     groups whenever there are some left, otherwise the geometry of the next
@@ -135,7 +135,7 @@ def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
             grp = v & _MASK
             slot = (v >> _SHIFT) % ring
             if grp < ngr[slot]:
-                _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, li_rows, p_cache, alpha, r_max,
+                _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, p_rows, alpha, r_max,
                             g, h, pd, u, e, bits, ratios)
                 _bump(sync, _DONE, _M_SLEEPS)
             spins = 0
@@ -242,7 +242,7 @@ def worker_loop(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
 @njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, idx,
                alpha, r_max, lo, hi, half, t_li, t_gi, nts, nr_n, nr_r, nr_li, nnr, r_rows, li_rows,
-               gr_row, gn4, gz4, gs4, ngr, local, p_cache, product, tmp_e, tmp_g, tmp_bits, ratio,
+               gr_row, gn4, gz4, gs4, ngr, local, p_cache, p_rows, product, tmp_e, tmp_g, tmp_bits, ratio,
                g, h, pd, u, e, bits, ratios, touched_list, state, sync, timeout):
     """The scans ``idx`` in order, each once :func:`worker_loop` has traced
     it: p(o) from the map before it, its groups published and eq. 12 run on
@@ -277,6 +277,15 @@ def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, i
             p_cache[li] = 1.0 / (1.0 + tmp_g[t])
             product[li] = 1.0
         ng = ngr[slot]
+        # and laid out as the groups' cells are, so that the worker reads a stream
+        lr = li_rows[slot]
+        rows = 0
+        if ng > 0:
+            n4 = gn4[slot, ng - 1]
+            rows = gr_row[slot, ng - 1] + max(max(n4[0], n4[1]), max(n4[2], n4[3]))
+        for rk in range(rows):
+            for l in range(4):
+                p_rows[rk, l] = p_cache[np.uintp(lr[rk, l])]
         store_release(sync, _DONE, 0)
         store_release(sync, _GROUP, j << _SHIFT)
         _bump(sync, _EVENT, _W_SLEEPS)
@@ -293,7 +302,7 @@ def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, i
             grp = fetch_add(sync, _GROUP, 1) & _MASK
             if grp >= ng:
                 break
-            _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, li_rows, p_cache, alpha, r_max,
+            _eq12_group(slot, grp, gr_row, gn4, gz4, gs4, r_rows, p_rows, alpha, r_max,
                         g, h, pd, u, e, bits, ratios)
             fetch_add(sync, _DONE, 1)
         spins = 0
@@ -305,7 +314,6 @@ def merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, i
                 return j
             spins = _wait(sync, _DONE, done, _M_SLEEPS, spins, timeout, _SPINS)
         # the ratios folded as eq12_ratios folds them: cell by cell, lane by lane
-        lr = li_rows[slot]
         for grp in range(ng):
             n4 = gn4[slot, grp]
             row = gr_row[slot, grp]
@@ -357,7 +365,7 @@ class Slots:
     scan's eq. 12 ratios in the same rows."""
 
     __slots__ = ("t_li", "t_gi", "nts", "nr_n", "nr_r", "nr_li", "nnr", "r_rows", "li_rows", "gr_row",
-                 "gn4", "gz4", "gs4", "ngr", "ratios", "box")
+                 "gn4", "gz4", "gs4", "ngr", "ratios", "p_rows", "box")
 
     def __init__(self, n_beams: int, m_cells: int, window_cells: int, slots: int):
         w2 = int(window_cells) ** 2
@@ -381,6 +389,7 @@ class Slots:
         self.gs4 = np.zeros((ring, groups, 4), dtype=np.float64)
         self.ngr = np.zeros(ring, dtype=np.int64)
         self.ratios = np.zeros((rows, 4), dtype=np.float64)
+        self.p_rows = np.zeros((rows, 4), dtype=np.float64)
         self.box = np.zeros(4, dtype=np.int64)
 
 
@@ -467,7 +476,7 @@ class TwoThreads:
                             md.r_max, md.half, ws.touched, th.beam_n, th.beam_li, th.beam_r, sl.t_li,
                             sl.t_gi, sl.nts, sl.nr_n, sl.nr_r, sl.nr_li, sl.nnr, sl.r_rows, sl.li_rows,
                             sl.gr_row, sl.gn4, sl.gz4, sl.gs4, sl.ngr, th.order, th.order_in,
-                            th.n_count, ws.p_cache, th.g, th.h, th.pd, th.u, th.e, th.bits, sl.ratios,
+                            th.n_count, sl.p_rows, th.g, th.h, th.pd, th.u, th.e, th.bits, sl.ratios,
                             sync, timeout, sl.box)
             except BaseException:
                 sync[_ABORT] = 1
@@ -477,7 +486,8 @@ class TwoThreads:
         try:
             merge_loop(log_odds, cell, ref_x, ref_y, d_row, d_col, sx, sy, idx, md.alpha, md.r_max,
                        md.lo, md.hi, md.half, sl.t_li, sl.t_gi, sl.nts, sl.nr_n, sl.nr_r, sl.nr_li,
-                       sl.nnr, sl.r_rows, sl.li_rows, sl.gr_row, sl.gn4, sl.gz4, sl.gs4, sl.ngr, ws.local, ws.p_cache, ws.product, ws.tmp_e,
+                       sl.nnr, sl.r_rows, sl.li_rows, sl.gr_row, sl.gn4, sl.gz4, sl.gs4, sl.ngr, ws.local, ws.p_cache,
+                       sl.p_rows, ws.product, ws.tmp_e,
                        ws.tmp_g, ws.tmp_bits, mi.ratio, mi.g, mi.h, mi.pd, mi.u, mi.e, mi.bits, sl.ratios,
                        ws.touched_list, ws.state, sync, timeout)
         finally:
