@@ -64,13 +64,13 @@ def test_two_threads_map_the_one_thread_map_bit_for_bit(kind, n_scans):
 def test_the_geometry_is_traced_in_another_thread(monkeypatch):
     spec, s, poses, ranges = _case("path", 200)
     names = set()
-    real = pipelined.worker_loop
+    real = pipelined.trace_batch
 
     def spy(*args):
         names.add(threading.current_thread().name)
         return real(*args)
 
-    monkeypatch.setattr(pipelined, "worker_loop", spy)
+    monkeypatch.setattr(pipelined, "trace_batch", spy)
     m = Mapper(s, spec=spec, threads=2)
     m.run(poses, ranges)
     assert names and threading.current_thread().name not in names
@@ -78,25 +78,20 @@ def test_the_geometry_is_traced_in_another_thread(monkeypatch):
 
 def test_an_error_in_the_trace_thread_reaches_the_caller_and_the_mapper_goes_on(monkeypatch):
     spec, s, poses, ranges = _case("path", 200)
-    real = pipelined.worker_loop
+    real = pipelined.trace_batch
     calls = []
 
     def failing(*args):
         calls.append(1)
-        if len(calls) == 2:
-            # the worker stops half-way (its loop left early), then fails
-            sync = args[-3]
-            sync[pipelined._ABORT] = 0
-            real(*args[:10], args[10][:20], *args[11:])
+        if len(calls) == 3:
             raise RuntimeError("trace failed")
         return real(*args)
 
-    monkeypatch.setattr(pipelined, "worker_loop", failing)
+    monkeypatch.setattr(pipelined, "trace_batch", failing)
     m = Mapper(s, spec=spec, threads=2)
-    m.run(poses[:50], ranges[:50])
     with pytest.raises(RuntimeError, match="trace failed"):
         m.run(poses, ranges)
-    monkeypatch.setattr(pipelined, "worker_loop", real)
+    monkeypatch.setattr(pipelined, "trace_batch", real)
     m.reset()
     m.run(poses, ranges)
     one = Mapper(s, spec=spec)
