@@ -112,8 +112,11 @@ def time_threads(settings, poses, ranges, repeats, spec=None) -> dict:
     taking turns so that a change in the machine's load falls on both; wall
     clock (CPU time cannot show two cores at work). Returns the best
     ``scans_per_s_1t`` and ``scans_per_s_2t``, their ratio ``two_vs_one``,
-    ``cpu_2t_vs_1t`` (the CPU time two threads spend over one's) and whether
-    the maps are ``bit_identical``."""
+    ``cpu_2t_vs_1t`` (the CPU time two threads spend over one's),
+    ``bound_2t_vs_1t`` (one thread's CPU time over the larger of the two
+    threads' own: what two free cores would give at most, which the load of
+    a shared machine does not change) and whether the maps are
+    ``bit_identical``."""
     from irmap_gui.core.mapper import Mapper
     from irmap_gui.core.spec import PB9_01
 
@@ -123,6 +126,7 @@ def time_threads(settings, poses, ranges, repeats, spec=None) -> dict:
         m.run(poses[:64], ranges[:64])  # loads (or compiles) the kernels
     wall = {1: math.inf, 2: math.inf}
     cpu = {1: math.inf, 2: math.inf}
+    busiest = math.inf  # the two-thread run's busier thread, CPU seconds
     for _ in range(repeats):
         for t, m in mappers.items():
             m.reset()
@@ -133,9 +137,12 @@ def time_threads(settings, poses, ranges, repeats, spec=None) -> dict:
             m.run(poses, ranges)
             wall[t] = min(wall[t], time.perf_counter() - t0)
             cpu[t] = min(cpu[t], max(time.process_time() - c0, 1e-9))
+            if t == 2 and m._two is not None:
+                busiest = min(busiest, max(max(m._two.last_cpu), 1e-9))
     n = len(poses)
     return {"scans_per_s_1t": round(n / wall[1], 1), "scans_per_s_2t": round(n / wall[2], 1),
             "two_vs_one": round(wall[1] / wall[2], 3), "cpu_2t_vs_1t": round(cpu[2] / cpu[1], 3),
+            "bound_2t_vs_1t": None if math.isinf(busiest) else round(cpu[1] / busiest, 3),
             "bit_identical": bool(np.array_equal(mappers[1].grid.log_odds, mappers[2].grid.log_odds)
                                   and np.array_equal(mappers[1].grid.counts, mappers[2].grid.counts))}
 

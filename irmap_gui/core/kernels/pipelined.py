@@ -126,6 +126,9 @@ class TwoThreads:
         self._bufs = [BatchBuffers(self.k_scans, n_beams, m_cells, window_cells) for _ in range(RING)]
         self._cleared = np.zeros(int(window_cells) ** 2, dtype=np.uint8)
         self._pool = None
+        #: CPU seconds of the last :meth:`map` in this thread and in the
+        #: worker (each waits blocked, so this is its work, whatever the load)
+        self.last_cpu = (0.0, 0.0)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -142,6 +145,7 @@ class TwoThreads:
         the same map, counts, local map, ``ws.state`` and ``ws.region_out``."""
         import concurrent.futures
         import queue
+        import time
 
         if self._pool is None:
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="irmap-trace")
@@ -163,8 +167,16 @@ class TwoThreads:
             b.box[:] = (H, -1, W, -1)
             free.put(b)
         stop = []
+        worker_cpu = [0.0]
 
         def produce():
+            c0 = time.thread_time()
+            try:
+                trace_all()
+            finally:
+                worker_cpu[0] = time.thread_time() - c0
+
+        def trace_all():
             for batch in batches:
                 buf = free.get()
                 if stop:
@@ -180,6 +192,7 @@ class TwoThreads:
                 filled.put(buf)
 
         fut = self._pool.submit(produce)
+        c0 = time.thread_time()
         try:
             for i, batch in enumerate(batches):
                 buf = filled.get()
@@ -196,6 +209,7 @@ class TwoThreads:
             stop.append(True)
             free.put(None)
             concurrent.futures.wait([fut])
+        self.last_cpu = (time.thread_time() - c0, worker_cpu[0])
         ws.state[6] = idx.shape[0]
         r0 = min(int(b.box[0]) for b in self._bufs)
         r1 = max(int(b.box[1]) for b in self._bufs)
