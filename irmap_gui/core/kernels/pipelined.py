@@ -103,13 +103,16 @@ class BatchBuffers:
 
 
 def batch_scans(n_beams: int, m_cells: int) -> int:
-    """Scans per batch: few enough that a batch's cells stay near the
-    processor (about 2^16 beam-cell slots), at least one."""
-    return int(min(8, max(1, (1 << 16) // max(1, n_beams * m_cells))))
+    """Scans per batch: three, whatever the scan's size. With :data:`RING`
+    batches this keeps what the two threads share small enough to stay near
+    the processors; measured by the busier thread's CPU time, three scans in
+    three batches did better than five to eight scans in eight on three of
+    the four benchmark workloads and as well on the fourth."""
+    return 3
 
 
 #: Batches of buffers the trace thread may run ahead by.
-RING = 8
+RING = 3
 
 
 class TwoThreads:
