@@ -117,8 +117,7 @@ def test_bench_reports_one_and_two_threads_apart(capsys):
     for w in res["workloads"]:
         t = w["two_threads"]
         assert t["scans_per_s_1t"] > 0 and t["scans_per_s_2t"] > 0 and t["two_vs_one"] > 0
-        # one thread's CPU time over the busier thread's own: above 0, and
-        # below what one thread's whole work over none of it would be
+        # a ratio of two CPU times, each thread's measured: positive, finite
         assert 0 < t["bound_2t_vs_1t"] < 50
         assert t["bit_identical"] is True
     # one thread: no two-thread figures
