@@ -392,7 +392,8 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         if snap.raw_ranges_cm is not None and len(snap.raw_ranges_cm) != spec.n_beams:
             return  # a scan of the log before: the next snapshot is of this one
         self.scan_view.set_scan(snap.raw_ranges_cm, snap.corrected_ranges_cm,
-                                spec.beam_angles_rad + spec.mount.theta_rad, spec.min_range_cm, r_max)
+                                spec.beam_angles_rad + spec.mount.theta_rad, spec.min_range_cm, r_max,
+                                correction=settings.correction if settings is not None else "nn")
 
     def _tick_again(self) -> None:
         # keep looking every few ms until this period has drawn a map or the

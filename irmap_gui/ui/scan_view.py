@@ -29,6 +29,9 @@ RING_STEP_CM = 50.0
 #: Spoke spacing of the polar grid, degrees.
 SPOKE_STEP_DEG = 30.0
 
+#: The legend's name for the corrected readings, by ``MapperSettings.correction``
+#: (with raw correction they are the readings as mapped: the raw ones, limits applied).
+CORRECTED_LABELS = {"nn": "NN-corrected", "raw": "as mapped (raw)"}
 _LIGHT_COLOURS = {"raw": (230, 97, 1), "corrected": (31, 120, 180), "lost": (200, 30, 30),
                   "grid": (0, 0, 0, 45), "limit": (90, 90, 90)}
 _DARK_COLOURS = {"raw": (253, 184, 99), "corrected": (128, 185, 240), "lost": (255, 110, 110),
@@ -131,7 +134,7 @@ class ScanView(QtWidgets.QWidget):
             item.setZValue(z)
             self.polar.addItem(item)
         self.polar_legend.addItem(self.raw_scatter, "raw")
-        self.polar_legend.addItem(self.corrected_scatter, "NN-corrected")
+        self.polar_legend.addItem(self.corrected_scatter, CORRECTED_LABELS["nn"])
         self.polar_legend.addItem(self.lost_crosses, "no return")
         self.ring_labels: list[pg.TextItem] = []
         #: the line above both plots: "91 beams · 3 lost" (plus readings beyond range)
@@ -248,6 +251,12 @@ class ScanView(QtWidgets.QWidget):
         for label in self.ring_labels:
             label.setColor(fg)
 
+    def _name_correction(self, correction: str) -> None:
+        text = CORRECTED_LABELS.get(correction, "as mapped")
+        for sample, label in self.polar_legend.items:
+            if sample.item is self.corrected_scatter and label.text != text:
+                label.setText(text)
+
     def _show_status(self) -> None:
         # a title, not a text in data coordinates: it must not collide with
         # the grid labels however narrow the view is
@@ -263,7 +272,7 @@ class ScanView(QtWidgets.QWidget):
     # -- public API ----------------------------------------------------------
 
     def set_scan(self, raw_cm, corrected_cm, angles_rad, min_cm: float = PB9_01.min_range_cm,
-                 max_cm: float = PB9_01.r_max_cm) -> None:
+                 max_cm: float = PB9_01.r_max_cm, correction: str = "nn") -> None:
         """Show one scan.
 
         Parameters
@@ -277,6 +286,9 @@ class ScanView(QtWidgets.QWidget):
         min_cm, max_cm : float
             The sensor's distance range, drawn as arcs (the profile's minimum
             range and R_max; default the PB9-01's).
+        correction : str
+            The correction that made ``corrected_cm`` (``MapperSettings.correction``),
+            named in the legend: "NN-corrected" for ``nn``, "as mapped" otherwise.
 
         Raises
         ------
@@ -293,6 +305,7 @@ class ScanView(QtWidgets.QWidget):
         if not (math.isfinite(min_cm) and math.isfinite(max_cm) and 0.0 <= min_cm < max_cm):
             raise ValueError(f"need 0 <= min_cm < max_cm, got {min_cm} and {max_cm}")
 
+        self._name_correction(correction)
         lost = ~np.isfinite(raw)
         self._beams = (angles, raw, corrected)
         self.n_beams = n

@@ -109,6 +109,19 @@ def test_raw_only_scan(view):
     assert view.n_lost == 0 and scatter_xy(view.lost_crosses).shape == (0, 2)
 
 
+def test_the_legend_names_the_correction_that_was_applied(view):
+    def legend():
+        return [label.text for _sample, label in view.polar_legend.items]
+
+    raw, corrected, angles = a_scan(())
+    view.set_scan(raw, corrected, angles)
+    assert "NN-corrected" in legend()
+    view.set_scan(raw, raw, angles, correction="raw")
+    assert "NN-corrected" not in legend() and "as mapped (raw)" in legend()
+    view.set_scan(raw, corrected, angles, correction="nn")
+    assert "NN-corrected" in legend()
+
+
 def test_clear_removes_the_scan(view):
     raw, corrected, angles = a_scan()
     view.set_scan(raw, corrected, angles)
