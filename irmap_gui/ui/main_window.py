@@ -236,8 +236,9 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
         geom, state = self.store.window_geometry(), self.store.window_state()
         if geom is not None:
             self.restoreGeometry(geom)
-        if state is not None:
-            self._docks_sized = self.restoreState(state)
+        # the docks' saved layout is restored once the window is shown: restored
+        # before, Qt leaves the tab bars of the layout it replaced on screen
+        self._pending_state = state
         self._update_mode("idle")
         if check_recovery:
             QTimer.singleShot(0, self.offer_recovery)
@@ -747,6 +748,9 @@ class MainWindow(ActionsMixin, StatusMixin, FilesMixin, CalibrationMixin, TruthM
 
     def showEvent(self, event):
         super().showEvent(event)
+        if self._pending_state is not None:
+            state, self._pending_state = self._pending_state, None
+            self._docks_sized = self.restoreState(state)
         if not self._docks_sized:
             self._docks_sized = True
             QTimer.singleShot(0, self._size_docks)  # once the window has its real size

@@ -234,6 +234,31 @@ def test_the_next_start_remembers_port_folder_layout_and_settings(qtbot, make_wi
     assert not again.docks["messages"].isVisible()
 
 
+def test_a_restored_layout_leaves_no_stray_tab_bar_on_screen(qtbot, make_window, tmp_path):
+    # restored before the window was shown, the layout of the docks kept the tab
+    # bar of the default layout it replaced, drawn over the drive pad
+    from PySide6.QtWidgets import QApplication, QTabBar
+
+    from irmap_gui.ui.settings_store import SettingsStore
+
+    def bars_over_the_drive_pad(win):
+        drive = win.docks["drive"].geometry()
+        return [b.geometry().getRect() for b in win.findChildren(QTabBar)
+                if b.isVisible() and b.geometry().intersects(drive)]
+
+    ini = tmp_path / "layout.ini"
+    first = make_window(settings_store=SettingsStore(ini))
+    assert bars_over_the_drive_pad(first) == []
+    first.close()
+    for _ in range(2):
+        again = make_window(settings_store=SettingsStore(ini))
+        assert again.docks["drive"].isVisible()
+        assert bars_over_the_drive_pad(again) == []
+        QApplication.processEvents()
+        assert bars_over_the_drive_pad(again) == []
+        again.close()
+
+
 @pytest.mark.slow
 def test_irmap_gui_replays_a_log_and_saves_a_screenshot(tmp_path, short_log):
     import subprocess
