@@ -637,7 +637,7 @@ def _fake_views():
             super().__init__(parent)
             self.scans = 0
 
-        def set_scan(self, raw_cm, corrected_cm, angles_rad, min_cm, max_cm):
+        def set_scan(self, raw_cm, corrected_cm, angles_rad, min_cm, max_cm, correction="nn"):
             self.scans += 1
 
         def clear(self):
