@@ -103,6 +103,24 @@ def _as_pose(pose) -> tuple[float, float, float]:
     return x, y, t
 
 
+#: Deskew only across a gap of at most this long since the previous mapped
+#: scan (s): over a longer one its pose says little of the motion in this sweep.
+DESKEW_MAX_GAP_S = 1.0
+
+
+def _sweep_of(spec: SensorSpec):
+    """``(sweep_s, unit)``: the sensor's sweep time and each beam's time within
+    a sweep of 1 s relative to the scan's stamp (the end: <= 0), or None when
+    the sensor measures all beams at once."""
+    from irmap_gui.core.pose.deskew import beam_times
+
+    sweep = float(getattr(spec, "sweep_s", 0.0))
+    if not sweep > 0.0:
+        return None
+    direction = -1 if getattr(spec, "sweep", "ccw") == "cw" else 1
+    return sweep, beam_times(0.0, int(spec.n_beams), 1.0, direction, "end")
+
+
 class Mapper:
     """Occupancy-grid mapper of the paper (or of a baseline, by settings).
 
@@ -167,8 +185,12 @@ class Mapper:
         mount.validate()
         self.mount = mount
         angles = spec.beam_angles_rad + mount.theta_rad
+        self._angles = angles
         self._beam_cos = np.ascontiguousarray(np.cos(angles))
         self._beam_sin = np.ascontiguousarray(np.sin(angles))
+        # the kernel's rows of beam directions: one shared by every scan unless deskewed
+        self._beam_rows = (self._beam_cos[None, :].copy(), self._beam_sin[None, :].copy())
+        self._sweep = _sweep_of(spec) if s.deskew else None
         self.n_beams = int(spec.n_beams)
         self._mode = _MODE[s.mapping]
         self._lo, self._hi = s.clamp_for_mapping
@@ -224,6 +246,11 @@ class Mapper:
         self._ws.clear()
         self._has_local = False
         self._last_shift = None
+        # the last mapped scan's pose and time (the deskew's start), and the clock
+        # for scans given without a time (one scan period apart)
+        self._prev_pose = None
+        self._prev_t = None
+        self._clock = 0.0
 
     def get_state(self, *, compact: bool = False) -> dict:
         """The complete mapping state as plain values (arrays are copies).
@@ -240,6 +267,9 @@ class Mapper:
             "y0_cm": g.y0_cm,
             "stats": self.stats.as_dict(),
         }
+        if self._sweep is not None and self._prev_pose is not None:
+            # the next scan's deskew starts from here
+            state["deskew_from"] = [*map(float, self._prev_pose), float(self._prev_t), float(self._clock)]
         if not compact:
             state["log_odds"] = g.log_odds.copy()
             state["counts"] = g.counts.copy()
@@ -286,6 +316,14 @@ class Mapper:
         g.counts = np.ascontiguousarray(co)
         self.grid = g
         self.stats = st
+        self._prev_pose = self._prev_t = None
+        frm = state.get("deskew_from")
+        if frm is not None:
+            try:
+                x, y, t, pt, clock = (float(v) for v in frm)
+            except (TypeError, ValueError):
+                raise ValueError(f"mapper state: deskew_from {frm!r} is not (x, y, theta, t, clock)") from None
+            self._prev_pose, self._prev_t, self._clock = np.array([x, y, t]), pt, clock
         self.grid_generation += 1
         self.last_region = EMPTY_REGION
         self._has_local = False
@@ -381,7 +419,7 @@ class Mapper:
         return Region(r - h, r + h + 1, c - h, c + h + 1)
 
     # -- mapping ---------------------------------------------------------------
-    def step(self, pose, ranges_cm) -> Region:
+    def step(self, pose, ranges_cm, t_s: float | None = None) -> Region:
         """Map one scan.
 
         Parameters
@@ -391,6 +429,10 @@ class Mapper:
             skips the scan (counted in ``stats.scans_skipped``).
         ranges_cm : (n_beams,) array_like
             Raw readings in cm, beam 0 rightmost; NaN = no return.
+        t_s : float, optional
+            The scan's time stamp, for ``settings.deskew`` (the motion since
+            the previous scan per second); default one scan period
+            (``spec.scan_period_s``) after the previous scan.
 
         Returns
         -------
@@ -402,6 +444,7 @@ class Mapper:
         raw = _as_ranges(ranges_cm)
         corrected, kind = self.classify(raw)
         self.last_grew = False
+        stamp = self._stamps(None if t_s is None else [t_s], 1)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)) or abs(x) > 1e9 or abs(y) > 1e9:
             self.stats.scans_skipped += 1
             self.last_region = EMPTY_REGION
@@ -419,14 +462,14 @@ class Mapper:
             self.stats.scans_skipped += 1
             self.last_region = EMPTY_REGION
             return EMPTY_REGION
-        region = self._map(P, corrected[None, :], kind[None, :], pose4=pose4)
+        region = self._map(P, corrected[None, :], kind[None, :], pose4=pose4, times=stamp)
         self.last_raw_cm = raw.copy()
         self.last_corrected_cm = corrected
         self.last_beam_kind = kind
         self.last_pose = Pose(x, y, t)
         return region
 
-    def run(self, poses, ranges_cm) -> Region:
+    def run(self, poses, ranges_cm, times_s=None) -> Region:
         """Map many scans in order: the same result as ``step`` on each.
 
         Parameters
@@ -435,6 +478,9 @@ class Mapper:
             Robot poses (x_cm, y_cm, theta_rad).
         ranges_cm : (N, n_beams) array_like
             Raw readings (cm), NaN = no return.
+        times_s : (N,) array_like, optional
+            The scans' time stamps, for ``settings.deskew``; default one scan
+            period apart (as ``step``'s ``t_s``).
 
         Returns
         -------
@@ -458,6 +504,7 @@ class Mapper:
         self.last_grew = False
         if P.shape[0] == 0:
             return EMPTY_REGION
+        times = self._stamps(times_s, P.shape[0])
         active = np.all(np.isfinite(P), axis=1) & np.all(np.abs(P[:, :2]) <= 1e9, axis=1)
         total = EMPTY_REGION
         if active.any():
@@ -470,14 +517,14 @@ class Mapper:
                 # the batch as a whole does not fit: scan by scan, skipping what cannot
                 for i in range(P.shape[0]):
                     gen = self.grid_generation
-                    region = self.step(P[i], raw[i])
+                    region = self.step(P[i], raw[i], float(times[i]))
                     if self.grid_generation != gen and self._last_shift is not None:
                         total = total.shifted(*self._last_shift)
                     total = total.union(region)
                 self.last_grew = self.grid_generation != grew_before
                 self.last_region = total
                 return total
-            total = self._map(P, corrected, kind, active=active)
+            total = self._map(P, corrected, kind, active=active, times=times)
             last = int(np.flatnonzero(active)[-1])
             self.last_raw_cm = raw[last].copy()
             self.last_corrected_cm = corrected[last]
@@ -501,7 +548,51 @@ class Mapper:
         self.last_grew = True
         return True
 
-    def _map(self, P, corrected, kind, active=None, pose4=None) -> Region:
+    def _stamps(self, times_s, n: int) -> np.ndarray:
+        """(n,) time stamps of the next ``n`` scans (the given ones, or one scan
+        period apart after the last), the clock moved to the last."""
+        if times_s is None:
+            t = self._clock + float(self.spec.scan_period_s) * np.arange(1, n + 1)
+        else:
+            t = np.asarray(times_s, dtype=np.float64).reshape(-1)
+            if t.shape != (n,):
+                raise ValueError(f"{n} scans need {n} time stamps, got {t.shape[0]}")
+        if n:
+            self._clock = float(t[-1])
+        return t
+
+    def _beam_directions(self, P, active, times):
+        """The kernel's beam directions (cos, sin): one shared row, or with
+        ``deskew`` one row per scan, each beam turned by the heading change
+        between its moment of the sweep and the scan's stamp (constant turn
+        rate since the previous mapped scan, whose pose and time are kept)."""
+        if self._sweep is None:
+            return self._beam_rows
+        sweep, unit = self._sweep
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            return self._beam_rows
+        heading = P[idx, 2]
+        t = times[idx]
+        prev_h = np.empty_like(heading)
+        prev_t = np.empty_like(t)
+        prev_h[1:], prev_t[1:] = heading[:-1], t[:-1]
+        if self._prev_pose is None:
+            prev_h[0], prev_t[0] = heading[0], math.nan
+        else:
+            prev_h[0], prev_t[0] = self._prev_pose[2], self._prev_t
+        dt = t - prev_t
+        ok = (dt > 0.0) & (dt <= DESKEW_MAX_GAP_S)
+        turn = (heading - prev_h + math.pi) % (2.0 * math.pi) - math.pi
+        rate = np.where(ok, turn / np.where(ok, dt, 1.0), 0.0)
+        swept = np.minimum(sweep, np.where(ok, dt, 0.0))
+        ang = np.broadcast_to(self._angles, (P.shape[0], self.n_beams)).copy()
+        ang[idx] += (rate * swept)[:, None] * unit[None, :]
+        self._prev_pose = P[idx[-1]].copy()
+        self._prev_t = float(t[-1])
+        return np.ascontiguousarray(np.cos(ang)), np.ascontiguousarray(np.sin(ang))
+
+    def _map(self, P, corrected, kind, active=None, pose4=None, times=None) -> Region:
         s = self.settings
         n = P.shape[0]
         if active is None:
@@ -520,8 +611,11 @@ class Mapper:
         g = self.grid
         d_row, d_col = self._shift()
         ws = self._ws
+        if times is None:
+            times = self._stamps(None, n)
+        beam_cos, beam_sin = self._beam_directions(P, active, times)
         args = (g.log_odds, g.counts, (g.cell_cm, self._ref[0], self._ref[1], d_row, d_col),
-                pose4, np.ascontiguousarray(active), self._beam_cos, self._beam_sin, z, kind, self._model, ws)
+                pose4, np.ascontiguousarray(active), beam_cos, beam_sin, z, kind, self._model, ws)
         two = self._two
         if two is not None and self._mode == kernels.MODE_BAYES and n >= 2 * two.k_scans:
             two.map(*args)

@@ -333,6 +333,9 @@ def map_scans(log_odds, counts, lattice, sensor, active, beam_cos, beam_sin, z_c
     if not (np.shares_memory(lo_flat, log_odds) and np.shares_memory(counts_flat, counts)):
         raise ValueError("the grid's arrays must be contiguous")
     state, local, touched = ws.state, ws.local, ws.touched
+    # one row of beam directions per scan (deskewed) or one for all
+    beam_cos = np.atleast_2d(beam_cos)
+    beam_sin = np.atleast_2d(beam_sin)
     inv_cell = 1.0 / cell
     box = [nrows, -1, ncols, -1]
     n_scans = 0
@@ -351,13 +354,15 @@ def map_scans(log_odds, counts, lattice, sensor, active, beam_cos, beam_sin, z_c
         state[2] = wc0 + d_col
         cs = float(sensor_cos[s])
         sn = float(sensor_sin[s])
+        bc = beam_cos[s if beam_cos.shape[0] > 1 else 0]
+        bs = beam_sin[s if beam_sin.shape[0] > 1 else 0]
         beams = []  # (kind, z, sigma, window indices, distances, hit cell or -1)
         for b in range(z_cm.shape[1]):
             kb = int(kind[s, b])
             if kb == BEAM_SKIP or (kb == BEAM_NO_RETURN and mode == MODE_DIRECT):
                 continue
-            wx = cs * float(beam_cos[b]) - sn * float(beam_sin[b])
-            wy = sn * float(beam_cos[b]) + cs * float(beam_sin[b])
+            wx = cs * float(bc[b]) - sn * float(bs[b])
+            wy = sn * float(bc[b]) + cs * float(bs[b])
             z = float(z_cm[s, b])
             if kb == BEAM_RETURN:
                 sigma = (sig_a * z + sig_b) * z + sig_c

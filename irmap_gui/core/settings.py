@@ -133,6 +133,14 @@ class MapperSettings:
         upper bound, as in the paper's eq. 7 (measured on every bundled
         world: docs/mapping.md, "The clamp"). Sessions saved without it load
         with None, the map they were saved with.
+    deskew : bool
+        Map each beam in its direction at its own moment of the sweep: the
+        robot's heading interpolated between the previous scan's pose and
+        this one's over the sensor's sweep (``SensorSpec.sweep_s``, beam 0
+        first, the time stamp at the sweep's end), so that a scan taken while
+        turning is mapped unbent (docs/mapping.md, "Deskew"). Off: every beam
+        from the pose at the scan's time stamp, as the paper. Sessions saved
+        without it load with it off.
     """
 
     cell_cm: float = 5.0
@@ -152,6 +160,7 @@ class MapperSettings:
     max_size_cm: float = 20000.0
     extent_sigma: float = 2.0
     bayes_clamp_high: float | None = 50.0
+    deskew: bool = False
 
     # -- derived -------------------------------------------------------------
     @property
@@ -231,6 +240,8 @@ class MapperSettings:
                              f"got {self.clamp_logodds!r}")
         if self.bayes_clamp_high is not None:
             num("bayes_clamp_high", 0.0, 50.0, lo_open=True)
+        if not isinstance(self.deskew, bool):
+            raise SettingsError("deskew", f"MapperSettings.deskew must be true or false, got {self.deskew!r}")
         if self.mapping not in MAPPINGS:
             raise SettingsError("mapping", f"MapperSettings.mapping must be one of {', '.join(MAPPINGS)}; got {self.mapping!r}")
         if self.correction not in CORRECTIONS:
@@ -265,9 +276,9 @@ class MapperSettings:
     @classmethod
     def from_dict(cls, d) -> "MapperSettings":
         """Settings from :meth:`to_dict`'s form, validated; missing fields take
-        the defaults (but a missing ``bayes_clamp_high`` is None: the map such
-        settings were saved with), unknown ones are an error (they would be
-        dropped silently).
+        the defaults (but a missing ``bayes_clamp_high`` is None and a missing
+        ``deskew`` is off: the map such settings were saved with), unknown
+        ones are an error (they would be dropped silently).
 
         Raises
         ------
@@ -283,6 +294,8 @@ class MapperSettings:
         kw = dict(d)
         # saved before the Bayesian map had its own upper bound: it had clamp_logodds'
         kw.setdefault("bayes_clamp_high", None)
+        # saved before deskew was a setting: every beam was mapped from the stamp's pose
+        kw.setdefault("deskew", False)
         for name in ("origin_cm", "clamp_logodds"):
             if name in kw:
                 try:

@@ -29,7 +29,8 @@ def trace_batch(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
     """The geometry of scans ``idx`` into row ``k`` of the batch buffers
     (``b_n``, ``b_li``, ``b_r``: each beam's cells; ``t_li``, ``t_gi``, ``nts``:
     the scan's touched cells), their counts into ``counts``, their cells' box
-    into ``box`` (inclusive). ``mask`` (the window, all zero) marks the
+    into ``box`` (inclusive). ``beam_cos``/``beam_sin`` hold one row per
+    scan or one for all (:func:`.scan.map_scans_kernel`). ``mask`` (the window, all zero) marks the
     touched cells while a scan is traced and is cleared after it."""
     nrows, ncols = counts.shape
     counts_flat = counts.reshape(-1)
@@ -42,7 +43,8 @@ def trace_batch(counts, cell, ref_x, ref_y, d_row, d_col, sensor_x, sensor_y, se
         wr0 = int(math.floor(v0)) - half
         wc0 = int(math.floor(u0)) - half
         lis = t_li[k]
-        nt = _trace_scan(u0, v0, sensor_cos[s], sensor_sin[s], beam_cos, beam_sin, z_cm[s], kind[s],
+        row = s if beam_cos.shape[0] > 1 else 0
+        nt = _trace_scan(u0, v0, sensor_cos[s], sensor_sin[s], beam_cos[row], beam_sin[row], z_cm[s], kind[s],
                          sig_a, sig_b, sig_c, extent, r_max, cell, d_row, d_col, nrows, ncols,
                          wr0, wc0, wsize, b_n[k], b_li[k], b_r[k], mask, lis, t_gi[k], counts_flat, box)
         nts[k] = nt

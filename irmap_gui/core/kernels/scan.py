@@ -200,8 +200,10 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         Sensor pose of each scan in the world (cm; cos and sin of its heading).
     active : (N,) bool
         Scans to map (False: skipped, e.g. a bad pose).
-    beam_cos, beam_sin : (B,) float64
-        Beam directions in the sensor frame.
+    beam_cos, beam_sin : (N, B) or (1, B) float64
+        Beam directions in the sensor frame: one row per scan (each beam's
+        direction at its own moment of the sweep, ``MapperSettings.deskew``)
+        or one row shared by every scan.
     z_cm : (N, B) float64
         Corrected readings (cm), used where ``kind == BEAM_RETURN``.
     kind : (N, B) int8
@@ -288,8 +290,11 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
         state[2] = wc0 + d_col
         cs = sensor_cos[s]
         sn = sensor_sin[s]
+        row = s if beam_cos.shape[0] > 1 else 0
+        bc = beam_cos[row]
+        bs = beam_sin[row]
         if bayes:
-            nt = _trace_scan(u0, v0, cs, sn, beam_cos, beam_sin, z_cm[s], kind[s], sig_a, sig_b, sig_c,
+            nt = _trace_scan(u0, v0, cs, sn, bc, bs, z_cm[s], kind[s], sig_a, sig_b, sig_c,
                              extent, r_max, cell, d_row, d_col, nrows, ncols, wr0, wc0, wsize,
                              beam_n, beam_li, beam_r, touched, touched_list, touched_row, counts_flat, box)
             _weigh_scan(z_cm[s], kind[s], beam_n, beam_li, beam_r, touched_list, touched_row, nt,
@@ -304,8 +309,8 @@ def map_scans_kernel(log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
             if kb == BEAM_SKIP or (kb == BEAM_NO_RETURN and mode == MODE_DIRECT):
                 continue
             # world direction = sensor heading rotated by the beam angle
-            wx = cs * beam_cos[b] - sn * beam_sin[b]
-            wy = sn * beam_cos[b] + cs * beam_sin[b]
+            wx = cs * bc[b] - sn * bs[b]
+            wy = sn * bc[b] + cs * bs[b]
             z = z_cm[s, b]
             t_end = min(z, r_max) if kb == BEAM_RETURN else r_max
             end_row = -1

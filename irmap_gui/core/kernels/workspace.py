@@ -100,7 +100,8 @@ def map_scans(log_odds, counts, lattice, sensor, active, beam_cos, beam_sin, z_c
     sensor : (x, y, cos, sin), four (N,) float64
         Sensor pose of each scan.
     active : (N,) bool
-    beam_cos, beam_sin : (B,) float64
+    beam_cos, beam_sin : (N, B) or (1, B) float64
+        Beam directions in the sensor frame, per scan or shared.
     z_cm : (N, B) float64, kind : (N, B) int8
     model : KernelModel
     ws : Workspace
