@@ -80,6 +80,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-return", dest="no_return", choices=("pass", "skip"),
                    help="what a beam without a return does: 'pass' = evidence that it passed every "
                         "cell up to R_max, 'skip' = nothing (default: the mapper's)")
+    p.add_argument("--deskew", choices=("on", "off"), default=None,
+                   help="map each beam in its direction at its own moment of the sweep (MapperSettings.deskew; "
+                        "default: the mapper's, docs/mapping.md)")
     p.add_argument("--tolerance", type=int, default=1, metavar="CELLS",
                    help="occupied-cell tolerance in cells (default 1: the 8-neighbourhood)")
     p.add_argument("--error-png", metavar="FILE",
@@ -106,6 +109,8 @@ def _settings(args, mapping: str, correction: str, spec=PB9_01):
         changes["cell_cm"] = args.cell
     if getattr(args, "no_return", None) is not None:
         changes["no_return"] = args.no_return
+    if getattr(args, "deskew", None) is not None:
+        changes["deskew"] = args.deskew == "on"
     try:
         return MapperSettings(**changes).validate()
     except ValueError as exc:

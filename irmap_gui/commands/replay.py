@@ -52,6 +52,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--r-max-cm", type=float, metavar="CM",
                    help="R_max of eq. 9 (default: the sensor profile's, 300 for the PB9-01)")
     p.add_argument("--cell-cm", type=float, metavar="CM", help="cell size (default 5)")
+    p.add_argument("--deskew", choices=("on", "off"), default=None,
+                   help="map each beam in its direction at its own moment of the sweep (MapperSettings.deskew; "
+                        "default: the mapper's, docs/mapping.md)")
     p.add_argument("--scans", type=int, metavar="N", help="map only the first N scans")
     p.add_argument("--png", metavar="FILE", help="write the map as a colour PNG")
     p.add_argument("--png-scale", metavar="K", type=int, default=1,
@@ -84,6 +87,8 @@ def _settings(args, spec=PB9_01, calibrated: bool = False):
             if not math.isfinite(v):
                 raise UserError(f"--{opt.replace('_', '-')} must be a finite number, got {v}")
             changes[name] = float(v)
+    if getattr(args, "deskew", None) is not None:
+        changes["deskew"] = args.deskew == "on"
     try:
         return MapperSettings(**changes).validate()
     except ValueError as exc:

@@ -318,7 +318,7 @@ class CheckpointedMapper:
         before = getattr(mapper, "last_corrected_cm", None)
         try:
             if scan.pose is not None and scan.pose.is_finite():
-                region = mapper.step(scan.pose, scan.ranges_cm)
+                region = mapper.step(scan.pose, scan.ranges_cm, scan.t_s)
         except Exception:
             # the scan is passed over (counted), so one bad scan cannot stall a
             # replay; the caller hears of it

@@ -216,7 +216,7 @@ def map_scans(mapper, scans, progress: Callable[[int], object] | None = None, *,
         if scan.pose is None:
             run.without_pose += 1
         else:
-            mapper.step(scan.pose, scan.ranges_cm)
+            mapper.step(scan.pose, scan.ranges_cm, scan.t_s)
             if keep_scans or stage.active:
                 run.mapped.append(scan)
             poses.extend((scan.pose.x_cm, scan.pose.y_cm, scan.pose.theta_rad))
@@ -236,7 +236,7 @@ def remap(mapper, scans, poses) -> np.ndarray:
         raise ValueError(f"remap: {len(P)} poses for {len(scans)} scans")
     mapper.reset()
     for scan, p in zip(scans, P):
-        mapper.step((float(p[0]), float(p[1]), float(p[2])), scan.ranges_cm)
+        mapper.step((float(p[0]), float(p[1]), float(p[2])), scan.ranges_cm, scan.t_s)
     return P
 
 

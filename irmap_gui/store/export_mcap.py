@@ -317,7 +317,7 @@ def export_mcap(path, session, *, scans: Sequence | None = None, corrector=None,
                 st, lt = stamps[i], logs[i]
                 pose = corrected.get(float(scan.t_s)) if corrected else scan.pose
                 if pose is not None and replay_mapper is not None:
-                    replay_mapper.step(pose, scan.ranges_cm)
+                    replay_mapper.step(pose, scan.ranges_cm, float(scan.t_s))
                     n_mapped += 1
                     if n_mapped % map_every == 0:
                         g = replay_mapper.grid

@@ -265,7 +265,7 @@ def test_a_replay_keeps_only_the_trajectory_of_its_mapped_scans():
     class NoMapper:
         settings, spec = MapperSettings(pose="odometry"), PB9_01
 
-        def step(self, pose, ranges):
+        def step(self, pose, ranges, t_s=None):
             pass
 
     def scans(n):

@@ -43,7 +43,7 @@ def _map(settings, scans, switch_at=None):
         for i, s in enumerate(scans):
             if i == switch_at:
                 nf.compiled_ready()
-            m.step(s.pose, s.ranges_cm)
+            m.step(s.pose, s.ranges_cm, s.t_s)
     finally:
         nf.compiled_ready()
     return m
@@ -61,9 +61,10 @@ def test_the_codes_and_containers_are_the_kernels():
     assert nf.EXP_UNDERFLOW == kernels.EXP_UNDERFLOW
 
 
+@pytest.mark.parametrize("deskew", [False, True])
 @pytest.mark.parametrize("mapping", ["bayes", "inverse", "direct"])
-def test_the_plain_kernels_map_what_the_compiled_ones_map(scans, mapping):
-    settings = MapperSettings(mapping=mapping)
+def test_the_plain_kernels_map_what_the_compiled_ones_map(scans, mapping, deskew):
+    settings = MapperSettings(mapping=mapping, deskew=deskew)
     want = _map(settings, scans)
     got = _map(settings, scans, switch_at=len(scans))  # plain all along
     assert np.array_equal(got.grid.counts, want.grid.counts)  # the same cells

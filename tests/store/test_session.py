@@ -435,3 +435,22 @@ def test_a_session_saved_before_the_bayesian_upper_bound_maps_with_the_old_clamp
     s = S.load_session(old).mapper_settings()
     assert s.bayes_clamp_high is None
     assert s.clamp_for_mapping == tuple(MapperSettings().clamp_logodds)
+
+
+def test_a_session_keeps_deskew_and_one_saved_before_it_maps_without(tmp_path):
+    from dataclasses import replace
+
+    from irmap_gui.core.settings import MapperSettings
+
+    new = tmp_path / "new.irmap"
+    S.save_session(new, replace(make_session(), settings=MapperSettings(deskew=True).to_dict()))
+    assert S.load_session(new).mapper_settings().deskew is True
+    old = tmp_path / "old.irmap"
+
+    def drop_deskew(m):
+        d = json.loads(m[S.M_SETTINGS])
+        del d["deskew"]
+        m[S.M_SETTINGS] = json.dumps(d).encode()
+
+    _rewrite(new, old, drop_deskew)
+    assert S.load_session(old).mapper_settings().deskew is False

@@ -270,7 +270,7 @@ class PoseTracker:
             pose = self._start if self._start is not None else (odo if odo is not None else np.zeros(3))
             pose = np.asarray(pose, dtype=float).copy()
             if self.map_scans:
-                self.mapper.step(tuple(pose), raw_cm)
+                self.mapper.step(tuple(pose), raw_cm, t_s)
             self.hits.add(pose, self.points(raw_cm))
             self.stats["fallbacks"]["first_scan"] += 1
             self._matched_odometry, self._matched_pose = odo, pose
@@ -314,7 +314,7 @@ class PoseTracker:
         self.stats["last_score"] = res.score
         self.stats["last_covariance"] = res.covariance
         if self.map_scans:
-            self.mapper.step(tuple(pose), raw_cm)
+            self.mapper.step(tuple(pose), raw_cm, t_s)
         self.hits.add(pose, pts)
         if (raw_inc is not None and self.settings.calibrate_odometry and self._matched_odometry is not None
                 and self._matched_pose is not None):
@@ -344,7 +344,7 @@ class PoseTracker:
         self.covariance = self.covariance + self._process_noise(inc)
         self.stats["skipped"] += 1
         if self.map_scans:
-            self.mapper.step(tuple(pose), raw_cm)
+            self.mapper.step(tuple(pose), raw_cm, t_s)
         if self.settings.hit_skipped:
             self.hits.add(pose, self.points(raw_cm, inc, dt))
         self._remember(pose, odo, t_s, inc)

@@ -289,15 +289,16 @@ def map_run(path, *, spec, corrector, pose: str, judged: bool, keep: bool, odom_
     scans, world, true = load_run(path, pose, spec)
     base = MapperSettings().validate()
     ranges = np.array([s.ranges_cm for s in scans], dtype=float)
+    stamps = np.array([s.t_s for s in scans], dtype=float)
     if pose == "odometry":
         map_poses = np.array([[s.pose.x_cm, s.pose.y_cm, s.pose.theta_rad] for s in scans])
-        mapped_true, mapped_ranges = true, ranges
+        mapped_true, mapped_ranges, mapped_t = true, ranges, stamps
     else:
         tracker = Mapper(dataclasses.replace(base, pose=pose).validate(), corrector, spec=spec)
         run = map_scans(tracker, scans, start_pose=true[0])
         by_seq = {s.seq: k for k, s in enumerate(scans)}
         idx = np.array([by_seq[s.seq] for s in run.mapped], dtype=int)
-        map_poses, mapped_true, mapped_ranges = run.poses, true[idx], ranges[idx]
+        map_poses, mapped_true, mapped_ranges, mapped_t = run.poses, true[idx], ranges[idx], stamps[idx]
     true_objs = [Pose(*map(float, p)) for p in true]
     cache: dict = {}
     wanted = JUDGED_MAPS if judged else {"bayes": JUDGED_MAPS["bayes"]}
@@ -305,7 +306,7 @@ def map_run(path, *, spec, corrector, pose: str, judged: bool, keep: bool, odom_
     for label, (mapping, rule) in wanted.items():
         settings = dataclasses.replace(base, mapping=mapping, no_return=rule).validate()
         mapper = Mapper(settings, corrector, spec=spec)
-        mapper.run(map_poses, mapped_ranges)
+        mapper.run(map_poses, mapped_ranges, mapped_t)
         grid = mapper.grid
         scores = score_map(grid, world, true_objs, spec, 1, cache)
         exact = score_map(grid, world, true_objs, spec, 0, cache)["f1"]
