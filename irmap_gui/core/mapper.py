@@ -561,36 +561,63 @@ class Mapper:
             self._clock = float(t[-1])
         return t
 
-    def _beam_directions(self, P, active, times):
-        """The kernel's beam directions (cos, sin): one shared row, or with
-        ``deskew`` one row per scan, each beam turned by the heading change
-        between its moment of the sweep and the scan's stamp (constant turn
-        rate since the previous mapped scan, whose pose and time are kept)."""
+    def _deskewed(self, P, active, times, z, kind):
+        """The kernel's beam directions (cos, sin) and readings for these scans.
+
+        Without ``deskew``: one shared row of directions, the readings as
+        they are. With it, one row per scan: each beam's sensor pose at its
+        own moment of the sweep (constant velocity since the previous mapped
+        scan, whose pose and time are kept), and each return re-expressed
+        from the sensor's position at the stamp (direction and range to the
+        same end point), so that the kernel, which traces every beam of a
+        scan from one origin, maps the scan unbent.
+        """
         if self._sweep is None:
-            return self._beam_rows
+            return self._beam_rows[0], self._beam_rows[1], z
         sweep, unit = self._sweep
         idx = np.flatnonzero(active)
         if idx.size == 0:
-            return self._beam_rows
-        heading = P[idx, 2]
+            return self._beam_rows[0], self._beam_rows[1], z
+        cur = P[idx]
         t = times[idx]
-        prev_h = np.empty_like(heading)
+        prev = np.empty_like(cur)
         prev_t = np.empty_like(t)
-        prev_h[1:], prev_t[1:] = heading[:-1], t[:-1]
+        prev[1:], prev_t[1:] = cur[:-1], t[:-1]
         if self._prev_pose is None:
-            prev_h[0], prev_t[0] = heading[0], math.nan
+            prev[0], prev_t[0] = cur[0], math.nan
         else:
-            prev_h[0], prev_t[0] = self._prev_pose[2], self._prev_t
+            prev[0], prev_t[0] = self._prev_pose, self._prev_t
+        self._prev_pose = cur[-1].copy()
+        self._prev_t = float(t[-1])
         dt = t - prev_t
         ok = (dt > 0.0) & (dt <= DESKEW_MAX_GAP_S)
-        turn = (heading - prev_h + math.pi) % (2.0 * math.pi) - math.pi
-        rate = np.where(ok, turn / np.where(ok, dt, 1.0), 0.0)
-        swept = np.minimum(sweep, np.where(ok, dt, 0.0))
-        ang = np.broadcast_to(self._angles, (P.shape[0], self.n_beams)).copy()
-        ang[idx] += (rate * swept)[:, None] * unit[None, :]
-        self._prev_pose = P[idx[-1]].copy()
-        self._prev_t = float(t[-1])
-        return np.ascontiguousarray(np.cos(ang)), np.ascontiguousarray(np.sin(ang))
+        if not ok.any():
+            return self._beam_rows[0], self._beam_rows[1], z
+        from irmap_gui.core.pose import se2
+
+        m = self.mount
+        z = z.copy()
+        cos_rows = np.repeat(self._beam_rows[0], P.shape[0], axis=0)
+        sin_rows = np.repeat(self._beam_rows[1], P.shape[0], axis=0)
+        # scan by scan, so that a run computes what steps compute, to the bit
+        for j in np.flatnonzero(ok):
+            s = int(idx[j])
+            twist = se2.log(se2.between(prev[j], cur[j])) / dt[j]
+            tau = min(sweep, float(dt[j])) * unit  # (B,) s before the stamp
+            rel = se2.exp(twist[None, :] * tau[:, None])  # each beam's robot pose in the stamp's frame
+            c, sn = np.cos(rel[:, 2]), np.sin(rel[:, 2])
+            ox = rel[:, 0] + c * m.x_cm - sn * m.y_cm - m.x_cm  # the beam's sensor origin - the stamp's
+            oy = rel[:, 1] + sn * m.x_cm + c * m.y_cm - m.y_cm
+            head = rel[:, 2] + self._angles
+            ret = kind[s] == kernels.BEAM_RETURN
+            zr = np.where(ret, z[s], 0.0)
+            ex = ox + zr * np.cos(head)
+            ey = oy + zr * np.sin(head)
+            head = np.where(ret, np.arctan2(ey, ex), head)
+            z[s] = np.where(ret, np.hypot(ex, ey), z[s])
+            cos_rows[s] = np.cos(head)
+            sin_rows[s] = np.sin(head)
+        return cos_rows, sin_rows, z
 
     def _map(self, P, corrected, kind, active=None, pose4=None, times=None) -> Region:
         s = self.settings
@@ -608,12 +635,12 @@ class Mapper:
         # the kernel reads z only where kind == BEAM_RETURN
         z = np.ascontiguousarray(corrected)
         kind = np.ascontiguousarray(kind)
+        if times is None:
+            times = self._stamps(None, n)
+        beam_cos, beam_sin, z = self._deskewed(P, active, times, z, kind)
         g = self.grid
         d_row, d_col = self._shift()
         ws = self._ws
-        if times is None:
-            times = self._stamps(None, n)
-        beam_cos, beam_sin = self._beam_directions(P, active, times)
         args = (g.log_odds, g.counts, (g.cell_cm, self._ref[0], self._ref[1], d_row, d_col),
                 pose4, np.ascontiguousarray(active), beam_cos, beam_sin, z, kind, self._model, ws)
         two = self._two

@@ -10,7 +10,7 @@ import pytest
 from irmap_gui.core import numpy_fallback as nf
 from irmap_gui.core.mapper import Mapper, MapperSettings
 from irmap_gui.core.settings import SettingsError
-from irmap_gui.core.spec import PB9_01, MountPose
+from irmap_gui.core.spec import PB9_01
 
 # a square room, 4 m wide, the robot turning on the spot at its centre
 CX, CY, HALF = 500.0, -500.0, 200.0
@@ -19,26 +19,30 @@ THETA_STAMP = 0.4
 PERIOD = PB9_01.scan_period_s
 
 
-def _ranges(headings):
-    """Distance (cm) from the centre to the room's walls along each world heading."""
+def _ranges(ox, oy, headings):
+    """Distance (cm) from (ox, oy) inside the room to its walls along each world heading."""
     c, s = np.cos(headings), np.sin(headings)
-    with np.errstate(divide="ignore"):
-        tx = np.where(np.abs(c) > 1e-12, HALF / np.abs(c), np.inf)
-        ty = np.where(np.abs(s) > 1e-12, HALF / np.abs(s), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(np.abs(c) > 1e-12, (CX + np.sign(c) * HALF - ox) / c, np.inf)
+        ty = np.where(np.abs(s) > 1e-12, (CY + np.sign(s) * HALF - oy) / s, np.inf)
     return np.minimum(tx, ty)
 
 
 def _scan(turning: bool):
-    """The scan stamped at heading THETA_STAMP: measured while turning (beam 0
-    first, 0.16 s before the stamp) or standing still."""
+    """The scan stamped at heading THETA_STAMP, as the virtual scanner casts it:
+    measured while turning on the spot (beam 0 first, 0.16 s before the
+    stamp; the sensor, 12 cm ahead of the robot's centre, swings with the
+    turn) or standing still."""
     angles = PB9_01.beam_angles_rad
     frac = np.arange(PB9_01.n_beams) / (PB9_01.n_beams - 1)
     lag = PB9_01.sweep_s * (1.0 - frac) if turning else np.zeros_like(frac)
-    return _ranges(THETA_STAMP - TURN_RAD_S * lag + angles)
+    theta = THETA_STAMP - TURN_RAD_S * lag
+    mx = PB9_01.mount.x_cm
+    return _ranges(CX + mx * np.cos(theta), CY + mx * np.sin(theta), theta + angles)
 
 
 def _map(mapping: str, deskew: bool, turning: bool) -> Mapper:
-    s = MapperSettings(mapping=mapping, correction="raw", deskew=deskew, mount=MountPose(0.0, 0.0, 0.0))
+    s = MapperSettings(mapping=mapping, correction="raw", deskew=deskew)
     m = Mapper(s)
     before = THETA_STAMP - (TURN_RAD_S * PERIOD if turning else 0.0)
     # the previous scan, one period before: its pose starts the sweep (no returns: maps nothing)
@@ -55,7 +59,9 @@ def _wall_cells(m: Mapper) -> set:
     rows, cols = np.nonzero(occ)
     x = g.x0_cm + cols * g.cell_cm
     y = g.y0_cm - rows * g.cell_cm
-    bearing = np.arctan2(y - CY, x - CX) - THETA_STAMP
+    sx = CX + PB9_01.mount.x_cm * math.cos(THETA_STAMP)
+    sy = CY + PB9_01.mount.x_cm * math.sin(THETA_STAMP)
+    bearing = np.arctan2(y - sy, x - sx) - THETA_STAMP
     bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
     keep = np.abs(bearing) < math.radians(78.0)
     return set(zip(rows[keep].tolist(), cols[keep].tolist()))
@@ -127,10 +133,10 @@ def test_deskewed_runs_steps_two_threads_and_the_numpy_kernels_agree(lecture, ma
     # a state taken mid-run goes on deskewing from the scan before it
     np.testing.assert_array_equal(_by_steps(s, P, R, T, split=len(P) // 2).grid.log_odds,
                                   want.grid.log_odds)
-    # without time stamps the scans are one scan period apart, as in this log
+    # without time stamps the scans are one scan period apart, as in this log (to rounding)
     m = Mapper(s)
     m.run(P, R)
-    np.testing.assert_array_equal(m.grid.log_odds, want.grid.log_odds)
+    np.testing.assert_allclose(m.grid.log_odds, want.grid.log_odds, rtol=1e-9, atol=1e-9)
     nf.use_until_compiled()
     try:
         plain = _by_steps(s, P, R, T)
@@ -141,7 +147,7 @@ def test_deskewed_runs_steps_two_threads_and_the_numpy_kernels_agree(lecture, ma
 
 
 def test_a_long_gap_since_the_previous_scan_is_not_deskewed():
-    s = MapperSettings(correction="raw", deskew=True, mount=MountPose(0.0, 0.0, 0.0))
+    s = MapperSettings(correction="raw", deskew=True)
     a, b = Mapper(s), Mapper(dataclass_replace(s, deskew=False))
     for m in (a, b):
         m.step((CX, CY, 0.0), np.full(PB9_01.n_beams, np.nan), 0.0)
