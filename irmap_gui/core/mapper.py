@@ -121,6 +121,21 @@ def _sweep_of(spec: SensorSpec):
     return sweep, beam_times(0.0, int(spec.n_beams), 1.0, direction, "end")
 
 
+def _twist(a, b, dt: float) -> tuple[float, float, float]:
+    """(v_x, v_y, w): the constant-velocity SE(2) motion from pose ``a`` to
+    ``b`` in ``dt`` s, in ``a``'s frame (as ``core.pose.se2.log``)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
+    x, y = c * dx + s * dy, -s * dx + c * dy
+    th = (float(b[2] - a[2]) + math.pi) % (2.0 * math.pi) - math.pi
+    if abs(th) < 1e-9:
+        k = 1.0 - th * th / 12.0
+    else:
+        k = (th / 2.0) / math.tan(th / 2.0)
+    h = th / 2.0
+    return (k * x + h * y) / dt, (-h * x + k * y) / dt, th / dt
+
+
 class Mapper:
     """Occupancy-grid mapper of the paper (or of a baseline, by settings).
 
@@ -593,30 +608,38 @@ class Mapper:
         ok = (dt > 0.0) & (dt <= DESKEW_MAX_GAP_S)
         if not ok.any():
             return self._beam_rows[0], self._beam_rows[1], z
-        from irmap_gui.core.pose import se2
-
-        m = self.mount
+        mx, my = self.mount.x_cm, self.mount.y_cm
         z = z.copy()
         cos_rows = np.repeat(self._beam_rows[0], P.shape[0], axis=0)
         sin_rows = np.repeat(self._beam_rows[1], P.shape[0], axis=0)
         # scan by scan, so that a run computes what steps compute, to the bit
         for j in np.flatnonzero(ok):
             s = int(idx[j])
-            twist = se2.log(se2.between(prev[j], cur[j])) / dt[j]
+            vx, vy, w = _twist(prev[j], cur[j], float(dt[j]))
+            if vx == 0.0 and vy == 0.0 and w == 0.0:
+                continue  # standing still: every beam from the stamp's pose, as without deskew
             tau = min(sweep, float(dt[j])) * unit  # (B,) s before the stamp
-            rel = se2.exp(twist[None, :] * tau[:, None])  # each beam's robot pose in the stamp's frame
-            c, sn = np.cos(rel[:, 2]), np.sin(rel[:, 2])
-            ox = rel[:, 0] + c * m.x_cm - sn * m.y_cm - m.x_cm  # the beam's sensor origin - the stamp's
-            oy = rel[:, 1] + sn * m.x_cm + c * m.y_cm - m.y_cm
-            head = rel[:, 2] + self._angles
+            # each beam's robot pose in the stamp's frame (SE(2) exp of the twist times tau)
+            th = w * tau
+            c, sn = np.cos(th), np.sin(th)
+            if abs(w) * sweep < 1e-9:
+                rx, ry = vx * tau, vy * tau
+            else:
+                sa, ca = sn / w, (1.0 - c) / w  # sin(th)/th and (1 - cos th)/th, times tau
+                rx, ry = sa * vx - ca * vy, ca * vx + sa * vy
+            # the beam's sensor origin, less the stamp's
+            ox = rx + (c * mx - sn * my - mx)
+            oy = ry + (sn * mx + c * my - my)
+            head = th + self._angles
+            hc, hs = np.cos(head), np.sin(head)
             ret = kind[s] == kernels.BEAM_RETURN
             zr = np.where(ret, z[s], 0.0)
-            ex = ox + zr * np.cos(head)
-            ey = oy + zr * np.sin(head)
-            head = np.where(ret, np.arctan2(ey, ex), head)
-            z[s] = np.where(ret, np.hypot(ex, ey), z[s])
-            cos_rows[s] = np.cos(head)
-            sin_rows[s] = np.sin(head)
+            ex = ox + zr * hc
+            ey = oy + zr * hs
+            zn = np.where(ret, np.hypot(ex, ey), 1.0)
+            z[s] = np.where(ret, zn, z[s])
+            cos_rows[s] = np.where(ret, ex / zn, hc)
+            sin_rows[s] = np.where(ret, ey / zn, hs)
         return cos_rows, sin_rows, z
 
     def _map(self, P, corrected, kind, active=None, pose4=None, times=None) -> Region:
