@@ -134,13 +134,15 @@ class MapperSettings:
         world: docs/mapping.md, "The clamp"). Sessions saved without it load
         with None, the map they were saved with.
     deskew : bool
-        Map each beam in its direction at its own moment of the sweep: the
-        robot's heading interpolated between the previous scan's pose and
-        this one's over the sensor's sweep (``SensorSpec.sweep_s``, beam 0
-        first, the time stamp at the sweep's end), so that a scan taken while
-        turning is mapped unbent (docs/mapping.md, "Deskew"). Off: every beam
-        from the pose at the scan's time stamp, as the paper. Sessions saved
-        without it load with it off.
+        Map each beam from the sensor's pose at its own moment of the sweep:
+        the motion between the previous mapped scan's pose and this one's,
+        at constant velocity, spread over the sensor's sweep
+        (``SensorSpec.sweep_s``, beam 0 first, the time stamp at the sweep's
+        end), so that a scan taken while turning or driving is mapped
+        unbent. Default on (measured on every bundled world: docs/mapping.md,
+        "Deskew"). Off: every beam from the pose at the scan's time stamp,
+        as in the paper. Sessions saved without it load with it off, the map
+        they were saved with.
     """
 
     cell_cm: float = 5.0
@@ -160,7 +162,7 @@ class MapperSettings:
     max_size_cm: float = 20000.0
     extent_sigma: float = 2.0
     bayes_clamp_high: float | None = 50.0
-    deskew: bool = False
+    deskew: bool = True
 
     # -- derived -------------------------------------------------------------
     @property

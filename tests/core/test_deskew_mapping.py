@@ -86,10 +86,11 @@ def test_a_scan_taken_while_turning_maps_the_walls_of_one_taken_standing_still(m
     assert _wall_cells(_map(mapping, True, False)) == still
 
 
-def test_deskew_is_a_checked_setting_saved_and_off_for_settings_saved_before_it():
-    assert MapperSettings().deskew is False
-    d = MapperSettings(deskew=True).validate().to_dict()
+def test_deskew_is_a_checked_setting_on_by_default_and_off_for_settings_saved_before_it():
+    assert MapperSettings().deskew is True
+    d = MapperSettings().validate().to_dict()
     assert d["deskew"] is True and MapperSettings.from_dict(d).deskew is True
+    assert MapperSettings.from_dict({**d, "deskew": False}).deskew is False
     del d["deskew"]
     assert MapperSettings.from_dict(d).deskew is False
     with pytest.raises(SettingsError) as info:
@@ -124,7 +125,7 @@ def test_deskewed_runs_steps_two_threads_and_the_numpy_kernels_agree(lecture, ma
     P, R, T = lecture
     s = MapperSettings(mapping=mapping, deskew=True)
     want = _by_steps(s, P, R, T)
-    off = _by_steps(MapperSettings(mapping=mapping), P, R, T)
+    off = _by_steps(MapperSettings(mapping=mapping, deskew=False), P, R, T)
     assert not np.array_equal(want.grid.log_odds, off.grid.log_odds)  # the lecture run turns
     for threads in (1, 2):
         m = Mapper(s, threads=threads)

@@ -442,8 +442,11 @@ def test_a_session_keeps_deskew_and_one_saved_before_it_maps_without(tmp_path):
 
     from irmap_gui.core.settings import MapperSettings
 
+    off = tmp_path / "off.irmap"
+    S.save_session(off, replace(make_session(), settings=MapperSettings(deskew=False).to_dict()))
+    assert S.load_session(off).mapper_settings().deskew is False
     new = tmp_path / "new.irmap"
-    S.save_session(new, replace(make_session(), settings=MapperSettings(deskew=True).to_dict()))
+    S.save_session(new, replace(make_session(), settings=MapperSettings().to_dict()))
     assert S.load_session(new).mapper_settings().deskew is True
     old = tmp_path / "old.irmap"
 
