@@ -61,7 +61,8 @@ def compare_workloads(n_scans: int, seed: int):
     for name, sensor in (("paper path", "pb9-01"), ("scattered", "pb9-01"), ("lms200 8 m", "lms200"),
                          ("urg-04lx", "urg-04lx")):
         spec = load_sensor(sensor)
-        base = settings_for(spec, MapperSettings(mapping="bayes", correction="raw"))
+        # the kernels compared as they trace a scan: no deskew (the plain ones have none)
+        base = settings_for(spec, MapperSettings(mapping="bayes", correction="raw", deskew=False))
         margin = spec.r_max_cm + 20.0
         if name == "scattered":
             # 92 beams over 162 deg; poses over the whole 17.5 m square, the

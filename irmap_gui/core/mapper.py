@@ -265,7 +265,7 @@ class Mapper:
         # for scans given without a time (one scan period apart)
         self._prev_pose = None
         self._prev_t = None
-        self._clock = 0.0
+        self._clock, self._clock_n = 0.0, 0
 
     def get_state(self, *, compact: bool = False) -> dict:
         """The complete mapping state as plain values (arrays are copies).
@@ -284,7 +284,8 @@ class Mapper:
         }
         if self._sweep is not None and self._prev_pose is not None:
             # the next scan's deskew starts from here
-            state["deskew_from"] = [*map(float, self._prev_pose), float(self._prev_t), float(self._clock)]
+            state["deskew_from"] = [*map(float, self._prev_pose), float(self._prev_t), float(self._clock),
+                                    int(self._clock_n)]
         if not compact:
             state["log_odds"] = g.log_odds.copy()
             state["counts"] = g.counts.copy()
@@ -335,10 +336,12 @@ class Mapper:
         frm = state.get("deskew_from")
         if frm is not None:
             try:
-                x, y, t, pt, clock = (float(v) for v in frm)
+                x, y, t, pt, clock, count = (float(v) for v in frm)
             except (TypeError, ValueError):
-                raise ValueError(f"mapper state: deskew_from {frm!r} is not (x, y, theta, t, clock)") from None
-            self._prev_pose, self._prev_t, self._clock = np.array([x, y, t]), pt, clock
+                raise ValueError(f"mapper state: deskew_from {frm!r} is not "
+                                 "(x, y, theta, t, clock, count)") from None
+            self._prev_pose, self._prev_t = np.array([x, y, t]), pt
+            self._clock, self._clock_n = clock, int(count)
         self.grid_generation += 1
         self.last_region = EMPTY_REGION
         self._has_local = False
@@ -567,13 +570,16 @@ class Mapper:
         """(n,) time stamps of the next ``n`` scans (the given ones, or one scan
         period apart after the last), the clock moved to the last."""
         if times_s is None:
-            t = self._clock + float(self.spec.scan_period_s) * np.arange(1, n + 1)
-        else:
-            t = np.asarray(times_s, dtype=np.float64).reshape(-1)
-            if t.shape != (n,):
-                raise ValueError(f"{n} scans need {n} time stamps, got {t.shape[0]}")
+            # counted from the last given stamp, so that steps and a run agree to the bit
+            k = self._clock_n + np.arange(1, n + 1)
+            t = self._clock + float(self.spec.scan_period_s) * k
+            self._clock_n += n
+            return t
+        t = np.asarray(times_s, dtype=np.float64).reshape(-1)
+        if t.shape != (n,):
+            raise ValueError(f"{n} scans need {n} time stamps, got {t.shape[0]}")
         if n:
-            self._clock = float(t[-1])
+            self._clock, self._clock_n = float(t[-1]), 0
         return t
 
     def _deskewed(self, P, active, times, z, kind):

@@ -76,9 +76,9 @@ def test_two_sigma_maps_a_replay_bit_for_bit_as_before():
 
     replay = Replay(SAMPLE_LOG)
     d = MapperSettings().to_dict()
-    del d["extent_sigma"], d["bayes_clamp_high"]  # as a session saved before the fields existed
+    del d["extent_sigma"], d["bayes_clamp_high"], d["deskew"]  # as a session saved before the fields existed
     maps = []
-    old = MapperSettings(bayes_clamp_high=None)  # the clamp of that time
+    old = MapperSettings(bayes_clamp_high=None, deskew=False)  # the clamp of that time, no deskew
     for settings in (old, replace(old, extent_sigma=2.0), MapperSettings.from_dict(d)):
         m = Mapper(settings)
         for scan in replay.iter_scans(0, 150):

@@ -17,7 +17,7 @@ from irmap_gui.core.sensors import load_sensor, settings_for
 
 def _case(kind, mapping, n_scans=25, seed=3):
     spec = load_sensor("lms200" if kind == "lms200" else "pb9-01")
-    s = settings_for(spec, MapperSettings(mapping=mapping, correction="raw"))
+    s = settings_for(spec, MapperSettings(mapping=mapping, correction="raw", deskew=False))
     margin = spec.r_max_cm + 20.0
     if kind == "scattered":
         s = dataclasses.replace(s, size_cm=1750.0 + 2 * margin).validate()

@@ -10,9 +10,9 @@ def test_round_trip_keeps_every_field():
     s = MapperSettings(alpha=0.2, mapping="inverse", correction="raw", origin_cm=(1.0, -2.0),
                        mount=MountPose(x_cm=3.0, y_cm=0.0, theta_rad=0.1)).validate()
     assert MapperSettings.from_dict(s.to_dict()) == s
-    # missing fields take the defaults, except the Bayesian map's upper bound:
-    # settings saved before it existed keep the clamp they were mapped with
-    assert MapperSettings.from_dict({}) == MapperSettings(bayes_clamp_high=None)
+    # missing fields take the defaults, except the Bayesian map's upper bound and deskew:
+    # settings saved before they existed keep the map they were mapped with
+    assert MapperSettings.from_dict({}) == MapperSettings(bayes_clamp_high=None, deskew=False)
 
 
 @pytest.mark.parametrize("d, field", [
