@@ -38,5 +38,5 @@ def straight_map(log_path, n_scans=None, settings=None):
     stop = replay.n_scans if n_scans is None else n_scans
     for scan in replay.iter_scans(0, stop):
         if scan.pose is not None:
-            mapper.step(scan.pose, scan.ranges_cm)
+            mapper.step(scan.pose, scan.ranges_cm, scan.t_s)
     return mapper.grid

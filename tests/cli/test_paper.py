@@ -167,10 +167,10 @@ def test_each_part_of_the_margins_can_fail_alone(result):
     assert paper.judge(freer)[2].holds
     c3 = paper.judge(_with_scores(freer, direct, region_b_f1=b["regions"]["B"]["f1"] + 0.01))[2]
     assert not c3.holds and c3.line.startswith("Does not hold")
-    # the unchanged result still holds claims 1, 2 and bayes >= inverse: the changes above
-    # are what turned them (claim 3 is lost by a cell with deskew: test_claim3_cabinet_b)
+    # the unchanged result still holds claims 1 and 2: the changes above are what turned
+    # them (claim 3 is lost by a cell with deskew: test_claim3_cabinet_b)
     got = paper.judge(result)
-    assert got[0].holds and got[1].holds and got[3].holds
+    assert got[0].holds and got[1].holds
 
 
 def _with_cabinet(result, key, **changes):

@@ -89,9 +89,9 @@ def test_map_out_holds_the_grid_of_the_live_path(capsys, log_path, tmp_path):
     mapper = Mapper(MapperSettings())
     for f in dec.feed(b"".join(lines)):
         for s in asm.push(f):
-            mapper.step(s.pose, s.ranges_cm)
+            mapper.step(s.pose, s.ranges_cm, s.t_s)
     for s in asm.flush_scans():
-        mapper.step(s.pose, s.ranges_cm)
+        mapper.step(s.pose, s.ranges_cm, s.t_s)
     assert np.array_equal(log_odds, mapper.grid.log_odds)
     assert np.array_equal(counts, mapper.grid.counts)
     assert frame == (mapper.grid.cell_cm, mapper.grid.x0_cm, mapper.grid.y0_cm)

@@ -91,7 +91,7 @@ def test_slam_optimises_then_remaps(scans):
     # the map is the re-map at those poses
     again = Mapper(s)
     for sc, p in zip(scans, run.poses):
-        again.step(tuple(p), sc.ranges_cm)
+        again.step(tuple(p), sc.ranges_cm, sc.t_s)
     assert np.array_equal(again.grid.log_odds, run.mapper.grid.log_odds)
 
 

@@ -32,7 +32,7 @@ def _straight(path, settings):
     log = open_log_file(path)
     m = Mapper(settings, spec=log.spec)
     for s in log.iter_scans():
-        m.step(s.pose, s.ranges_cm)
+        m.step(s.pose, s.ranges_cm, s.t_s)
     return m.grid
 
 
