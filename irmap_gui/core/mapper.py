@@ -103,6 +103,39 @@ def _as_pose(pose) -> tuple[float, float, float]:
     return x, y, t
 
 
+#: Deskew only across a gap of at most this long since the previous mapped
+#: scan (s): over a longer one its pose says little of the motion in this sweep.
+DESKEW_MAX_GAP_S = 1.0
+
+
+def _sweep_of(spec: SensorSpec):
+    """``(sweep_s, unit)``: the sensor's sweep time and each beam's time within
+    a sweep of 1 s relative to the scan's stamp (the end: <= 0), or None when
+    the sensor measures all beams at once."""
+    from irmap_gui.core.pose.deskew import beam_times
+
+    sweep = float(getattr(spec, "sweep_s", 0.0))
+    if not sweep > 0.0:
+        return None
+    direction = -1 if getattr(spec, "sweep", "ccw") == "cw" else 1
+    return sweep, beam_times(0.0, int(spec.n_beams), 1.0, direction, "end")
+
+
+def _twist(a, b, dt: float) -> tuple[float, float, float]:
+    """(v_x, v_y, w): the constant-velocity SE(2) motion from pose ``a`` to
+    ``b`` in ``dt`` s, in ``a``'s frame (as ``core.pose.se2.log``)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
+    x, y = c * dx + s * dy, -s * dx + c * dy
+    th = (float(b[2] - a[2]) + math.pi) % (2.0 * math.pi) - math.pi
+    if abs(th) < 1e-9:
+        k = 1.0 - th * th / 12.0
+    else:
+        k = (th / 2.0) / math.tan(th / 2.0)
+    h = th / 2.0
+    return (k * x + h * y) / dt, (-h * x + k * y) / dt, th / dt
+
+
 class Mapper:
     """Occupancy-grid mapper of the paper (or of a baseline, by settings).
 
@@ -167,8 +200,12 @@ class Mapper:
         mount.validate()
         self.mount = mount
         angles = spec.beam_angles_rad + mount.theta_rad
+        self._angles = angles
         self._beam_cos = np.ascontiguousarray(np.cos(angles))
         self._beam_sin = np.ascontiguousarray(np.sin(angles))
+        # the kernel's rows of beam directions: one shared by every scan unless deskewed
+        self._beam_rows = (self._beam_cos[None, :].copy(), self._beam_sin[None, :].copy())
+        self._sweep = _sweep_of(spec) if s.deskew else None
         self.n_beams = int(spec.n_beams)
         self._mode = _MODE[s.mapping]
         self._lo, self._hi = s.clamp_for_mapping
@@ -226,6 +263,11 @@ class Mapper:
         self._ws.clear()
         self._has_local = False
         self._last_shift = None
+        # the last mapped scan's pose and time (the deskew's start), and the clock
+        # for scans given without a time (one scan period apart)
+        self._prev_pose = None
+        self._prev_t = None
+        self._clock, self._clock_n = 0.0, 0
 
     def get_state(self, *, compact: bool = False) -> dict:
         """The complete mapping state as plain values (arrays are copies).
@@ -242,6 +284,10 @@ class Mapper:
             "y0_cm": g.y0_cm,
             "stats": self.stats.as_dict(),
         }
+        if self._sweep is not None and self._prev_pose is not None:
+            # the next scan's deskew starts from here
+            state["deskew_from"] = [*map(float, self._prev_pose), float(self._prev_t), float(self._clock),
+                                    int(self._clock_n)]
         if not compact:
             state["log_odds"] = g.log_odds.copy()
             state["counts"] = g.counts.copy()
@@ -288,6 +334,16 @@ class Mapper:
         g.counts = np.ascontiguousarray(co)
         self.grid = g
         self.stats = st
+        self._prev_pose = self._prev_t = None
+        frm = state.get("deskew_from")
+        if frm is not None:
+            try:
+                x, y, t, pt, clock, count = (float(v) for v in frm)
+            except (TypeError, ValueError):
+                raise ValueError(f"mapper state: deskew_from {frm!r} is not "
+                                 "(x, y, theta, t, clock, count)") from None
+            self._prev_pose, self._prev_t = np.array([x, y, t]), pt
+            self._clock, self._clock_n = clock, int(count)
         self.grid_generation += 1
         self.last_region = EMPTY_REGION
         self._has_local = False
@@ -390,7 +446,7 @@ class Mapper:
         return Region(r - h, r + h + 1, c - h, c + h + 1)
 
     # -- mapping ---------------------------------------------------------------
-    def step(self, pose, ranges_cm) -> Region:
+    def step(self, pose, ranges_cm, t_s: float | None = None) -> Region:
         """Map one scan.
 
         Parameters
@@ -400,6 +456,10 @@ class Mapper:
             skips the scan (counted in ``stats.scans_skipped``).
         ranges_cm : (n_beams,) array_like
             Raw readings in cm, beam 0 rightmost; NaN = no return.
+        t_s : float, optional
+            The scan's time stamp, for ``settings.deskew`` (the motion since
+            the previous scan per second); default one scan period
+            (``spec.scan_period_s``) after the previous scan.
 
         Returns
         -------
@@ -411,6 +471,7 @@ class Mapper:
         raw = _as_ranges(ranges_cm)
         corrected, kind = self.classify(raw)
         self.last_grew = False
+        stamp = self._stamps(None if t_s is None else [t_s], 1)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)) or abs(x) > 1e9 or abs(y) > 1e9:
             self.stats.scans_skipped += 1
             self.last_region = EMPTY_REGION
@@ -428,14 +489,14 @@ class Mapper:
             self.stats.scans_skipped += 1
             self.last_region = EMPTY_REGION
             return EMPTY_REGION
-        region = self._map(P, corrected[None, :], kind[None, :], pose4=pose4)
+        region = self._map(P, corrected[None, :], kind[None, :], pose4=pose4, times=stamp)
         self.last_raw_cm = raw.copy()
         self.last_corrected_cm = corrected
         self.last_beam_kind = kind
         self.last_pose = Pose(x, y, t)
         return region
 
-    def run(self, poses, ranges_cm) -> Region:
+    def run(self, poses, ranges_cm, times_s=None) -> Region:
         """Map many scans in order: the same result as ``step`` on each.
 
         Parameters
@@ -444,6 +505,9 @@ class Mapper:
             Robot poses (x_cm, y_cm, theta_rad).
         ranges_cm : (N, n_beams) array_like
             Raw readings (cm), NaN = no return.
+        times_s : (N,) array_like, optional
+            The scans' time stamps, for ``settings.deskew``; default one scan
+            period apart (as ``step``'s ``t_s``).
 
         Returns
         -------
@@ -467,6 +531,7 @@ class Mapper:
         self.last_grew = False
         if P.shape[0] == 0:
             return EMPTY_REGION
+        times = self._stamps(times_s, P.shape[0])
         active = np.all(np.isfinite(P), axis=1) & np.all(np.abs(P[:, :2]) <= 1e9, axis=1)
         total = EMPTY_REGION
         if active.any():
@@ -479,14 +544,14 @@ class Mapper:
                 # the batch as a whole does not fit: scan by scan, skipping what cannot
                 for i in range(P.shape[0]):
                     gen = self.grid_generation
-                    region = self.step(P[i], raw[i])
+                    region = self.step(P[i], raw[i], float(times[i]))
                     if self.grid_generation != gen and self._last_shift is not None:
                         total = total.shifted(*self._last_shift)
                     total = total.union(region)
                 self.last_grew = self.grid_generation != grew_before
                 self.last_region = total
                 return total
-            total = self._map(P, corrected, kind, active=active)
+            total = self._map(P, corrected, kind, active=active, times=times)
             last = int(np.flatnonzero(active)[-1])
             self.last_raw_cm = raw[last].copy()
             self.last_corrected_cm = corrected[last]
@@ -510,7 +575,89 @@ class Mapper:
         self.last_grew = True
         return True
 
-    def _map(self, P, corrected, kind, active=None, pose4=None) -> Region:
+    def _stamps(self, times_s, n: int) -> np.ndarray:
+        """(n,) time stamps of the next ``n`` scans (the given ones, or one scan
+        period apart after the last), the clock moved to the last."""
+        if times_s is None:
+            # counted from the last given stamp, so that steps and a run agree to the bit
+            k = self._clock_n + np.arange(1, n + 1)
+            t = self._clock + float(self.spec.scan_period_s) * k
+            self._clock_n += n
+            return t
+        t = np.asarray(times_s, dtype=np.float64).reshape(-1)
+        if t.shape != (n,):
+            raise ValueError(f"{n} scans need {n} time stamps, got {t.shape[0]}")
+        if n:
+            self._clock, self._clock_n = float(t[-1]), 0
+        return t
+
+    def _deskewed(self, P, active, times, z, kind):
+        """The kernel's beam directions (cos, sin) and readings for these scans.
+
+        Without ``deskew``: one shared row of directions, the readings as
+        they are. With it, one row per scan: each beam's sensor pose at its
+        own moment of the sweep (constant velocity since the previous mapped
+        scan, whose pose and time are kept), and each return re-expressed
+        from the sensor's position at the stamp (direction and range to the
+        same end point), so that the kernel, which traces every beam of a
+        scan from one origin, maps the scan unbent.
+        """
+        if self._sweep is None:
+            return self._beam_rows[0], self._beam_rows[1], z
+        sweep, unit = self._sweep
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            return self._beam_rows[0], self._beam_rows[1], z
+        cur = P[idx]
+        t = times[idx]
+        prev = np.empty_like(cur)
+        prev_t = np.empty_like(t)
+        prev[1:], prev_t[1:] = cur[:-1], t[:-1]
+        if self._prev_pose is None:
+            prev[0], prev_t[0] = cur[0], math.nan
+        else:
+            prev[0], prev_t[0] = self._prev_pose, self._prev_t
+        self._prev_pose = cur[-1].copy()
+        self._prev_t = float(t[-1])
+        dt = t - prev_t
+        ok = (dt > 0.0) & (dt <= DESKEW_MAX_GAP_S)
+        if not ok.any():
+            return self._beam_rows[0], self._beam_rows[1], z
+        mx, my = self.mount.x_cm, self.mount.y_cm
+        z = z.copy()
+        cos_rows = np.repeat(self._beam_rows[0], P.shape[0], axis=0)
+        sin_rows = np.repeat(self._beam_rows[1], P.shape[0], axis=0)
+        # scan by scan, so that a run computes what steps compute, to the bit
+        for j in np.flatnonzero(ok):
+            s = int(idx[j])
+            vx, vy, w = _twist(prev[j], cur[j], float(dt[j]))
+            if vx == 0.0 and vy == 0.0 and w == 0.0:
+                continue  # standing still: every beam from the stamp's pose, as without deskew
+            tau = min(sweep, float(dt[j])) * unit  # (B,) s before the stamp
+            # each beam's robot pose in the stamp's frame (SE(2) exp of the twist times tau)
+            th = w * tau
+            c, sn = np.cos(th), np.sin(th)
+            if abs(w) * sweep < 1e-9:
+                rx, ry = vx * tau, vy * tau
+            else:
+                sa, ca = sn / w, (1.0 - c) / w  # sin(th)/th and (1 - cos th)/th, times tau
+                rx, ry = sa * vx - ca * vy, ca * vx + sa * vy
+            # the beam's sensor origin, less the stamp's
+            ox = rx + (c * mx - sn * my - mx)
+            oy = ry + (sn * mx + c * my - my)
+            head = th + self._angles
+            hc, hs = np.cos(head), np.sin(head)
+            ret = kind[s] == kernels.BEAM_RETURN
+            zr = np.where(ret, z[s], 0.0)
+            ex = ox + zr * hc
+            ey = oy + zr * hs
+            zn = np.where(ret, np.hypot(ex, ey), 1.0)
+            z[s] = np.where(ret, zn, z[s])
+            cos_rows[s] = np.where(ret, ex / zn, hc)
+            sin_rows[s] = np.where(ret, ey / zn, hs)
+        return cos_rows, sin_rows, z
+
+    def _map(self, P, corrected, kind, active=None, pose4=None, times=None) -> Region:
         s = self.settings
         n = P.shape[0]
         if active is None:
@@ -526,11 +673,14 @@ class Mapper:
         # the kernel reads z only where kind == BEAM_RETURN
         z = np.ascontiguousarray(corrected)
         kind = np.ascontiguousarray(kind)
+        if times is None:
+            times = self._stamps(None, n)
+        beam_cos, beam_sin, z = self._deskewed(P, active, times, z, kind)
         g = self.grid
         d_row, d_col = self._shift()
         ws = self._ws
         args = (g.log_odds, g.counts, (g.cell_cm, self._ref[0], self._ref[1], d_row, d_col),
-                pose4, np.ascontiguousarray(active), self._beam_cos, self._beam_sin, z, kind, self._model, ws)
+                pose4, np.ascontiguousarray(active), beam_cos, beam_sin, z, kind, self._model, ws)
         two = self._two
         if two is not None and self._mode == kernels.MODE_BAYES and n >= 2 * two.k_scans:
             two.map(*args)

@@ -89,9 +89,9 @@ def test_map_out_holds_the_grid_of_the_live_path(capsys, log_path, tmp_path):
     mapper = Mapper(MapperSettings(), spec=PB9_01)
     for f in dec.feed(b"".join(lines)):
         for s in asm.push(f):
-            mapper.step(s.pose, s.ranges_cm)
+            mapper.step(s.pose, s.ranges_cm, s.t_s)
     for s in asm.flush_scans():
-        mapper.step(s.pose, s.ranges_cm)
+        mapper.step(s.pose, s.ranges_cm, s.t_s)
     assert np.array_equal(log_odds, mapper.grid.log_odds)
     assert np.array_equal(counts, mapper.grid.counts)
     assert frame == (mapper.grid.cell_cm, mapper.grid.x0_cm, mapper.grid.y0_cm)
@@ -265,7 +265,7 @@ def test_a_replay_keeps_only_the_trajectory_of_its_mapped_scans():
     class NoMapper:
         settings, spec = MapperSettings(pose="odometry"), PB9_01
 
-        def step(self, pose, ranges):
+        def step(self, pose, ranges, t_s=None):
             pass
 
     def scans(n):
