@@ -13,7 +13,7 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (
-    QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
+    QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
     QPushButton, QSizePolicy, QStyle, QToolButton, QVBoxLayout, QWidget,
 )
 
@@ -139,6 +139,9 @@ class SettingsPanel(QWidget):
         self.pose.view().setMinimumWidth(self.pose.view().sizeHintForColumn(0) + 24)
         self.pose.setToolTip("Where each scan's pose comes from: the odometry, or corrected by matching "
                              "the scan against the map (and closing loops); docs/pose.md")
+        self.deskew = QCheckBox("Deskew the sweep")
+        self.deskew.setToolTip("Map every beam from the sensor's pose at its own moment of the sweep "
+                               "(the scanner turns with the robot while it sweeps); docs/mapping.md, Deskew")
         self.mount_x = dspin(-200.0, 200.0, 1.0, 1, " cm", "Sensor position ahead of the robot's centre")
         self.mount_y = dspin(-200.0, 200.0, 1.0, 1, " cm", "Sensor position left of the robot's centre")
         self.mount_theta = dspin(-180.0, 180.0, 1.0, 1, " °", "Sensor heading relative to the robot")
@@ -179,6 +182,7 @@ class SettingsPanel(QWidget):
         poses = QGroupBox("Poses")
         f = QFormLayout(poses)
         f.addRow("Pose", self.pose)
+        f.addRow("", self.deskew)
         mount = QGroupBox("Sensor mounting")
         f = QFormLayout(mount)
         f.addRow("Sensor", self.sensor_label)
@@ -212,6 +216,7 @@ class SettingsPanel(QWidget):
             w.valueChanged.connect(self._edited)
         for w in (self.mapping, self.correction, self.pose):
             w.currentIndexChanged.connect(self._edited)
+        self.deskew.toggled.connect(self._edited)
 
     # -- values ----------------------------------------------------------
     @property
@@ -318,7 +323,7 @@ class SettingsPanel(QWidget):
               "clamp_logodds": (self.clamp_lo.value(), self.clamp_hi.value()), "cell_cm": self.cell.value(),
               "size_cm": self.size.value(), "mapping": self.mapping.currentData(),
               "correction": self.correction.currentData(), "pose": self.pose.currentData(),
-              "mount": self._mount_setting()}
+              "deskew": self.deskew.isChecked(), "mount": self._mount_setting()}
         # a field whose widget still shows the current value (as rounded by
         # the spin box) keeps its exact value: the defaults are not multiples
         # of the spin boxes' steps (the clamp is logit(0.12), logit(0.97))
@@ -347,7 +352,7 @@ class SettingsPanel(QWidget):
 
     def set_settings(self, settings, emit: bool = False) -> None:
         widgets = (self.alpha, self.r_max, self.clamp_lo, self.clamp_hi, self.cell, self.size, self.mapping,
-                   self.correction, self.pose, self.mount_x, self.mount_y, self.mount_theta)
+                   self.correction, self.pose, self.deskew, self.mount_x, self.mount_y, self.mount_theta)
         for w in widgets:
             w.blockSignals(True)
         try:
@@ -362,6 +367,7 @@ class SettingsPanel(QWidget):
             self.mapping.setCurrentIndex(max(self.mapping.findData(getattr(settings, "mapping", "bayes")), 0))
             self.correction.setCurrentIndex(max(self.correction.findData(getattr(settings, "correction", "nn")), 0))
             self.pose.setCurrentIndex(max(self.pose.findData(getattr(settings, "pose", "auto")), 0))
+            self.deskew.setChecked(bool(getattr(settings, "deskew", False)))
             self._show_mount(settings)
         finally:
             for w in widgets:

@@ -57,6 +57,17 @@ def test_an_invalid_value_is_named_and_not_sent(qtbot, panel):
     assert got == []
 
 
+def test_the_deskew_box_shows_and_sends_the_setting(qtbot, panel):
+    assert panel.deskew.isChecked() == MapperSettings().deskew
+    got = []
+    panel.settings_changed.connect(lambda s, c, spec: got.append(s))
+    panel.deskew.setChecked(not MapperSettings().deskew)
+    qtbot.waitUntil(lambda: len(got) == 1, timeout=5000)
+    assert got[0].deskew is (not MapperSettings().deskew)
+    panel.set_settings(MapperSettings(deskew=False))
+    assert not panel.deskew.isChecked() and panel.validated()[0].deskew is False
+
+
 def test_set_settings_round_trip(panel):
     s = MapperSettings(cell_cm=10.0, size_cm=2000.0, alpha=0.05, r_max_cm=280.0,
                        clamp_logodds=(-4.0, 4.0), mapping="inverse", correction="raw",
