@@ -151,7 +151,8 @@ def _fuzz(budget_s: float, tmp: Path) -> list[tuple[str, int, int]]:
     return results
 
 
-def _decoder_fuzz(budget_s: float, tmp: Path, nice: int = 0, atheris_share: float = 0.1) -> list:
+def _decoder_fuzz(budget_s: float, tmp: Path, nice: int = 0, atheris_share: float = 0.1,
+                  seed: int = 11) -> list:
     """The mutation loop and atheris over every decoder and reader (``fuzz.Result`` rows)."""
     import fuzz
 
@@ -159,7 +160,7 @@ def _decoder_fuzz(budget_s: float, tmp: Path, nice: int = 0, atheris_share: floa
         n = sum(r.inputs for r in results)
         print(f"  ... {n:,} decoder inputs so far", file=sys.stderr, flush=True)
 
-    results = fuzz.run_loop(tmp, seconds=(0.9 - atheris_share) * budget_s, seed=11, save_dir=tmp / "findings",
+    results = fuzz.run_loop(tmp, seconds=(0.9 - atheris_share) * budget_s, seed=seed, save_dir=tmp / "findings",
                             progress=progress)
     if fuzz.atheris_available():
         names = [r.name for r in results]
@@ -188,10 +189,11 @@ def _memory_rows(tmp: Path, mb: float) -> list:
     return rows
 
 
-def _fuzz_rows(budget_s: float, tmp: Path, nice: int = 0, atheris_share: float = 0.1) -> list:
+def _fuzz_rows(budget_s: float, tmp: Path, nice: int = 0, atheris_share: float = 0.1,
+               seed: int = 11) -> list:
     rows = []
     total = 0
-    for r in _decoder_fuzz(budget_s, tmp, nice, atheris_share):
+    for r in _decoder_fuzz(budget_s, tmp, nice, atheris_share, seed):
         total += r.inputs
         bad = r.unhandled + r.chunking + r.hangs
         fig = (f"{r.inputs:>10,} inputs, {r.unhandled} unhandled, {r.chunking} chunking, "
@@ -239,6 +241,9 @@ def main(argv=None) -> int:
     ap.add_argument("--nice", type=int, default=0, help="niceness of the atheris children")
     ap.add_argument("--atheris-share", type=float, default=0.1,
                     help="share of --budget for atheris, when installed (default 0.1)")
+    ap.add_argument("--seed", type=int, default=11,
+                    help="seed of the mutation loop (default 11): another seed, other inputs, so that "
+                         "runs add up")
     args = ap.parse_args(argv)
     rows = _Rows()
     with tempfile.TemporaryDirectory() as td:
@@ -247,7 +252,7 @@ def main(argv=None) -> int:
             rows += _memory_rows(tmp / "memory", args.mem_mb)
             return 0 if all(ok for _, _, ok in rows) else 1
         if args.fuzz_only:
-            rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share)
+            rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share, args.seed)
             return 0 if all(ok for _, _, ok in rows) else 1
         t0 = time.perf_counter()
         n = max(args.sessions - 312, 0)
@@ -287,7 +292,7 @@ def main(argv=None) -> int:
                  r["warning_lines"] <= 100),
             ]
         rows += _memory_rows(tmp / "memory", args.mem_mb)
-        rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share)
+        rows += _fuzz_rows(args.budget, tmp, args.nice, args.atheris_share, args.seed)
     return 0 if all(ok for _, _, ok in rows) else 1
 
 
