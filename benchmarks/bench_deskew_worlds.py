@@ -67,8 +67,9 @@ def beam_by_beam(log: Path, origin: bool) -> dict:
     from irmap_gui.core.scan import Pose
     from irmap_gui.device.world import World
     from irmap_gui.pipeline.offline import load_scans, score_map, true_poses_for
+    from irmap_gui.core.spec import PB9_01
 
-    scans, replay = load_scans(log, pose="odometry")
+    scans, replay = load_scans(log, PB9_01, pose="odometry")
     spec, world = replay.spec, World.load(replay.meta["world"])
     true = [Pose(*map(float, p)) for p in true_poses_for(log, scans)]
     mapper = Mapper(MapperSettings(correction="nn", r_max_cm=spec.r_max_cm, pose="odometry").validate(),

@@ -43,7 +43,7 @@ def _scan(turning: bool):
 
 def _map(mapping: str, deskew: bool, turning: bool) -> Mapper:
     s = MapperSettings(mapping=mapping, correction="raw", deskew=deskew)
-    m = Mapper(s)
+    m = Mapper(s, spec=PB9_01)
     before = THETA_STAMP - (TURN_RAD_S * PERIOD if turning else 0.0)
     # the previous scan, one period before: its pose starts the sweep (no returns: maps nothing)
     m.step((CX, CY, before), np.full(PB9_01.n_beams, np.nan), 10.0)
@@ -112,7 +112,7 @@ def lecture():
 
 
 def _by_steps(settings, P, R, T, split=None):
-    m = Mapper(settings)
+    m = Mapper(settings, spec=PB9_01)
     for k in range(len(P)):
         if k == split:
             m = m.copy()  # through get_state / set_state
@@ -128,14 +128,14 @@ def test_deskewed_runs_steps_two_threads_and_the_numpy_kernels_agree(lecture, ma
     off = _by_steps(MapperSettings(mapping=mapping, deskew=False), P, R, T)
     assert not np.array_equal(want.grid.log_odds, off.grid.log_odds)  # the lecture run turns
     for threads in (1, 2):
-        m = Mapper(s, threads=threads)
+        m = Mapper(s, spec=PB9_01, threads=threads)
         m.run(P, R, T)
         np.testing.assert_array_equal(m.grid.log_odds, want.grid.log_odds)
     # a state taken mid-run goes on deskewing from the scan before it
     np.testing.assert_array_equal(_by_steps(s, P, R, T, split=len(P) // 2).grid.log_odds,
                                   want.grid.log_odds)
     # without time stamps the scans are one scan period apart, as in this log (to rounding)
-    m = Mapper(s)
+    m = Mapper(s, spec=PB9_01)
     m.run(P, R)
     np.testing.assert_allclose(m.grid.log_odds, want.grid.log_odds, rtol=1e-9, atol=1e-9)
     nf.use_until_compiled()
@@ -149,7 +149,7 @@ def test_deskewed_runs_steps_two_threads_and_the_numpy_kernels_agree(lecture, ma
 
 def test_a_long_gap_since_the_previous_scan_is_not_deskewed():
     s = MapperSettings(correction="raw", deskew=True)
-    a, b = Mapper(s), Mapper(dataclass_replace(s, deskew=False))
+    a, b = Mapper(s, spec=PB9_01), Mapper(dataclass_replace(s, deskew=False), spec=PB9_01)
     for m in (a, b):
         m.step((CX, CY, 0.0), np.full(PB9_01.n_beams, np.nan), 0.0)
         m.step((CX, CY, THETA_STAMP), _scan(False), 5.0)
