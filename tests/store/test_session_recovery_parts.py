@@ -119,3 +119,31 @@ def test_a_file_cut_inside_a_late_member_never_passes_for_a_whole_session(saved,
         rec, _ = S.recover_session(p)
         assert rec.session() is None, cut
         assert rec.log_complete and rec.sensor == s.sensor
+
+
+def test_a_directory_ended_early_by_a_damaged_length_is_not_taken_as_the_whole_list(saved, tmp_path):
+    # one bit more in a directory entry's name length makes zipfile stop reading the
+    # directory there, without an error: the members after it are then simply not listed
+    import struct
+
+    path, s = saved
+    data = bytearray(path.read_bytes())
+    at = data.find(b"PK\x01\x02")
+    entries = []
+    while at >= 0:
+        n, m, k = struct.unpack_from("<HHH", data, at + 28)
+        entries.append((at, bytes(data[at + 46:at + 46 + n]).decode()))
+        at = data.find(b"PK\x01\x02", at + 46 + n + m + k)
+    at, name = next((a, n) for a, n in entries if n == M_CORRECTED)
+    data[at + 28] += 64    # the corrected poses' entry: its name now runs over the entries after it
+    bad = tmp_path / "bad.irmap"
+    bad.write_bytes(bytes(data))
+    with zipfile.ZipFile(bad) as zf:
+        assert M_CORRECTED not in zf.namelist() and "view.json" not in zf.namelist()
+    rec, problems = S.recover_session(bad)
+    assert any("directory damaged" in p for p in problems)
+    whole = rec.session()
+    # the parts come from the local headers instead, every one intact, so the session is whole
+    assert whole is not None
+    _equal(whole, s)
+    assert whole.view == s.view

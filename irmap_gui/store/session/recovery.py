@@ -258,6 +258,17 @@ def _map(f, size: int):
         return f.read(min(size, MAX_TOTAL_BYTES + (1 << 20)))
 
 
+_END_SIG = b"PK\x05\x06"
+
+
+def _directory_entry_count(buf) -> int | None:
+    """The number of members the archive's end record names (None: no end record)."""
+    at = buf.rfind(_END_SIG, max(0, len(buf) - 22 - 0xFFFF))
+    if at < 0 or at + 22 > len(buf):
+        return None
+    return struct.unpack_from("<H", buf, at + 10)[0]
+
+
 def recover_session(path) -> tuple[RecoveredSession, list[str]]:
     """Salvage what can be read from a damaged or truncated session.
 
@@ -314,6 +325,14 @@ def _recover(path, f, buf, problems) -> tuple[RecoveredSession, list[str]]:
             if len(infos) > MAX_MEMBERS:
                 raise zipfile.BadZipFile(f"{len(infos)} members, more than a session holds")
             directory_whole = True
+            named = _directory_entry_count(buf)
+            if named != len(infos):
+                # a damaged length field ends the directory early (zipfile reads no
+                # further, silently): the members after it are unknown, not absent
+                directory_whole = False
+                problems.append(str(SessionError(
+                    path, f"archive directory damaged: it names {named} members, "
+                    f"{len(infos)} could be read; reading members one by one")))
             for info in infos:
                 declared.add(info.filename)
                 if info.filename not in MEMBERS_V1 or info.filename in pieces:
