@@ -59,6 +59,11 @@ def add_parser(subparsers) -> None:
                    help="at most N scans per simulated run (default: each world's standard run)")
     p.add_argument("--no-drift", action="store_true", dest="no_drift",
                    help="skip the drift section (lecture room and loop world with drifting odometry)")
+    p.add_argument("--deskew", choices=("on", "off"), default="off",
+                   help="map each beam from its own moment of the sweep (MapperSettings.deskew). "
+                        "Default off: the paper maps every scan from one pose, and the report is its "
+                        "experiment; 'on' judges the claims as the app maps by default "
+                        "(docs/mapping.md, Deskew)")
     add_pose_argument(p)
     add_overwrite_argument(p, "the report already in OUT")
     p.add_argument("--json", action="store_true",
@@ -88,7 +93,8 @@ def _worlds_plan(args):
             raise UserError(f"--worlds: world {name!r} has no path for the robot to drive")
     if args.scans is not None and args.scans < 10:
         raise UserError(f"--scans must be at least 10, got {args.scans}")
-    return WorldsPlan(worlds=names, scans=args.scans, drift=not args.no_drift)
+    return WorldsPlan(worlds=names, scans=args.scans, drift=not args.no_drift,
+                      deskew=args.deskew == "on")
 
 
 def _simulator(folder: Path):
@@ -141,7 +147,8 @@ def run(args) -> int:
             bar.close()
 
     res = reproduce(inputs, seed=args.seed, restarts=args.restarts, sweep=not args.no_sweep,
-                    keep_maps=not args.json, progress=say, on_map=on_map, pose=args.pose)
+                    keep_maps=not args.json, progress=say, on_map=on_map, pose=args.pose,
+                    deskew=plan.deskew)
     # always: the lecture room's own bayes >= inverse line is judged here too
     with tempfile.TemporaryDirectory(prefix="irmap-paper-") as tmp:
         res.worlds = reproduce_worlds(res, _simulator(Path(tmp)), plan, keep_maps=not args.json,
@@ -154,7 +161,7 @@ def run(args) -> int:
         return EXIT_OK if held else EXIT_CHECK_FAILED
     say("drawing the figures and writing the report")
     command = "irmap paper --out " + (str(args.out) if args.out != "." else ".") \
-        + (" -f" if args.overwrite else "")
+        + (" --deskew on" if plan.deskew else "") + (" -f" if args.overwrite else "")
     md = write_report(out, res, command=command)
     for c in res.claims:
         print(f"claim {c.number}: {c.line}")

@@ -82,14 +82,10 @@ def test_report_follows_the_mappers_default_no_return_rule():
 @pytest.mark.slow
 def test_claim3_cabinet_b(result):
     c3 = result.claim(3)
+    assert c3.holds, c3.line
     dm, bm = result.map("trained", "direct"), result.map("trained", "bayes", "skip")
     d, b = dm.cabinet, bm.cabinet
-    # with deskew (the mapper's default) the direct map frees about as few cells at B as the
-    # Bayesian one and the claim is lost by a cell (docs/mapping.md, Deskew); the verdict is
-    # what the measures say
-    assert c3.holds == (b["wrongly_free"] < d["wrongly_free"]
-                        and bm.scores["regions"]["B"]["f1"] >= dm.scores["regions"]["B"]["f1"]), c3.line
-    assert abs(b["wrongly_free"] - d["wrongly_free"]) <= 3, c3.line
+    assert b["wrongly_free"] < d["wrongly_free"]
     assert bm.scores["regions"]["B"]["f1"] >= dm.scores["regions"]["B"]["f1"]
     assert d["face_cells"] > 10  # the run does see the cabinet's face
     # the line states plainly what each no-return rule gives, holding or not
@@ -161,23 +157,11 @@ def test_each_part_of_the_margins_can_fail_alone(result):
     # claim 2: a direct map within 0.1 in F1, precision gap unchanged
     c2 = paper.judge(_with_scores(result, direct, f1=b["f1"] - 0.05))[1]
     assert not c2.holds and c2.measured["gain_precision"] >= paper.CLAIM2_PRECISION_GAIN
-    # claim 3, from a direct map that frees more cells at B than the Bayesian one (so that
-    # the claim holds): one that scores region B better, wrongly freed cells unchanged
-    freer = _with_cabinet(result, direct, wrongly_free=result.map("trained", "bayes").cabinet["wrongly_free"] + 5)
-    assert paper.judge(freer)[2].holds
-    c3 = paper.judge(_with_scores(freer, direct, region_b_f1=b["regions"]["B"]["f1"] + 0.01))[2]
+    # claim 3: a direct map that scores region B better, wrongly freed cells unchanged
+    c3 = paper.judge(_with_scores(result, direct, region_b_f1=b["regions"]["B"]["f1"] + 0.01))[2]
     assert not c3.holds and c3.line.startswith("Does not hold")
-    # the unchanged result still holds claims 1 and 2: the changes above are what turned
-    # them (claim 3 is lost by a cell with deskew: test_claim3_cabinet_b)
-    got = paper.judge(result)
-    assert got[0].holds and got[1].holds
-
-
-def _with_cabinet(result, key, **changes):
-    """A copy of ``result`` whose map ``key`` has some cabinet measures changed."""
-    maps = [dataclasses.replace(m, cabinet={**m.cabinet, **changes})
-            if (m.corrector, m.mapping, m.no_return) == key else m for m in result.maps]
-    return dataclasses.replace(result, maps=maps)
+    # the unchanged result still holds them: the changes above are what turned them
+    assert all(c.holds for c in paper.judge(result))
 
 
 def _truth(occupied, observable, free, region_b):
@@ -262,14 +246,27 @@ def test_cli_names_a_missing_log(tmp_path):
 def test_cli_json_verdicts(tmp_path):
     code, out, err = irmap("paper", "--json", "--no-sweep", "--quiet", "--out", tmp_path / "unused",
                            "--worlds", "none", "--no-drift")
+    assert code == 0, err
     rep = json.loads(out)
     assert [c["number"] for c in rep["claims"]] == [1, 2, 3, 4]  # 4: bayes >= inverse
-    assert all(c["judged"] and c["world"] == "lecture_room" for c in rep["claims"])
-    # claim 3 is lost by a cell with deskew (docs/mapping.md, Deskew): exit status 1
-    assert [c["holds"] for c in rep["claims"]] == [True, True, False, True]
-    assert code == 1, err
+    assert all(c["holds"] and c["judged"] and c["world"] == "lecture_room" for c in rep["claims"])
     assert len(rep["maps"]) == 11 and rep["sweep"] == []
     assert not (tmp_path / "unused").exists()  # --json writes no files
+    assert rep["inputs"]["deskew"] is False  # as the paper maps
+
+
+@pytest.mark.slow
+def test_cli_deskew_on_judges_the_claims_as_the_app_maps(tmp_path):
+    args = ("paper", "--json", "--no-sweep", "--quiet", "--worlds", "none", "--no-drift")
+    _, off_out, _ = irmap(*args)
+    code, out, err = irmap(*args, "--deskew", "on")
+    rep, off = json.loads(out), json.loads(off_out)
+    assert rep["inputs"]["deskew"] is True
+    assert code == (0 if all(c["holds"] for c in rep["claims"] if c["judged"]) else 1), err
+    # the same run mapped otherwise: the maps' scores move
+    f1 = {(m["corrector"], m["mapping"], m["no_return"]): m["f1"] for m in rep["maps"]}
+    f1_off = {(m["corrector"], m["mapping"], m["no_return"]): m["f1"] for m in off["maps"]}
+    assert f1 and f1.keys() == f1_off.keys() and f1 != f1_off
 
 
 @pytest.mark.slow

@@ -269,7 +269,8 @@ def load_inputs(run_log=None, calibration_log=None, holdout_log=None, progress=N
 def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
               restarts: int = DEFAULT_RESTARTS, trained_corrector=None, model_changes=None,
               sweep: bool = True, sweep_alphas=SWEEP_ALPHAS, sweep_r_max_cm=SWEEP_R_MAX_CM,
-              keep_maps: bool = True, progress=None, on_map=None, pose: str = "auto") -> PaperResult:
+              keep_maps: bool = True, progress=None, on_map=None, pose: str = "auto",
+              deskew: bool = False) -> PaperResult:
     """Run the paper's experiment through the pipeline and judge its three claims.
 
     Parameters
@@ -304,6 +305,10 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
         ``odometry`` here, the run having odometry). Otherwise the run is
         tracked once (bayes, trained corrector) through the pose stage and
         every map is made at those poses; the truth stays the logged poses'.
+    deskew : bool
+        Map each beam from its own moment of the sweep (``MapperSettings.deskew``).
+        Off by default: the paper maps every scan from one pose, and this is
+        its experiment; the app's default is on (docs/mapping.md, *Deskew*).
 
     Returns
     -------
@@ -338,7 +343,7 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
                          "table": check_run.table.to_dict()}
     spec = cal.apply_to(PB9_01)
     correctors = {"trained": corrector, "published": PAPER_CORRECTOR, "raw": None}
-    base = MapperSettings().validate()
+    base = dataclasses.replace(MapperSettings(), deskew=bool(deskew)).validate()
     truth_cache: dict = {}
     truth = None
     cabinet = behind = None
@@ -426,7 +431,7 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
                 "holdout_log": str(holdout_log), "scans": int(len(poses)), "world": world.name,
                 "seed": int(seed), "restarts": int(restarts),
                 "trained_corrector": "trained" if trained_corrector is None else "substituted",
-                "model_changes": model_changes,
+                "model_changes": model_changes, "deskew": bool(deskew),
                 **({"pose": resolved} if pose != "auto" else {})},
         world=world,
     )

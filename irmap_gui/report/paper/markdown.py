@@ -139,6 +139,17 @@ def _markdown(res: PaperResult, rel: str, command: str, link) -> str:
         f"{s['r_max_cm']:g} cm, {s['cell_cm']:g} cm cells, no_return = {s['no_return']}, eq. 1 "
         "fitted from the calibration run. The measures are those of `irmap evaluate`, defined in "
         f"{link('evaluation.md', 'docs/evaluation.md')}.")
+    add("")
+    if inp.get("deskew"):
+        add("Every beam is mapped from the sensor's pose at its own moment of the sweep "
+            "(`--deskew on`, the app's default), which the paper does not do: these are the "
+            "claims judged as the app maps, not as the paper did (see "
+            f"{link('mapping.md', 'docs/mapping.md')}, *Deskew*).")
+    else:
+        add("Every scan is mapped from one pose, as in the paper. The app maps each beam from "
+            "its own moment of the sweep by default (`MapperSettings.deskew`); `irmap paper "
+            "--deskew on` judges the claims that way, and "
+            f"{link('mapping.md', 'docs/mapping.md')} (*Deskew*) gives both sets of verdicts.")
     if inp.get("trained_corrector") != "trained" or inp.get("model_changes"):
         add("")
         add(f"**This run used a substituted piece** (corrector: {inp['trained_corrector']}, model "

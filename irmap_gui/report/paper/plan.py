@@ -79,6 +79,8 @@ class WorldsPlan:
     drift : bool
         Also the drift section (lecture room at :data:`DRIFT_LEVELS`, the loop world).
     drift_levels, drift_poses : tuple
+    deskew : bool
+        Map with ``MapperSettings.deskew`` (off: as the paper maps, one pose per scan).
     """
 
     worlds: tuple = WORLDS
@@ -86,3 +88,4 @@ class WorldsPlan:
     drift: bool = True
     drift_levels: tuple = DRIFT_LEVELS
     drift_poses: tuple = DRIFT_POSES
+    deskew: bool = False

@@ -275,7 +275,7 @@ def load_run(path, pose: str, spec):
 
 
 def map_run(path, *, spec, corrector, pose: str, judged: bool, keep: bool, odom_scale=0.0,
-            odom_drift=0.0, seed=0) -> WorldRun:
+            odom_drift=0.0, seed=0, deskew: bool = False) -> WorldRun:
     """Map one simulated log with ``pose`` and score it; judge the claims when ``judged``.
 
     The pose stage tracks the run once (the paper's model, the trained
@@ -287,7 +287,7 @@ def map_run(path, *, spec, corrector, pose: str, judged: bool, keep: bool, odom_
     from irmap_gui.pipeline.offline import map_scans, score_map, trajectory_errors
 
     scans, world, true = load_run(path, pose, spec)
-    base = MapperSettings().validate()
+    base = dataclasses.replace(MapperSettings(), deskew=bool(deskew)).validate()
     ranges = np.array([s.ranges_cm for s in scans], dtype=float)
     stamps = np.array([s.t_s for s in scans], dtype=float)
     if pose == "odometry":
@@ -409,7 +409,7 @@ def reproduce_worlds(res, simulate, plan: WorldsPlan | None = None, *, spec=None
         path = log(name, WORLD_SEED, 0.0, 0.0)
         say(f"mapping and judging {name}")
         worlds.append(map_run(path, spec=spec, corrector=corrector, pose="odometry", judged=True,
-                              keep=keep_maps, seed=WORLD_SEED))
+                              keep=keep_maps, seed=WORLD_SEED, deskew=plan.deskew))
     drift, judged, loop = [], None, []
     if plan.drift:
         for label, scale, deg in plan.drift_levels:
@@ -418,7 +418,8 @@ def reproduce_worlds(res, simulate, plan: WorldsPlan | None = None, *, spec=None
                 say(f"mapping the lecture room, odometry {label}, pose {pose}")
                 is_judged = (scale, deg) == JUDGED_DRIFT and pose == JUDGED_DRIFT_POSE
                 run = map_run(path, spec=spec, corrector=corrector, pose=pose, judged=is_judged,
-                              keep=keep_maps, odom_scale=scale, odom_drift=deg, seed=DRIFT_SEED)
+                              keep=keep_maps, odom_scale=scale, odom_drift=deg, seed=DRIFT_SEED,
+                              deskew=plan.deskew)
                 drift.append(run)
                 if is_judged:
                     judged = run
@@ -428,14 +429,14 @@ def reproduce_worlds(res, simulate, plan: WorldsPlan | None = None, *, spec=None
             say(f"lecture room, odometry {scale:.1%} / {deg:g} °/m, pose {JUDGED_DRIFT_POSE}, judged")
             judged = map_run(path, spec=spec, corrector=corrector, pose=JUDGED_DRIFT_POSE,
                              judged=True, keep=keep_maps, odom_scale=scale, odom_drift=deg,
-                             seed=DRIFT_SEED)
+                             seed=DRIFT_SEED, deskew=plan.deskew)
         scale, deg = LOOP_DRIFT
         path = log(LOOP_WORLD, DRIFT_SEED, scale, deg)
         for pose in plan.drift_poses:
             say(f"mapping {LOOP_WORLD}, odometry {scale:.1%} / {deg:g} °/m, pose {pose}")
             loop.append(map_run(path, spec=spec, corrector=corrector, pose=pose, judged=False,
                                 keep=keep_maps, odom_scale=scale, odom_drift=deg,
-                                seed=DRIFT_SEED))
+                                seed=DRIFT_SEED, deskew=plan.deskew))
     return WorldsResult(lecture, worlds, drift, judged, loop, plan)
 
 
