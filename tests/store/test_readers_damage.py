@@ -188,3 +188,20 @@ def test_bag_cut_short(tmp_path):
         assert "bag" in str(exc)
         return
     assert len(log) <= N
+
+
+def test_a_signalling_nan_range_is_no_reading_and_no_warning():
+    # float32 bit patterns of a damaged message: a signalling NaN warns when widened
+    from types import SimpleNamespace
+
+    from irmap_gui.store.readers.ros import ScanCollector
+
+    ranges = np.array([1.0, 2.0, 0.0], dtype=np.float32)
+    ranges.view(np.uint32)[2] = 0x7F800001
+    msg = SimpleNamespace(ranges=ranges, angle_min=-0.5, angle_increment=0.5, range_min=0.1,
+                          range_max=5.0, scan_time=0.1,
+                          header=SimpleNamespace(stamp=SimpleNamespace(sec=1, nanosec=0)))
+    c = ScanCollector("x.bag", "bag", None, "/scan", None)
+    with np.errstate(all="raise"):
+        c.laser(msg, 1.0, "message 1")
+    assert c.records == 1 and not c.problems

@@ -116,7 +116,8 @@ class ScanCollector:
     def laser(self, msg, host_t_s: float, where: str, log_time: int | None = None) -> None:
         """One LaserScan; ``log_time`` (ns), where given, orders scans of the same stamp."""
         self.records += 1
-        ranges = np.asarray(msg.ranges, dtype=float)
+        with np.errstate(invalid="ignore"):   # a signalling NaN in the float32s is still no reading
+            ranges = np.asarray(msg.ranges, dtype=float)
         layout = (len(ranges), float(msg.angle_min), float(msg.angle_increment),
                   float(msg.range_min), float(msg.range_max), float(msg.scan_time))
         if self.layout is None:
