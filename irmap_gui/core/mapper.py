@@ -25,6 +25,7 @@ from irmap_gui.core.settings import (  # noqa: F401  (the mapper's names, re-exp
     MapperSettings, SettingsError, logit,
 )
 from irmap_gui.core.spec import SensorSpec
+from irmap_gui.core.sweep import DESKEW_MAX_GAP_S, deskew_scan, sweep_of  # noqa: F401  (re-exported)
 
 
 class _Kernels:
@@ -103,39 +104,6 @@ def _as_pose(pose) -> tuple[float, float, float]:
     return x, y, t
 
 
-#: Deskew only across a gap of at most this long since the previous mapped
-#: scan (s): over a longer one its pose says little of the motion in this sweep.
-DESKEW_MAX_GAP_S = 1.0
-
-
-def _sweep_of(spec: SensorSpec):
-    """``(sweep_s, unit)``: the sensor's sweep time and each beam's time within
-    a sweep of 1 s relative to the scan's stamp (the end: <= 0), or None when
-    the sensor measures all beams at once."""
-    from irmap_gui.core.pose.deskew import beam_times
-
-    sweep = float(getattr(spec, "sweep_s", 0.0))
-    if not sweep > 0.0:
-        return None
-    direction = -1 if getattr(spec, "sweep", "ccw") == "cw" else 1
-    return sweep, beam_times(0.0, int(spec.n_beams), 1.0, direction, "end")
-
-
-def _twist(a, b, dt: float) -> tuple[float, float, float]:
-    """(v_x, v_y, w): the constant-velocity SE(2) motion from pose ``a`` to
-    ``b`` in ``dt`` s, in ``a``'s frame (as ``core.pose.se2.log``)."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
-    x, y = c * dx + s * dy, -s * dx + c * dy
-    th = (float(b[2] - a[2]) + math.pi) % (2.0 * math.pi) - math.pi
-    if abs(th) < 1e-9:
-        k = 1.0 - th * th / 12.0
-    else:
-        k = (th / 2.0) / math.tan(th / 2.0)
-    h = th / 2.0
-    return (k * x + h * y) / dt, (-h * x + k * y) / dt, th / dt
-
-
 class Mapper:
     """Occupancy-grid mapper of the paper (or of a baseline, by settings).
 
@@ -205,7 +173,7 @@ class Mapper:
         self._beam_sin = np.ascontiguousarray(np.sin(angles))
         # the kernel's rows of beam directions: one shared by every scan unless deskewed
         self._beam_rows = (self._beam_cos[None, :].copy(), self._beam_sin[None, :].copy())
-        self._sweep = _sweep_of(spec) if s.deskew else None
+        self._sweep = sweep_of(spec) if s.deskew else None
         self.n_beams = int(spec.n_beams)
         self._mode = _MODE[s.mapping]
         self._lo, self._hi = s.clamp_for_mapping
@@ -623,38 +591,16 @@ class Mapper:
         ok = (dt > 0.0) & (dt <= DESKEW_MAX_GAP_S)
         if not ok.any():
             return self._beam_rows[0], self._beam_rows[1], z
-        mx, my = self.mount.x_cm, self.mount.y_cm
         z = z.copy()
         cos_rows = np.repeat(self._beam_rows[0], P.shape[0], axis=0)
         sin_rows = np.repeat(self._beam_rows[1], P.shape[0], axis=0)
         # scan by scan, so that a run computes what steps compute, to the bit
         for j in np.flatnonzero(ok):
             s = int(idx[j])
-            vx, vy, w = _twist(prev[j], cur[j], float(dt[j]))
-            if vx == 0.0 and vy == 0.0 and w == 0.0:
-                continue  # standing still: every beam from the stamp's pose, as without deskew
-            tau = min(sweep, float(dt[j])) * unit  # (B,) s before the stamp
-            # each beam's robot pose in the stamp's frame (SE(2) exp of the twist times tau)
-            th = w * tau
-            c, sn = np.cos(th), np.sin(th)
-            if abs(w) * sweep < 1e-9:
-                rx, ry = vx * tau, vy * tau
-            else:
-                sa, ca = sn / w, (1.0 - c) / w  # sin(th)/th and (1 - cos th)/th, times tau
-                rx, ry = sa * vx - ca * vy, ca * vx + sa * vy
-            # the beam's sensor origin, less the stamp's
-            ox = rx + (c * mx - sn * my - mx)
-            oy = ry + (sn * mx + c * my - my)
-            head = th + self._angles
-            hc, hs = np.cos(head), np.sin(head)
-            ret = kind[s] == kernels.BEAM_RETURN
-            zr = np.where(ret, z[s], 0.0)
-            ex = ox + zr * hc
-            ey = oy + zr * hs
-            zn = np.where(ret, np.hypot(ex, ey), 1.0)
-            z[s] = np.where(ret, zn, z[s])
-            cos_rows[s] = np.where(ret, ex / zn, hc)
-            sin_rows[s] = np.where(ret, ey / zn, hs)
+            row = deskew_scan(prev[j], cur[j], float(dt[j]), sweep, unit, self._angles, self.mount,
+                              z[s], kind[s] == kernels.BEAM_RETURN)
+            if row is not None:
+                cos_rows[s], sin_rows[s], z[s] = row
         return cos_rows, sin_rows, z
 
     def _map(self, P, corrected, kind, active=None, pose4=None, times=None) -> Region:
