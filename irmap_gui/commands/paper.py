@@ -59,7 +59,7 @@ def add_parser(subparsers) -> None:
                    help="at most N scans per simulated run (default: each world's standard run)")
     p.add_argument("--no-drift", action="store_true", dest="no_drift",
                    help="skip the drift section (lecture room and loop world with drifting odometry)")
-    p.add_argument("--deskew", choices=("on", "off"), default="off",
+    p.add_argument("--deskew", choices=("on", "off"), default=None,
                    help="map each beam from its own moment of the sweep (MapperSettings.deskew). "
                         "Default off: the paper maps every scan from one pose, and the report is its "
                         "experiment; 'on' judges the claims as the app maps by default "
@@ -76,7 +76,7 @@ def _worlds_plan(args):
     from irmap_gui.device.world import World
     from irmap_gui.report.paper.plan import WorldsPlan
 
-    from irmap_gui.report.paper.plan import WORLDS
+    from irmap_gui.report.paper.plan import PAPER_DESKEW, WORLDS
 
     if args.worlds is None:
         names = WORLDS
@@ -94,7 +94,7 @@ def _worlds_plan(args):
     if args.scans is not None and args.scans < 10:
         raise UserError(f"--scans must be at least 10, got {args.scans}")
     return WorldsPlan(worlds=names, scans=args.scans, drift=not args.no_drift,
-                      deskew=args.deskew == "on")
+                      deskew=PAPER_DESKEW if args.deskew is None else args.deskew == "on")
 
 
 def _simulator(folder: Path):

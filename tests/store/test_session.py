@@ -92,6 +92,19 @@ def _rewrite(src, dst, change):
     _write_zip(dst, m)
 
 
+def _saved_without_setting(tmp_path, new, key):
+    """``new``'s copy with the settings field ``key`` taken out: a session saved before it existed."""
+    old = tmp_path / f"without-{key}.irmap"
+
+    def drop(m):
+        d = json.loads(m[S.M_SETTINGS])
+        del d[key]
+        m[S.M_SETTINGS] = json.dumps(d).encode()
+
+    _rewrite(new, old, drop)
+    return old
+
+
 @pytest.mark.parametrize("change, pattern", [
     (lambda m: m.update({S.M_MANIFEST: b'{"format": "zip", "version": 1}'}), "not an irmap session"),
     (lambda m: m.update({S.M_MANIFEST: json.dumps({"format": "irmap-session", "version": 9,
@@ -405,14 +418,7 @@ def test_a_session_saved_before_the_extent_existed_loads_with_two_sigma(tmp_path
     new = tmp_path / "new.irmap"
     S.save_session(new, replace(make_session(), settings=MapperSettings(extent_sigma=1.5).to_dict()))
     assert S.load_session(new).mapper_settings().extent_sigma == 1.5
-    old = tmp_path / "old.irmap"
-
-    def drop_extent(m):
-        d = json.loads(m[S.M_SETTINGS])
-        del d["extent_sigma"]
-        m[S.M_SETTINGS] = json.dumps(d).encode()
-
-    _rewrite(new, old, drop_extent)
+    old = _saved_without_setting(tmp_path, new, "extent_sigma")
     assert S.load_session(old).mapper_settings().extent_sigma == 2.0
 
 
@@ -424,14 +430,7 @@ def test_a_session_saved_before_the_bayesian_upper_bound_maps_with_the_old_clamp
     new = tmp_path / "new.irmap"
     S.save_session(new, replace(make_session(), settings=MapperSettings().to_dict()))
     assert S.load_session(new).mapper_settings().bayes_clamp_high == 50.0
-    old = tmp_path / "old.irmap"
-
-    def drop_bound(m):
-        d = json.loads(m[S.M_SETTINGS])
-        del d["bayes_clamp_high"]
-        m[S.M_SETTINGS] = json.dumps(d).encode()
-
-    _rewrite(new, old, drop_bound)
+    old = _saved_without_setting(tmp_path, new, "bayes_clamp_high")
     s = S.load_session(old).mapper_settings()
     assert s.bayes_clamp_high is None
     assert s.clamp_for_mapping == tuple(MapperSettings().clamp_logodds)
@@ -448,12 +447,5 @@ def test_a_session_keeps_deskew_and_one_saved_before_it_maps_without(tmp_path):
     new = tmp_path / "new.irmap"
     S.save_session(new, replace(make_session(), settings=MapperSettings().to_dict()))
     assert S.load_session(new).mapper_settings().deskew is True
-    old = tmp_path / "old.irmap"
-
-    def drop_deskew(m):
-        d = json.loads(m[S.M_SETTINGS])
-        del d["deskew"]
-        m[S.M_SETTINGS] = json.dumps(d).encode()
-
-    _rewrite(new, old, drop_deskew)
+    old = _saved_without_setting(tmp_path, new, "deskew")
     assert S.load_session(old).mapper_settings().deskew is False

@@ -20,7 +20,7 @@ from irmap_gui.core.spec import PB9_01, SIGMA_PAPER
 from irmap_gui.errors import UserError
 from irmap_gui.report.paper.plan import (CORRECTORS, DEFAULT_NO_RETURN, DEFAULT_RESTARTS,
                                          DEFAULT_SEED, MAPPINGS, NO_RETURN_RULES, SWEEP_ALPHAS,
-                                         SWEEP_R_MAX_CM)
+                                         PAPER_DESKEW, SWEEP_R_MAX_CM)
 from irmap_gui.report.paper.verdicts import Claim, cabinet_masks, cabinet_scores, judge
 
 
@@ -270,7 +270,7 @@ def reproduce(inputs: PaperInputs | None = None, *, seed: int = DEFAULT_SEED,
               restarts: int = DEFAULT_RESTARTS, trained_corrector=None, model_changes=None,
               sweep: bool = True, sweep_alphas=SWEEP_ALPHAS, sweep_r_max_cm=SWEEP_R_MAX_CM,
               keep_maps: bool = True, progress=None, on_map=None, pose: str = "auto",
-              deskew: bool = False) -> PaperResult:
+              deskew: bool = PAPER_DESKEW) -> PaperResult:
     """Run the paper's experiment through the pipeline and judge its three claims.
 
     Parameters

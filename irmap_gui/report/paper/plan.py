@@ -49,6 +49,10 @@ DRIFT_SEED = 7
 #: Odometry error levels of the drift section: (label, distance scale error, heading drift deg/m).
 DRIFT_LEVELS = (("exact", 0.0, 0.0), ("0.5 %, 0.25 °/m", 0.005, 0.25),
                 ("2 %, 1 °/m", 0.02, 1.0), ("5 %, 2 °/m", 0.05, 2.0))
+#: The report maps every scan from one pose, as the paper does (``MapperSettings.deskew``
+#: off; the app's default is on): ``irmap paper --deskew on`` judges the claims otherwise.
+PAPER_DESKEW = False
+
 #: Pose sources compared under drift (``MapperSettings.pose``).
 DRIFT_POSES = ("odometry", "match", "slam")
 #: The drift level at which the claims are judged again, with ``match`` poses.
@@ -88,4 +92,4 @@ class WorldsPlan:
     drift: bool = True
     drift_levels: tuple = DRIFT_LEVELS
     drift_poses: tuple = DRIFT_POSES
-    deskew: bool = False
+    deskew: bool = PAPER_DESKEW

@@ -26,7 +26,7 @@ import numpy as np
 
 from irmap_gui.report.paper.plan import (BEHIND_CM, DRIFT_SEED, JUDGED_DRIFT, JUDGED_DRIFT_POSE,
                                          LOOP_DRIFT, LOOP_WORLD, RANGE_BIN_CM, RANGE_BIN_MIN,
-                                         RANGE_OUTLIER_CM, WORLD_SEED, WorldsPlan)
+                                         PAPER_DESKEW, RANGE_OUTLIER_CM, WORLD_SEED, WorldsPlan)
 from irmap_gui.report.paper.verdicts import (cabinet_masks, cabinet_scores,
                                              claim_bayes_direct, claim_bayes_inverse,
                                              claim_cabinet, claim_glossy, claim_range_error,
@@ -275,7 +275,7 @@ def load_run(path, pose: str, spec):
 
 
 def map_run(path, *, spec, corrector, pose: str, judged: bool, keep: bool, odom_scale=0.0,
-            odom_drift=0.0, seed=0, deskew: bool = False) -> WorldRun:
+            odom_drift=0.0, seed=0, deskew: bool = PAPER_DESKEW) -> WorldRun:
     """Map one simulated log with ``pose`` and score it; judge the claims when ``judged``.
 
     The pose stage tracks the run once (the paper's model, the trained
