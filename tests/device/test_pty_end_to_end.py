@@ -258,8 +258,10 @@ def test_a_stopped_virtual_robot_still_says_who_it_is():
             link.identity = None
             link.reconnect()
             # (frames the robot wrote before the STOP reached it may still be in the
-            # pty and be heard at once: only an $ID sets the identity again)
-            link.require_device(5.0)  # found by its idle $ID though it does not stream
-            assert link.identity is not None
+            # pty and be heard at once: only an $ID sets the identity again, so wait for it)
+            link.require_device(5.0)
+            from polling import wait_until
+
+            assert wait_until(lambda: link.identity is not None, 10.0)  # its idle $ID, not streaming
         finally:
             link.close()
