@@ -50,6 +50,8 @@ MODES = ("odometry", "match", "slam")
 
 
 SEED = 7
+#: ``--tracker JSON``: fields of the stage's TrackerSettings to override (``matcher``: a dict of MatcherSettings').
+TRACKER_OVERRIDES: dict = {}
 
 
 def record(logs: Path, case: str, seed: int = SEED) -> Path:
@@ -89,12 +91,20 @@ def run_case(path: Path, mode: str, limit: int | None = None, adaptive: dict | N
     # CPU time of this process: the wall clock of a shared machine measures the neighbours
     t0 = time.process_time()
     stage = None
-    if adaptive is not None:
+    if adaptive is not None or TRACKER_OVERRIDES:
         from irmap_gui.core.pose.fusion import AdaptiveSettings
         from irmap_gui.pipeline.offline import has_odometry
         from irmap_gui.pipeline.pose_stage import PoseStage, stage_tracker_settings
 
-        tracker = replace(stage_tracker_settings(mapper.spec), adaptive=AdaptiveSettings(**adaptive))
+        tracker = stage_tracker_settings(mapper.spec)
+        if adaptive is not None:
+            tracker = replace(tracker, adaptive=AdaptiveSettings(**adaptive))
+        if TRACKER_OVERRIDES:
+            over = dict(TRACKER_OVERRIDES)
+            m = over.pop("matcher", None)
+            tracker = replace(tracker, **over)
+            if m:
+                tracker = replace(tracker, matcher=replace(tracker.matcher, **m))
         stage = PoseStage(settings, mapper.spec, has_odometry=has_odometry(scans), tracker=tracker,
                           start_pose=true[0])
     run = map_scans(mapper, scans, stage=stage, start_pose=true[0])
@@ -151,10 +161,14 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="one JSON object instead of a table")
     ap.add_argument("--adaptive", default=None, metavar="JSON",
                     help="track with the adaptive fusion, these AdaptiveSettings ('{}': its defaults)")
+    ap.add_argument("--tracker", default=None, metavar="JSON",
+                    help="override fields of the stage's TrackerSettings, e.g. '{\"surface\": true}'")
     ap.add_argument("--speed", type=int, default=0, metavar="N",
                     help="instead: time odometry and match alternately N times per case, same log, "
                          "and print the CPU-time ratio (no_odometry is timed against exact's odometry)")
     args = ap.parse_args(argv)
+    if args.tracker:
+        TRACKER_OVERRIDES.update(json.loads(args.tracker))
     adaptive = None if args.adaptive is None else json.loads(args.adaptive)
     logs = Path(args.logs or ("/tmp/irmap-bench-pose" if args.seed == SEED
                               else f"/tmp/irmap-bench-pose-s{args.seed}"))

@@ -24,6 +24,7 @@ from irmap_gui.core import kernels
 from irmap_gui.core.pose import deskew, se2
 from irmap_gui.core.pose.fusion import AdaptiveFusion, AdaptiveSettings
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, MatchResult, match_points
+from irmap_gui.core.pose.surface import SurfaceMap, refine as refine_on_surfaces
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,19 @@ class TrackerSettings:
         process noise learnt from the matches. None (default, and the pose
         stage's): the fixed model, which does better on the benchmark
         (docs/pose.md says why).
+    surface : bool
+        Refine every match point-to-line on the surfaces' local lines
+        (:mod:`~irmap_gui.core.pose.surface`), as the maximum a posteriori
+        pose under the prediction and its covariance; this replaces the
+        Kalman update, and the refinement's covariance becomes the pose's.
+        A match whose returns find fewer than ``surface_min_used`` lines
+        falls back to the update.
+    surface_min_used : int
+    surface_patch_cells, surface_min_count, surface_max_ratio : see :func:`~irmap_gui.core.pose.surface.refine`
+    surface_cov_scale : float
+        The returns' variances in the refinement are multiplied by this (> 1
+        trusts the prediction more: the returns of one scan are not
+        independent of the map they are matched against).
     hit_skipped : bool
         Count the end points of the scans the motion filter passes (at their
         chained poses) in the hit map too; False leaves them out, and their
@@ -128,6 +142,12 @@ class TrackerSettings:
     calibration_turn_cm: float = 30.0
     calibration_prior_cm: float = 100.0
     adaptive: AdaptiveSettings | None = None
+    surface: bool = False
+    surface_min_used: int = 8
+    surface_patch_cells: int = 2
+    surface_min_count: float = 6.0
+    surface_max_ratio: float = 0.15
+    surface_cov_scale: float = 1.0
 
     def validate(self) -> "TrackerSettings":
         self.matcher.validate()
@@ -156,6 +176,15 @@ class TrackerSettings:
                 raise ValueError(f"tracker {name} must be >= 0, got {v!r}")
         if self.adaptive is not None:
             self.adaptive.validate()
+        for name in ("surface_min_count", "surface_max_ratio", "surface_cov_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ValueError(f"tracker {name} must be > 0, got {v!r}")
+        for name in ("surface_min_used", "surface_patch_cells"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= (3 if name == "surface_min_used" else 0)):
+                raise ValueError(f"tracker {name} must be a whole number >= "
+                                 f"{3 if name == 'surface_min_used' else 0}, got {v!r}")
         if self.map_source not in MAP_SOURCES:
             raise ValueError(f"tracker map_source must be one of {MAP_SOURCES}, got {self.map_source!r}")
         return self
@@ -234,6 +263,8 @@ class PoseTracker:
         g = self.mapper.settings
         self.hits = HitMap(g.cell_cm, g.origin_cm[0], g.origin_cm[1],
                            max_cells=int(g.max_size_cm / g.cell_cm) + 1)
+        self.surfaces = SurfaceMap(g.cell_cm, g.origin_cm[0], g.origin_cm[1],
+                                   max_cells=int(g.max_size_cm / g.cell_cm) + 1) if self.settings.surface else None
         self.last_pose = None
         self.covariance = np.zeros((3, 3))
         self.last_odometry = None
@@ -285,7 +316,7 @@ class PoseTracker:
             pose = np.asarray(pose, dtype=float).copy()
             if self.map_scans:
                 self.mapper.step(tuple(pose), raw_cm, t_s)
-            self.hits.add(pose, self.points(raw_cm))
+            self._add_hits(pose, self.points(raw_cm))
             self.stats["fallbacks"]["first_scan"] += 1
             self._matched_odometry, self._matched_pose = odo, pose
             if self.fusion is not None:
@@ -322,7 +353,12 @@ class PoseTracker:
                 and res.score >= self.settings.min_score_without_odometry):
             res = replace(res, pose=np.asarray(res.matched_pose, dtype=float).copy(), verdict="ok",
                           accepted=True, reason=f"score {res.score:.2f}: taken without odometry")
-        if adaptive:
+        refined = None
+        if self.surfaces is not None and not adaptive and res.verdict not in ("too_few_points",):
+            refined = self._refine(prior, res, pts)
+        if refined is not None:
+            pose, res = refined
+        elif adaptive:
             pose = self._fuse_adaptive(prior, res)
         elif self.settings.fuse:
             pose = self._fuse(prior, res)
@@ -338,7 +374,7 @@ class PoseTracker:
         self.stats["last_covariance"] = res.covariance
         if self.map_scans:
             self.mapper.step(tuple(pose), raw_cm, t_s)
-        self.hits.add(pose, pts)
+        self._add_hits(pose, pts)
         if self.fusion is not None and not adaptive:
             self.fusion.set_pose(pose)
         if (raw_inc is not None and self.settings.calibrate_odometry and not adaptive
@@ -373,7 +409,7 @@ class PoseTracker:
         if self.map_scans:
             self.mapper.step(tuple(pose), raw_cm, t_s)
         if self.settings.hit_skipped:
-            self.hits.add(pose, self.points(raw_cm, inc, dt))
+            self._add_hits(pose, self.points(raw_cm, inc, dt))
         self._remember(pose, odo, t_s, inc)
         return TrackStep(pose, prior, odo, None, skipped=True)
 
@@ -390,6 +426,30 @@ class PoseTracker:
         Q[:2, :2] = R @ np.diag([sd * sd, (0.5 * sd) ** 2]) @ R.T
         Q[2, 2] = sth * sth
         return Q + np.diag([1e-4, 1e-4, 1e-8])
+
+    def _sigma(self, pts) -> np.ndarray:
+        return np.maximum(np.asarray(self.mapper.spec.sigma_cm(np.hypot(pts[:, 0], pts[:, 1])), dtype=float), 0.5)
+
+    def _add_hits(self, pose, pts) -> None:
+        self.hits.add(pose, pts)
+        if self.surfaces is not None:
+            self.surfaces.add(pose, pts, self._sigma(pts))
+
+    def _refine(self, prior, res: MatchResult, pts):
+        """The point-to-line MAP pose and the result it stands for, or None (too few lines)."""
+        s = self.settings
+        start = res.matched_pose if res.verdict in ("ok", "ill_constrained") else prior
+        pose, cov, used = refine_on_surfaces(self.surfaces, pts, self._sigma(pts) * math.sqrt(s.surface_cov_scale), start, prior, self.covariance,
+                                             patch_cells=s.surface_patch_cells, min_count=s.surface_min_count,
+                                             max_ratio=s.surface_max_ratio)
+        if used < s.surface_min_used or not np.all(np.isfinite(pose)) or not np.all(np.isfinite(cov)):
+            return None
+        self.covariance = cov
+        verdict = "ok"
+        return np.asarray(pose, dtype=float), replace(res, pose=np.asarray(pose, dtype=float).copy(),
+                                                      verdict=verdict, accepted=True,
+                                                      reason="" if res.verdict == "ok" else
+                                                      f"refined on {used} lines ({res.verdict} search)")
 
     def _fuse(self, prior, res: MatchResult) -> np.ndarray:
         """Kalman update of the prediction by the match (none for a poor one)."""

@@ -129,3 +129,21 @@ def test_the_adaptive_fusion_learns_the_drift_it_corrects(run):
     # the learnt errors are the odometry's, taken out: distances read long, heading turned clockwise back
     assert tr.fusion.scale < 1.0
     assert -1.5 < tr.fusion.drift_deg_per_m < -0.5
+
+
+def test_the_point_to_line_refinement_tracks_and_says_so(run):
+    truth, ranges = run
+    odo = _sim.drifting_odometry(truth, 0.02, 1.0)
+    s = tracker.TrackerSettings(surface=True)
+    corrected, steps, tr = tracker.track_run(odo, ranges, Mapper(spec=PB9_01), s)
+    o_rmse, _, _ = _errors(odo, truth)
+    c_rmse, _, _ = _errors(corrected, truth)
+    assert c_rmse < 0.5 * o_rmse
+    assert tr.surfaces is not None and tr.surfaces.n_scans == len(truth)
+    refined = [st for st in steps[1:] if st.match is not None and st.match.accepted]
+    assert len(refined) > 0.8 * (len(truth) - 1)
+    assert tr.stats["matched"] >= len(refined) - sum(1 for st in refined if st.match.verdict != "ok")
+    # off by default: no surface map kept
+    assert tracker.PoseTracker(Mapper(spec=PB9_01)).surfaces is None
+    with pytest.raises(ValueError, match="surface_min_used"):
+        tracker.TrackerSettings(surface=True, surface_min_used=1).validate()
