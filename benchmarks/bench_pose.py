@@ -102,6 +102,9 @@ def run_case(path: Path, mode: str, limit: int | None = None, adaptive: dict | N
         if TRACKER_OVERRIDES:
             over = dict(TRACKER_OVERRIDES)
             m = over.pop("matcher", None)
+            if isinstance(over.get("velocity_filter"), dict):
+                from irmap_gui.core.pose.motion import VelocitySettings
+                over["velocity_filter"] = VelocitySettings(**over["velocity_filter"])
             tracker = replace(tracker, **over)
             if m:
                 tracker = replace(tracker, matcher=replace(tracker.matcher, **m))

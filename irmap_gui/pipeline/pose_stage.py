@@ -160,6 +160,10 @@ STAGE_DESKEW = False
 STAGE_MIN_TRAVEL_CM = 5.0
 STAGE_MIN_TURN_DEG = 3.0
 STAGE_CALIBRATE_ODOMETRY = True
+#: Without odometry, a constant-velocity Kalman filter predicts (pose, speed,
+#: turn rate): it took the lecture room's run without odometry from F1 0.59 /
+#: 0.44 to 0.67 / 0.70 (seeds 7 / 11; docs/pose.md, *Without odometry*).
+STAGE_VELOCITY_FILTER = True
 
 
 def stage_tracker_settings(spec, *, deskew: bool = STAGE_DESKEW):
@@ -168,12 +172,14 @@ def stage_tracker_settings(spec, *, deskew: bool = STAGE_DESKEW):
     ``deskew`` spreads each scan over the sensor's sweep (``spec.sweep_s``).
     """
     from irmap_gui.core.pose.matcher import MatcherSettings
+    from irmap_gui.core.pose.motion import VelocitySettings
     from irmap_gui.core.pose.tracker import TrackerSettings
 
     return TrackerSettings(matcher=MatcherSettings(prior_weight=STAGE_MATCH_PRIOR_WEIGHT),
                            match_cov_scale=STAGE_MATCH_COV_SCALE,
                            min_travel_cm=STAGE_MIN_TRAVEL_CM, min_turn_deg=STAGE_MIN_TURN_DEG,
                            hit_skipped=False, calibrate_odometry=STAGE_CALIBRATE_ODOMETRY,
+                           velocity_filter=VelocitySettings() if STAGE_VELOCITY_FILTER else None,
                            sweep_s=float(getattr(spec, "sweep_s", 0.0)) if deskew else 0.0,
                            scan_period_s=float(spec.scan_period_s))
 

@@ -23,6 +23,7 @@ import numpy as np
 from irmap_gui.core import kernels
 from irmap_gui.core.pose import deskew, se2
 from irmap_gui.core.pose.fusion import AdaptiveFusion, AdaptiveSettings
+from irmap_gui.core.pose.motion import VelocityFilter, VelocitySettings
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, MatchResult, match_points
 from irmap_gui.core.pose.surface import SurfaceMap, refine as refine_on_surfaces
 
@@ -87,6 +88,11 @@ class TrackerSettings:
         or a steady heading drift is not random: the filter would otherwise
         correct it only after the match has seen it, scan after scan, a lag
         the map keeps.
+    calibrate_turn : bool
+        Fit the heading error per radian turned too (default); False fits
+        the distance scale and the drift per metre alone (docs/pose.md:
+        without deskew in the tracker, a turning scan's sweep makes matches
+        lag the turn, and the fit takes that for a turn error).
     calibration_length_cm : float
         Travel (cm; a radian turned counts as ``calibration_turn_cm``) over
         which old increments are forgotten.
@@ -103,6 +109,12 @@ class TrackerSettings:
         process noise learnt from the matches. None (default, and the pose
         stage's): the fixed model, which does better on the benchmark
         (docs/pose.md says why).
+    velocity_filter : VelocitySettings or None
+        Without odometry, predict by a constant-velocity Kalman filter
+        (:mod:`~irmap_gui.core.pose.motion`: pose, forward speed and turn
+        rate), corrected by each match along the directions it constrains,
+        instead of repeating the smoothed last motion (``velocity_smoothing``).
+        None: the smoothed last motion. Runs with odometry do not use it.
     surface : bool
         Refine every match point-to-line on the surfaces' local lines
         (:mod:`~irmap_gui.core.pose.surface`), as the maximum a posteriori
@@ -142,6 +154,8 @@ class TrackerSettings:
     calibration_turn_cm: float = 30.0
     calibration_prior_cm: float = 100.0
     adaptive: AdaptiveSettings | None = None
+    calibrate_turn: bool = True
+    velocity_filter: VelocitySettings | None = None
     surface: bool = False
     surface_min_used: int = 8
     surface_patch_cells: int = 2
@@ -176,6 +190,8 @@ class TrackerSettings:
                 raise ValueError(f"tracker {name} must be >= 0, got {v!r}")
         if self.adaptive is not None:
             self.adaptive.validate()
+        if self.velocity_filter is not None:
+            self.velocity_filter.validate()
         for name in ("surface_min_count", "surface_max_ratio", "surface_cov_scale"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
@@ -275,9 +291,12 @@ class PoseTracker:
         self._matched_pose = None
         self._calib = OdometryCalibration(self.settings.calibration_length_cm,
                                           self.settings.calibration_turn_cm,
-                                          self.settings.calibration_prior_cm)
+                                          self.settings.calibration_prior_cm,
+                                          self.settings.calibrate_turn)
         a = self.settings.adaptive
         self.fusion = None if a is None else AdaptiveFusion(a)
+        v = self.settings.velocity_filter
+        self._cv = None if v is None else VelocityFilter(v)
         self.stats = {"scans": 0, "matched": 0, "skipped": 0, "fallbacks": Counter(), "last_reason": "",
                       "last_score": math.nan, "last_covariance": None}
 
@@ -334,6 +353,12 @@ class PoseTracker:
         if adaptive:
             prior = self.fusion.predict(raw_inc)
             inc = se2.between(self.last_pose, prior)
+        elif not have_odo and self._cv is not None:
+            if self._cv.x is None:
+                self._cv.start(self.last_pose)
+            gap = (t_s - self.last_t) / self.settings.scan_period_s if (
+                t_s is not None and self.last_t is not None) else 1.0
+            prior = self._cv.predict(gap)
         else:
             prior = se2.compose(self.last_pose, inc)
         dt = None if (t_s is None or self.last_t is None) else t_s - self.last_t
@@ -355,9 +380,12 @@ class PoseTracker:
                           accepted=True, reason=f"score {res.score:.2f}: taken without odometry")
         refined = None
         if self.surfaces is not None and not adaptive and res.verdict not in ("too_few_points",):
-            refined = self._refine(prior, res, pts)
+            if have_odo or self._cv is None:
+                refined = self._refine(prior, res, pts)
         if refined is not None:
             pose, res = refined
+        elif not have_odo and self._cv is not None:
+            pose = self._cv_update(res)
         elif adaptive:
             pose = self._fuse_adaptive(prior, res)
         elif self.settings.fuse:
@@ -451,10 +479,8 @@ class PoseTracker:
                                                       reason="" if res.verdict == "ok" else
                                                       f"refined on {used} lines ({res.verdict} search)")
 
-    def _fuse(self, prior, res: MatchResult) -> np.ndarray:
-        """Kalman update of the prediction by the match (none for a poor one)."""
-        if res.verdict in ("poor", "no_map", "too_few_points"):
-            return prior.copy()
+    def _match_noise(self, res: MatchResult) -> np.ndarray:
+        """The match's covariance as the update takes it: scaled, its flat direction freed when ill-constrained."""
         Rm = np.array(res.covariance, dtype=float) * self.settings.match_cov_scale
         if res.verdict == "ill_constrained":
             # the search's neighbourhood bounds the flat direction's spread: free it
@@ -463,6 +489,23 @@ class PoseTracker:
             Rm[:2, :2] = vec @ np.diag(ev) @ vec.T
             if res.reason.startswith("heading"):
                 Rm[2, 2] = max(Rm[2, 2], 1e6)
+        return Rm
+
+    def _cv_update(self, res: MatchResult) -> np.ndarray:
+        """Without odometry: the constant-velocity filter corrected by the match (not by a poor one)."""
+        cv = self._cv
+        if res.verdict in ("poor", "no_map", "too_few_points"):
+            self.covariance = cv.pose_covariance
+            return cv.x[:3].copy()
+        pose = cv.update(res.matched_pose, self._match_noise(res))
+        self.covariance = cv.pose_covariance
+        return pose
+
+    def _fuse(self, prior, res: MatchResult) -> np.ndarray:
+        """Kalman update of the prediction by the match (none for a poor one)."""
+        if res.verdict in ("poor", "no_map", "too_few_points"):
+            return prior.copy()
+        Rm = self._match_noise(res)
         P = self.covariance
         # 3 x 3 inverse by the adjugate: LAPACK's threads cost more than the sum
         K = P @ _inv3(P + Rm)
@@ -505,7 +548,9 @@ class OdometryCalibration:
     with the odometry's, not one match with one increment.
     """
 
-    def __init__(self, length_cm: float = 300.0, turn_cm: float = 30.0, prior_cm: float = 100.0):
+    def __init__(self, length_cm: float = 300.0, turn_cm: float = 30.0, prior_cm: float = 100.0,
+                 fit_turn: bool = True):
+        self.fit_turn = bool(fit_turn)
         self.length_cm = float(length_cm)
         self.turn_cm = float(turn_cm)
         self.prior_cm = float(prior_cm)
@@ -546,8 +591,11 @@ class OdometryCalibration:
         self.scale = (self._along_sum + P) / (self._ds_sum + P)
         # the prior: exact odometry over a radian turned and prior_cm driven, in steps of the usual size
         A = self._A + np.diag([1.0 * self._step[0], P * self._step[1]])
-        sol = _solve2(A, self._b)
-        self.turn, self.drift = float(sol[0]), float(sol[1])
+        if self.fit_turn:
+            sol = _solve2(A, self._b)
+            self.turn, self.drift = float(sol[0]), float(sol[1])
+        else:
+            self.turn, self.drift = 0.0, float(self._b[1] / A[1, 1])
 
 
 def _solve2(A, b) -> np.ndarray:
