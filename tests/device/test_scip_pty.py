@@ -89,20 +89,27 @@ class _Faulty:
     def __init__(self, urg):
         self.urg = urg
         self.faults = 0
+        #: counts (1-based, in the order sent) of the scans the cut took
+        self.lost: set = set()
 
     def handle(self, data):
         self.urg.handle(data)
 
     def advance(self, dt):
+        # under load one call may emit several scans: the faults go by the scans' own count
         before = self.urg.scans_sent
         out = self.urg.advance(dt)
-        if self.urg.scans_sent != before and self.urg.scans_sent in (4, 8):
+        after = self.urg.scans_sent
+        if before < 4 <= after:
             self.faults += 1
-            if self.urg.scans_sent == 4:
-                out = b"\x00\xff#noise\r\n" + out + b"more noise"
-            else:
-                k = out.index(b"99b")
-                out = out[: k + 300]  # the cable is cut mid-reply; the next one starts clean
+            out = b"\x00\xff#noise\r\n" + out + b"more noise"
+        if before < 8 <= after:
+            self.faults += 1
+            k = -1
+            for _ in range(8 - before):  # the 8th scan's reply is the (8 - before)-th in this output
+                k = out.index(b"99b", k + 1)
+            out = out[: k + 300]  # the cable is cut mid-reply; the next one starts clean
+            self.lost.update(range(8, after + 1))  # the 8th and any sent after it in the same output
         return out
 
 
@@ -118,9 +125,12 @@ def test_garbage_and_a_cut_resynchronise():
         st = link.decoder.stats
         assert faulty.faults == 2
         assert st.rejected["cut"] == 1 and st.rejected["garbage"] >= 1, st.as_dict()
-        # the scans around the faults are all there but the one cut
-        stamps = [round(s.t_s * 10) for s in c.scans]
-        assert 8 not in stamps and {3, 4, 5, 7, 9, 10} <= set(stamps), stamps
+        # the scans around the faults are all there but the one cut (by the order they were sent: under
+        # load the virtual clock does not tick in whole scan periods)
+        got = {int(round(s.t_s * 1000)) % scip.TIMESTAMP_WRAP for s in c.scans}
+        sent = [ts for ts, _, _ in urg.sent]
+        assert 8 in faulty.lost and sent[7] not in got, (sent, sorted(got))
+        assert {sent[i - 1] for i in (3, 4, 5, 6, 7, 9, 10, 11) if i not in faulty.lost} <= got, (sent, sorted(got))
         _check_against_truth(urg, c.scans)
     finally:
         runner.stop()
