@@ -1,8 +1,8 @@
 """Why claim 2 (bayes over direct) and bayes >= inverse fail where they fail: the cells, and their causes.
 
-    python benchmarks/bench_claim_causes.py [--logs DIR] [--seed S] [--worlds W,...] [--json]
+    python benchmarks/bench_claim_causes.py [--logs DIR] [--seed S] [--scans N] [--worlds W,...] [--json]
     python benchmarks/bench_claim_causes.py --candidates [--local-rules] [--logs DIR] [--seed S]
-                                            [--worlds W,...] [--json]
+                                            [--scans N] [--worlds W,...] [--json]
     python benchmarks/bench_claim_causes.py --log RUN.irlog      (one log, e.g. recorded without the sweep)
 
 Records (once, into ``--logs``, default ``/tmp/irmap-bench-extent``, the logs
@@ -68,14 +68,15 @@ GRAZING_COS = math.cos(math.radians(60.0))
 NEAR_CM = 100.0
 
 
-def record(logs: Path, world: str, seed: int) -> Path:
+def record(logs: Path, world: str, seed: int, scans: int = 0) -> Path:
     if world == "lecture_room":
         return ROOT / "sample_logs" / "lecture_room.irlog"
     from irmap_gui.cli import main
 
-    path = logs / f"{world}-s{seed}-n0.irlog"
+    path = logs / f"{world}-s{seed}-n{scans}.irlog"
     if not path.is_file():
-        if main(["simulate", "--world", world, "--log", str(path), "--seed", str(seed), "--quiet"]) != 0:
+        argv = ["simulate", "--world", world, "--log", str(path), "--seed", str(seed), "--quiet"]
+        if main(argv + (["--scans", str(scans)] if scans else [])) != 0:
             raise SystemExit(f"irmap simulate failed for {world}")
     return path
 
@@ -347,13 +348,13 @@ CANDIDATES = (("default", {}), ("alpha 0.05", {"alpha": 0.05}), ("alpha 0.02", {
 LOCAL_RULES = ("sum", "hit_wins", "mean")
 
 
-def candidates(worlds, logs, seed, rules: bool) -> list:
+def candidates(worlds, logs, seed, rules: bool, n_scans: int = 0) -> list:
     """Claim 2's margins and bayes - inverse per world for each candidate (module docstring)."""
     from irmap_gui.pipeline.offline import score_map
 
     rows = []
     for w in worlds:
-        scans, spec, world, poses = load_run(record(logs, w, seed))
+        scans, spec, world, poses = load_run(record(logs, w, seed, n_scans))
         cache: dict = {}
         ref = {m: score_map(make_mapper(scans, spec, mapping=m).grid, world, poses, spec, 1, cache)
                for m in ("direct", "inverse")}
@@ -376,6 +377,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", default="/tmp/irmap-bench-extent")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--scans", type=int, default=0, help="scans a simulated run (default 0: the world's own)")
     ap.add_argument("--worlds", default=",".join(WORLDS))
     ap.add_argument("--candidates", action="store_true", help="score the candidate changes instead")
     ap.add_argument("--local-rules", action="store_true",
@@ -387,7 +389,7 @@ def main(argv=None) -> int:
     logs.mkdir(parents=True, exist_ok=True)
     worlds = args.worlds.split(",")
     if args.candidates:
-        rows = candidates(worlds, logs, args.seed, args.local_rules)
+        rows = candidates(worlds, logs, args.seed, args.local_rules, args.scans)
         if args.json:
             print(json.dumps(rows, indent=1))
             return 0
@@ -401,7 +403,7 @@ def main(argv=None) -> int:
     if args.log:
         report = [study(Path(args.log).stem, Path(args.log))]
     else:
-        report = [study(w, record(logs, w, args.seed)) for w in worlds]
+        report = [study(w, record(logs, w, args.seed, args.scans)) for w in worlds]
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
