@@ -3,6 +3,7 @@
     python benchmarks/bench_claim_causes.py [--logs DIR] [--seed S] [--scans N] [--worlds W,...] [--json]
     python benchmarks/bench_claim_causes.py --candidates [--local-rules] [--logs DIR] [--seed S]
                                             [--scans N] [--worlds W,...] [--json]
+    python benchmarks/bench_claim_causes.py --thresholds [--seed S] [--worlds W,...]
     python benchmarks/bench_claim_causes.py --log RUN.irlog      (one log, e.g. recorded without the sweep)
 
 Records (once, into ``--logs``, default ``/tmp/irmap-bench-extent``, the logs
@@ -33,15 +34,23 @@ Per world it prints:
   its angle to the nearest surface (``< 15 deg``: grazing along it; else
   cutting a corner or a gap) and by range (``near``: under 100 cm, where a
   pass is worth -1.6 to -3.5 in log-odds in eq. 12, against about +2.3 for
-  a hit). The figures are the mean per cell over the Bayesian map's holes
-  and over the observable cells it keeps occupied.
+  a hit). The figures are means per cell over the Bayesian map's misses
+  (holes; unknown; those the direct map recalls; those the inverse map
+  recalls) and over the observable cells it keeps occupied, and its missed
+  holes are counted by their dominant kind of pass;
+- the misses that the direct or the inverse map recalls, by region; the
+  false positives of each map (outside the interior, behind a wall, in
+  view); and the share of the run's returns beyond 2 m (the direct map's
+  speckle grows with the range).
 
 ``--candidates`` maps every world with each candidate change of the
 mapper's settings (eq. 10's ``alpha``, eq. 9's ``R_max``, the no-return
 rule, the extent behind the reading, the clamp; :data:`CANDIDATES`) and
 prints the Bayesian map's scores, its holes, claim 2's F1 and precision
 leads over the direct map and its F1 lead over the inverse map, per world.
-``--local-rules`` adds maps made in Python (:func:`map_local_rule`) that
+``--thresholds`` scores the default maps with the evaluation's occupied
+threshold (p >= 0.65) moved for every map alike. ``--local-rules`` adds
+maps made in Python (:func:`map_local_rule`) that
 combine one scan's beams in a cell otherwise than by adding them (``sum``,
 the mapper's, reproduces the kernel's map to the third decimal). The
 direct and inverse maps are always the mapper's defaults. Asserts nothing;
@@ -373,6 +382,31 @@ def candidates(worlds, logs, seed, rules: bool, n_scans: int = 0) -> list:
     return rows
 
 
+THRESHOLDS = (0.55, 0.6, 0.65, 0.75, 0.9)
+
+
+def thresholds(worlds, logs, seed, n_scans: int = 0) -> list:
+    """Claim 2's F1 lead and bayes - inverse with the occupied threshold moved for every map."""
+    from irmap_gui.core.evaluate import evaluate_map
+    from irmap_gui.pipeline.offline import truth_for
+
+    rows = []
+    for w in worlds:
+        scans, spec, world, poses = load_run(record(logs, w, seed, n_scans))
+        cache: dict = {}
+        grids = {m: make_mapper(scans, spec, mapping=m).grid for m in MAPPINGS}
+        for th in THRESHOLDS:
+            f1s = {}
+            for m, g in grids.items():
+                t = truth_for(g, world, poses, spec, cache)
+                f1s[m] = evaluate_map(g.probability(), t.occupied, t.observable, free_truth=t.free,
+                                      known=t.visible, tolerance_cells=1, p_occupied=th)["f1"]
+            rows.append({"world": w, "p_occupied": th, "f1_bayes": round(f1s["bayes"], 4),
+                         "gain_f1_direct": round(f1s["bayes"] - f1s["direct"], 4),
+                         "gain_f1_inverse": round(f1s["bayes"] - f1s["inverse"], 4)})
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", default="/tmp/irmap-bench-extent")
@@ -383,11 +417,20 @@ def main(argv=None) -> int:
     ap.add_argument("--local-rules", action="store_true",
                     help="with --candidates, also the Python-made maps with other local-map rules (slow)")
     ap.add_argument("--log", help="study this one log (e.g. a run recorded without the sweep) instead")
+    ap.add_argument("--thresholds", action="store_true",
+                    help="move the scoring's occupied threshold for every map instead")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     logs = Path(args.logs)
     logs.mkdir(parents=True, exist_ok=True)
     worlds = args.worlds.split(",")
+    if args.thresholds:
+        rows = thresholds(worlds, logs, args.seed, args.scans)
+        for r in rows:
+            print(json.dumps(r) if args.json else
+                  f"{r['world']:<15} p_occupied {r['p_occupied']:.2f}: bayes F1 {r['f1_bayes']:.3f},"
+                  f" over direct {r['gain_f1_direct']:+.3f}, over inverse {r['gain_f1_inverse']:+.4f}")
+        return 0
     if args.candidates:
         rows = candidates(worlds, logs, args.seed, args.local_rules, args.scans)
         if args.json:
