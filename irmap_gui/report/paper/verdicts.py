@@ -184,6 +184,10 @@ def claim_bayes_direct(b, d) -> Claim:
     gain_exact = b.f1_exact - d.f1_exact
     holes_b, holes_d = b.scores["surface_free_rate"], d.scores["surface_free_rate"]
     holds2 = gain_f1 >= CLAIM2_F1_GAIN and gain_precision >= CLAIM2_PRECISION_GAIN
+    # where direct mapping is already near perfect, no map can lead it by the margin: say so
+    headroom = 1.0 - d.scores["f1"]
+    beyond = (f" No map can meet the F1 margin here: the direct map's F1 leaves {headroom:.3f} to a "
+              "perfect map." if headroom < CLAIM2_F1_GAIN else "")
     return Claim(
         2, "Probabilistic processing gives a far better map than direct mapping (Fig. 10 vs Fig. 12).",
         holds2,
@@ -197,12 +201,12 @@ def claim_bayes_direct(b, d) -> Claim:
          f"{d.scores['precision']:.3f} ({gain_precision:+.3f}; margin +{CLAIM2_PRECISION_GAIN:g}); "
          f"exact-cell F1 {b.f1_exact:.3f} against {d.f1_exact:.3f} ({gain_exact:+.3f}); holes in "
          f"the observed surfaces {holes_b:.1%} against {holes_d:.1%} (direct mapping never "
-         "erases a hit)."),
+         "erases a hit)." + beyond),
         {"f1_bayes": b.scores["f1"], "f1_direct": d.scores["f1"], "gain_f1": gain_f1,
          "precision_bayes": b.scores["precision"], "precision_direct": d.scores["precision"],
          "gain_precision": gain_precision, "f1_exact_bayes": b.f1_exact,
          "f1_exact_direct": d.f1_exact, "gain_exact": gain_exact,
-         "holes_bayes": holes_b, "holes_direct": holes_d},
+         "holes_bayes": holes_b, "holes_direct": holes_d, "f1_headroom_direct": headroom},
     )
 
 
