@@ -48,7 +48,9 @@ API (stable)
 ``optimise() -> (N, 3) ndarray``
     ``slam`` only (other modes return the corrected trajectory unchanged):
     finds loop closures (scan-to-submap matching) and optimises the pose
-    graph with gtsam; the caller then re-maps the scans from the log with the
+    graph with gtsam (the chain between scans is the odometry with its
+    fitted scale, turn and drift errors taken out, ``odometry_errors``,
+    where the source has odometry); the caller then re-maps the scans from the log with the
     returned poses (:func:`~irmap_gui.pipeline.offline.map_scans` with
     ``poses=``). Slow (seconds for a long run): never on the GUI thread.
 ``reset()``
@@ -216,6 +218,7 @@ class PoseStage:
         self._score_sum = 0.0
         self._score_n = 0
         self.closures: list = []
+        self.odometry_errors = None
         self._stats = PoseStats(mode=self.resolved_pose)
 
     @property
@@ -287,11 +290,17 @@ class PoseStage:
         """
         if self.resolved_pose != "slam" or self._tracker is None or len(self._corrected) < 6:
             return self.corrected_trajectory
-        from irmap_gui.core.pose.loop_closure import close_loops
+        from irmap_gui.core.pose.loop_closure import build_graph, find_loop_closures
 
         poses = self.tracked_trajectory
         points = [self._tracker.points(r) for r in self._ranges]
-        optimised, closures = close_loops(poses, points, settings, cell_cm=self.settings.cell_cm)
+        closures = find_loop_closures(poses, points, settings, cell_cm=self.settings.cell_cm)
+        optimised, self.odometry_errors = poses, None
+        if closures:
+            # the odometry's own shape between scans, its systematic errors fitted out (docs/pose.md)
+            graph, self.odometry_errors = build_graph(
+                poses, closures, settings, odometry=self.odometry_trajectory if self.has_odometry else None)
+            optimised = graph.optimize()
         self._optimised = np.asarray(optimised, dtype=float).reshape(-1, 3)
         self.closures = list(closures)
         self._stats.loop_closures = len(self.closures)

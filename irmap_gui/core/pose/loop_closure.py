@@ -7,10 +7,19 @@ matched, with a wide window, against a submap made of the older scan and
 its neighbours (their end points at their estimated poses, a
 :class:`~irmap_gui.core.pose.matcher.HitMap`). A match the gate calls
 ``ok`` (good score, well constrained both ways) becomes a loop edge: the
-scan's pose seen from the older one, with the match's covariance. The
-trajectory's consecutive increments are the graph's other edges, and gtsam
-optimises it (:class:`~irmap_gui.core.pose.posegraph.PoseGraph`); the
-caller re-maps the log with the optimised poses.
+scan's pose seen from the older one, with the match's covariance.
+
+The chain between consecutive scans comes, where the run has odometry,
+from the odometry itself with its systematic errors taken out
+(:func:`fit_odometry_errors`: a distance scale, a turn scale and a heading
+drift per distance, fitted against the tracked poses over stretches that
+begin and end on straight driving), and the tracked poses add an edge every
+``track_edge_scans``: over a few metres the odometry's shape is the better
+one (the tracked heading jitters by about 0.3 deg a scan and lags in turns),
+over the whole run the tracker's. Without odometry the chain is the tracked
+increments. gtsam optimises the graph
+(:class:`~irmap_gui.core.pose.posegraph.PoseGraph`); the caller re-maps the
+log with the optimised poses.
 """
 
 from __future__ import annotations
@@ -22,7 +31,7 @@ import numpy as np
 
 from irmap_gui.core.pose import se2
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, match_points
-from irmap_gui.core.pose.posegraph import Edge, PoseGraph
+from irmap_gui.core.pose.posegraph import Edge, PoseGraph, odometry_covariance
 
 
 def _loop_matcher() -> MatcherSettings:
@@ -53,6 +62,17 @@ class LoopClosureSettings:
         The submap match: a wide window, no pull towards the prior, a strict gate.
     cov_scale : float
         The match's covariance is multiplied by this in the graph.
+    calibrate_odometry : bool
+        Chain the odometry's increments with its fitted errors taken out
+        (where the run has odometry); False: the increments of the poses.
+    calibration_window_cm : float
+        Travel between the ends of the stretches the errors are fitted on.
+    track_edge_scans : int
+        With the odometry chain, an edge from the tracked poses every this
+        many scans (0: none).
+    track_edge_std_cm, track_edge_std_deg : float
+        Its standard deviations (the tracked poses' error over 25 scans on
+        ``benchmarks/bench_pose.py``'s runs: about 2.3 cm and 1.8 deg).
     """
 
     min_travel_cm: float = 500.0
@@ -63,13 +83,19 @@ class LoopClosureSettings:
     min_gap_scans: int = 10
     matcher: MatcherSettings = field(default_factory=_loop_matcher)
     cov_scale: float = 4.0
+    calibrate_odometry: bool = True
+    calibration_window_cm: float = 50.0
+    track_edge_scans: int = 25
+    track_edge_std_cm: float = 2.5
+    track_edge_std_deg: float = 2.0
 
     def validate(self) -> "LoopClosureSettings":
-        for name in ("min_travel_cm", "max_distance_cm", "cov_scale", "submap_radius_cm"):
+        for name in ("min_travel_cm", "max_distance_cm", "cov_scale", "submap_radius_cm",
+                     "calibration_window_cm", "track_edge_std_cm", "track_edge_std_deg"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"loop closure {name} must be > 0, got {v!r}")
-        for name in ("submap_scans", "keyframe_every", "min_gap_scans"):
+        for name in ("submap_scans", "keyframe_every", "min_gap_scans", "track_edge_scans"):
             v = getattr(self, name)
             if int(v) != v or v < (1 if name == "keyframe_every" else 0):
                 raise ValueError(f"loop closure {name} must be a whole number >= "
@@ -136,6 +162,145 @@ def find_loop_closures(poses, points, settings: LoopClosureSettings | None = Non
     return edges
 
 
+@dataclass(frozen=True)
+class OdometryErrors:
+    """The odometry's systematic errors, as :func:`fit_odometry_errors` found them.
+
+    A corrected increment is ``(dx * scale, dy * scale, dtheta * (1 + turn)
+    + drift_rad_per_cm * distance)``; ``windows`` stretches were fitted
+    (0: none could be, the errors are the identity's).
+    """
+
+    scale: float = 1.0
+    turn: float = 0.0
+    drift_rad_per_cm: float = 0.0
+    windows: int = 0
+
+    def as_dict(self) -> dict:
+        return {"scale": round(self.scale, 5), "turn": round(self.turn, 5),
+                "drift_deg_per_m": round(math.degrees(self.drift_rad_per_cm) * 100.0, 4),
+                "windows": self.windows}
+
+    def increments(self, odometry) -> np.ndarray:
+        """(N - 1, 3) corrected increments between consecutive odometry poses."""
+        O = np.asarray(odometry, dtype=float).reshape(-1, 3)
+        d = se2.between(O[:-1], O[1:]).reshape(-1, 3)
+        ds = np.hypot(d[:, 0], d[:, 1])
+        return np.column_stack([d[:, 0] * self.scale, d[:, 1] * self.scale,
+                                d[:, 2] * (1.0 + self.turn) + self.drift_rad_per_cm * ds])
+
+
+#: Half-width (scans) and largest heading change over it (deg) for an odometry
+#: pose to count as on straight driving: the tracker lags in turns, so the
+#: fit's stretches end only where both headings have settled.
+STRAIGHT_SCANS = 5
+STRAIGHT_DEG = 0.5
+#: The fit's pull towards no turn scale and no drift (standard deviations):
+#: where the run gives no evidence for one (no turns) it stays near zero.
+TURN_PRIOR = 0.1
+DRIFT_PRIOR_RAD_PER_CM = math.radians(5.0) / 100.0
+#: The tracked heading's own noise over a stretch, against which those priors weigh.
+HEADING_NOISE_RAD = math.radians(1.0)
+
+
+def fit_odometry_errors(odometry, poses, window_cm: float = 50.0) -> OdometryErrors:
+    """Fit the odometry's distance scale, turn scale and heading drift against ``poses``.
+
+    The stretches run between odometry poses on straight driving (heading
+    steady over ``STRAIGHT_SCANS`` either side), each at least ``window_cm``
+    of travel after the last. ``scale`` is the ratio of the poses' summed
+    straight-line lengths to the odometry's; ``turn`` and ``drift`` solve
+    ``dtheta_poses - dtheta_odo = turn * dtheta_odo + drift * distance`` by
+    least squares over the stretches (a weak prior towards zero). The
+    simulator's scale error stretches both wheels, so it scales turns too:
+    the turn term is what a single distance scale misses.
+
+    Parameters
+    ----------
+    odometry, poses : (N, 3) array_like
+        Odometry (NaN rows where a scan had none) and the tracked poses.
+    """
+    O = np.asarray(odometry, dtype=float).reshape(-1, 3)
+    P = np.asarray(poses, dtype=float).reshape(-1, 3)
+    if len(O) != len(P):
+        raise ValueError(f"odometry fit: {len(O)} odometry poses for {len(P)} poses")
+    m = STRAIGHT_SCANS
+    ok = np.all(np.isfinite(O), axis=1) & np.all(np.isfinite(P), axis=1)
+    if len(O) < 2 * m + 2 or not np.all(ok):
+        return OdometryErrors()
+    th_o = np.unwrap(O[:, 2])
+    th_p = np.unwrap(P[:, 2])
+    steady = np.zeros(len(O), dtype=bool)
+    steady[m:-m] = np.abs(th_o[2 * m:] - th_o[:-2 * m]) < math.radians(STRAIGHT_DEG)
+    travel = path_length_cm(O)
+    ends: list[int] = []
+    for k in np.nonzero(steady)[0]:
+        if not ends or travel[k] - travel[ends[-1]] >= window_cm:
+            ends.append(int(k))
+    if len(ends) < 3:
+        return OdometryErrors()
+    i, j = np.array(ends[:-1]), np.array(ends[1:])
+    ds = travel[j] - travel[i]
+    chord_o = np.hypot(O[j, 0] - O[i, 0], O[j, 1] - O[i, 1])
+    chord_p = np.hypot(P[j, 0] - P[i, 0], P[j, 1] - P[i, 1])
+    scale = float(chord_p.sum() / chord_o.sum()) if chord_o.sum() > 0 else 1.0
+    dth_o = th_o[j] - th_o[i]
+    A = np.vstack([np.column_stack([dth_o, ds]),
+                   [[HEADING_NOISE_RAD / TURN_PRIOR, 0.0], [0.0, HEADING_NOISE_RAD / DRIFT_PRIOR_RAD_PER_CM]]])
+    y = np.concatenate([(th_p[j] - th_p[i]) - dth_o, [0.0, 0.0]])
+    turn, drift = np.linalg.lstsq(A, y, rcond=None)[0]
+    return OdometryErrors(scale, float(turn), float(drift), len(i))
+
+
+def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *, odometry=None,
+                **odometry_model):
+    """The pose graph of a run: its chain, the tracked edges and the closures.
+
+    Parameters
+    ----------
+    poses : (N, 3) tracked poses (the initial values).
+    closures : list of Edge (:func:`find_loop_closures`).
+    odometry : (N, 3), optional
+        The run's odometry. Given for every scan, and
+        ``settings.calibrate_odometry``, the chain is its corrected increments
+        (:func:`fit_odometry_errors`) and the tracked poses add an edge every
+        ``track_edge_scans``; with ``calibrate_odometry`` off the chain is
+        its increments as they are; otherwise (no odometry, or NaN rows
+        where scans had none) the increments of ``poses``.
+    odometry_model : keywords of :func:`~irmap_gui.core.pose.posegraph.odometry_covariance`.
+
+    Returns
+    -------
+    graph : PoseGraph
+    errors : OdometryErrors or None
+        The odometry's fitted errors (None: the chain was not calibrated).
+    """
+    s = (settings or LoopClosureSettings()).validate()
+    P = np.asarray(poses, dtype=float).reshape(-1, 3)
+    g = PoseGraph(P)
+    errors = None
+    O = None if odometry is None else np.asarray(odometry, dtype=float).reshape(-1, 3)
+    if O is not None and len(O) != len(P):
+        raise ValueError(f"pose graph: {len(O)} odometry poses for {len(P)} poses")
+    if O is not None and not np.all(np.isfinite(O)):
+        O = None  # scans without odometry: the fit and the chain would have holes
+    if O is None or not s.calibrate_odometry:
+        g.add_odometry_chain(O, **odometry_model)
+    else:
+        errors = fit_odometry_errors(O, P, s.calibration_window_cm)
+        for k, d in enumerate(errors.increments(O)):
+            g.add_edge(k, k + 1, d, odometry_covariance(d, **odometry_model), "odometry")
+        L = int(s.track_edge_scans)
+        if L > 0:
+            cov = np.diag([s.track_edge_std_cm ** 2, s.track_edge_std_cm ** 2,
+                           math.radians(s.track_edge_std_deg) ** 2])
+            for k in range(0, len(P) - L, L):
+                g.add_edge(k, k + L, se2.between(P[k], P[k + L]), cov, "odometry")
+    for e in closures:
+        g.add_edge(e.i, e.j, e.measurement, e.covariance, "loop", e.score)
+    return g, errors
+
+
 def close_loops(poses, points, settings: LoopClosureSettings | None = None, *, odometry=None,
                 cell_cm: float = 5.0, **odometry_model):
     """Find loop closures and optimise the trajectory with them.
@@ -145,7 +310,8 @@ def close_loops(poses, points, settings: LoopClosureSettings | None = None, *, o
     poses : (N, 3) estimated poses (the graph's initial values).
     points : the scans' end points, robot frame.
     odometry : (N, 3), optional
-        Where the consecutive edges come from; default ``poses``.
+        The run's odometry: the chain's source (see :func:`build_graph`);
+        default the increments of ``poses``.
     odometry_model : keywords of :func:`~irmap_gui.core.pose.posegraph.odometry_covariance`.
 
     Returns
@@ -158,8 +324,5 @@ def close_loops(poses, points, settings: LoopClosureSettings | None = None, *, o
     closures = find_loop_closures(P, points, settings, cell_cm)
     if not closures:
         return P.copy(), closures
-    g = PoseGraph(P)
-    g.add_odometry_chain(odometry, **odometry_model)
-    for e in closures:
-        g.add_edge(e.i, e.j, e.measurement, e.covariance, "loop", e.score)
+    g, _ = build_graph(P, closures, settings, odometry=odometry, **odometry_model)
     return g.optimize(), closures

@@ -55,6 +55,8 @@ class PoseGraph:
     def __init__(self, poses):
         self.poses = np.array(poses, dtype=float).reshape(-1, 3)
         self.edges: list[Edge] = []
+        #: The graph's error (half the sum of squared whitened residuals) at the last optimum.
+        self.error = math.nan
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -118,6 +120,7 @@ class PoseGraph:
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(int(max_iterations))
         result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+        self.error = float(graph.error(result))
         out = np.empty_like(self.poses)
         for k in range(len(self.poses)):
             q = result.atPose2(k)
