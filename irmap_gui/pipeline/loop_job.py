@@ -23,14 +23,14 @@ import numpy as np
 SLAM_LIVE_EVERY = 600
 
 
-def _close_loops_job(poses, points, cell_cm):
+def _close_loops_job(poses, points, cell_cm, odometry=None):
     from irmap_gui.core.pose.loop_closure import close_loops
 
-    optimised, closures = close_loops(poses, points, cell_cm=cell_cm)
+    optimised, closures = close_loops(poses, points, cell_cm=cell_cm, odometry=odometry)
     return np.asarray(optimised, dtype=float).reshape(-1, 3), list(closures)
 
 
-def run_close_loops(poses, points, cell_cm: float):
+def run_close_loops(poses, points, cell_cm: float, odometry=None):
     """Loop closure and the pose graph (``close_loops``) in a child process; (optimised, closures).
 
     The child is started for the job (``spawn``: no copy of the parent's
@@ -40,7 +40,8 @@ def run_close_loops(poses, points, cell_cm: float):
     import multiprocessing
 
     with multiprocessing.get_context("spawn").Pool(1) as pool:
-        return pool.apply(_close_loops_job, (np.asarray(poses, dtype=float), list(points), float(cell_cm)))
+        return pool.apply(_close_loops_job, (np.asarray(poses, dtype=float), list(points), float(cell_cm),
+                                             odometry))
 
 
 class LoopClosing:
@@ -75,13 +76,14 @@ class LoopClosing:
             return False
         poses, ranges, points_of = snap
         n = len(ranges)
+        odometry = stage.loop_odometry(n)
         cell_cm = float(self._settings.cell_cm)
         self._opt_done_n = n
 
         def work():
             try:
                 points = [points_of(r) for r in ranges]
-                optimised, closures = run_close_loops(poses, points, cell_cm)
+                optimised, closures = run_close_loops(poses, points, cell_cm, odometry)
                 result = (stage, n, np.asarray(optimised, dtype=float).reshape(-1, 3), list(closures))
             except Exception as exc:  # said in the messages, by the pump
                 result = (stage, exc)

@@ -53,6 +53,9 @@ API (stable)
     where the source has odometry); the caller then re-maps the scans from the log with the
     returned poses (:func:`~irmap_gui.pipeline.offline.map_scans` with
     ``poses=``). Slow (seconds for a long run): never on the GUI thread.
+``loop_snapshot(n)``, ``loop_odometry(n)``
+    Copies of the first ``n`` scans' poses, readings and odometry, for a
+    loop closure in another thread or process (``pipeline/loop_job.py``).
 ``reset()``
     Forget everything (a new run, a seek to the start).
 """
@@ -316,3 +319,12 @@ class PoseStage:
             return None
         n = min(int(n), len(self._ranges))
         return self.tracked_trajectory[:n].copy(), list(self._ranges[:n]), self._tracker.points
+
+    def loop_odometry(self, n: int):
+        """(n, 3) odometry of the first ``n`` scans for a loop closure elsewhere (a copy), or None.
+
+        None without odometry (the graph's chain is then the tracked poses').
+        """
+        if self.resolved_pose != "slam" or not self.has_odometry:
+            return None
+        return self.odometry_trajectory[: min(int(n), len(self._ranges))].copy()

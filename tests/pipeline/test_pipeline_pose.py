@@ -125,7 +125,7 @@ def test_slam_optimises_off_the_pump_and_remaps(tmp_path, drift_log, monkeypatch
     release = threading.Event()
     entered = threading.Event()
 
-    def slow_close_loops(poses, points, cell_cm):
+    def slow_close_loops(poses, points, cell_cm, odometry=None):
         entered.set()
         assert release.wait(30), "the test never released the optimisation"
         out = np.asarray(poses, dtype=float).copy()
@@ -201,7 +201,7 @@ def test_the_remap_after_a_loop_closure_is_spread_over_pumps_and_gives_the_same_
                                                                                   monkeypatch):
     import irmap_gui.pipeline.loop_job as lj
 
-    def shifted(poses, points, cell_cm):
+    def shifted(poses, points, cell_cm, odometry=None):
         out = np.asarray(poses, dtype=float).copy()
         out[:, 1] -= 7.0
         return out, []
