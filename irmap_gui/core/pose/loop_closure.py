@@ -199,6 +199,10 @@ STRAIGHT_DEG = 0.5
 #: where the run gives no evidence for one (no turns) it stays near zero.
 TURN_PRIOR = 0.1
 DRIFT_PRIOR_RAD_PER_CM = math.radians(5.0) / 100.0
+#: Fits beyond these are taken for a failed tracking, not an odometry's errors.
+MAX_SCALE_ERROR = 0.3
+MAX_TURN_ERROR = 0.3
+MAX_DRIFT_RAD_PER_CM = math.radians(20.0) / 100.0
 #: The tracked heading's own noise over a stretch, against which those priors weigh.
 HEADING_NOISE_RAD = math.radians(1.0)
 
@@ -249,6 +253,9 @@ def fit_odometry_errors(odometry, poses, window_cm: float = 50.0) -> OdometryErr
                    [[HEADING_NOISE_RAD / TURN_PRIOR, 0.0], [0.0, HEADING_NOISE_RAD / DRIFT_PRIOR_RAD_PER_CM]]])
     y = np.concatenate([(th_p[j] - th_p[i]) - dth_o, [0.0, 0.0]])
     turn, drift = np.linalg.lstsq(A, y, rcond=None)[0]
+    if not (abs(scale - 1.0) <= MAX_SCALE_ERROR and abs(turn) <= MAX_TURN_ERROR
+            and abs(drift) <= MAX_DRIFT_RAD_PER_CM):
+        return OdometryErrors()  # a tracker gone astray, not an odometry: nothing to trust
     return OdometryErrors(scale, float(turn), float(drift), len(i))
 
 
@@ -265,15 +272,17 @@ def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *,
         ``settings.calibrate_odometry``, the chain is its corrected increments
         (:func:`fit_odometry_errors`) and the tracked poses add an edge every
         ``track_edge_scans``; with ``calibrate_odometry`` off the chain is
-        its increments as they are; otherwise (no odometry, or NaN rows
-        where scans had none) the increments of ``poses``.
+        its increments as they are; otherwise (no odometry, NaN rows where
+        scans had none, or no fit: ``errors.windows`` 0) the increments of
+        ``poses``.
     odometry_model : keywords of :func:`~irmap_gui.core.pose.posegraph.odometry_covariance`.
 
     Returns
     -------
     graph : PoseGraph
     errors : OdometryErrors or None
-        The odometry's fitted errors (None: the chain was not calibrated).
+        The odometry's fitted errors (None: not tried; ``windows`` 0: no fit,
+        the chain is the poses').
     """
     s = (settings or LoopClosureSettings()).validate()
     P = np.asarray(poses, dtype=float).reshape(-1, 3)
@@ -286,8 +295,9 @@ def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *,
         O = None  # scans without odometry: the fit and the chain would have holes
     if O is None or not s.calibrate_odometry:
         g.add_odometry_chain(O, **odometry_model)
+    elif (errors := fit_odometry_errors(O, P, s.calibration_window_cm)).windows == 0:
+        g.add_odometry_chain(None, **odometry_model)  # nothing fitted: the raw odometry would drift
     else:
-        errors = fit_odometry_errors(O, P, s.calibration_window_cm)
         for k, d in enumerate(errors.increments(O)):
             g.add_edge(k, k + 1, d, odometry_covariance(d, **odometry_model), "odometry")
         L = int(s.track_edge_scans)

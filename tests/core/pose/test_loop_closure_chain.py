@@ -97,6 +97,16 @@ def test_no_straight_stretches_no_fit():
     P = np.column_stack([100 * np.cos(th), 100 * np.sin(th), th + math.pi / 2])
     fit = loop_closure.fit_odometry_errors(_odometry(P), P)
     assert fit == loop_closure.OdometryErrors()
+    # and no fit means the tracked chain, not the raw odometry's
+    pytest.importorskip("gtsam")
+    g, errors = loop_closure.build_graph(P, [], odometry=_odometry(P))
+    assert errors.windows == 0 and len(g.edges) == len(P) - 1
+    assert np.allclose(g.edges[5].measurement, se2.between(P[5], P[6]))
+    # a tracker gone astray (poses turning half as fast as the odometry) is no odometry error
+    truth = _loop()
+    wild = truth.copy()
+    wild[:, 2] = 0.5 * np.unwrap(truth[:, 2])
+    assert loop_closure.fit_odometry_errors(truth, wild).windows == 0
     assert loop_closure.fit_odometry_errors(np.full((50, 3), np.nan), P[:50]).windows == 0
     with pytest.raises(ValueError, match="3 odometry poses for 4"):
         loop_closure.fit_odometry_errors(np.zeros((3, 3)), np.zeros((4, 3)))
