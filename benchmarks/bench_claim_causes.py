@@ -63,12 +63,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from irmap_gui.core.spec import PB9_01
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_thin_walls import load_run  # noqa: E402  (the same reading as irmap evaluate's)
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLDS = ("lecture_room", "office_thin", "corridor_doors", "cluttered_lab", "loop_ring")
@@ -88,18 +91,6 @@ def record(logs: Path, world: str, seed: int, scans: int = 0) -> Path:
         if main(argv + (["--scans", str(scans)] if scans else [])) != 0:
             raise SystemExit(f"irmap simulate failed for {world}")
     return path
-
-
-def load_run(path: Path):
-    from irmap_gui.core.scan import Pose
-    from irmap_gui.device.world import World
-    from irmap_gui.pipeline.offline import load_scans, true_poses_for
-
-    scans, replay = load_scans(path, PB9_01, pose="odometry")
-    world = World.load(replay.meta["world"])
-    true = true_poses_for(path, scans)
-    poses = [Pose(*map(float, row)) for row in true] if true is not None else [s.pose for s in scans]
-    return scans, replay.spec, world, poses
 
 
 def make_mapper(scans, spec, **overrides):
@@ -164,7 +155,6 @@ def nearest_segment_dir(world, shape, cell_cm, x0, y0, cells):
 def beam_passes(mapper, scans, world, spec, target):
     """Per target cell: readings ending there, and passes by class (module docstring)."""
     from irmap_gui.device.world import beam_directions, cast_rays, sensor_pose
-    from irmap_gui.core.scan import Pose
 
     g = mapper.grid
     idx = -np.ones(target.shape, np.int64)

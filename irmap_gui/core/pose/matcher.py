@@ -51,6 +51,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from irmap_gui.core.grid import OccupancyGrid
+from irmap_gui.core.pose import se2
 from irmap_gui.core.pose.correlative import (_N_OUT, _O_BLOCKS, _O_COV, _O_EDGE, _O_EVALS, _O_GN, _O_OCC,
                                               _O_RAW, _O_SCORE, _O_T, _O_X, _O_Y, add_at, match_kernel)
 
@@ -339,10 +340,7 @@ class HitMap:
         self.n_scans += 1
         if len(P) == 0:
             return
-        x, y, t = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
-        c, s = math.cos(t), math.sin(t)
-        wx = x + c * P[:, 0] - s * P[:, 1]
-        wy = y + s * P[:, 0] + c * P[:, 1]
+        wx, wy = se2.transform_points(pose, P)
         g = self.grid
         r, q = g.world_to_cell(wx, wy)
         try:

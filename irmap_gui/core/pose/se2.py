@@ -84,3 +84,11 @@ def interpolate(a, b, s) -> np.ndarray:
     s = np.asarray(s, dtype=float)
     v = log(between(a, b))
     return compose(np.asarray(a, dtype=float), exp(v * s[..., None]))
+
+
+def transform_points(pose, points) -> tuple[np.ndarray, np.ndarray]:
+    """World (x, y) arrays of (m, 2) robot-frame points seen from ``pose`` (x_cm, y_cm, theta_rad)."""
+    x, y, t = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
+    P = np.asarray(points, dtype=float).reshape(-1, 2)
+    c, s = math.cos(t), math.sin(t)
+    return x + c * P[:, 0] - s * P[:, 1], y + s * P[:, 0] + c * P[:, 1]

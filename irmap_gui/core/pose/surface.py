@@ -32,6 +32,8 @@ import math
 import numpy as np
 from numba import njit
 
+from irmap_gui.core.pose import se2
+
 #: Outputs of :func:`_refine_kernel`: x, y, theta, then the 3 x 3 Hessian, then returns used, iterations.
 _R_N = 14
 
@@ -255,10 +257,7 @@ class SurfaceMap:
         self.n_scans += 1
         if len(P) == 0:
             return
-        x, y, t = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
-        c, s = math.cos(t), math.sin(t)
-        wx = x + c * P[:, 0] - s * P[:, 1]
-        wy = y + s * P[:, 0] + c * P[:, 1]
+        wx, wy = se2.transform_points(pose, P)
         if not self._include(float(wx.min()), float(wx.max()), float(wy.min()), float(wy.max())):
             return
         _add_kernel(self.m, self.x0_cm, self.y0_cm, self.cell_cm, wx, wy, 1.0 / (sig * sig))
