@@ -161,3 +161,16 @@ def thread_cpu_ns(typingctx, buf):
         return builder.add(builder.mul(sec, ir.Constant(i64, 1_000_000_000)), nsec)
 
     return types.int64(buf), codegen
+
+
+@intrinsic
+def cycle_counter(typingctx):
+    """The processor's time-stamp counter (``rdtsc``): cheap, for the shares
+    of a thread's time between its parts (not a clock of known rate)."""
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(64), [])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.readcyclecounter")
+        return builder.call(fn, [])
+
+    return types.int64(), codegen
