@@ -62,7 +62,7 @@ _WRITTEN = 1   # scans whose cells thread t has written
 _SLEEPS = 16   # thread t may be asleep
 _ABORT = 32    # nonzero: stop (an error in the other thread)
 #: Spins (some 20-40 us) before a waiting thread sleeps until the cell changes.
-_SPINS = 2000
+_SPINS = 300
 
 #: Default radius of the zone around the sensor, in cells.
 ZONE_CELLS = 8.0
@@ -234,17 +234,23 @@ def side_scans(me_lo, me_hi, log_odds, counts, cell, ref_x, ref_y, d_row, d_col,
                extent, alpha, r_max, lo, hi, half, rz, s0, bn, bli, br, rat, bnz, gns,
                rowof, colof, marks, tls, tgs, ps, prods, locs, towns, tmp_es, tmp_gs, tmp_bitss,
                zstates, zls, zprods, zlocs, zcnts, nts, sync, timeout, clks, waited, boxes, parts):
-    """Thread ``me``'s (0: left, 1: right) share of scans ``idx``.
+    """The shares of threads ``me_lo`` to ``me_hi - 1`` (0: left, 1: right)
+    of scans ``idx``: one thread's, or both in turn (the waits then pass at
+    once).
 
     ``bn``, ``bli``, ``br``, ``rat``, ``bnz`` (thread, parity, beam[, cell]):
     each thread's beams (cells, window index, centre distance, ratio, zone
-    cells) of the scans of even and odd ``k``; ``gn`` (beam,) scratch for the
-    scan's beam lengths; ``rowof``/``colof``: window index to window row and
-    column; the rest of the window arrays are this thread's (``prod`` all
-    ones, ``loc``, ``cnt``, ``mark``, ``zstate``, ``zprod`` - 1 - ``zloc``,
-    ``zcnt`` all zero between calls). ``rz`` is the zone radius (cm), ``s0``
-    :func:`straddle_limit`. ``box`` (row0, row1, col0, col1, inclusive) grows
-    to hold the cells of this thread's beams. Returns False on an abort."""
+    cells) of the scans of even and odd ``k``; ``gns`` (thread, beam):
+    scratch for the scan's beam lengths; ``rowof``/``colof``: window index
+    to window row and column. The arrays of one row per thread are its own:
+    the window's (``prods`` and ``zprods`` all ones, ``locs``, ``marks``,
+    ``zstates``, ``zlocs``, ``zcnts`` all zero between calls), the touched
+    list (``tls``, ``tgs``; ``towns``: 1 where this thread writes the cell)
+    and ``nts`` its length, ``clks`` and ``waited`` (ns of CPU time spent
+    waiting), ``boxes`` (row0, row1, col0, col1, inclusive: grows to hold
+    the cells of its beams) and ``parts`` (time-stamp counter cycles per
+    part, :data:`PARTS`). ``rz`` is the zone radius (cm), ``s0``
+    :func:`straddle_limit`. Returns False on an abort."""
     nrows, ncols = log_odds.shape
     lo_flat = log_odds.reshape(-1)
     counts_flat = counts.reshape(-1)
