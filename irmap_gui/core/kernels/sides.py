@@ -623,6 +623,13 @@ class SideThreads:
     k_scans = 2
 
     def __init__(self, n_beams: int, m_cells: int, window_cells: int, zone_cells: float = ZONE_CELLS):
+        import platform
+        import sys
+
+        if sys.platform != "linux" or platform.machine().lower() not in ("x86_64", "amd64"):
+            # kernels/sync.py calls the futex and clock_gettime system calls by their x86-64 numbers
+            raise RuntimeError("Mapper(threads=2, split='side') needs Linux on x86-64; "
+                               f"this is {sys.platform} on {platform.machine()} (use split='trace')")
         w = int(window_cells)
         self.zone_cells = float(zone_cells)
         self.s0 = straddle_limit(zone_cells)
