@@ -194,8 +194,10 @@ class Mapper:
         if split not in ("trace", "side"):
             raise ValueError(f"split must be 'trace' or 'side', got {split!r}")
         self.split = split
-        two = kernels.SideThreads if split == "side" else kernels.TwoThreads
-        self._two = two(spec.n_beams, m_cells, s.window_cells) if threads == 2 else None
+        self._two = None
+        if threads == 2:
+            two = kernels.SideThreads if split == "side" else kernels.TwoThreads
+            self._two = two(spec.n_beams, m_cells, s.window_cells)
         # the last scan's readings and what classify made of them
         self._classified_key, self._classified = None, None
         # eq. 2 compiled, with a table of every whole-millimetre reading up
