@@ -116,9 +116,12 @@ def test_the_side_split_shares_each_scan_between_two_threads(monkeypatch):
     m = Mapper(s, spec=spec, threads=2, split="side")
     m.run(poses, ranges)
     assert names[(0, 1)] == threading.current_thread().name != names[(1, 2)]
-    # each thread took about half of the work (the time-stamp counter's cycles)
-    work = m._two._own.parts.sum(axis=1)
-    assert 0.5 < work[0] / work[1] < 2.0
+    # each thread traced about half of the last scans' beams (the few near
+    # the heading line both), whatever the pose
+    for q in (0, 1):
+        traced = np.count_nonzero(m._two._bn[:, q], axis=1)
+        assert all(0.35 * spec.n_beams < t < 0.65 * spec.n_beams for t in traced)
+        assert traced.sum() < 1.2 * np.count_nonzero(m._two._bn[:, q].max(axis=0))
     # the side of a beam: the straddling ones are traced by both
     assert 0.0 < sides.straddle_limit(sides.ZONE_CELLS) < 0.2
 
