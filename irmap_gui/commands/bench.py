@@ -108,29 +108,25 @@ def _time_runs(settings, poses, ranges, repeats, progress=None, done=0, spec=Non
 
 
 def time_threads(settings, poses, ranges, repeats, spec=None) -> dict:
-    """``Mapper.run`` with one thread and with two, for each way of sharing
-    the work (``Mapper(threads=2, split=...)``), taking turns so that a
-    change in the machine's load falls on all; wall clock (CPU time cannot
-    show two cores at work). Returns the best ``scans_per_s_1t`` and, for the
-    ``"trace"`` split, ``scans_per_s_2t``, their ratio ``two_vs_one``,
+    """``Mapper.run`` with one thread and with two (``Mapper(threads=2)``),
+    taking turns so that a change in the machine's load falls on both; wall
+    clock (CPU time cannot show two cores at work). Returns the best
+    ``scans_per_s_1t`` and ``scans_per_s_2t``, their ratio ``two_vs_one``,
     ``cpu_2t_vs_1t`` (the CPU time two threads spend over one's),
     ``bound_2t_vs_1t`` (one thread's CPU time over the larger of the two
-    threads' own outside their waits: what two free cores would give at
-    most, which the load of a shared machine changes less) and whether the
-    maps are ``bit_identical``; ``side`` holds the same for the ``"side"``
-    split (``scans_per_s_2t``, ``two_vs_one``, ``cpu_2t_vs_1t``,
-    ``bound_2t_vs_1t``, ``bit_identical``)."""
+    threads' own: what two free cores would give at most, which the load of
+    a shared machine does not change) and whether the maps are
+    ``bit_identical``."""
     from irmap_gui.core.mapper import Mapper
     from irmap_gui.core.spec import PB9_01
 
     spec = PB9_01 if spec is None else spec
-    mappers = {1: Mapper(settings, spec=spec), "trace": Mapper(settings, spec=spec, threads=2),
-               "side": Mapper(settings, spec=spec, threads=2, split="side")}
+    mappers = {t: Mapper(settings, spec=spec, threads=t) for t in (1, 2)}
     for m in mappers.values():
         m.run(poses[:64], ranges[:64])  # loads (or compiles) the kernels
-    wall = {t: math.inf for t in mappers}
-    cpu = dict(wall)
-    busiest = dict(wall)  # each two-thread run's busier thread, CPU seconds
+    wall = {1: math.inf, 2: math.inf}
+    cpu = {1: math.inf, 2: math.inf}
+    busiest = math.inf  # the two-thread run's busier thread, CPU seconds
     for _ in range(repeats):
         for t, m in mappers.items():
             m.reset()
@@ -141,18 +137,14 @@ def time_threads(settings, poses, ranges, repeats, spec=None) -> dict:
             m.run(poses, ranges)
             wall[t] = min(wall[t], time.perf_counter() - t0)
             cpu[t] = min(cpu[t], max(time.process_time() - c0, 1e-9))
-            if m._two is not None:
-                busiest[t] = min(busiest[t], max(max(m._two.last_cpu), 1e-9))
+            if t == 2 and m._two is not None:
+                busiest = min(busiest, max(max(m._two.last_cpu), 1e-9))
     n = len(poses)
-
-    def figures(t):
-        return {"scans_per_s_2t": round(n / wall[t], 1), "two_vs_one": round(wall[1] / wall[t], 3),
-                "cpu_2t_vs_1t": round(cpu[t] / cpu[1], 3),
-                "bound_2t_vs_1t": None if math.isinf(busiest[t]) else round(cpu[1] / busiest[t], 3),
-                "bit_identical": bool(np.array_equal(mappers[1].grid.log_odds, mappers[t].grid.log_odds)
-                                      and np.array_equal(mappers[1].grid.counts, mappers[t].grid.counts))}
-
-    return {"scans_per_s_1t": round(n / wall[1], 1), **figures("trace"), "side": figures("side")}
+    return {"scans_per_s_1t": round(n / wall[1], 1), "scans_per_s_2t": round(n / wall[2], 1),
+            "two_vs_one": round(wall[1] / wall[2], 3), "cpu_2t_vs_1t": round(cpu[2] / cpu[1], 3),
+            "bound_2t_vs_1t": None if math.isinf(busiest) else round(cpu[1] / busiest, 3),
+            "bit_identical": bool(np.array_equal(mappers[1].grid.log_odds, mappers[2].grid.log_odds)
+                                  and np.array_equal(mappers[1].grid.counts, mappers[2].grid.counts))}
 
 
 def _spin(seconds: float) -> float:

@@ -177,17 +177,14 @@ def format_table(res: dict) -> str:
                        f" | {r['inverse_vs_plain_hit_miss']:.2f}x |")
     two = [w for w in res["workloads"] if w.get("two_threads")]
     if two:
-        lines.append("\n| workload | split | mapper, 1 thread | 2 threads | 2 / 1 | CPU 2 / 1 | bound 2 / 1 "
-                     "| same map |")
-        lines.append("|---|---|---|---|---|---|---|---|")
+        lines.append("\n| workload | mapper, 1 thread | 2 threads | 2 / 1 | CPU 2 / 1 | bound 2 / 1 | same map |")
+        lines.append("|---|---|---|---|---|---|---|")
         for w in two:
-            for split, t in (("trace", w["two_threads"]), ("side", w["two_threads"].get("side"))):
-                if t is None:
-                    continue
-                lines.append(f"| {w['workload']} | {split} | {w['two_threads']['scans_per_s_1t']:,.0f} | "
-                             f"{t['scans_per_s_2t']:,.0f} | {t['two_vs_one']:.2f}x | {t['cpu_2t_vs_1t']:.2f}x | "
-                             + ("-" if t['bound_2t_vs_1t'] is None else f"{t['bound_2t_vs_1t']:.2f}x")
-                             + f" | {'yes' if t['bit_identical'] else 'NO'} |")
+            t = w["two_threads"]
+            lines.append(f"| {w['workload']} | {t['scans_per_s_1t']:,.0f} | {t['scans_per_s_2t']:,.0f} | "
+                         f"{t['two_vs_one']:.2f}x | {t['cpu_2t_vs_1t']:.2f}x | "
+                         + ("-" if t['bound_2t_vs_1t'] is None else f"{t['bound_2t_vs_1t']:.2f}x")
+                         + f" | {'yes' if t['bit_identical'] else 'NO'} |")
     return "\n".join(lines) + ("\n(scans/s and M cells traced per second, wall clock; ratios per traced cell "
                                "by CPU time, same run; two threads against one by wall clock; bound: one thread's CPU time over "
-                               "the busier of the two threads' own outside its waits, what two free cores would give at most)")
+                               "the busier of the two threads' own, what two free cores would give at most)")

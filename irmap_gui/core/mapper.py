@@ -144,7 +144,7 @@ class Mapper:
     """
 
     def __init__(self, settings: MapperSettings | None = None, corrector=None, *,
-                 spec: SensorSpec, threads: int = 1, split: str = "trace"):
+                 spec: SensorSpec, threads: int = 1):
         # no settings: the defaults with the profile's R_max (for the PB9-01, the defaults)
         if settings is None and spec.r_max_cm != MapperSettings.r_max_cm:
             settings = replace(MapperSettings(), r_max_cm=float(spec.r_max_cm))
@@ -191,13 +191,7 @@ class Mapper:
             raise ValueError(f"threads must be 1 or 2, got {threads!r}")
         # run() of many bayes scans on two cores: the same map bit for bit
         self.threads = threads
-        if split not in ("trace", "side"):
-            raise ValueError(f"split must be 'trace' or 'side', got {split!r}")
-        self.split = split
-        self._two = None
-        if threads == 2:
-            two = kernels.SideThreads if split == "side" else kernels.TwoThreads
-            self._two = two(spec.n_beams, m_cells, s.window_cells)
+        self._two = kernels.TwoThreads(spec.n_beams, m_cells, s.window_cells) if threads == 2 else None
         # the last scan's readings and what classify made of them
         self._classified_key, self._classified = None, None
         # eq. 2 compiled, with a table of every whole-millimetre reading up
@@ -324,7 +318,7 @@ class Mapper:
 
     def copy(self) -> "Mapper":
         """An independent mapper with the same settings, corrector and state."""
-        m = Mapper(self.settings, self.corrector, spec=self.spec, threads=self.threads, split=self.split)
+        m = Mapper(self.settings, self.corrector, spec=self.spec, threads=self.threads)
         m.set_state(self.get_state())
         return m
 

@@ -1,9 +1,7 @@
 """``Mapper(threads=2)``: the geometry of the next scans traced in a second
-thread while this one merges (``split="trace"``,
-irmap_gui.core.kernels.pipelined), and each scan's cells split by the side
-of its heading line (``split="side"``, irmap_gui.core.kernels.sides), give
-the one-thread map bit for bit: log-odds, counts, the changed region, the
-last scan's local map and the counters."""
+thread while this one merges (irmap_gui.core.kernels.pipelined) gives the
+one-thread map bit for bit: log-odds, counts, the changed region, the last
+scan's local map and the counters."""
 
 import dataclasses
 import threading
@@ -13,7 +11,7 @@ import pytest
 
 from irmap_gui.commands.bench import workload
 from irmap_gui.commands.bench_compare import scattered_poses
-from irmap_gui.core.kernels import pipelined, sides
+from irmap_gui.core.kernels import pipelined
 from irmap_gui.core.mapper import Mapper, MapperSettings
 from irmap_gui.core.sensors import load_sensor, settings_for
 from irmap_gui.core.spec import PB9_01
@@ -48,12 +46,11 @@ def _same(a: Mapper, b: Mapper):
     assert np.array_equal(la, lb)
 
 
-@pytest.mark.parametrize("split", ["trace", "side"])
 @pytest.mark.parametrize("kind,n_scans", [("path", 400), ("scattered", 300), ("lms200", 200), ("urg", 120)])
-def test_two_threads_map_the_one_thread_map_bit_for_bit(kind, n_scans, split):
+def test_two_threads_map_the_one_thread_map_bit_for_bit(kind, n_scans):
     spec, s, poses, ranges = _case(kind, n_scans)
     one = Mapper(s, spec=spec)
-    two = Mapper(s, spec=spec, threads=2, split=split)
+    two = Mapper(s, spec=spec, threads=2)
     half = n_scans // 2
     for sl in (slice(0, half), slice(half, None)):
         assert one.run(poses[sl], ranges[sl]) == two.run(poses[sl], ranges[sl])
@@ -103,73 +100,11 @@ def test_an_error_in_the_trace_thread_reaches_the_caller_and_the_mapper_goes_on(
     _same(one, m)
 
 
-def test_the_side_split_shares_each_scan_between_two_threads(monkeypatch):
-    spec, s, poses, ranges = _case("path", 200)
-    names = {}
-    real = sides.side_scans
-
-    def spy(me_lo, me_hi, *args):
-        names[(me_lo, me_hi)] = threading.current_thread().name
-        return real(me_lo, me_hi, *args)
-
-    monkeypatch.setattr(sides, "side_scans", spy)
-    m = Mapper(s, spec=spec, threads=2, split="side")
-    m.run(poses, ranges)
-    assert names[(0, 1)] == threading.current_thread().name != names[(1, 2)]
-    # each thread traced about half of the last scans' beams (the few near
-    # the heading line both), whatever the pose
-    for q in (0, 1):
-        traced = np.count_nonzero(m._two._bn[:, q], axis=1)
-        assert all(0.35 * spec.n_beams < t < 0.65 * spec.n_beams for t in traced)
-        assert traced.sum() < 1.2 * np.count_nonzero(m._two._bn[:, q].max(axis=0))
-    # the side of a beam: the straddling ones are traced by both
-    assert 0.0 < sides.straddle_limit(sides.ZONE_CELLS) < 0.2
-
-
-def test_the_side_split_in_turn_in_one_thread_maps_the_same():
-    spec, s, poses, ranges = _case("scattered", 150)
-    one = Mapper(s, spec=spec)
-    two = Mapper(s, spec=spec, threads=2, split="side")
-    two._two.serial = True
-    one.run(poses, ranges)
-    two.run(poses, ranges)
-    _same(one, two)
-    assert all(c > 0 for c in two._two.last_cpu)
-
-
-@pytest.mark.parametrize("failing_half", [0, 1])
-def test_an_error_in_either_side_thread_reaches_the_caller_and_the_mapper_goes_on(monkeypatch, failing_half):
-    spec, s, poses, ranges = _case("path", 200)
-    real = sides.side_scans
-    calls = []
-
-    def failing(me_lo, me_hi, *args):
-        calls.append(me_lo)
-        if me_lo == failing_half and calls.count(me_lo) == 2:
-            raise RuntimeError("side failed")
-        return real(me_lo, me_hi, *args)
-
-    monkeypatch.setattr(sides, "side_scans", failing)
-    m = Mapper(s, spec=spec, threads=2, split="side")
-    m.run(poses[:100], ranges[:100])
-    with pytest.raises(RuntimeError, match="side failed"):
-        m.run(poses[100:], ranges[100:])
-    monkeypatch.setattr(sides, "side_scans", real)
-    m.reset()
-    m.run(poses, ranges)
-    one = Mapper(s, spec=spec)
-    one.run(poses, ranges)
-    _same(one, m)
-
-
 def test_threads_other_than_one_or_two_are_refused():
     with pytest.raises(ValueError, match="threads must be 1 or 2"):
         Mapper(spec=PB9_01, threads=3)
     m = Mapper(spec=PB9_01, threads=2)
     assert m.copy().threads == 2
-    with pytest.raises(ValueError, match="split must be 'trace' or 'side'"):
-        Mapper(spec=PB9_01, threads=2, split="region")
-    assert Mapper(spec=PB9_01, threads=2, split="side").copy().split == "side"
 
 
 def test_bench_reports_one_and_two_threads_apart(capsys):
@@ -186,9 +121,6 @@ def test_bench_reports_one_and_two_threads_apart(capsys):
         # a ratio of two CPU times, each thread's measured: positive, finite
         assert 0 < t["bound_2t_vs_1t"] < 50
         assert t["bit_identical"] is True
-        side = t["side"]
-        assert side["scans_per_s_2t"] > 0 and 0 < side["bound_2t_vs_1t"] < 50
-        assert side["bit_identical"] is True
     # one thread: no two-thread figures
     assert main(["bench", "--compare", "--json", "--scans", "10", "--repeats", "1"]) == 0
     assert "two_threads" not in json.loads(capsys.readouterr().out)["workloads"][0]

@@ -16,8 +16,6 @@ The package, one job a module:
 - :mod:`.readings`: sensor poses, eq. 2 through a table, each beam's kind;
 - :mod:`.scan`: the scan kernel and the grid's observed box;
 - :mod:`.pipelined`: the ``bayes`` kernel on two threads, the same map bit for bit;
-- :mod:`.sides`: the same, each scan's cells split by the side of its heading line;
-- :mod:`.sync`: atomics, futex waits and the thread CPU clock for two compiled threads;
 - :mod:`.workspace`: the scan kernel's buffers in one :class:`Workspace`,
   its constants in one :class:`KernelModel`, and :func:`map_scans`, the call.
 
@@ -53,13 +51,12 @@ from irmap_gui.core.kernels.fastmath import EXP_UNDERFLOW, GAUSS_SCALE, exp_arra
 from irmap_gui.core.kernels.pipelined import TwoThreads
 from irmap_gui.core.kernels.readings import classify_readings, nn_correct_cm, sensor_poses
 from irmap_gui.core.kernels.scan import map_scans_kernel, observed_box
-from irmap_gui.core.kernels.sides import SideThreads
 from irmap_gui.core.kernels.traversal import _sort_by_distance, trace_beam
 from irmap_gui.core.kernels.workspace import KernelModel, Workspace, map_scans
 
 __all__ = [
     "BEAM_NO_RETURN", "BEAM_RETURN", "BEAM_SKIP", "EXP_UNDERFLOW", "GAUSS_SCALE", "LOG_RATIO_LIMIT",
-    "MODE_BAYES", "MODE_DIRECT", "MODE_INVERSE", "KernelModel", "SideThreads", "TwoThreads", "Workspace", "classify_readings",
+    "MODE_BAYES", "MODE_DIRECT", "MODE_INVERSE", "KernelModel", "TwoThreads", "Workspace", "classify_readings",
     "eq12_ratios", "exp_array", "gauss_array", "log_array", "map_scans", "map_scans_kernel",
     "nn_correct_cm", "no_return_ratios", "observed_box", "sensor_poses", "trace_beam",
     "_sort_by_distance",
