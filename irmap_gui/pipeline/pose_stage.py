@@ -299,17 +299,19 @@ class PoseStage:
         """
         if self.resolved_pose != "slam" or self._tracker is None or len(self._corrected) < 6:
             return self.corrected_trajectory
-        from irmap_gui.core.pose.loop_closure import build_graph, find_loop_closures
+        from irmap_gui.core.pose.loop_closure import build_graph, calibrated, find_loop_closures
 
         poses = self.tracked_trajectory
         points = [self._tracker.points(r) for r in self._ranges]
         closures = find_loop_closures(poses, points, settings, cell_cm=self.settings.cell_cm)
         optimised, self.odometry_errors = poses, None
-        if closures:
-            # the odometry's own shape between scans, its systematic errors fitted out (docs/pose.md)
+        if closures or self.has_odometry:
+            # the odometry's own shape between scans, its systematic errors fitted out over the
+            # whole run: even without a closure it mends the tracker's heading (docs/pose.md)
             graph, self.odometry_errors = build_graph(
                 poses, closures, settings, odometry=self.odometry_trajectory if self.has_odometry else None)
-            optimised = graph.optimize()
+            if closures or calibrated(self.odometry_errors):
+                optimised = graph.optimize()
         self._optimised = np.asarray(optimised, dtype=float).reshape(-1, 3)
         self.closures = list(closures)
         self._stats.loop_closures = len(self.closures)

@@ -25,13 +25,17 @@ log with the optimised poses.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from irmap_gui.core.pose import se2
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, match_points
 from irmap_gui.core.pose.posegraph import Edge, PoseGraph, odometry_covariance
+
+
+#: The ways :func:`build_graph` fits the odometry's errors (``LoopClosureSettings.calibration``).
+CALIBRATIONS = ("auto", "whole_run", "windows")
 
 
 def _loop_matcher() -> MatcherSettings:
@@ -73,6 +77,24 @@ class LoopClosureSettings:
     track_edge_std_cm, track_edge_std_deg : float
         Its standard deviations (the tracked poses' error over 25 scans on
         ``benchmarks/bench_pose.py``'s runs: about 2.3 cm and 1.8 deg).
+    calibration : str
+        How the odometry's errors are fitted: ``whole_run``
+        (:func:`fit_odometry_errors_whole_run`: the dead-reckoned odometry
+        against every tracked pose and the closures), ``windows``
+        (:func:`fit_odometry_errors`: stretch by stretch), or ``auto``:
+        without closures ``whole_run`` (the stretches take the tracker's
+        heading errors for the odometry's: lecture room at 2 %, F1 0.54
+        against 0.98), with closures the one whose optimised graph agrees
+        best with them (:func:`loop_residual`; on ``loop_ring`` the
+        stretches: APE 2.8 cm against 8.6).
+    calibration_std_cm, calibration_std_deg : float
+        ``whole_run``: the weights of the tracked poses' position and heading
+        residuals (about the tracker's own error).
+    calibration_min_gain : float
+        ``whole_run``: the fitted errors are taken out only when they shrink
+        the residual (RMS, whitened) at least this many times against the
+        odometry as it is; otherwise the odometry is taken as exact (what
+        the tracker sees of it is its own error).
     """
 
     min_travel_cm: float = 500.0
@@ -88,10 +110,18 @@ class LoopClosureSettings:
     track_edge_scans: int = 25
     track_edge_std_cm: float = 2.5
     track_edge_std_deg: float = 2.0
+    calibration: str = "auto"
+    calibration_std_cm: float = 5.0
+    calibration_std_deg: float = 1.0
+    calibration_min_gain: float = 2.0
 
     def validate(self) -> "LoopClosureSettings":
+        if self.calibration not in CALIBRATIONS:
+            raise ValueError(f"loop closure calibration must be one of {', '.join(CALIBRATIONS)}, "
+                             f"got {self.calibration!r}")
         for name in ("min_travel_cm", "max_distance_cm", "cov_scale", "submap_radius_cm",
-                     "calibration_window_cm", "track_edge_std_cm", "track_edge_std_deg"):
+                     "calibration_window_cm", "track_edge_std_cm", "track_edge_std_deg",
+                     "calibration_std_cm", "calibration_std_deg", "calibration_min_gain"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"loop closure {name} must be > 0, got {v!r}")
@@ -175,11 +205,25 @@ class OdometryErrors:
     turn: float = 0.0
     drift_rad_per_cm: float = 0.0
     windows: int = 0
+    gain: float = math.nan
 
     def as_dict(self) -> dict:
-        return {"scale": round(self.scale, 5), "turn": round(self.turn, 5),
-                "drift_deg_per_m": round(math.degrees(self.drift_rad_per_cm) * 100.0, 4),
-                "windows": self.windows}
+        d = {"scale": round(float(self.scale), 5), "turn": round(float(self.turn), 5),
+             "drift_deg_per_m": round(math.degrees(self.drift_rad_per_cm) * 100.0, 4),
+             "windows": self.windows}
+        if math.isfinite(self.gain):
+            d["gain"] = round(float(self.gain), 3)
+        return d
+
+    def dead_reckon(self, odometry, start) -> np.ndarray:
+        """(N, 3) poses: the corrected increments chained from ``start``."""
+        inc = self.increments(odometry)
+        p0 = np.asarray(start, dtype=float).reshape(3)
+        th = p0[2] + np.concatenate([[0.0], np.cumsum(inc[:, 2])])
+        c, s = np.cos(th[:-1]), np.sin(th[:-1])
+        x = p0[0] + np.concatenate([[0.0], np.cumsum(c * inc[:, 0] - s * inc[:, 1])])
+        y = p0[1] + np.concatenate([[0.0], np.cumsum(s * inc[:, 0] + c * inc[:, 1])])
+        return np.column_stack([x, y, th])
 
     def increments(self, odometry) -> np.ndarray:
         """(N - 1, 3) corrected increments between consecutive odometry poses."""
@@ -259,6 +303,71 @@ def fit_odometry_errors(odometry, poses, window_cm: float = 50.0) -> OdometryErr
     return OdometryErrors(scale, float(turn), float(drift), len(i))
 
 
+def fit_odometry_errors_whole_run(odometry, poses, closures=(), *, std_cm: float = 5.0,
+                                  std_deg: float = 1.0, min_gain: float = 2.0) -> OdometryErrors:
+    """Fit the odometry's distance scale, turn scale and heading drift over the whole run.
+
+    The odometry, corrected and dead-reckoned from the first pose, is laid
+    on every pose of ``poses`` (position residuals over ``std_cm``, heading
+    over ``std_deg``) and on the closures (their covariance), and the three
+    errors solve that by robust least squares (Huber; weak priors towards
+    zero as in :func:`fit_odometry_errors`). Over the whole run the
+    tracker's errors, a few centimetres and degrees that come and go,
+    average out, where a stretch of 50 cm takes them for the odometry's: on
+    the lecture room at 2 %, 1 deg/m the stretches gave a scale of 0.969
+    (true 0.982) and the dead-reckoned run F1 0.53; the whole run 0.978
+    and 0.976 (docs/pose.md, *Loop closure and the pose graph*).
+
+    Returns
+    -------
+    OdometryErrors
+        ``windows`` is the number of poses fitted and ``gain`` the ratio of
+        the residual's RMS (whitened) with the odometry as it is to the
+        fitted one's. Below ``min_gain`` the fit is not evidenced (on exact
+        odometry it fits the tracker's own errors: 1.2 times), and the
+        identity comes back with ``windows`` set (the chain is the
+        odometry as it is). ``windows`` 0: no fit (scans without odometry,
+        too few, or errors beyond ``MAX_*``: a tracker gone astray).
+    """
+    O = np.asarray(odometry, dtype=float).reshape(-1, 3)
+    P = np.asarray(poses, dtype=float).reshape(-1, 3)
+    if len(O) != len(P):
+        raise ValueError(f"odometry fit: {len(O)} odometry poses for {len(P)} poses")
+    if len(O) < 2 * STRAIGHT_SCANS + 2 or not (np.all(np.isfinite(O)) and np.all(np.isfinite(P))):
+        return OdometryErrors()
+    from scipy.optimize import least_squares
+
+    loops = [(int(e.i), int(e.j), np.asarray(e.measurement, dtype=float),
+              np.linalg.cholesky(np.linalg.inv(np.asarray(e.covariance, dtype=float))).T) for e in closures]
+    sth = math.radians(std_deg)
+    drift_unit = 1e-4  # rad per cm: the solver's variables all of order one
+
+    def errors_of(v) -> OdometryErrors:
+        return OdometryErrors(1.0 + float(v[0]), float(v[1]), float(v[2]) * drift_unit, len(P))
+
+    def residuals(v) -> np.ndarray:
+        Q = errors_of(v).dead_reckon(O, P[0])
+        r = [(Q[:, 0] - P[:, 0]) / std_cm, (Q[:, 1] - P[:, 1]) / std_cm, se2.wrap(Q[:, 2] - P[:, 2]) / sth]
+        for i, j, m, W in loops:
+            d = se2.between(Q[i], Q[j]) - m
+            d[2] = se2.wrap(d[2])
+            r.append(W @ d)
+        r.append([v[1] * HEADING_NOISE_RAD / TURN_PRIOR / sth,
+                  v[2] * drift_unit * HEADING_NOISE_RAD / DRIFT_PRIOR_RAD_PER_CM / sth])
+        return np.concatenate([np.ravel(x) for x in r])
+
+    sol = least_squares(residuals, np.zeros(3), loss="huber", f_scale=2.0)
+    fit = errors_of(sol.x)
+    if not (abs(fit.scale - 1.0) <= MAX_SCALE_ERROR and abs(fit.turn) <= MAX_TURN_ERROR
+            and abs(fit.drift_rad_per_cm) <= MAX_DRIFT_RAD_PER_CM):
+        return OdometryErrors()
+    rms = lambda v: float(np.sqrt(np.mean(residuals(v) ** 2)))  # noqa: E731
+    gain = rms(np.zeros(3)) / max(rms(sol.x), 1e-12)
+    if gain < min_gain:
+        return OdometryErrors(windows=len(P), gain=gain)
+    return replace(fit, gain=gain)
+
+
 def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *, odometry=None,
                 **odometry_model):
     """The pose graph of a run: its chain, the tracked edges and the closures.
@@ -293,9 +402,16 @@ def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *,
         raise ValueError(f"pose graph: {len(O)} odometry poses for {len(P)} poses")
     if O is not None and not np.all(np.isfinite(O)):
         O = None  # scans without odometry: the fit and the chain would have holes
+    if O is not None and s.calibrate_odometry and s.calibration == "auto":
+        if not closures:
+            return build_graph(P, closures, replace(s, calibration="whole_run"), odometry=O, **odometry_model)
+        # the closures are the evidence the tracked poses are not: the fit they agree with best
+        tries = [build_graph(P, closures, replace(s, calibration=c), odometry=O, **odometry_model)
+                 for c in ("windows", "whole_run")]
+        return min(tries, key=lambda t: loop_residual(t[0], t[0].optimize()))
     if O is None or not s.calibrate_odometry:
         g.add_odometry_chain(O, **odometry_model)
-    elif (errors := fit_odometry_errors(O, P, s.calibration_window_cm)).windows == 0:
+    elif (errors := _fit(O, P, closures, s)).windows == 0:
         g.add_odometry_chain(None, **odometry_model)  # nothing fitted: the raw odometry would drift
     else:
         for k, d in enumerate(errors.increments(O)):
@@ -309,6 +425,25 @@ def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *,
     for e in closures:
         g.add_edge(e.i, e.j, e.measurement, e.covariance, "loop", e.score)
     return g, errors
+
+
+def loop_residual(graph: PoseGraph, poses) -> float:
+    """Sum of the loop edges' squared Mahalanobis residuals at ``poses``."""
+    Q = np.asarray(poses, dtype=float).reshape(-1, 3)
+    total = 0.0
+    for e in graph.edges:
+        if e.kind == "loop":
+            d = se2.between(Q[e.i], Q[e.j]) - e.measurement
+            d[2] = se2.wrap(d[2])
+            total += float(d @ np.linalg.solve(e.covariance, d))
+    return total
+
+
+def _fit(O, P, closures, s: LoopClosureSettings) -> OdometryErrors:
+    if s.calibration == "windows":
+        return fit_odometry_errors(O, P, s.calibration_window_cm)
+    return fit_odometry_errors_whole_run(O, P, closures, std_cm=s.calibration_std_cm,
+                                         std_deg=s.calibration_std_deg, min_gain=s.calibration_min_gain)
 
 
 def close_loops(poses, points, settings: LoopClosureSettings | None = None, *, odometry=None,
@@ -327,12 +462,24 @@ def close_loops(poses, points, settings: LoopClosureSettings | None = None, *, o
     Returns
     -------
     optimised : (N, 3) ndarray
-        ``poses`` unchanged when no closure was found.
+        ``poses`` unchanged when no closure was found and the chain is not
+        the calibrated odometry's (:func:`calibrated`).
     closures : list of Edge
     """
     P = np.asarray(poses, dtype=float).reshape(-1, 3)
     closures = find_loop_closures(P, points, settings, cell_cm)
-    if not closures:
+    if not closures and odometry is None:
         return P.copy(), closures
-    g, _ = build_graph(P, closures, settings, odometry=odometry, **odometry_model)
+    g, errors = build_graph(P, closures, settings, odometry=odometry, **odometry_model)
+    if not closures and not calibrated(errors):
+        return P.copy(), closures
     return g.optimize(), closures
+
+
+def calibrated(errors: OdometryErrors | None) -> bool:
+    """The graph's chain is the odometry's (its errors fitted out, or none evidenced).
+
+    Such a graph improves on the tracked poses even without a closure: the
+    odometry's shape between scans, anchored by the tracked edges.
+    """
+    return errors is not None and errors.windows > 0

@@ -99,7 +99,8 @@ def test_no_straight_stretches_no_fit():
     assert fit == loop_closure.OdometryErrors()
     # and no fit means the tracked chain, not the raw odometry's
     pytest.importorskip("gtsam")
-    g, errors = loop_closure.build_graph(P, [], odometry=_odometry(P))
+    g, errors = loop_closure.build_graph(P, [], loop_closure.LoopClosureSettings(calibration="windows"),
+                                         odometry=_odometry(P))
     assert errors.windows == 0 and len(g.edges) == len(P) - 1
     assert np.allclose(g.edges[5].measurement, se2.between(P[5], P[6]))
     # a tracker gone astray (poses turning half as fast as the odometry) is no odometry error
