@@ -84,9 +84,13 @@ def test_slam_optimises_then_remaps(scans):
     run = map_scans(Mapper(s, spec=PB9_01), scans)
     stage = run.stage
     assert stage.resolved_pose == "slam" and len(run.mapped) == len(scans)
-    # a short straight run has no revisit: the optimised poses are the tracked ones
+    # a short straight run has no revisit; its odometry is exact, so no error of it is
+    # evidenced and the graph's chain is the odometry as it is: the poses follow it
     assert stage.stats.loop_closures == 0
-    assert np.allclose(run.poses, stage.tracked_trajectory)
+    assert stage.odometry_errors is not None and stage.odometry_errors.scale == 1.0
+    odo = stage.odometry_trajectory
+    assert np.abs(run.poses[:, :2] - odo[:, :2]).max() < 2.0
+    assert np.abs(run.poses - odo).max() < np.abs(stage.tracked_trajectory - odo).max()
     assert np.array_equal(stage.corrected_trajectory, run.poses)
     # the map is the re-map at those poses
     again = Mapper(s, spec=PB9_01)
