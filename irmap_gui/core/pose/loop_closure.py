@@ -84,10 +84,11 @@ class LoopClosureSettings:
         (:func:`fit_odometry_errors`: stretch by stretch), or ``auto``:
         without closures ``whole_run`` (the stretches take the tracker's
         heading errors for the odometry's: lecture room at 2 %, F1 0.54
-        against 0.98), with closures ``windows`` (``whole_run`` where no
-        stretch can be fitted): the closures pin the long-range shape, and
-        stretches keep a drifting tracker's slow errors out of the fit
-        (``loop_ring``: APE 2.8 cm against 8.6 with ``whole_run``).
+        against 0.98), with closures the one whose dead-reckoned odometry
+        meets them best (:func:`loop_residual`): on ``loop_ring``, where
+        the tracker drifts, the stretches (APE 2.8 cm against 8.6); in the
+        lecture room with true closures the whole run (F1 0.987 against
+        0.933 at 2 %, 1 deg/m).
     calibration_std_cm, calibration_std_deg : float
         ``whole_run``: the weights of the tracked poses' position and heading
         residuals (about the tracker's own error).
@@ -406,12 +407,12 @@ def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *,
     if O is not None and s.calibrate_odometry and s.calibration == "auto":
         if not closures:
             return build_graph(P, closures, replace(s, calibration="whole_run"), odometry=O, **odometry_model)
-        # with closures they pin the run's long-range shape, and the stretches keep a drifting
-        # tracker's slow errors out of the fit; without, only the whole run gives that shape
-        tried = build_graph(P, closures, replace(s, calibration="windows"), odometry=O, **odometry_model)
-        if tried[1] is not None and tried[1].windows > 0:
-            return tried
-        return build_graph(P, closures, replace(s, calibration="whole_run"), odometry=O, **odometry_model)
+        # the closures are the evidence the tracked poses are not: the fit whose dead-reckoned
+        # odometry meets them best (after the optimisation both meet them nearly alike)
+        tries = [build_graph(P, closures, replace(s, calibration=c), odometry=O, **odometry_model)
+                 for c in ("windows", "whole_run")]
+        return min(tries, key=lambda t: loop_residual(closures, t[1].dead_reckon(O, P[0]))
+                   if t[1] is not None and t[1].windows > 0 else math.inf)
     if O is None or not s.calibrate_odometry:
         g.add_odometry_chain(O, **odometry_model)
     elif (errors := _fit(O, P, closures, s)).windows == 0:
@@ -428,6 +429,17 @@ def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *,
     for e in closures:
         g.add_edge(e.i, e.j, e.measurement, e.covariance, "loop", e.score)
     return g, errors
+
+
+def loop_residual(closures, poses) -> float:
+    """Mean squared Mahalanobis residual of the closures at ``poses`` (0 without closures)."""
+    Q = np.asarray(poses, dtype=float).reshape(-1, 3)
+    total = 0.0
+    for e in closures:
+        d = se2.between(Q[e.i], Q[e.j]) - e.measurement
+        d[2] = se2.wrap(d[2])
+        total += float(d @ np.linalg.solve(e.covariance, d))
+    return total / max(len(closures), 1)
 
 
 def _fit(O, P, closures, s: LoopClosureSettings) -> OdometryErrors:

@@ -9,6 +9,8 @@ from irmap_gui.core.pose import loop_closure, se2
 from irmap_gui.core.pose.posegraph import Edge, PoseGraph
 
 SCALE, DRIFT_DEG_PER_M = 0.02, 1.0  # the simulator's bench_pose drift: 2 % long, 1 deg/m
+#: The stretch-by-stretch fit these tests are about (``auto`` may take the whole run's).
+STRETCHES = loop_closure.LoopClosureSettings(calibration="windows")
 
 
 def _loop(step_cm=4.0, w_cm=800.0, h_cm=400.0, overlap_cm=300.0):
@@ -131,7 +133,7 @@ def test_the_calibrated_odometry_chain_lowers_the_ape_of_the_tracked_chain():
     for seed in range(2, 10):  # one draw of the wander can favour either: over eight
         tracked = _tracked(truth, seed)
         old.append(_ape(_old_scheme(tracked, closures), truth))
-        graph, fit = loop_closure.build_graph(tracked, closures, odometry=odo)
+        graph, fit = loop_closure.build_graph(tracked, closures, STRETCHES, odometry=odo)
         assert fit is not None and fit.windows > 30
         new.append(_ape(graph.optimize(), truth))
     assert np.mean(old) > 5.0

@@ -90,14 +90,21 @@ def test_without_closures_the_calibrated_chain_still_mends_the_tracked_poses():
     assert errors.gain != errors.gain  # NaN: the stretch fit has no gain
 
 
-def test_auto_calibration_takes_the_stretches_with_closures_and_the_whole_run_without():
+def test_auto_calibration_takes_the_fit_whose_dead_reckoning_meets_the_closures():
     pytest.importorskip("gtsam")
     truth = _loop()
-    odo = _odometry(truth, noise=math.radians(0.02))
-    tracked = _tracked(truth)
+    odo = _odometry(truth)
     closures = _closures(truth, int(300 / 4))
-    _, errors = loop_closure.build_graph(tracked, closures, odometry=odo)
-    assert errors == loop_closure.fit_odometry_errors(odo, tracked)
+    for tracked, expected in ((_biased(truth, 4), "whole_run"), (_tracked(truth, 3), None)):
+        _, errors = loop_closure.build_graph(tracked, closures, odometry=odo)
+        fits = {"windows": loop_closure.fit_odometry_errors(odo, tracked),
+                "whole_run": loop_closure.fit_odometry_errors_whole_run(odo, tracked, closures)}
+        res = {k: loop_closure.loop_residual(closures, f.dead_reckon(odo, tracked[0])) for k, f in fits.items()}
+        best = min(res, key=res.get)
+        assert errors == fits[best]
+        if expected:  # a tracker anchored to its map: the stretches are misled, the closures say so
+            assert best == expected and res["windows"] > 2 * res["whole_run"]
+    # without closures: the whole run's fit
     _, e0 = loop_closure.build_graph(tracked, [], odometry=odo)
     assert e0 == loop_closure.fit_odometry_errors_whole_run(odo, tracked)
     # turning all the time: no stretch to fit, so even with closures the whole run's
@@ -106,6 +113,18 @@ def test_auto_calibration_takes_the_stretches_with_closures_and_the_whole_run_wi
     near = [loop_closure.Edge(0, 180, se2.between(circle[0], circle[180]), np.eye(3), "loop")]
     _, e1 = loop_closure.build_graph(circle, near, odometry=_odometry(circle))
     assert e1.windows == len(circle) and math.isfinite(e1.gain)
+
+
+def test_loop_residual_is_zero_at_the_measured_poses_and_grows_off_them():
+    truth = _loop()[:100]
+    cov = np.diag([4.0, 4.0, math.radians(1.0) ** 2])
+    closures = [loop_closure.Edge(0, 90, se2.between(truth[0], truth[90]), cov, "loop")]
+    assert loop_closure.loop_residual(closures, truth) == pytest.approx(0.0, abs=1e-9)
+    off = truth.copy()
+    off[90, 0] += 2.0
+    off[1, 0] += 50.0  # a pose no closure touches does not count
+    assert loop_closure.loop_residual(closures, off) == pytest.approx(1.0, rel=1e-6)
+    assert loop_closure.loop_residual([], off) == 0.0
 
 
 def test_calibration_settings_are_checked():
