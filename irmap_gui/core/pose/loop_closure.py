@@ -92,11 +92,12 @@ class LoopClosureSettings:
     calibration_std_cm, calibration_std_deg : float
         ``whole_run``: the weights of the tracked poses' position and heading
         residuals (about the tracker's own error).
-    calibration_min_gain : float
-        ``whole_run``: the fitted errors are taken out only when they shrink
-        the residual (RMS, whitened) at least this many times against the
-        odometry as it is; otherwise the odometry is taken as exact (what
-        the tracker sees of it is its own error).
+    calibration_min_t : float
+        ``whole_run``: the fitted errors are taken out only when one of them
+        is at least this many standard errors from zero (the tracked
+        poses' residuals counted independent once every
+        ``track_edge_scans``); otherwise the odometry is taken as exact
+        (what the tracker sees of it is its own error).
     """
 
     min_travel_cm: float = 500.0
@@ -115,7 +116,7 @@ class LoopClosureSettings:
     calibration: str = "auto"
     calibration_std_cm: float = 5.0
     calibration_std_deg: float = 1.0
-    calibration_min_gain: float = 2.0
+    calibration_min_t: float = 5.0
 
     def validate(self) -> "LoopClosureSettings":
         if self.calibration not in CALIBRATIONS:
@@ -123,7 +124,7 @@ class LoopClosureSettings:
                              f"got {self.calibration!r}")
         for name in ("min_travel_cm", "max_distance_cm", "cov_scale", "submap_radius_cm",
                      "calibration_window_cm", "track_edge_std_cm", "track_edge_std_deg",
-                     "calibration_std_cm", "calibration_std_deg", "calibration_min_gain"):
+                     "calibration_std_cm", "calibration_std_deg", "calibration_min_t"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"loop closure {name} must be > 0, got {v!r}")
@@ -207,14 +208,14 @@ class OdometryErrors:
     turn: float = 0.0
     drift_rad_per_cm: float = 0.0
     windows: int = 0
-    gain: float = math.nan
+    t: float = math.nan
 
     def as_dict(self) -> dict:
         d = {"scale": round(float(self.scale), 5), "turn": round(float(self.turn), 5),
              "drift_deg_per_m": round(math.degrees(self.drift_rad_per_cm) * 100.0, 4),
              "windows": self.windows}
-        if math.isfinite(self.gain):
-            d["gain"] = round(float(self.gain), 3)
+        if math.isfinite(self.t):
+            d["t"] = round(float(self.t), 2)
         return d
 
     def dead_reckon(self, odometry, start) -> np.ndarray:
@@ -306,7 +307,8 @@ def fit_odometry_errors(odometry, poses, window_cm: float = 50.0) -> OdometryErr
 
 
 def fit_odometry_errors_whole_run(odometry, poses, closures=(), *, std_cm: float = 5.0,
-                                  std_deg: float = 1.0, min_gain: float = 2.0) -> OdometryErrors:
+                                  std_deg: float = 1.0, min_t: float = 5.0,
+                                  correlation_scans: int = 25) -> OdometryErrors:
     """Fit the odometry's distance scale, turn scale and heading drift over the whole run.
 
     The odometry, corrected and dead-reckoned from the first pose, is laid
@@ -323,13 +325,14 @@ def fit_odometry_errors_whole_run(odometry, poses, closures=(), *, std_cm: float
     Returns
     -------
     OdometryErrors
-        ``windows`` is the number of poses fitted and ``gain`` the ratio of
-        the residual's RMS (whitened) with the odometry as it is to the
-        fitted one's. Below ``min_gain`` the fit is not evidenced (on exact
-        odometry it fits the tracker's own errors: 1.2 times), and the
-        identity comes back with ``windows`` set (the chain is the
-        odometry as it is). ``windows`` 0: no fit (scans without odometry,
-        too few, or errors beyond ``MAX_*``: a tracker gone astray).
+        ``windows`` is the number of poses fitted and ``t`` the largest of
+        the three errors over its standard error (the residuals counted as
+        independent once every ``correlation_scans``). Below ``min_t`` no
+        error is evidenced (on exact odometry the fit is the tracker's own
+        error: t 3.3 at most; 0.5 %, 0.25 deg/m: 10), and the identity comes
+        back with ``windows`` set (the chain is the odometry as it is).
+        ``windows`` 0: no fit (scans without odometry, too few, or errors
+        beyond ``MAX_*``: a tracker gone astray).
     """
     O = np.asarray(odometry, dtype=float).reshape(-1, 3)
     P = np.asarray(poses, dtype=float).reshape(-1, 3)
@@ -363,11 +366,18 @@ def fit_odometry_errors_whole_run(odometry, poses, closures=(), *, std_cm: float
     if not (abs(fit.scale - 1.0) <= MAX_SCALE_ERROR and abs(fit.turn) <= MAX_TURN_ERROR
             and abs(fit.drift_rad_per_cm) <= MAX_DRIFT_RAD_PER_CM):
         return OdometryErrors()
-    rms = lambda v: float(np.sqrt(np.mean(residuals(v) ** 2)))  # noqa: E731
-    gain = rms(np.zeros(3)) / max(rms(sol.x), 1e-12)
-    if gain < min_gain:
-        return OdometryErrors(windows=len(P), gain=gain)
-    return replace(fit, gain=gain)
+    # each error's standard error, the residuals taken as independent only one in
+    # ``correlation_scans`` (the tracker's errors last that long)
+    r = residuals(sol.x)
+    JtJ = sol.jac.T @ sol.jac
+    try:
+        se = np.sqrt(np.diag(np.linalg.inv(JtJ)) * float(np.mean(r ** 2)) * max(int(correlation_scans), 1))
+    except np.linalg.LinAlgError:
+        se = np.full(3, np.inf)
+    t = float(np.max(np.abs(sol.x) / np.maximum(se, 1e-12)))
+    if not t >= min_t:
+        return OdometryErrors(windows=len(P), t=t)
+    return replace(fit, t=t)
 
 
 def build_graph(poses, closures, settings: LoopClosureSettings | None = None, *, odometry=None,
@@ -446,7 +456,8 @@ def _fit(O, P, closures, s: LoopClosureSettings) -> OdometryErrors:
     if s.calibration == "windows":
         return fit_odometry_errors(O, P, s.calibration_window_cm)
     return fit_odometry_errors_whole_run(O, P, closures, std_cm=s.calibration_std_cm,
-                                         std_deg=s.calibration_std_deg, min_gain=s.calibration_min_gain)
+                                         std_deg=s.calibration_std_deg, min_t=s.calibration_min_t,
+                                         correlation_scans=s.track_edge_scans or 25)
 
 
 def close_loops(poses, points, settings: LoopClosureSettings | None = None, *, odometry=None,

@@ -33,7 +33,7 @@ def test_the_whole_run_fit_recovers_the_errors_where_stretches_are_misled():
     for seed in (3, 4, 5):
         tracked = _biased(truth, seed)
         fit = loop_closure.fit_odometry_errors_whole_run(odo, tracked)
-        assert fit.windows == len(truth) and fit.gain > 2.0
+        assert fit.windows == len(truth) and fit.t > 5.0
         assert fit.scale == pytest.approx(1 / (1 + SCALE), abs=4e-3)
         whole = _ape(fit.dead_reckon(odo, truth[0]), truth)
         windows = loop_closure.fit_odometry_errors(odo, tracked)
@@ -54,18 +54,21 @@ def test_closures_enter_the_whole_run_fit():
     without = loop_closure.fit_odometry_errors_whole_run(odo, tracked)
     with_loops = loop_closure.fit_odometry_errors_whole_run(odo, tracked, closures)
     assert with_loops != without
-    # closures the odometry's errors cannot meet raise the fit's residual: the gain drops
+    # closures that disagree with the tracked poses move the fit
     wrong = [loop_closure.Edge(e.i, e.j, e.measurement + np.array([30.0, 0.0, 0.0]), e.covariance, "loop")
              for e in closures]
-    assert loop_closure.fit_odometry_errors_whole_run(odo, tracked, wrong).gain < with_loops.gain
+    assert loop_closure.fit_odometry_errors_whole_run(odo, tracked, wrong).scale != with_loops.scale
 
 
 def test_an_error_not_evidenced_is_not_taken_out():
     # exact odometry, a tracker with its own errors: fitting would take those for the odometry's
     truth = _loop()
     fit = loop_closure.fit_odometry_errors_whole_run(truth, _biased(truth, 6))
-    assert fit.windows == len(truth) and fit.gain < 2.0
+    assert fit.windows == len(truth) and fit.t < 5.0
     assert (fit.scale, fit.turn, fit.drift_rad_per_cm) == (1.0, 0.0, 0.0)
+    # a small error is evidenced all the same (0.5 %, 0.25 deg/m: raw, the lecture room maps at 0.74)
+    small = loop_closure.fit_odometry_errors_whole_run(_odometry(truth, 0.005, 0.25), _biased(truth, 6))
+    assert small.t >= 5.0 and small.scale == pytest.approx(1 / 1.005, abs=4e-3)
     # scans without odometry, or too few: no fit at all
     assert loop_closure.fit_odometry_errors_whole_run(np.full((50, 3), np.nan), truth[:50]).windows == 0
     assert loop_closure.fit_odometry_errors_whole_run(truth[:5], truth[:5]).windows == 0
@@ -87,7 +90,7 @@ def test_without_closures_the_calibrated_chain_still_mends_the_tracked_poses():
     # and with the stretch fit asked for, as before: its graph, not the whole run's
     g, errors = loop_closure.build_graph(tracked, [], loop_closure.LoopClosureSettings(calibration="windows"),
                                          odometry=odo)
-    assert errors.gain != errors.gain  # NaN: the stretch fit has no gain
+    assert errors.t != errors.t  # NaN: the stretch fit has no t
 
 
 def test_auto_calibration_takes_the_fit_whose_dead_reckoning_meets_the_closures():
@@ -112,7 +115,7 @@ def test_auto_calibration_takes_the_fit_whose_dead_reckoning_meets_the_closures(
     circle = np.column_stack([100 * np.cos(th), 100 * np.sin(th), th + math.pi / 2])
     near = [loop_closure.Edge(0, 180, se2.between(circle[0], circle[180]), np.eye(3), "loop")]
     _, e1 = loop_closure.build_graph(circle, near, odometry=_odometry(circle))
-    assert e1.windows == len(circle) and math.isfinite(e1.gain)
+    assert e1.windows == len(circle) and math.isfinite(e1.t)
 
 
 def test_loop_residual_is_zero_at_the_measured_poses_and_grows_off_them():
@@ -130,7 +133,7 @@ def test_loop_residual_is_zero_at_the_measured_poses_and_grows_off_them():
 def test_calibration_settings_are_checked():
     with pytest.raises(ValueError, match="calibration must be one of auto, whole_run, windows"):
         loop_closure.LoopClosureSettings(calibration="magic").validate()
-    with pytest.raises(ValueError, match="calibration_min_gain"):
-        loop_closure.LoopClosureSettings(calibration_min_gain=0).validate()
+    with pytest.raises(ValueError, match="calibration_min_t"):
+        loop_closure.LoopClosureSettings(calibration_min_t=0).validate()
     with pytest.raises(ValueError, match="calibration_std_deg"):
         loop_closure.LoopClosureSettings(calibration_std_deg=-1).validate()
