@@ -50,7 +50,9 @@ API (stable)
     finds loop closures (scan-to-submap matching) and optimises the pose
     graph with gtsam (the chain between scans is the odometry with its
     fitted scale, turn and drift errors taken out, ``odometry_errors``,
-    where the source has odometry); the caller then re-maps the scans from the log with the
+    where the source has odometry: then the graph runs even without a
+    closure, since the odometry fitted over the whole run mends the
+    tracker's heading); the caller then re-maps the scans from the log with the
     returned poses (:func:`~irmap_gui.pipeline.offline.map_scans` with
     ``poses=``). Slow (seconds for a long run): never on the GUI thread.
 ``loop_snapshot(n)``, ``loop_odometry(n)``
