@@ -10,10 +10,13 @@ its neighbours (their end points at their estimated poses, a
 scan's pose seen from the older one, with the match's covariance.
 
 The chain between consecutive scans comes, where the run has odometry,
-from the odometry itself with its systematic errors taken out
-(:func:`fit_odometry_errors`: a distance scale, a turn scale and a heading
-drift per distance, fitted against the tracked poses over stretches that
-begin and end on straight driving), and the tracked poses add an edge every
+from the odometry itself with its systematic errors taken out (a distance
+scale, a turn scale and a heading drift per distance: fitted over the whole
+run, :func:`fit_odometry_errors_whole_run`, the dead-reckoned odometry laid
+on every tracked pose and on the closures, and taken out only when
+evidenced; or over stretches that begin and end on straight driving,
+:func:`fit_odometry_errors`; ``LoopClosureSettings.calibration``), and the
+tracked poses add an edge every
 ``track_edge_scans``: over a few metres the odometry's shape is the better
 one (the tracked heading jitters by about 0.3 deg a scan and lags in turns),
 over the whole run the tracker's. Without odometry the chain is the tracked
@@ -200,8 +203,10 @@ class OdometryErrors:
     """The odometry's systematic errors, as :func:`fit_odometry_errors` found them.
 
     A corrected increment is ``(dx * scale, dy * scale, dtheta * (1 + turn)
-    + drift_rad_per_cm * distance)``; ``windows`` stretches were fitted
-    (0: none could be, the errors are the identity's).
+    + drift_rad_per_cm * distance)``; ``windows`` stretches (poses, for the
+    whole-run fit) were fitted (0: none could be, the errors are the
+    identity's); ``t`` (whole-run fit only) the largest error over its
+    standard error.
     """
 
     scale: float = 1.0
