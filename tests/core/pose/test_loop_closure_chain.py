@@ -9,6 +9,8 @@ from irmap_gui.core.pose import loop_closure, se2
 from irmap_gui.core.pose.posegraph import Edge, PoseGraph
 
 SCALE, DRIFT_DEG_PER_M = 0.02, 1.0  # the simulator's bench_pose drift: 2 % long, 1 deg/m
+#: The stretch-by-stretch fit these tests are about (``auto`` may take the whole run's).
+STRETCHES = loop_closure.LoopClosureSettings(calibration="windows")
 
 
 def _loop(step_cm=4.0, w_cm=800.0, h_cm=400.0, overlap_cm=300.0):
@@ -99,7 +101,8 @@ def test_no_straight_stretches_no_fit():
     assert fit == loop_closure.OdometryErrors()
     # and no fit means the tracked chain, not the raw odometry's
     pytest.importorskip("gtsam")
-    g, errors = loop_closure.build_graph(P, [], odometry=_odometry(P))
+    g, errors = loop_closure.build_graph(P, [], loop_closure.LoopClosureSettings(calibration="windows"),
+                                         odometry=_odometry(P))
     assert errors.windows == 0 and len(g.edges) == len(P) - 1
     assert np.allclose(g.edges[5].measurement, se2.between(P[5], P[6]))
     # a tracker gone astray (poses turning half as fast as the odometry) is no odometry error
@@ -130,7 +133,7 @@ def test_the_calibrated_odometry_chain_lowers_the_ape_of_the_tracked_chain():
     for seed in range(2, 10):  # one draw of the wander can favour either: over eight
         tracked = _tracked(truth, seed)
         old.append(_ape(_old_scheme(tracked, closures), truth))
-        graph, fit = loop_closure.build_graph(tracked, closures, odometry=odo)
+        graph, fit = loop_closure.build_graph(tracked, closures, STRETCHES, odometry=odo)
         assert fit is not None and fit.windows > 30
         new.append(_ape(graph.optimize(), truth))
     assert np.mean(old) > 5.0
