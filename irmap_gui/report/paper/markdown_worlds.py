@@ -257,6 +257,19 @@ def _drift_comment(runs) -> str:
         text.append(f"At {_drift_label(*worst)} the odometry's map falls to F1 {_f1(o):.3f} "
                     f"(APE {o.trajectory['ape_rmse_cm'] or 0:.1f} cm) and matching holds "
                     f"{_f1(m):.3f} (APE {m.trajectory['ape_rmse_cm'] or 0:.1f} cm).")
+    slam = [lv for lv in levels if (*lv, "slam") in by]
+    if slam and not all(_same_poses(by[(*lv, "match")], by[(*lv, "slam")]) for lv in slam
+                        if (*lv, "match") in by):
+        def at(lv):
+            f1 = f"{_f1(by[(*lv, 'slam')]):.3f}"
+            if lv != (0.0, 0.0):
+                return f"{f1} at {_drift_label(*lv)}"
+            own = by.get((*lv, "odometry"))
+            return f"{f1} on exact odometry" + (f" (the odometry's own {_f1(own):.3f})" if own else "")
+        parts = [at(lv) for lv in slam]
+        text.append("`slam` (the odometry's errors fitted over the whole run against the tracked poses, "
+                    "loop closures where found, the run mapped again) maps with F1 "
+                    + (", ".join(parts[:-1]) + " and " + parts[-1] if len(parts) > 1 else parts[0]) + ".")
     same = [lv for lv in levels if (*lv, "match") in by and (*lv, "slam") in by
             and _same_poses(by[(*lv, "match")], by[(*lv, "slam")])]
     if same:
