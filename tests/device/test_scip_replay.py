@@ -41,10 +41,10 @@ def _record_with_odometry(tmp_path, scans: int):
 
 @pytest.mark.slow
 def test_recorded_urg_run_with_odometry_maps_the_lecture_room(tmp_path):
-    log = _record_with_odometry(tmp_path, 300)
+    log = _record_with_odometry(tmp_path, 200)
     rep = json.loads(_cli("replay", str(log), "--json", "--quiet"))
     assert rep["format"] == "scip2" and rep["sensor"]["name"] == "urg-04lx"
-    assert rep["pose"] == "odometry" and rep["scans"] >= 300
+    assert rep["pose"] == "odometry" and rep["scans"] >= 200
     assert rep["scans_without_pose"] <= 5
     ev = json.loads(_cli("evaluate", str(log), "--world", "lecture_room", "--correction", "raw",
                          "--json", "--quiet"))

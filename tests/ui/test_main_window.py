@@ -651,6 +651,7 @@ def test_the_window_drives_any_view_that_has_the_protocol(qtbot, make_window, sh
     win = make_window(map_view_factory=FakeMapView, scan_view_factory=FakeScanView)
     mv = win.map_view
     assert mv.hovered.slots and mv.view_box.sigRangeChangedManually.slots
+    win.replay_controls.set_speed(16.0)  # the views' calls are what is checked, not the pace
     win.open_log(short_log, play=True)
     qtbot.waitUntil(lambda: ("snapshot", 120) in mv.calls, timeout=TIMEOUT_MS)
     assert ("clear",) in mv.calls and ("truth", None) in mv.calls
