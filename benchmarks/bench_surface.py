@@ -52,7 +52,7 @@ def main(argv=None) -> int:
 
     from irmap_gui.core.pose import se2
     from irmap_gui.core.pose.matcher import HitMap, match_points
-    from irmap_gui.core.pose.surface import SurfaceMap, refine
+    from irmap_gui.core.pose.surface import SurfaceMap, point_sigma_cm, refine
     from irmap_gui.core.spec import PB9_01
     from irmap_gui.resources import world_path
 
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     def sigma(p):
-        return np.maximum(np.asarray(PB9_01.sigma_cm(np.hypot(p[:, 0], p[:, 1])), dtype=float), 0.5)
+        return point_sigma_cm(PB9_01, p)
 
     wf = world_path("lecture_room")
     poses, clean = bmb.scans(wf, False, a.scans, a.seed, 3)
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
             hits.add(p, q)
             surf.add(p, q, sigma(q))
         rows = {"correlative": [], "point-to-line from 3 cm, 1.5 deg off": [], "correlative, then point-to-line": []}
-        pred, got = [], []
+        pred = []
         for p, q in zip(poses, sp):
             if len(q) < 10:
                 continue

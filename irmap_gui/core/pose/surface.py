@@ -195,6 +195,16 @@ def _refine_kernel(m, x0, y0, cell, px, py, sig2, init, prior, prior_info, iters
     out[13] = it + 1
 
 
+#: Smallest standard deviation (cm) a return is weighted with: the sensor's eq. 1 near its minimum range.
+MIN_SIGMA_CM = 0.5
+
+
+def point_sigma_cm(spec, points_xy) -> np.ndarray:
+    """Each end point's range error (cm), the sensor's eq. 1 at its distance from the robot."""
+    P = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+    return np.maximum(np.asarray(spec.sigma_cm(np.hypot(P[:, 0], P[:, 1])), dtype=float), MIN_SIGMA_CM)
+
+
 class SurfaceMap:
     """Weighted moments of the end points per cell, in a grid of its own that grows.
 

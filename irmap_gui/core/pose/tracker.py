@@ -25,7 +25,7 @@ from irmap_gui.core.pose import deskew, se2
 from irmap_gui.core.pose.fusion import AdaptiveFusion, AdaptiveSettings
 from irmap_gui.core.pose.motion import VelocityFilter, VelocitySettings
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, MatchResult, match_points
-from irmap_gui.core.pose.surface import SurfaceMap, refine as refine_on_surfaces
+from irmap_gui.core.pose.surface import SurfaceMap, point_sigma_cm, refine as refine_on_surfaces
 
 
 @dataclass(frozen=True)
@@ -456,7 +456,7 @@ class PoseTracker:
         return Q + np.diag([1e-4, 1e-4, 1e-8])
 
     def _sigma(self, pts) -> np.ndarray:
-        return np.maximum(np.asarray(self.mapper.spec.sigma_cm(np.hypot(pts[:, 0], pts[:, 1])), dtype=float), 0.5)
+        return point_sigma_cm(self.mapper.spec, pts)
 
     def _add_hits(self, pose, pts) -> None:
         self.hits.add(pose, pts)
