@@ -128,6 +128,15 @@ class TrackerSettings:
         The returns' variances in the refinement are multiplied by this (> 1
         trusts the prediction more: the returns of one scan are not
         independent of the map they are matched against).
+    deadband_deg, deadband_cm : float
+        With ``fuse``: keep the pose at the prediction until the Kalman
+        corrections, smoothed exponentially (``deadband_smoothing`` the
+        past's weight), add up to more than this in heading or in
+        translation, and apply only the excess. 0 and 0 (default): every
+        correction is applied. Measured, not the stage's: it keeps exact
+        odometry exact but lets a slow drift through (docs/pose.md, *A dead
+        band on the correction*).
+    deadband_smoothing : float
     hit_skipped : bool
         Count the end points of the scans the motion filter passes (at their
         chained poses) in the hit map too; False leaves them out, and their
@@ -162,6 +171,9 @@ class TrackerSettings:
     surface_min_count: float = 6.0
     surface_max_ratio: float = 0.15
     surface_cov_scale: float = 1.0
+    deadband_deg: float = 0.0
+    deadband_cm: float = 0.0
+    deadband_smoothing: float = 0.8
 
     def validate(self) -> "TrackerSettings":
         self.matcher.validate()
@@ -184,6 +196,12 @@ class TrackerSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"tracker {name} must be > 0, got {v!r}")
+        for name in ("deadband_deg", "deadband_cm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"tracker {name} must be >= 0, got {v!r}")
+        if not (0.0 <= self.deadband_smoothing < 1.0):
+            raise ValueError(f"tracker deadband_smoothing must be in [0, 1), got {self.deadband_smoothing!r}")
         for name in ("min_travel_cm", "min_turn_deg"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
@@ -286,6 +304,7 @@ class PoseTracker:
         self.last_odometry = None
         self.last_t = None
         self._last_increment = np.zeros(3)
+        self._innovation = np.zeros(3)
         # odometry and pose at the last matched scan: the motion filter's and the calibration's span
         self._matched_odometry = None
         self._matched_pose = None
@@ -512,7 +531,21 @@ class PoseTracker:
         d = np.asarray(res.matched_pose, dtype=float) - prior
         d[2] = float(se2.wrap(d[2]))
         self.covariance = (np.eye(3) - K) @ P
-        return prior + K @ d
+        s = self.settings
+        if s.deadband_deg <= 0.0 and s.deadband_cm <= 0.0:
+            return prior + K @ d
+        # the corrections smoothed: one match's error alone does not leave the band
+        a = s.deadband_smoothing
+        e = self._innovation = a * self._innovation + (1.0 - a) * (K @ d)
+        c = np.zeros(3)
+        db = math.radians(s.deadband_deg)
+        if abs(e[2]) > db:
+            c[2] = math.copysign(abs(e[2]) - db, e[2])
+        n = math.hypot(e[0], e[1])
+        if n > s.deadband_cm:
+            c[:2] = e[:2] * (n - s.deadband_cm) / n
+        self._innovation = e - c
+        return prior + c
 
     def _fuse_adaptive(self, prior, res: MatchResult) -> np.ndarray:
         """The adaptive filter's update by the match (none for a poor one)."""
