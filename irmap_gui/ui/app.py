@@ -42,6 +42,8 @@ def _seconds(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from irmap_gui.core.settings import POSES
+
     p = argparse.ArgumentParser(
         prog="irmap-gui",
         description="Occupancy-grid mapping with an infrared range-finder scanner: the desktop app.")
@@ -52,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--replay", metavar="LOG", type=Path, help="open a recorded .irlog and play it")
     p.add_argument("--speed", default="1", metavar="X",
                    help="replay speed for --replay: 0.25 … 16, or 'max' (default 1)")
+    p.add_argument("--pose", choices=POSES, metavar="|".join(POSES),
+                   help="where each scan's pose comes from, as the Mapper settings' Pose (and remembered "
+                        "there): odometry, scan-to-map matching, or matching and loop closure (slam); "
+                        "auto = odometry when the source has it, else match")
     p.add_argument("--screenshot", metavar="PATH", type=Path,
                    help="save the window as a PNG after --quit-after seconds, then exit")
     p.add_argument("--quit-after", metavar="SECONDS", type=_seconds,
@@ -132,6 +138,8 @@ def _main(args, t_start: float, print_status) -> int:
 
     # the kernels compile in the background while the plain ones map
     window.start_mapper_warmup()
+    if args.pose is not None:
+        window.settings_panel.set_pose(args.pose)
     if args.demo:
         window.connect_demo("lecture_room")
         window.map_view.set_follow(False)

@@ -350,6 +350,13 @@ class SettingsPanel(QWidget):
             return None, str(exc)
         return s, None
 
+    def set_pose(self, pose: str) -> None:
+        """Take ``pose`` as the Pose, as if chosen in the panel: applied now, and remembered."""
+        s = dataclasses.replace(self.settings(), pose=pose)
+        s.validate()
+        self.set_settings(s)
+        self.apply_now()
+
     def set_settings(self, settings, emit: bool = False) -> None:
         widgets = (self.alpha, self.r_max, self.clamp_lo, self.clamp_hi, self.cell, self.size, self.mapping,
                    self.correction, self.pose, self.deskew, self.mount_x, self.mount_y, self.mount_theta)

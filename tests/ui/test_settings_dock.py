@@ -248,3 +248,26 @@ def test_the_link_health_shows_the_match_score_and_fallbacks(qtbot):
     assert "closing loops" in health.labels["pose"].text()
     health.update_stats({"pose": {"mode": "odometry", "fallbacks": {}}})
     assert health.labels["match_score"].text() == "—" and health.labels["match_fallbacks"].text() == "—"
+
+
+def test_set_pose_shows_and_sends_the_pose_at_once_and_refuses_nonsense(panel):
+    got = []
+    panel.settings_changed.connect(lambda s, c, spec: got.append(s))
+    panel.alpha.setValue(0.2)  # an edit not yet sent goes with it
+    panel.set_pose("slam")
+    assert panel.pose.currentData() == "slam"
+    assert len(got) == 1 and got[0].pose == "slam" and got[0].alpha == 0.2
+    assert not panel._debounce.isActive()
+    with pytest.raises(ValueError, match="pose"):
+        panel.set_pose("sideways")
+    assert panel.pose.currentData() == "slam"
+
+
+def test_the_app_parses_pose_and_refuses_an_unknown_one(capsys):
+    from irmap_gui.ui.app import build_parser
+
+    assert build_parser().parse_args(["--replay", "x.irlog", "--pose", "match"]).pose == "match"
+    assert build_parser().parse_args([]).pose is None
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--pose", "sideways"])
+    assert "--pose" in capsys.readouterr().err
