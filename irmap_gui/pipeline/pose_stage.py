@@ -171,6 +171,11 @@ STAGE_CALIBRATE_ODOMETRY = True
 #: turn rate): it took the lecture room's run without odometry from F1 0.59 /
 #: 0.44 to 0.67 / 0.70 (seeds 7 / 11; docs/pose.md, *Without odometry*).
 STAGE_VELOCITY_FILTER = True
+#: Without odometry, a match's weakest direction trusted less beyond 2.5 cm
+#: of spread, and a scan's returns put in the hit map 10 scans later at the
+#: smoothed pose: together 0.67 / 0.70 -> 0.79 / 0.87 (docs/pose.md).
+STAGE_NO_ODOMETRY_WEAK_STD_CM = 2.5
+STAGE_NO_ODOMETRY_HIT_LAG = 10
 
 
 def stage_tracker_settings(spec, *, deskew: bool = STAGE_DESKEW):
@@ -187,6 +192,8 @@ def stage_tracker_settings(spec, *, deskew: bool = STAGE_DESKEW):
                            min_travel_cm=STAGE_MIN_TRAVEL_CM, min_turn_deg=STAGE_MIN_TURN_DEG,
                            hit_skipped=False, calibrate_odometry=STAGE_CALIBRATE_ODOMETRY,
                            velocity_filter=VelocitySettings() if STAGE_VELOCITY_FILTER else None,
+                           no_odometry_weak_std_cm=STAGE_NO_ODOMETRY_WEAK_STD_CM,
+                           no_odometry_hit_lag=STAGE_NO_ODOMETRY_HIT_LAG,
                            sweep_s=float(getattr(spec, "sweep_s", 0.0)) if deskew else 0.0,
                            scan_period_s=float(spec.scan_period_s))
 

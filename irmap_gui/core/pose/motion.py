@@ -14,6 +14,12 @@ the motion before.
 State (per scan): ``(x_cm, y_cm, theta_rad, v_cm, omega_rad)``, a
 unicycle's pose, forward speed and turn rate (a wheeled robot does not
 move sideways); speed and turn rate are random walks per scan.
+
+With a ``history`` the filter keeps its last predictions and corrections,
+and :meth:`VelocityFilter.smoothed_pose` gives the pose of a scan a few
+scans back as the matches since then see it (a Rauch-Tung-Striebel pass over
+the window): the tracker puts a scan's end points into its hit map from
+there, not from the filtered pose of the moment.
 """
 
 from __future__ import annotations
@@ -63,9 +69,17 @@ class VelocitySettings:
 
 
 class VelocityFilter:
-    """The filter (see the module's docstring); ``settings``: :class:`VelocitySettings`."""
+    """The filter (see the module's docstring); ``settings``: :class:`VelocitySettings`.
 
-    def __init__(self, settings: VelocitySettings | None = None):
+    ``history``: how many scans back :meth:`smoothed_pose` can reach (0: none kept).
+    """
+
+    def __init__(self, settings: VelocitySettings | None = None, history: int = 0):
+        if not (isinstance(history, int) and history >= 0):
+            raise ValueError(f"velocity filter history must be a whole number >= 0, got {history!r}")
+        self.history = history
+        # per scan: [transition, predicted state, its covariance, corrected state, its covariance]
+        self._steps: list = []
         st = (settings or VelocitySettings()).validate()
         self.Q = np.diag([st.pose_cm ** 2, st.pose_cm ** 2, math.radians(st.pose_deg) ** 2,
                           st.accel_cm ** 2, math.radians(st.accel_deg) ** 2])
@@ -74,6 +88,7 @@ class VelocityFilter:
         self.P = None
 
     def start(self, pose) -> None:
+        self._steps = []
         self.x = np.zeros(5)
         self.x[:3] = np.asarray(pose, dtype=float).reshape(3)
         self.P = np.zeros((5, 5))
@@ -106,6 +121,9 @@ class VelocityFilter:
         R = np.array([[c, -s], [s, c]])
         Q[:2, :2] = R @ Q[:2, :2] @ R.T
         self.P = F @ self.P @ F.T + Q
+        if self.history > 0:
+            self._steps.append([F, self.x.copy(), self.P.copy(), self.x.copy(), self.P.copy()])
+            del self._steps[:-self.history - 1]
         return self.x[:3].copy()
 
     @property
@@ -123,4 +141,28 @@ class VelocityFilter:
         self.x[2] = float(se2.wrap(self.x[2]))
         self.P = (np.eye(5) - K @ _H) @ self.P
         self.P = 0.5 * (self.P + self.P.T)
+        if self._steps:
+            self._steps[-1][3] = self.x.copy()
+            self._steps[-1][4] = self.P.copy()
         return self.x[:3].copy()
+
+    def smoothed_pose(self, lag: int) -> np.ndarray:
+        """The pose ``lag`` scans back (at most ``history``), smoothed by the corrections since.
+
+        A Rauch-Tung-Striebel pass over the kept scans: each correction moves
+        the scans before it too, through the motion that links them. ``lag``
+        0 is the filtered pose of now.
+        """
+        h = self._steps
+        lag = min(int(lag), len(h) - 1)
+        if lag <= 0:
+            return self.x[:3].copy()
+        xs = h[-1][3].copy()
+        for j in range(len(h) - 2, len(h) - 2 - lag, -1):
+            F, x_pred, P_pred = h[j + 1][0], h[j + 1][1], h[j + 1][2]
+            C = h[j][4] @ F.T @ np.linalg.inv(P_pred)
+            d = xs - x_pred
+            d[2] = float(se2.wrap(d[2]))
+            xs = h[j][3] + C @ d
+            xs[2] = float(se2.wrap(xs[2]))
+        return xs[:3].copy()

@@ -132,6 +132,21 @@ class TrackerSettings:
         Count the end points of the scans the motion filter passes (at their
         chained poses) in the hit map too; False leaves them out, and their
         range correction with them.
+    no_odometry_weak_std_cm, no_odometry_weak_power : float
+        Without odometry (the velocity filter's update), a match's weakest
+        translation direction is trusted less than its covariance says:
+        where its standard deviation s exceeds ``no_odometry_weak_std_cm``,
+        its variance is multiplied by ``(s / no_odometry_weak_std_cm) **
+        no_odometry_weak_power``. A view that fixes a direction poorly (a
+        short face, one wall and the end of another) is drawn along it
+        towards the part of the map seen before; so weighted, the speed along
+        it stays the motion's. 0: the covariance as it is.
+    no_odometry_hit_lag : int
+        Without odometry, a scan's end points go into the hit map this many
+        scans later, at its pose as the filter smooths it with the matches
+        since (:meth:`~irmap_gui.core.pose.motion.VelocityFilter.smoothed_pose`),
+        instead of at once at its filtered pose: the next scans are matched
+        against a map that their own errors are not yet part of. 0: at once.
     """
 
     matcher: MatcherSettings = field(default_factory=MatcherSettings)
@@ -162,6 +177,9 @@ class TrackerSettings:
     surface_min_count: float = 6.0
     surface_max_ratio: float = 0.15
     surface_cov_scale: float = 1.0
+    no_odometry_weak_std_cm: float = 0.0
+    no_odometry_weak_power: float = 4.0
+    no_odometry_hit_lag: int = 0
 
     def validate(self) -> "TrackerSettings":
         self.matcher.validate()
@@ -201,6 +219,13 @@ class TrackerSettings:
             if not (isinstance(v, int) and v >= (3 if name == "surface_min_used" else 0)):
                 raise ValueError(f"tracker {name} must be a whole number >= "
                                  f"{3 if name == 'surface_min_used' else 0}, got {v!r}")
+        for name in ("no_odometry_weak_std_cm", "no_odometry_weak_power"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"tracker {name} must be >= 0, got {v!r}")
+        lag = self.no_odometry_hit_lag
+        if not (isinstance(lag, int) and not isinstance(lag, bool) and 0 <= lag <= 1000):
+            raise ValueError(f"tracker no_odometry_hit_lag must be a whole number of scans in [0, 1000], got {lag!r}")
         if self.map_source not in MAP_SOURCES:
             raise ValueError(f"tracker map_source must be one of {MAP_SOURCES}, got {self.map_source!r}")
         return self
@@ -296,7 +321,9 @@ class PoseTracker:
         a = self.settings.adaptive
         self.fusion = None if a is None else AdaptiveFusion(a)
         v = self.settings.velocity_filter
-        self._cv = None if v is None else VelocityFilter(v)
+        self._cv = None if v is None else VelocityFilter(v, history=self.settings.no_odometry_hit_lag)
+        # without odometry: (pose, end points) of the scans not yet in the hit map
+        self._pending_hits: list = []
         self.stats = {"scans": 0, "matched": 0, "skipped": 0, "fallbacks": Counter(), "last_reason": "",
                       "last_score": math.nan, "last_covariance": None}
 
@@ -402,7 +429,10 @@ class PoseTracker:
         self.stats["last_covariance"] = res.covariance
         if self.map_scans:
             self.mapper.step(tuple(pose), raw_cm, t_s)
-        self._add_hits(pose, pts)
+        if not have_odo and self._cv is not None and self.settings.no_odometry_hit_lag > 0:
+            self._add_hits_smoothed(pose, pts)
+        else:
+            self._add_hits(pose, pts)
         if self.fusion is not None and not adaptive:
             self.fusion.set_pose(pose)
         if (raw_inc is not None and self.settings.calibrate_odometry and not adaptive
@@ -491,13 +521,39 @@ class PoseTracker:
                 Rm[2, 2] = max(Rm[2, 2], 1e6)
         return Rm
 
+    def _add_hits_smoothed(self, pose, pts) -> None:
+        """Without odometry: the scan waits; the one ``no_odometry_hit_lag`` scans back goes in, smoothed."""
+        pending = self._pending_hits
+        pending.append((pose, pts))
+        lag = len(pending) - 1
+        if lag >= self.settings.no_odometry_hit_lag:
+            _, old = pending.pop(0)
+            self._add_hits(self._cv.smoothed_pose(lag), old)
+
+    def _weak_direction_noise(self, Rm) -> np.ndarray:
+        """The match's covariance with its weakest translation direction widened (``no_odometry_weak_*``)."""
+        s0 = self.settings.no_odometry_weak_std_cm
+        if s0 <= 0.0:
+            return Rm
+        ev, vec = np.linalg.eigh(np.asarray(Rm, dtype=float)[:2, :2])
+        lam, u = max(float(ev[1]), 0.0), vec[:, 1]
+        k = (math.sqrt(lam) / s0) ** self.settings.no_odometry_weak_power
+        if k <= 1.0:
+            return Rm
+        Rm = np.array(Rm, dtype=float)
+        Rm[:2, :2] += (k - 1.0) * lam * np.outer(u, u)
+        return Rm
+
     def _cv_update(self, res: MatchResult) -> np.ndarray:
         """Without odometry: the constant-velocity filter corrected by the match (not by a poor one)."""
         cv = self._cv
         if res.verdict in ("poor", "no_map", "too_few_points"):
             self.covariance = cv.pose_covariance
             return cv.x[:3].copy()
-        pose = cv.update(res.matched_pose, self._match_noise(res))
+        Rm = self._match_noise(res)
+        if res.verdict == "ok":  # an ill-constrained match's flat direction is free already
+            Rm = self._weak_direction_noise(Rm)
+        pose = cv.update(res.matched_pose, Rm)
         self.covariance = cv.pose_covariance
         return pose
 

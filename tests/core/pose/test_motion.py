@@ -87,3 +87,100 @@ def test_without_odometry_the_filter_tracks_better_than_repeating_the_last_motio
         est, _, _ = tracker.track_run(odo, ranges, Mapper(spec=PB9_01), s, start_pose=truth[0])
         err[name] = float(np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))))
     assert err["filter"] < 0.7 * err["repeat"], err
+
+
+def test_the_smoothed_pose_a_few_scans_back_is_closer_to_the_truth_than_the_filtered_one():
+    truth = _unicycle(120, 3.0, 1.5)
+    rng = np.random.default_rng(4)
+    R = np.diag([4.0, 4.0, math.radians(1.0) ** 2])
+    lag = 8
+    f = VelocityFilter(history=lag)
+    f.start(truth[0])
+    filtered, smoothed = [], {}
+    for k, p in enumerate(truth[1:], start=1):
+        f.predict()
+        z = p + rng.normal(0.0, 1.0, 3) * np.sqrt(np.diag(R))
+        filtered.append(f.update(z, R))
+        if k > lag:
+            smoothed[k - lag] = f.smoothed_pose(lag)
+    assert np.allclose(f.smoothed_pose(0), f.x[:3])
+    keys = [k for k in smoothed if k > 30]  # the filter has learnt the motion by then
+    err_f = np.mean([math.hypot(*(filtered[k - 1][:2] - truth[k][:2])) for k in keys])
+    err_s = np.mean([math.hypot(*(smoothed[k][:2] - truth[k][:2])) for k in keys])
+    th_f = np.mean([abs(se2.wrap(filtered[k - 1][2] - truth[k][2])) for k in keys])
+    th_s = np.mean([abs(se2.wrap(smoothed[k][2] - truth[k][2])) for k in keys])
+    assert err_s < 0.8 * err_f, (err_s, err_f)
+    assert th_s < 0.8 * th_f, (th_s, th_f)
+    # asked further back than kept: the oldest kept scan
+    assert np.all(np.isfinite(f.smoothed_pose(50)))
+    with pytest.raises(ValueError, match="history"):
+        VelocityFilter(history=-1)
+
+
+def _weak(**kw):
+    s = tracker.TrackerSettings(velocity_filter=VelocitySettings(), **kw)
+    return tracker.PoseTracker(Mapper(spec=PB9_01), s)._weak_direction_noise
+
+
+def test_a_weak_direction_beyond_its_threshold_is_widened_and_the_others_are_not():
+    R = np.diag([16.0, 1.0, 1e-4])  # 4 cm along x, 1 cm along y
+    W = _weak(no_odometry_weak_std_cm=2.5, no_odometry_weak_power=4.0)(R)
+    assert W[0, 0] == pytest.approx(16.0 * (4.0 / 2.5) ** 4)
+    assert W[1, 1] == pytest.approx(1.0) and W[2, 2] == pytest.approx(1e-4)
+    assert np.allclose(_weak(no_odometry_weak_std_cm=5.0)(R), R)  # within it: as it is
+    assert np.allclose(_weak()(R), R)  # off by default
+    with pytest.raises(ValueError, match="no_odometry_hit_lag"):
+        tracker.TrackerSettings(no_odometry_hit_lag=-1).validate()
+    with pytest.raises(ValueError, match="no_odometry_weak_std_cm"):
+        tracker.TrackerSettings(no_odometry_weak_std_cm=math.nan).validate()
+
+
+def test_matches_drawn_back_along_their_weak_direction_slow_the_filter_less_when_it_is_widened():
+    truth = _unicycle(90, 3.0, 0.0)
+    good = np.diag([1.0, 1.0, math.radians(0.5) ** 2])
+    # a face at the edge of the view: 4 cm along x, and each match drawn 1 cm behind the prediction
+    # (towards the part of the map seen before, which the estimate has made)
+    weak = np.diag([16.0, 1.0, math.radians(0.5) ** 2])
+    lag = {}
+    for name, widen in (("as_is", _weak()), ("widened", _weak(no_odometry_weak_std_cm=2.5))):
+        f = VelocityFilter()
+        f.start(truth[0])
+        for p in truth[1:30]:
+            f.predict()
+            f.update(p, good)
+        for p in truth[30:]:
+            pred = f.predict()
+            pose = f.update(np.array([pred[0] - 1.0, p[1], p[2]]), widen(weak))
+        lag[name] = truth[-1][0] - pose[0]
+    assert lag["as_is"] > 5.0, lag
+    assert lag["widened"] < 0.5 * lag["as_is"], lag
+
+
+def test_without_odometry_a_scan_enters_the_hit_map_only_after_the_lag():
+    truth, ranges, _ = _sim.run("lecture_room", 8)
+    s = tracker.TrackerSettings(matcher=tracker.MatcherSettings(prior_weight=0.5), velocity_filter=VelocitySettings(),
+                                no_odometry_hit_lag=3)
+    tr = tracker.PoseTracker(Mapper(spec=PB9_01), s, start_pose=truth[0])
+    for r in ranges[:6]:
+        tr.step(None, r)
+    assert tr.hits.n_scans == 1 + (5 - 3)  # the first scan at once, then each three scans late
+    # with odometry nothing waits
+    tr2 = tracker.PoseTracker(Mapper(spec=PB9_01), s)
+    for p, r in zip(truth[:6], ranges[:6]):
+        tr2.step(p, r)
+    assert tr2.hits.n_scans == 6
+
+
+def test_without_odometry_the_stage_settings_track_the_lecture_room_closer_than_before():
+    from dataclasses import replace
+
+    from irmap_gui.pipeline.pose_stage import stage_tracker_settings
+
+    truth, ranges, _ = _sim.run("lecture_room", 250)
+    odo = np.full_like(truth, np.nan)
+    stage = stage_tracker_settings(PB9_01)
+    err = {}
+    for name, s in (("stage", stage), ("before", replace(stage, no_odometry_weak_std_cm=0.0, no_odometry_hit_lag=0))):
+        est, _, _ = tracker.track_run(odo, ranges, Mapper(spec=PB9_01), s, start_pose=truth[0])
+        err[name] = float(np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))))
+    assert err["stage"] < 0.6 * err["before"], err
