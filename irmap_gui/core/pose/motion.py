@@ -35,6 +35,7 @@ from irmap_gui.core.pose import se2
 MAX_GAP_SCANS = 3.0
 
 _H = np.hstack([np.eye(3), np.zeros((3, 2))])
+_TAU = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,7 @@ class VelocityFilter:
         if not (isinstance(history, int) and history >= 0):
             raise ValueError(f"velocity filter history must be a whole number >= 0, got {history!r}")
         self.history = history
-        # per scan: [transition, predicted state, its covariance, corrected state, its covariance]
+        # per scan: [predicted state, corrected state, smoother gain to the next scan (None until it comes)]
         self._steps: list = []
         st = (settings or VelocitySettings()).validate()
         self.Q = np.diag([st.pose_cm ** 2, st.pose_cm ** 2, math.radians(st.pose_deg) ** 2,
@@ -122,7 +123,11 @@ class VelocityFilter:
         Q[:2, :2] = R @ Q[:2, :2] @ R.T
         self.P = F @ self.P @ F.T + Q
         if self.history > 0:
-            self._steps.append([F, self.x.copy(), self.P.copy(), self.x.copy(), self.P.copy()])
+            if self._steps:
+                # the last scan's correction is final now: its smoother gain P F' P_pred^-1, once
+                prev = self._steps[-1]
+                prev[2] = np.linalg.solve(self.P, F @ prev[3]).T
+            self._steps.append([self.x.copy(), self.x.copy(), None, self.P.copy()])
             del self._steps[:-self.history - 1]
         return self.x[:3].copy()
 
@@ -142,8 +147,8 @@ class VelocityFilter:
         self.P = (np.eye(5) - K @ _H) @ self.P
         self.P = 0.5 * (self.P + self.P.T)
         if self._steps:
-            self._steps[-1][3] = self.x.copy()
-            self._steps[-1][4] = self.P.copy()
+            self._steps[-1][1] = self.x.copy()
+            self._steps[-1][3] = self.P.copy()
         return self.x[:3].copy()
 
     def smoothed_pose(self, lag: int) -> np.ndarray:
@@ -157,12 +162,10 @@ class VelocityFilter:
         lag = min(int(lag), len(h) - 1)
         if lag <= 0:
             return self.x[:3].copy()
-        xs = h[-1][3].copy()
+        xs = h[-1][1].copy()
         for j in range(len(h) - 2, len(h) - 2 - lag, -1):
-            F, x_pred, P_pred = h[j + 1][0], h[j + 1][1], h[j + 1][2]
-            C = h[j][4] @ F.T @ np.linalg.inv(P_pred)
-            d = xs - x_pred
-            d[2] = float(se2.wrap(d[2]))
-            xs = h[j][3] + C @ d
-            xs[2] = float(se2.wrap(xs[2]))
+            d = xs - h[j + 1][0]
+            d[2] = (d[2] + math.pi) % _TAU - math.pi
+            xs = h[j][1] + h[j][2] @ d
+        xs[2] = (xs[2] + math.pi) % _TAU - math.pi
         return xs[:3].copy()

@@ -535,13 +535,20 @@ class PoseTracker:
         s0 = self.settings.no_odometry_weak_std_cm
         if s0 <= 0.0:
             return Rm
-        ev, vec = np.linalg.eigh(np.asarray(Rm, dtype=float)[:2, :2])
-        lam, u = max(float(ev[1]), 0.0), vec[:, 1]
+        # the translation block's largest eigenvalue and its direction, in closed form
+        a, b, d = float(Rm[0, 0]), float(Rm[0, 1]), float(Rm[1, 1])
+        lam = max(0.5 * (a + d) + math.hypot(0.5 * (a - d), b), 0.0)
         k = (math.sqrt(lam) / s0) ** self.settings.no_odometry_weak_power
         if k <= 1.0:
             return Rm
+        ang = 0.5 * math.atan2(2.0 * b, a - d)
+        c, s = math.cos(ang), math.sin(ang)
+        w = (k - 1.0) * lam
         Rm = np.array(Rm, dtype=float)
-        Rm[:2, :2] += (k - 1.0) * lam * np.outer(u, u)
+        Rm[0, 0] += w * c * c
+        Rm[0, 1] += w * c * s
+        Rm[1, 0] += w * c * s
+        Rm[1, 1] += w * s * s
         return Rm
 
     def _cv_update(self, res: MatchResult) -> np.ndarray:
