@@ -24,6 +24,64 @@ def add_at(grid, rows, cols, value):
 
 
 @numba.njit(nogil=True, cache=True)
+def beam_end_points(corrected, kind, return_code, cos_h, sin_h, x0, y0, r_min, r_max, out):
+    """The returns' end points from the mount: ``out[j] = (x0 + r cos h, y0 + r sin h)``.
+
+    Beam i counts when ``kind[i] == return_code`` and its corrected range is
+    finite and in ``[r_min, r_max)``; the beams' directions ``h`` (sensor
+    heading plus beam angle) and the sensor's position ``(x0, y0)`` are the
+    scan's constants, so the arithmetic is
+    :func:`~irmap_gui.core.pose.deskew.scan_points`' without deskew, beam for
+    beam. Returns how many rows of ``out`` it filled.
+    """
+    m = 0
+    for i in range(corrected.shape[0]):
+        r = corrected[i]
+        if kind[i] == return_code and math.isfinite(r) and r >= r_min and r < r_max:
+            out[m, 0] = x0 + r * cos_h[i]
+            out[m, 1] = y0 + r * sin_h[i]
+            m += 1
+    return m
+
+
+@numba.njit(nogil=True, cache=True)
+def hit_cells(P, x, y, c, s, gx0, gy0, cell, rows, cols, box):
+    """Cells of the finite robot-frame points ``P`` seen from ``(x, y)``, heading ``(c, s)``.
+
+    The arithmetic of :func:`~irmap_gui.core.pose.se2.transform_points` and
+    :meth:`~irmap_gui.core.grid.OccupancyGrid.world_to_cell`, point for
+    point; ``box`` gets the rows' and columns' (min, max). Returns the count.
+    """
+    m = 0
+    r0, r1, q0, q1 = 0, 0, 0, 0
+    for i in range(P.shape[0]):
+        px = P[i, 0]
+        py = P[i, 1]
+        if not (math.isfinite(px) and math.isfinite(py)):
+            continue
+        wx = x + c * px - s * py
+        wy = y + s * px + c * py
+        q = int(math.floor((wx - gx0) / cell + 0.5))
+        r = int(math.floor((gy0 - wy) / cell + 0.5))
+        if m == 0:
+            r0, r1, q0, q1 = r, r, q, q
+        else:
+            r0, r1, q0, q1 = min(r0, r), max(r1, r), min(q0, q), max(q1, q)
+        rows[m] = r
+        cols[m] = q
+        m += 1
+    box[0], box[1], box[2], box[3] = r0, r1, q0, q1
+    return m
+
+
+@numba.njit(nogil=True, cache=True)
+def add_at_shifted(grid, rows, cols, n, dr, dq, value):
+    """``grid[rows[i] + dr, cols[i] + dq] += value`` for the first n, in order."""
+    for i in range(n):
+        grid[rows[i] + dr, cols[i] + dq] += value
+
+
+@numba.njit(nogil=True, cache=True)
 def _bilinear(F, fx0, fy0, inv, wx, wy):
     """Field value and gradient (d/dwx, d/dwy) at a world point; 0 outside."""
     u = (wx - fx0) * inv

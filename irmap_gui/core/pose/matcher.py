@@ -53,7 +53,8 @@ import numpy as np
 from irmap_gui.core.grid import OccupancyGrid
 from irmap_gui.core.pose import se2
 from irmap_gui.core.pose.correlative import (_N_OUT, _O_BLOCKS, _O_COV, _O_EDGE, _O_EVALS, _O_GN, _O_OCC,
-                                              _O_RAW, _O_SCORE, _O_T, _O_X, _O_Y, add_at, match_kernel)
+                                              _O_RAW, _O_SCORE, _O_T, _O_X, _O_Y, add_at_shifted, hit_cells,
+                                              match_kernel)
 
 VERDICTS = ("ok", "ill_constrained", "poor", "too_few_points", "no_map")
 
@@ -335,17 +336,23 @@ class HitMap:
 
     def add(self, pose, points_xy) -> None:
         """Count a scan's end points (robot frame) seen from ``pose``."""
-        P = np.asarray(points_xy, dtype=float).reshape(-1, 2)
-        P = P[np.all(np.isfinite(P), axis=1)]
+        x, y, t = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
+        P = np.ascontiguousarray(points_xy, dtype=np.float64).reshape(-1, 2)
         self.n_scans += 1
-        if len(P) == 0:
-            return
-        wx, wy = se2.transform_points(pose, P)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)):
+            return  # an absurd pose: the scan is not counted
         g = self.grid
-        r, q = g.world_to_cell(wx, wy)
+        rows = np.empty(len(P), dtype=np.int64)
+        cols = np.empty(len(P), dtype=np.int64)
+        box = np.empty(4, dtype=np.int64)
+        # one compiled pass: se2.transform_points and world_to_cell's arithmetic, point for point
+        n = hit_cells(P, x, y, math.cos(t), math.sin(t), float(g.x0_cm), float(g.y0_cm), float(g.cell_cm),
+                      rows, cols, box)
+        if n == 0:
+            return
         try:
-            dr, dq = g.grow_to_include(int(r.min()), int(r.max()) + 1, int(q.min()), int(q.max()) + 1,
+            dr, dq = g.grow_to_include(int(box[0]), int(box[1]) + 1, int(box[2]), int(box[3]) + 1,
                                        max_cells=self.max_cells)
         except ValueError:
             return  # an absurd pose: the scan is not counted
-        add_at(g.log_odds, r + dr, q + dq, HIT_LOGODDS_PER_HIT)
+        add_at_shifted(g.log_odds, rows, cols, n, dr, dq, HIT_LOGODDS_PER_HIT)

@@ -22,6 +22,7 @@ import numpy as np
 
 from irmap_gui.core import kernels
 from irmap_gui.core.pose import deskew, se2
+from irmap_gui.core.pose.correlative import beam_end_points
 from irmap_gui.core.pose.fusion import AdaptiveFusion, AdaptiveSettings
 from irmap_gui.core.pose.motion import VelocityFilter, VelocitySettings
 from irmap_gui.core.pose.matcher import HitMap, MatcherSettings, MatchResult, match_points
@@ -273,6 +274,7 @@ class PoseTracker:
         self.settings = (settings or TrackerSettings()).validate()
         self._start = None if start_pose is None else np.asarray(start_pose, dtype=float).reshape(3)
         self._angles = np.asarray(mapper.spec.beam_angles_rad, dtype=float)
+        self._frame_key = self._frame = None
         self.reset()
 
     def reset(self) -> None:
@@ -304,13 +306,31 @@ class PoseTracker:
         """End points (robot frame at the stamp) of a scan's corrected returns, deskewed if set."""
         m = self.mapper
         corrected, kind = m.classify(raw_cm)
-        r = np.where(kind == kernels.BEAM_RETURN, corrected, np.nan)
-        rel = None
         s = self.settings
         if s.sweep_s > 0.0 and increment is not None:
+            r = np.where(kind == kernels.BEAM_RETURN, corrected, np.nan)
             dt = s.scan_period_s if dt_s is None or not dt_s > 0 else dt_s
             rel = deskew.relative_beam_poses(increment, dt, len(r), min(s.sweep_s, dt), s.sweep_direction)
-        return deskew.scan_points(r, self._angles, m.mount, m.spec.min_range_cm, m.settings.r_max_cm, rel)
+            return deskew.scan_points(r, self._angles, m.mount, m.spec.min_range_cm, m.settings.r_max_cm, rel)
+        # no deskew: every beam leaves from the mount, in a direction that is the same every scan
+        frame = self._beam_frame()
+        out = np.empty((len(corrected), 2))
+        k = beam_end_points(np.ascontiguousarray(corrected, dtype=np.float64), np.ascontiguousarray(kind),
+                            kernels.BEAM_RETURN, frame[0], frame[1], frame[2], frame[3],
+                            float(m.spec.min_range_cm), float(m.settings.r_max_cm), out)
+        return out[:k]
+
+    def _beam_frame(self):
+        """(cos h, sin h, x0, y0) of the beams from the mount, as deskew.scan_points makes them; cached."""
+        m = self.mapper
+        key = (m.mount, self._angles.shape)
+        if self._frame_key != key:
+            # deskew.end_points' own arithmetic on an unmoved robot, so the points match it bit for bit
+            S = deskew.sensor_poses(np.zeros((len(self._angles), 3)), m.mount)
+            h = S[:, 2] + self._angles
+            self._frame = (np.cos(h), np.sin(h), float(S[0, 0]), float(S[0, 1]))
+            self._frame_key = key
+        return self._frame
 
     def step(self, odometry, raw_cm, t_s: float | None = None) -> TrackStep:
         """Track and map one scan.
