@@ -129,6 +129,29 @@ def _nearest0(lo, hi):
     return min(abs(lo), abs(hi))
 
 
+@numba.njit(nogil=True, cache=True, inline="always")
+def _max5x5(lo, r, q):
+    """The largest of ``lo[r-2:r+3, q-2:q+3]`` (all inside the array)."""
+    m = lo[r, q]
+    for a in range(r - 2, r + 3):
+        la = lo[a]
+        m = max(m, max(max(max(la[q - 2], la[q - 1]), max(la[q], la[q + 1])), la[q + 2]))
+    return m
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _scatter5(F, kern, a0, b0, wgt):
+    """``F[a0-2:a0+3, b0-2:b0+3] += wgt * kern`` for a 5 x 5 kernel (all inside F), cell by cell."""
+    for i in range(5):
+        Fa = F[a0 - 2 + i]
+        ka = kern[i]
+        Fa[b0 - 2] += wgt * ka[0]
+        Fa[b0 - 1] += wgt * ka[1]
+        Fa[b0] += wgt * ka[2]
+        Fa[b0 + 1] += wgt * ka[3]
+        Fa[b0 + 2] += wgt * ka[4]
+
+
 @numba.njit(nogil=True, cache=True)
 def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
                   iters, cq, cm, temp, lam, cap, out):
@@ -173,23 +196,31 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
     H, Wd = lo.shape
     n_occ = 0
     for r in range(max(gr0 - K, 0), min(gr1 + K, H)):
+        lor = lo[r]
         for q in range(max(gc0 - K, 0), min(gc1 + K, Wd)):
-            if lo[r, q] > thr:
+            v = lor[q]
+            if v > thr:
                 n_occ += 1
                 # weight: the cell's log-odds against the strongest within two
                 # cells, so a band of cells across a wall (a wall on a cell
                 # boundary, or the end points' spread) peaks where it is densest
-                m = lo[r, q]
-                for a in range(max(r - 2, 0), min(r + 3, H)):
-                    for b in range(max(q - 2, 0), min(q + 3, Wd)):
-                        if lo[a, b] > m:
-                            m = lo[a, b]
-                wgt = lo[r, q] / m / z
+                if r >= 2 and r + 3 <= H and q >= 2 and q + 3 <= Wd:
+                    m = _max5x5(lo, r, q)  # away from the grid's edge: no bounds to take
+                else:
+                    m = v
+                    for a in range(max(r - 2, 0), min(r + 3, H)):
+                        for b in range(max(q - 2, 0), min(q + 3, Wd)):
+                            if lo[a, b] > m:
+                                m = lo[a, b]
+                wgt = v / m / z
                 a0 = r - gr0
                 b0 = q - gc0
-                for a in range(max(a0 - K, 0), min(a0 + K + 1, h)):
-                    for b in range(max(b0 - K, 0), min(b0 + K + 1, w)):
-                        F[a, b] += wgt * kern[a - a0 + K, b - b0 + K]
+                if K == 2 and a0 >= 2 and a0 + 3 <= h and b0 >= 2 and b0 + 3 <= w:
+                    _scatter5(F, kern, a0, b0, wgt)  # the default blur, inside the box: unrolled
+                else:
+                    for a in range(max(a0 - K, 0), min(a0 + K + 1, h)):
+                        for b in range(max(b0 - K, 0), min(b0 + K + 1, w)):
+                            F[a, b] += wgt * kern[a - a0 + K, b - b0 + K]
     fx0 = gx0 + gc0 * cell  # world position of field cell (0, 0)
     fy0 = gy0 - gr0 * cell
     out[_O_OCC] = n_occ
