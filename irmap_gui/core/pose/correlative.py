@@ -45,6 +45,22 @@ def beam_end_points(corrected, kind, return_code, cos_h, sin_h, x0, y0, r_min, r
 
 
 @numba.njit(nogil=True, cache=True)
+def finite_points(P, px, py):
+    """The rows of (m, 2) ``P`` with both coordinates finite, into ``px``, ``py``; (count, largest np.hypot)."""
+    n = 0
+    reach = -math.inf
+    for i in range(P.shape[0]):
+        x = P[i, 0]
+        y = P[i, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            px[n] = x
+            py[n] = y
+            reach = max(reach, np.hypot(x, y))
+            n += 1
+    return n, reach
+
+
+@numba.njit(nogil=True, cache=True)
 def hit_cells(P, x, y, c, s, gx0, gy0, cell, rows, cols, box):
     """Cells of the finite robot-frame points ``P`` seen from ``(x, y)``, heading ``(c, s)``.
 
@@ -187,6 +203,9 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
     h = gr1 - gr0
     w = gc1 - gc0
     F = np.zeros((h, w))
+    # per row of the field, the columns the blur reached: the tables below skip the empty space
+    c_lo = np.full(h, w, dtype=np.int64)
+    c_hi = np.full(h, -1, dtype=np.int64)
     kern = np.empty((2 * K + 1, 2 * K + 1))
     z = 0.0  # a straight wall one cell thick, fully occupied, reads 1 on its line
     for a in range(-K, K + 1):
@@ -215,6 +234,9 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
                 wgt = v / m / z
                 a0 = r - gr0
                 b0 = q - gc0
+                for a in range(max(a0 - K, 0), min(a0 + K + 1, h)):
+                    c_lo[a] = min(c_lo[a], max(b0 - K, 0))
+                    c_hi[a] = max(c_hi[a], min(b0 + K, w - 1))
                 if K == 2 and a0 >= 2 and a0 + 3 <= h and b0 >= 2 and b0 + 3 <= w:
                     _scatter5(F, kern, a0, b0, wgt)  # the default blur, inside the box: unrolled
                 else:
@@ -237,7 +259,7 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
     vmax = 1.0  # the refinement's residual is vmax - v, never negative
     Ct = np.zeros((h, w))
     for a in range(h):
-        for b in range(w):
+        for b in range(c_lo[a], c_hi[a] + 1):
             v = F[a, b]
             if v > 0.0:
                 if v > vmax:
@@ -247,7 +269,7 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
                         Ct[a, q] = v
     C = np.zeros((h, w))
     for a in range(h):
-        for b in range(w):
+        for b in range(max(c_lo[a] - k + 1, 0), c_hi[a] + 1):
             v = Ct[a, b]
             if v > 0.0:
                 for q in range(max(a - k + 1, 0), a + 1):

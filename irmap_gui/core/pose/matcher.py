@@ -53,8 +53,8 @@ import numpy as np
 from irmap_gui.core.grid import OccupancyGrid
 from irmap_gui.core.pose import se2
 from irmap_gui.core.pose.correlative import (_N_OUT, _O_BLOCKS, _O_COV, _O_EDGE, _O_EVALS, _O_GN, _O_OCC,
-                                              _O_RAW, _O_SCORE, _O_T, _O_X, _O_Y, add_at_shifted, hit_cells,
-                                              match_kernel)
+                                              _O_RAW, _O_SCORE, _O_T, _O_X, add_at_shifted, finite_points,
+                                              hit_cells, match_kernel)
 
 VERDICTS = ("ok", "ill_constrained", "poor", "too_few_points", "no_map")
 
@@ -240,25 +240,26 @@ def match_points(grid: OccupancyGrid, points_xy, prior, settings: MatcherSetting
     """
     s = _validated(settings or MatcherSettings())
     prior = np.asarray(prior, dtype=float).reshape(3).copy()
-    P = np.asarray(points_xy, dtype=float).reshape(-1, 2)
-    P = P[np.all(np.isfinite(P), axis=1)]
-    n = len(P)
+    P = np.ascontiguousarray(points_xy, dtype=np.float64).reshape(-1, 2)
+    px, py = np.empty(len(P)), np.empty(len(P))
+    # the finite points' x and y apart, and their largest distance (np.hypot's), in one pass
+    n, reach = finite_points(P, px, py)
+    px, py = px[:n], py[:n]
     cell = float(grid.cell_cm)
-    eye = np.diag([s.window_xy_cm ** 2, s.window_xy_cm ** 2, math.radians(s.window_theta_deg) ** 2])
     if n < max(s.min_points, 1):
+        eye = np.diag([s.window_xy_cm ** 2, s.window_xy_cm ** 2, math.radians(s.window_theta_deg) ** 2])
         return MatchResult(prior.copy(), prior.copy(), prior, 0.0, eye, "too_few_points",
                            f"{n} returns, fewer than {s.min_points}", False, n_points=n)
-    reach = float(np.max(np.hypot(P[:, 0], P[:, 1])))
-    offsets = theta_offsets(s, cell, reach)
+    offsets = theta_offsets(s, cell, float(reach))
     W = max(int(round(s.window_xy_cm / cell)), 1)
     lo = grid.log_odds if log_odds is None else log_odds
     out = np.zeros(_N_OUT)
     match_kernel(np.ascontiguousarray(lo, dtype=np.float64), float(grid.x0_cm), float(grid.y0_cm), cell,
-                  float(s.occupied_logodds), np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]),
+                  float(s.occupied_logodds), px, py,
                   prior, W, offsets, float(s.sigma_cm), int(s.coarse_cells), int(s.refine_iterations),
                   int(s.cov_cells), int(s.cov_steps), float(s.cov_temperature), float(s.prior_weight),
                   0.0 if s.field_cap is None else float(s.field_cap), out)
-    matched = out[[_O_X, _O_Y, _O_T]].copy()
+    matched = out[_O_X:_O_T + 1].copy()  # x, y, theta lie side by side
     cov = out[_O_COV:_O_COV + 9].reshape(3, 3).copy()
     score = float(out[_O_SCORE])
     stats = {"blocks_opened": int(out[_O_BLOCKS]), "poses_scored": int(out[_O_EVALS]),
