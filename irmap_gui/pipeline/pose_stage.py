@@ -66,7 +66,7 @@ from __future__ import annotations
 
 import math
 from array import array
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -191,6 +191,18 @@ def stage_tracker_settings(spec, *, deskew: bool = STAGE_DESKEW):
                            scan_period_s=float(spec.scan_period_s))
 
 
+def _with_pose(scan: Scan, pose: Pose) -> Scan:
+    """``dataclasses.replace(scan, pose=pose)`` without copying the readings again.
+
+    ``Scan.__post_init__`` copies its readings into a read-only array; the
+    new scan may share that one (a copy a scan, on every scan, otherwise).
+    """
+    new = object.__new__(type(scan))
+    new.__dict__.update(scan.__dict__)
+    new.__dict__["pose"] = pose
+    return new
+
+
 def _pose_array(pose) -> np.ndarray:
     if pose is None:
         return np.full(3, np.nan)
@@ -274,7 +286,7 @@ class PoseStage:
                 self._score_sum += st.last_score
                 self._score_n += 1
                 st.mean_score = self._score_sum / self._score_n
-        return replace(scan, pose=Pose(float(pose[0]), float(pose[1]), float(pose[2]))), st
+        return _with_pose(scan, Pose(float(pose[0]), float(pose[1]), float(pose[2]))), st
 
     @property
     def odometry_trajectory(self) -> np.ndarray:

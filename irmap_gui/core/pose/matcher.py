@@ -213,13 +213,28 @@ def theta_offsets(settings: MatcherSettings, cell_cm: float, reach_cm: float) ->
         step = 2.0 * math.asin(min(1.0, cell_cm / (2.0 * max(reach_cm, cell_cm))))
     half = math.radians(settings.window_theta_deg)
     m = int(math.ceil(half / step - 1e-9))
-    return np.arange(-m, m + 1) * step
+    return _steps(m) * step
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=64)
+def _steps(m: int) -> np.ndarray:
+    a = np.arange(-m, m + 1)
+    a.setflags(write=False)
+    return a
+
+
+#: Settings already checked, by identity (a frozen dataclass's hash walks every field on each scan).
+_VALIDATED: dict[int, MatcherSettings] = {}
+
+
 def _validated(settings: MatcherSettings) -> MatcherSettings:
     # settings are frozen: checked once, not on every scan
-    return settings.validate()
+    if _VALIDATED.get(id(settings)) is not settings:
+        settings.validate()
+        if len(_VALIDATED) > 64:
+            _VALIDATED.clear()
+        _VALIDATED[id(settings)] = settings  # the reference keeps the id from being reused
+    return settings
 
 
 def match_points(grid: OccupancyGrid, points_xy, prior, settings: MatcherSettings | None = None,
@@ -270,22 +285,21 @@ def match_points(grid: OccupancyGrid, points_xy, prior, settings: MatcherSetting
     return gate(res, s)
 
 
-def _largest_axis(cov) -> tuple[float, np.ndarray]:
-    """Largest eigenvalue of the translation block and its unit eigenvector (closed form)."""
-    a, b, d = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+def _largest_axis(cov) -> tuple[float, float]:
+    """Largest eigenvalue of the translation block and its eigenvector's angle (closed form)."""
+    a, b, _, d = np.asarray(cov, dtype=float)[:2, :2].ravel().tolist()
     m = 0.5 * (a + d)
     r = math.hypot(0.5 * (a - d), b)
-    ang = 0.5 * math.atan2(2.0 * b, a - d)
-    return m + r, np.array([math.cos(ang), math.sin(ang)])
+    return m + r, 0.5 * math.atan2(2.0 * b, a - d)
 
 
 def gate(res: MatchResult, s: MatcherSettings) -> MatchResult:
     """Decide what of a match to use (see the module's docstring); fills verdict, reason, pose."""
     prior = res.prior
     st = res.stats
-    lam, flat = _largest_axis(res.covariance)
+    lam, ang = _largest_axis(res.covariance)
     std_max = math.sqrt(max(lam, 0.0))
-    std_th = math.degrees(math.sqrt(max(res.covariance[2, 2], 0.0)))
+    std_th = math.degrees(math.sqrt(max(float(res.covariance[2, 2]), 0.0)))
 
     def fallback(verdict, reason):
         return replace(res, pose=prior.copy(), verdict=verdict, reason=reason, accepted=False)
@@ -296,6 +310,7 @@ def gate(res: MatchResult, s: MatcherSettings) -> MatchResult:
     if res.score < s.min_score:
         return fallback("poor", f"score {res.score:.2f} below {s.min_score:.2f}")
     if std_max > s.max_std_cm or std_th > s.max_std_deg:
+        flat = np.array([math.cos(ang), math.sin(ang)])
         direction = math.degrees(math.atan2(flat[1], flat[0])) % 180.0
         if std_th > s.max_std_deg:
             return replace(fallback("ill_constrained", f"heading std {std_th:.1f} deg above {s.max_std_deg:g}"),
@@ -334,26 +349,33 @@ class HitMap:
         self.grid = OccupancyGrid(shape, cell_cm, x0_cm, y0_cm)
         self.max_cells = int(max_cells)
         self.n_scans = 0
+        # the compiled pass's scratch: cells of one scan's points, their box
+        self._rows = self._cols = np.empty(0, dtype=np.int64)
+        self._box = np.empty(4, dtype=np.int64)
 
     def add(self, pose, points_xy) -> None:
         """Count a scan's end points (robot frame) seen from ``pose``."""
-        x, y, t = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
+        x, y, t = np.asarray(pose, dtype=float).reshape(3).tolist()
         P = np.ascontiguousarray(points_xy, dtype=np.float64).reshape(-1, 2)
         self.n_scans += 1
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)):
             return  # an absurd pose: the scan is not counted
         g = self.grid
-        rows = np.empty(len(P), dtype=np.int64)
-        cols = np.empty(len(P), dtype=np.int64)
-        box = np.empty(4, dtype=np.int64)
+        if len(self._rows) < len(P):
+            self._rows = np.empty(len(P), dtype=np.int64)
+            self._cols = np.empty(len(P), dtype=np.int64)
+        box = self._box
         # one compiled pass: se2.transform_points and world_to_cell's arithmetic, point for point
         n = hit_cells(P, x, y, math.cos(t), math.sin(t), float(g.x0_cm), float(g.y0_cm), float(g.cell_cm),
-                      rows, cols, box)
+                      self._rows, self._cols, box)
         if n == 0:
             return
-        try:
-            dr, dq = g.grow_to_include(int(box[0]), int(box[1]) + 1, int(box[2]), int(box[3]) + 1,
-                                       max_cells=self.max_cells)
-        except ValueError:
-            return  # an absurd pose: the scan is not counted
-        add_at_shifted(g.log_odds, rows, cols, n, dr, dq, HIT_LOGODDS_PER_HIT)
+        r0, r1, q0, q1 = box.tolist()
+        h, w = g.log_odds.shape
+        dr = dq = 0
+        if r0 < 0 or q0 < 0 or r1 >= h or q1 >= w:
+            try:
+                dr, dq = g.grow_to_include(r0, r1 + 1, q0, q1 + 1, max_cells=self.max_cells)
+            except ValueError:
+                return  # an absurd pose: the scan is not counted
+        add_at_shifted(g.log_odds, self._rows, self._cols, n, dr, dq, HIT_LOGODDS_PER_HIT)
