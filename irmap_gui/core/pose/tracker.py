@@ -314,6 +314,8 @@ class PoseTracker:
             return deskew.scan_points(r, self._angles, m.mount, m.spec.min_range_cm, m.settings.r_max_cm, rel)
         # no deskew: every beam leaves from the mount, in a direction that is the same every scan
         frame = self._beam_frame()
+        if len(corrected) != len(frame[0]):  # the compiled pass does not check its bounds
+            raise ValueError(f"a scan of {len(corrected)} beams for a sensor of {len(frame[0])}")
         out = np.empty((len(corrected), 2))
         k = beam_end_points(np.ascontiguousarray(corrected, dtype=np.float64), np.ascontiguousarray(kind),
                             kernels.BEAM_RETURN, frame[0], frame[1], frame[2], frame[3],

@@ -77,3 +77,28 @@ def test_hit_map_ignores_a_non_finite_pose():
     hm = HitMap()
     hm.add([np.nan, 0.0, 0.0], [[10.0, 0.0]])
     assert hm.n_scans == 1 and not hm.grid.log_odds.any()
+
+
+def test_the_stage_returns_a_scan_with_the_new_pose_and_the_same_readings():
+    from dataclasses import replace
+
+    from irmap_gui.core.scan import Pose, Scan
+    from irmap_gui.pipeline.pose_stage import _with_pose
+
+    scan = Scan(4, 1.25, _scans(1)[0], Pose(1.0, 2.0, 0.5), host_t_s=7.0)
+    new = _with_pose(scan, Pose(3.0, 4.0, -0.25))
+    plain = replace(scan, pose=Pose(3.0, 4.0, -0.25))
+    assert type(new) is Scan and new is not scan
+    assert (new.seq, new.t_s, new.host_t_s, new.pose) == (plain.seq, plain.t_s, plain.host_t_s, plain.pose)
+    assert np.array_equal(new.ranges_cm, plain.ranges_cm, equal_nan=True) and not new.ranges_cm.flags.writeable
+    assert scan.pose == Pose(1.0, 2.0, 0.5)  # the scan passed in is left as it was
+
+
+def test_points_refuse_a_scan_of_another_sensor():
+    import pytest
+
+    tr = tracker.PoseTracker(Mapper(spec=PB9_01), tracker.TrackerSettings())
+    tr._angles = tr._angles[:-1]
+    tr._frame_key = None
+    with pytest.raises(ValueError, match="beams"):
+        tr.points(_scans(1)[0])
