@@ -24,6 +24,80 @@ def add_at(grid, rows, cols, value):
 
 
 @numba.njit(nogil=True, cache=True)
+def beam_end_points(corrected, kind, return_code, cos_h, sin_h, x0, y0, r_min, r_max, out):
+    """The returns' end points from the mount: ``out[j] = (x0 + r cos h, y0 + r sin h)``.
+
+    Beam i counts when ``kind[i] == return_code`` and its corrected range is
+    finite and in ``[r_min, r_max)``; the beams' directions ``h`` (sensor
+    heading plus beam angle) and the sensor's position ``(x0, y0)`` are the
+    scan's constants, so the arithmetic is
+    :func:`~irmap_gui.core.pose.deskew.scan_points`' without deskew, beam for
+    beam. Returns how many rows of ``out`` it filled.
+    """
+    m = 0
+    for i in range(corrected.shape[0]):
+        r = corrected[i]
+        if kind[i] == return_code and math.isfinite(r) and r >= r_min and r < r_max:
+            out[m, 0] = x0 + r * cos_h[i]
+            out[m, 1] = y0 + r * sin_h[i]
+            m += 1
+    return m
+
+
+@numba.njit(nogil=True, cache=True)
+def finite_points(P, px, py):
+    """The rows of (m, 2) ``P`` with both coordinates finite, into ``px``, ``py``; (count, largest np.hypot)."""
+    n = 0
+    reach = -math.inf
+    for i in range(P.shape[0]):
+        x = P[i, 0]
+        y = P[i, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            px[n] = x
+            py[n] = y
+            reach = max(reach, np.hypot(x, y))
+            n += 1
+    return n, reach
+
+
+@numba.njit(nogil=True, cache=True)
+def hit_cells(P, x, y, c, s, gx0, gy0, cell, rows, cols, box):
+    """Cells of the finite robot-frame points ``P`` seen from ``(x, y)``, heading ``(c, s)``.
+
+    The arithmetic of :func:`~irmap_gui.core.pose.se2.transform_points` and
+    :meth:`~irmap_gui.core.grid.OccupancyGrid.world_to_cell`, point for
+    point; ``box`` gets the rows' and columns' (min, max). Returns the count.
+    """
+    m = 0
+    r0, r1, q0, q1 = 0, 0, 0, 0
+    for i in range(P.shape[0]):
+        px = P[i, 0]
+        py = P[i, 1]
+        if not (math.isfinite(px) and math.isfinite(py)):
+            continue
+        wx = x + c * px - s * py
+        wy = y + s * px + c * py
+        q = int(math.floor((wx - gx0) / cell + 0.5))
+        r = int(math.floor((gy0 - wy) / cell + 0.5))
+        if m == 0:
+            r0, r1, q0, q1 = r, r, q, q
+        else:
+            r0, r1, q0, q1 = min(r0, r), max(r1, r), min(q0, q), max(q1, q)
+        rows[m] = r
+        cols[m] = q
+        m += 1
+    box[0], box[1], box[2], box[3] = r0, r1, q0, q1
+    return m
+
+
+@numba.njit(nogil=True, cache=True)
+def add_at_shifted(grid, rows, cols, n, dr, dq, value):
+    """``grid[rows[i] + dr, cols[i] + dq] += value`` for the first n, in order."""
+    for i in range(n):
+        grid[rows[i] + dr, cols[i] + dq] += value
+
+
+@numba.njit(nogil=True, cache=True)
 def _bilinear(F, fx0, fy0, inv, wx, wy):
     """Field value and gradient (d/dwx, d/dwy) at a world point; 0 outside."""
     u = (wx - fx0) * inv
@@ -71,6 +145,29 @@ def _nearest0(lo, hi):
     return min(abs(lo), abs(hi))
 
 
+@numba.njit(nogil=True, cache=True, inline="always")
+def _max5x5(lo, r, q):
+    """The largest of ``lo[r-2:r+3, q-2:q+3]`` (all inside the array)."""
+    m = lo[r, q]
+    for a in range(r - 2, r + 3):
+        la = lo[a]
+        m = max(m, max(max(max(la[q - 2], la[q - 1]), max(la[q], la[q + 1])), la[q + 2]))
+    return m
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _scatter5(F, kern, a0, b0, wgt):
+    """``F[a0-2:a0+3, b0-2:b0+3] += wgt * kern`` for a 5 x 5 kernel (all inside F), cell by cell."""
+    for i in range(5):
+        Fa = F[a0 - 2 + i]
+        ka = kern[i]
+        Fa[b0 - 2] += wgt * ka[0]
+        Fa[b0 - 1] += wgt * ka[1]
+        Fa[b0] += wgt * ka[2]
+        Fa[b0 + 1] += wgt * ka[3]
+        Fa[b0 + 2] += wgt * ka[4]
+
+
 @numba.njit(nogil=True, cache=True)
 def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
                   iters, cq, cm, temp, lam, cap, out):
@@ -106,6 +203,9 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
     h = gr1 - gr0
     w = gc1 - gc0
     F = np.zeros((h, w))
+    # per row of the field, the columns the blur reached: the tables below skip the empty space
+    c_lo = np.full(h, w, dtype=np.int64)
+    c_hi = np.full(h, -1, dtype=np.int64)
     kern = np.empty((2 * K + 1, 2 * K + 1))
     z = 0.0  # a straight wall one cell thick, fully occupied, reads 1 on its line
     for a in range(-K, K + 1):
@@ -115,23 +215,34 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
     H, Wd = lo.shape
     n_occ = 0
     for r in range(max(gr0 - K, 0), min(gr1 + K, H)):
+        lor = lo[r]
         for q in range(max(gc0 - K, 0), min(gc1 + K, Wd)):
-            if lo[r, q] > thr:
+            v = lor[q]
+            if v > thr:
                 n_occ += 1
                 # weight: the cell's log-odds against the strongest within two
                 # cells, so a band of cells across a wall (a wall on a cell
                 # boundary, or the end points' spread) peaks where it is densest
-                m = lo[r, q]
-                for a in range(max(r - 2, 0), min(r + 3, H)):
-                    for b in range(max(q - 2, 0), min(q + 3, Wd)):
-                        if lo[a, b] > m:
-                            m = lo[a, b]
-                wgt = lo[r, q] / m / z
+                if r >= 2 and r + 3 <= H and q >= 2 and q + 3 <= Wd:
+                    m = _max5x5(lo, r, q)  # away from the grid's edge: no bounds to take
+                else:
+                    m = v
+                    for a in range(max(r - 2, 0), min(r + 3, H)):
+                        for b in range(max(q - 2, 0), min(q + 3, Wd)):
+                            if lo[a, b] > m:
+                                m = lo[a, b]
+                wgt = v / m / z
                 a0 = r - gr0
                 b0 = q - gc0
                 for a in range(max(a0 - K, 0), min(a0 + K + 1, h)):
-                    for b in range(max(b0 - K, 0), min(b0 + K + 1, w)):
-                        F[a, b] += wgt * kern[a - a0 + K, b - b0 + K]
+                    c_lo[a] = min(c_lo[a], max(b0 - K, 0))
+                    c_hi[a] = max(c_hi[a], min(b0 + K, w - 1))
+                if K == 2 and a0 >= 2 and a0 + 3 <= h and b0 >= 2 and b0 + 3 <= w:
+                    _scatter5(F, kern, a0, b0, wgt)  # the default blur, inside the box: unrolled
+                else:
+                    for a in range(max(a0 - K, 0), min(a0 + K + 1, h)):
+                        for b in range(max(b0 - K, 0), min(b0 + K + 1, w)):
+                            F[a, b] += wgt * kern[a - a0 + K, b - b0 + K]
     fx0 = gx0 + gc0 * cell  # world position of field cell (0, 0)
     fy0 = gy0 - gr0 * cell
     out[_O_OCC] = n_occ
@@ -148,7 +259,7 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
     vmax = 1.0  # the refinement's residual is vmax - v, never negative
     Ct = np.zeros((h, w))
     for a in range(h):
-        for b in range(w):
+        for b in range(c_lo[a], c_hi[a] + 1):
             v = F[a, b]
             if v > 0.0:
                 if v > vmax:
@@ -158,7 +269,7 @@ def match_kernel(lo, gx0, gy0, cell, thr, px, py, prior, W, offsets, sigma, k,
                         Ct[a, q] = v
     C = np.zeros((h, w))
     for a in range(h):
-        for b in range(w):
+        for b in range(max(c_lo[a] - k + 1, 0), c_hi[a] + 1):
             v = Ct[a, b]
             if v > 0.0:
                 for q in range(max(a - k + 1, 0), a + 1):
