@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 
 from irmap_gui.core.pose import se2
@@ -34,7 +35,6 @@ from irmap_gui.core.pose import se2
 #: Longest gap (in scan periods) the prediction extrapolates the motion over.
 MAX_GAP_SCANS = 3.0
 
-_H = np.hstack([np.eye(3), np.zeros((3, 2))])
 _TAU = 2.0 * math.pi
 
 
@@ -73,23 +73,31 @@ class VelocityFilter:
     """The filter (see the module's docstring); ``settings``: :class:`VelocitySettings`.
 
     ``history``: how many scans back :meth:`smoothed_pose` can reach (0: none kept).
+    The arithmetic is compiled (:func:`_predict`, :func:`_update`,
+    :func:`_smooth`): a 5-state filter's numpy calls cost more than its sums.
     """
 
     def __init__(self, settings: VelocitySettings | None = None, history: int = 0):
         if not (isinstance(history, int) and history >= 0):
             raise ValueError(f"velocity filter history must be a whole number >= 0, got {history!r}")
         self.history = history
-        # per scan: [predicted state, corrected state, smoother gain to the next scan (None until it comes)]
-        self._steps: list = []
         st = (settings or VelocitySettings()).validate()
         self.Q = np.diag([st.pose_cm ** 2, st.pose_cm ** 2, math.radians(st.pose_deg) ** 2,
                           st.accel_cm ** 2, math.radians(st.accel_deg) ** 2])
         self.P0v = np.diag([st.start_velocity_cm ** 2, math.radians(st.start_velocity_deg) ** 2])
+        # the last ``history + 1`` scans, oldest first: predicted and corrected states,
+        # corrected covariances, and the smoother's gain from each scan to the next
+        n = history + 1
+        self._pred = np.zeros((n, 5))
+        self._corr = np.zeros((n, 5))
+        self._cov = np.zeros((n, 5, 5))
+        self._gain = np.zeros((n, 5, 5))
+        self._kept = 0
         self.x = None
         self.P = None
 
     def start(self, pose) -> None:
-        self._steps = []
+        self._kept = 0
         self.x = np.zeros(5)
         self.x[:3] = np.asarray(pose, dtype=float).reshape(3)
         self.P = np.zeros((5, 5))
@@ -103,33 +111,22 @@ class VelocityFilter:
         """
         # a pause is not a run at full speed: at most a few periods are extrapolated
         n = min(float(scans), MAX_GAP_SCANS) if math.isfinite(scans) and scans > 0 else 1.0
-        x, y, t, v, w = self.x
-        v, w = v * n, w * n
-        # the move along the arc's chord, at the mid heading
-        tm = t + 0.5 * w
-        c, s = math.cos(tm), math.sin(tm)
-        F = np.eye(5)
-        F[0, 2] = -v * s
-        F[0, 3] = n * c
-        F[0, 4] = -0.5 * n * v * s
-        F[1, 2] = v * c
-        F[1, 3] = n * s
-        F[1, 4] = 0.5 * n * v * c
-        F[2, 4] = n
-        self.x = np.array([x + v * c, y + v * s, float(se2.wrap(t + w)), self.x[3], self.x[4]])
-        # the pose noise sideways and along, in the robot's frame; both grow with the time gone by
-        Q = self.Q * n
-        R = np.array([[c, -s], [s, c]])
-        Q[:2, :2] = R @ Q[:2, :2] @ R.T
-        self.P = F @ self.P @ F.T + Q
+        x, P, F = _predict(self.x, self.P, self.Q, n)
+        self.x, self.P = x, P
         if self.history > 0:
-            if self._steps:
+            k = self._kept
+            if k == self.history + 1:  # full: the oldest goes
+                for a in (self._pred, self._corr, self._cov, self._gain):
+                    a[:-1] = a[1:]
+                k -= 1
+            if k > 0:
                 # the last scan's correction is final now: its smoother gain P F' P_pred^-1, once
-                prev = self._steps[-1]
-                prev[2] = np.linalg.solve(self.P, F @ prev[3]).T
-            self._steps.append([self.x.copy(), self.x.copy(), None, self.P.copy()])
-            del self._steps[:-self.history - 1]
-        return self.x[:3].copy()
+                _gain(self._cov[k - 1], F, P, self._gain[k - 1])
+            self._pred[k] = x
+            self._corr[k] = x
+            self._cov[k] = P
+            self._kept = k + 1
+        return x[:3].copy()
 
     @property
     def pose_covariance(self) -> np.ndarray:
@@ -138,17 +135,11 @@ class VelocityFilter:
     def update(self, z, R) -> np.ndarray:
         """Correct by a measured pose ``z`` with covariance ``R`` (3 x 3); returns the pose."""
         z = np.asarray(z, dtype=float).reshape(3)
-        y = z - self.x[:3]
-        y[2] = float(se2.wrap(y[2]))
-        S = self.P[:3, :3] + np.asarray(R, dtype=float)
-        K = self.P[:, :3] @ np.linalg.inv(S)
-        self.x = self.x + K @ y
-        self.x[2] = float(se2.wrap(self.x[2]))
-        self.P = (np.eye(5) - K @ _H) @ self.P
-        self.P = 0.5 * (self.P + self.P.T)
-        if self._steps:
-            self._steps[-1][1] = self.x.copy()
-            self._steps[-1][3] = self.P.copy()
+        R = np.ascontiguousarray(R, dtype=float).reshape(3, 3)
+        self.x, self.P = _update(self.x, self.P, z, R)
+        if self._kept:
+            self._corr[self._kept - 1] = self.x
+            self._cov[self._kept - 1] = self.P
         return self.x[:3].copy()
 
     def smoothed_pose(self, lag: int) -> np.ndarray:
@@ -158,14 +149,134 @@ class VelocityFilter:
         the scans before it too, through the motion that links them. ``lag``
         0 is the filtered pose of now.
         """
-        h = self._steps
-        lag = min(int(lag), len(h) - 1)
+        lag = min(int(lag), self._kept - 1)
         if lag <= 0:
             return self.x[:3].copy()
-        xs = h[-1][1].copy()
-        for j in range(len(h) - 2, len(h) - 2 - lag, -1):
-            d = xs - h[j + 1][0]
-            d[2] = (d[2] + math.pi) % _TAU - math.pi
-            xs = h[j][1] + h[j][2] @ d
-        xs[2] = (xs[2] + math.pi) % _TAU - math.pi
-        return xs[:3].copy()
+        return _smooth(self._pred, self._corr, self._gain, self._kept, lag)
+
+
+@numba.njit(nogil=True, cache=True)
+def _wrap(a):
+    return (a + math.pi) % _TAU - math.pi
+
+
+@numba.njit(nogil=True, cache=True)
+def _predict(x0, P0, Q, n):
+    """(state, covariance, Jacobian) one prediction on: the unicycle's arc along its chord."""
+    v = x0[3] * n
+    w = x0[4] * n
+    # the move along the arc's chord, at the mid heading
+    tm = x0[2] + 0.5 * w
+    c, s = math.cos(tm), math.sin(tm)
+    F = np.eye(5)
+    F[0, 2] = -v * s
+    F[0, 3] = n * c
+    F[0, 4] = -0.5 * n * v * s
+    F[1, 2] = v * c
+    F[1, 3] = n * s
+    F[1, 4] = 0.5 * n * v * c
+    F[2, 4] = n
+    x = np.empty(5)
+    x[0] = x0[0] + v * c
+    x[1] = x0[1] + v * s
+    x[2] = _wrap(x0[2] + w)
+    x[3] = x0[3]
+    x[4] = x0[4]
+    # the pose noise sideways and along, in the robot's frame; both grow with the time gone by
+    Qn = Q * n
+    a, b, d = Qn[0, 0], Qn[0, 1], Qn[1, 1]
+    Qn[0, 0] = c * (c * a - s * b) - s * (c * b - s * d)
+    Qn[0, 1] = s * (c * a - s * b) + c * (c * b - s * d)
+    Qn[1, 0] = Qn[0, 1]
+    Qn[1, 1] = s * (s * a + c * b) + c * (s * b + c * d)
+    FP = np.zeros((5, 5))
+    for i in range(5):
+        for j in range(5):
+            acc = 0.0
+            for k in range(5):
+                acc += F[i, k] * P0[k, j]
+            FP[i, j] = acc
+    P = np.empty((5, 5))
+    for i in range(5):
+        for j in range(5):
+            acc = 0.0
+            for k in range(5):
+                acc += FP[i, k] * F[j, k]
+            P[i, j] = acc + Qn[i, j]
+    return x, P, F
+
+
+@numba.njit(nogil=True, cache=True)
+def _update(x0, P0, z, R):
+    """(state, covariance) corrected by a measured pose ``z`` with covariance ``R``."""
+    y = np.empty(3)
+    for i in range(3):
+        y[i] = z[i] - x0[i]
+    y[2] = _wrap(y[2])
+    S = P0[:3, :3] + R
+    # 3 x 3 inverse by the adjugate
+    a, b, c = S[0, 0], S[0, 1], S[0, 2]
+    d, e, f = S[1, 0], S[1, 1], S[1, 2]
+    g, h, i_ = S[2, 0], S[2, 1], S[2, 2]
+    A = np.empty((3, 3))
+    A[0, 0], A[0, 1], A[0, 2] = e * i_ - f * h, c * h - b * i_, b * f - c * e
+    A[1, 0], A[1, 1], A[1, 2] = f * g - d * i_, a * i_ - c * g, c * d - a * f
+    A[2, 0], A[2, 1], A[2, 2] = d * h - e * g, b * g - a * h, a * e - b * d
+    det = a * A[0, 0] + b * A[1, 0] + c * A[2, 0]
+    K = np.zeros((5, 3))
+    for r in range(5):
+        for q in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += P0[r, k] * A[k, q]
+            K[r, q] = acc / det
+    x = x0.copy()
+    for r in range(5):
+        acc = 0.0
+        for k in range(3):
+            acc += K[r, k] * y[k]
+        x[r] += acc
+    x[2] = _wrap(x[2])
+    P = np.empty((5, 5))
+    for r in range(5):
+        for q in range(5):
+            acc = 0.0
+            for k in range(3):
+                acc += K[r, k] * P0[k, q]
+            P[r, q] = P0[r, q] - acc
+    Ps = np.empty((5, 5))
+    for r in range(5):
+        for q in range(5):
+            Ps[r, q] = 0.5 * (P[r, q] + P[q, r])
+    return x, Ps
+
+
+@numba.njit(nogil=True, cache=True)
+def _gain(Pc, F, Ppred, out):
+    """``out = Pc F' Ppred^-1``: the smoother's gain from a scan to the next."""
+    # Ppred is symmetric: out' = Ppred^-1 (F Pc), solved
+    FP = np.zeros((5, 5))
+    for i in range(5):
+        for j in range(5):
+            acc = 0.0
+            for k in range(5):
+                acc += F[i, k] * Pc[k, j]
+            FP[i, j] = acc
+    out[:, :] = np.linalg.solve(Ppred, FP).T
+
+
+@numba.njit(nogil=True, cache=True)
+def _smooth(pred, corr, gain, kept, lag):
+    xs = corr[kept - 1].copy()
+    for j in range(kept - 2, kept - 2 - lag, -1):
+        d = xs - pred[j + 1]
+        d[2] = _wrap(d[2])
+        nx = corr[j].copy()
+        for r in range(5):
+            acc = 0.0
+            for k in range(5):
+                acc += gain[j, r, k] * d[k]
+            nx[r] += acc
+        xs = nx
+    xs[2] = _wrap(xs[2])
+    return xs[:3].copy()
