@@ -17,13 +17,6 @@ _N_OUT = 19
 
 
 @numba.njit(nogil=True, cache=True)
-def add_at(grid, rows, cols, value):
-    """``grid[rows[i], cols[i]] += value`` for every i, in order (``np.add.at`` without its overhead)."""
-    for i in range(rows.shape[0]):
-        grid[rows[i], cols[i]] += value
-
-
-@numba.njit(nogil=True, cache=True)
 def beam_end_points(corrected, kind, return_code, cos_h, sin_h, x0, y0, r_min, r_max, out):
     """The returns' end points from the mount: ``out[j] = (x0 + r cos h, y0 + r sin h)``.
 

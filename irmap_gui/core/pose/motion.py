@@ -189,21 +189,21 @@ def _predict(x0, P0, Q, n):
     Qn[0, 1] = s * (c * a - s * b) + c * (c * b - s * d)
     Qn[1, 0] = Qn[0, 1]
     Qn[1, 1] = s * (s * a + c * b) + c * (s * b + c * d)
-    FP = np.zeros((5, 5))
-    for i in range(5):
-        for j in range(5):
-            acc = 0.0
-            for k in range(5):
-                acc += F[i, k] * P0[k, j]
-            FP[i, j] = acc
-    P = np.empty((5, 5))
-    for i in range(5):
-        for j in range(5):
-            acc = 0.0
-            for k in range(5):
-                acc += FP[i, k] * F[j, k]
-            P[i, j] = acc + Qn[i, j]
+    P = _mul(_mul(F, P0), F.T) + Qn
     return x, P, F
+
+
+@numba.njit(nogil=True, cache=True)
+def _mul(A, B):
+    """``A @ B`` of two small matrices, each sum in order (numpy's may take another)."""
+    C = np.empty((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            acc = 0.0
+            for k in range(A.shape[1]):
+                acc += A[i, k] * B[k, j]
+            C[i, j] = acc
+    return C
 
 
 @numba.njit(nogil=True, cache=True)
@@ -223,27 +223,10 @@ def _update(x0, P0, z, R):
     A[1, 0], A[1, 1], A[1, 2] = f * g - d * i_, a * i_ - c * g, c * d - a * f
     A[2, 0], A[2, 1], A[2, 2] = d * h - e * g, b * g - a * h, a * e - b * d
     det = a * A[0, 0] + b * A[1, 0] + c * A[2, 0]
-    K = np.zeros((5, 3))
-    for r in range(5):
-        for q in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += P0[r, k] * A[k, q]
-            K[r, q] = acc / det
-    x = x0.copy()
-    for r in range(5):
-        acc = 0.0
-        for k in range(3):
-            acc += K[r, k] * y[k]
-        x[r] += acc
+    K = _mul(P0[:, :3], A) / det
+    x = x0 + _mul(K, y.reshape(3, 1))[:, 0]
     x[2] = _wrap(x[2])
-    P = np.empty((5, 5))
-    for r in range(5):
-        for q in range(5):
-            acc = 0.0
-            for k in range(3):
-                acc += K[r, k] * P0[k, q]
-            P[r, q] = P0[r, q] - acc
+    P = P0 - _mul(K, P0[:3, :])
     Ps = np.empty((5, 5))
     for r in range(5):
         for q in range(5):
@@ -255,14 +238,7 @@ def _update(x0, P0, z, R):
 def _gain(Pc, F, Ppred, out):
     """``out = Pc F' Ppred^-1``: the smoother's gain from a scan to the next."""
     # Ppred is symmetric: out' = Ppred^-1 (F Pc), solved
-    FP = np.zeros((5, 5))
-    for i in range(5):
-        for j in range(5):
-            acc = 0.0
-            for k in range(5):
-                acc += F[i, k] * Pc[k, j]
-            FP[i, j] = acc
-    out[:, :] = np.linalg.solve(Ppred, FP).T
+    out[:, :] = np.linalg.solve(Ppred, _mul(F, Pc)).T
 
 
 @numba.njit(nogil=True, cache=True)
