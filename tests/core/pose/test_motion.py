@@ -28,14 +28,19 @@ def _unicycle(n, v, w_deg, start=(0.0, 0.0, 0.0)):
     return np.array(out)
 
 
-def test_it_learns_speed_and_turn_rate_and_then_predicts_the_arc():
-    truth = _unicycle(80, 3.0, 2.0)
+def _learnt(truth, n, R):
+    """A filter started at the first true pose and corrected by the next ``n - 1`` exactly."""
     f = VelocityFilter()
     f.start(truth[0])
-    R = np.diag([1.0, 1.0, math.radians(0.5) ** 2])
-    for p in truth[1:60]:
+    for p in truth[1:n]:
         f.predict()
         f.update(p, R)
+    return f
+
+
+def test_it_learns_speed_and_turn_rate_and_then_predicts_the_arc():
+    truth = _unicycle(80, 3.0, 2.0)
+    f = _learnt(truth, 60, np.diag([1.0, 1.0, math.radians(0.5) ** 2]))
     assert f.x[3] == pytest.approx(3.0, abs=0.05)
     assert math.degrees(f.x[4]) == pytest.approx(2.0, abs=0.05)
     # 20 scans on without a measurement: the chord-at-mid-heading model follows the arc
@@ -47,12 +52,7 @@ def test_it_learns_speed_and_turn_rate_and_then_predicts_the_arc():
 
 def test_along_a_corridor_the_speed_is_kept_and_across_it_the_match_corrects():
     truth = _unicycle(70, 3.0, 0.0)
-    f = VelocityFilter()
-    f.start(truth[0])
-    good = np.diag([1.0, 1.0, math.radians(0.5) ** 2])
-    for p in truth[1:40]:
-        f.predict()
-        f.update(p, good)
+    f = _learnt(truth, 40, np.diag([1.0, 1.0, math.radians(0.5) ** 2]))
     # a corridor along x: the match is drawn 2 cm back each scan (what the mapped side does) and is
     # known only across (y), and it says the robot is 4 cm to the left
     corridor = np.diag([1e6, 1.0, math.radians(0.5) ** 2])
@@ -143,11 +143,7 @@ def test_matches_drawn_back_along_their_weak_direction_slow_the_filter_less_when
     weak = np.diag([16.0, 1.0, math.radians(0.5) ** 2])
     lag = {}
     for name, widen in (("as_is", _weak()), ("widened", _weak(no_odometry_weak_std_cm=2.5))):
-        f = VelocityFilter()
-        f.start(truth[0])
-        for p in truth[1:30]:
-            f.predict()
-            f.update(p, good)
+        f = _learnt(truth, 30, good)
         for p in truth[30:]:
             pred = f.predict()
             pose = f.update(np.array([pred[0] - 1.0, p[1], p[2]]), widen(weak))
